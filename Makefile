@@ -1,0 +1,50 @@
+# rovlib: two commands do all the set-up (see README.md).
+#   make reproduce   create .venv if needed, install the pinned environment, run every notebook
+#                    at full size and regenerate figures/
+#   make test        the same set-up, then pytest over tests/ and nbval over notebooks/ (reduced work)
+#   make lab         JupyterLab on the same environment
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+PIP    := $(BIN)/python -m pip --disable-pip-version-check --quiet
+
+.PHONY: test reproduce lab lock clean
+
+$(BIN)/python:
+	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
+	$(PYTHON) -m venv $(VENV)
+
+# Reinstalls only when the project's dependencies change, so a second run starts at once.
+$(STAMP): pyproject.toml requirements.lock | $(BIN)/python
+	$(PIP) install -c requirements.lock pip setuptools wheel
+	$(PIP) install -c requirements.lock --no-build-isolation -e '.[notebooks,test]'
+	@touch $@
+
+test: $(STAMP)
+	ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures \
+	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider
+
+reproduce: $(STAMP)
+	@mkdir -p build/executed
+	for notebook in notebooks/*.ipynb; do \
+	  $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
+	    --ExecutePreprocessor.timeout=3600 "$$notebook" || exit 1; \
+	done
+	@echo "figures regenerated in figures/; executed notebooks in build/executed/"
+
+lab: $(STAMP)
+	$(BIN)/jupyter lab --notebook-dir=notebooks
+
+# After changing dependencies in pyproject.toml: rebuild .venv from it, then record what was tested.
+lock: | $(BIN)/python
+	$(PIP) install --upgrade pip setuptools wheel
+	$(PIP) install -e '.[notebooks,test]'
+	{ echo "# Exact versions tested with Python 3.11 on Linux x86_64 (pip freeze --all of .venv, rovlib excluded)."; \
+	  echo "# The Makefile installs with this as a constraints file. Regenerate with: make lock"; \
+	  $(BIN)/python -m pip freeze --all --exclude-editable | grep -iv '^rovlib'; } > requirements.lock
+	@touch $(STAMP)
+
+clean:
+	rm -rf $(VENV) build

@@ -1,0 +1,29 @@
+# Conda users: the same environment as requirements.lock, from conda-forge.
+#   conda env create -f environment.yml && conda activate rovlib
+# OpenCV comes from PyPI (the opencv-contrib-python-headless wheel the pip environment uses), so
+# both environments run the same OpenCV build. tests/test_environment.py keeps this file in step
+# with pyproject.toml and requirements.lock.
+name: rovlib
+channels:
+  - conda-forge
+dependencies:
+  - python=3.11
+  - pip
+  - numpy=2.4.6
+  - scipy=1.17.1
+  - matplotlib=3.11.2
+  - scikit-fuzzy=0.5.0
+  - networkx=3.6.1
+  - filterpy=2.0.0
+  - joblib=1.6.0
+  - tqdm=4.70.1
+  - jupyterlab=4.6.7
+  - ipykernel=7.4.0
+  - ipywidgets=8.1.9
+  - nbconvert=7.18.0
+  - pytest=9.2.0
+  - nbval=0.11.0
+  - pyyaml=6.0.4
+  - pip:
+      - opencv-contrib-python-headless==5.1.0.95
+      - -e .

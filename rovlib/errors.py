@@ -1,0 +1,40 @@
+"""The one exception type a user's mistake raises, and the checks that raise it.
+
+Every message names the parameter, file or view at fault, so the command line can print it as a
+single line (``rovlib: error: ...``) and exit non-zero instead of showing a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class RovlibError(ValueError):
+    """A user-facing error: bad argument, unreadable file, impossible configuration."""
+
+
+def require_positive(name: str, value: float) -> float:
+    """Return ``value`` as a float if it is finite and > 0, else raise naming ``name``."""
+    number = as_finite(name, value)
+    if not number > 0:
+        raise RovlibError(f"{name} must be positive, got {value!r}")
+    return number
+
+
+def require_non_negative(name: str, value: float) -> float:
+    """Return ``value`` as a float if it is finite and >= 0, else raise naming ``name``."""
+    number = as_finite(name, value)
+    if number < 0:
+        raise RovlibError(f"{name} must not be negative, got {value!r}")
+    return number
+
+
+def as_finite(name: str, value: float) -> float:
+    """Return ``value`` as a finite float, else raise naming ``name``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise RovlibError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise RovlibError(f"{name} must be finite, got {value!r}")
+    return number
