@@ -24,6 +24,7 @@ dependencies:
   - pytest=9.2.0
   - nbval=0.11.0
   - pyyaml=6.0.4
+  - pillow=13.0.0
   - pip:
       - opencv-contrib-python-headless==5.1.0.95
       - -e .

@@ -10,6 +10,8 @@ import argparse
 import math
 import sys
 
+import numpy as np
+
 from rovlib import config
 from rovlib.errors import RovlibError
 
@@ -60,6 +62,24 @@ def _build_parser() -> argparse.ArgumentParser:
                                                          config.IMAGE_HEIGHT_PX),
                           metavar="WxH", help="image size in pixels (default 768x576)")
     geometry.set_defaults(run=_run_geometry)
+
+    calibrate = commands.add_parser(
+        "calibrate", help="stereo calibration and rectification from chessboard pairs",
+        description="Pair left and right chessboard images by sorted name, find the inner corners "
+                    "with sub-pixel refinement, calibrate each camera and then the pair (Zhang's "
+                    "method, Brown's distortion model, as in OpenCV), drop outlier views, rectify, "
+                    "and write an OpenCV FileStorage YAML (paper sections 2.1, 2.3.1-2.3.2).")
+    calibrate.add_argument("--left", required=True, metavar="GLOB", help="left images, e.g. 'dir/left*.jpg'")
+    calibrate.add_argument("--right", required=True, metavar="GLOB", help="right images")
+    calibrate.add_argument("--pattern", required=True, type=_size, metavar="COLSxROWS",
+                           help="inner corners of the chessboard, e.g. 9x6")
+    calibrate.add_argument("--square", required=True, type=float, help="square size, metres")
+    calibrate.add_argument("--out", required=True, help="calibration file to write (.yaml)")
+    calibrate.add_argument("--ros", metavar="DIR",
+                           help="also write ROS camera_info files left.yaml and right.yaml here")
+    calibrate.add_argument("--keep-outliers", action="store_true",
+                           help="do not drop views whose reprojection error is an outlier")
+    calibrate.set_defaults(run=_run_calibrate)
     return parser
 
 
@@ -88,6 +108,40 @@ def _run_geometry(args: argparse.Namespace) -> int:
               f"be in view")
     print("any baseline up to max_baseline_mm works; depth_err_far_mm is eq. (7) at the far "
           "distance with that baseline (a smaller baseline measures depth worse)")
+    return 0
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from rovlib.calibration import calibrate_files
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise RovlibError(f"--out {out} must end in .yaml or .yml")
+    if not out.parent.is_dir():
+        raise RovlibError(f"--out folder {out.parent} does not exist")
+    report = calibrate_files(args.left, args.right, args.pattern, args.square,
+                             reject_outliers=not args.keep_outliers)
+    c = report.calibration
+    for line in report.views.skipped:
+        print(f"skipped {line}")
+    for name in report.rejected:
+        print(f"rejected {name}: reprojection error is an outlier")
+    print(f"pairs used: {len(report.used)} of {len(report.views.names) + len(report.views.skipped)}")
+    print("per-view stereo RMS [px]:")
+    for index, error in zip(report.used, report.per_view_error):
+        left, right = (Path(p).name for p in report.views.names[index])
+        print(f"  {left}/{right}: {error:.3f}")
+    print(f"RMS [px]: left {report.rms_left:.3f}, right {report.rms_right:.3f}, stereo {c.rms:.3f}")
+    print(f"focal lengths [px]: left fx {c.K1[0, 0]:.2f} fy {c.K1[1, 1]:.2f}, "
+          f"right fx {c.K2[0, 0]:.2f} fy {c.K2[1, 1]:.2f}, rectified {c.rectified_focal_px:.2f}")
+    print(f"baseline: {c.baseline * 1e3:.2f} mm  (T = {np.round(c.T.ravel() * 1e3, 2).tolist()} mm)")
+    c.save(out)
+    print(f"wrote {out}")
+    if args.ros:
+        for path in c.save_ros_camera_info(args.ros):
+            print(f"wrote {path}")
     return 0
 
 

@@ -1,0 +1,365 @@
+"""Stereo calibration, rectification maps and the calibration file (paper §2.1, §2.3.1–2.3.2).
+
+The paper undistorts with Brown's model and calibrates with Zhang's method as OpenCV implements them.
+Its eqs. (2)–(5) write the same model as OpenCV's, in a different notation: OpenCV's normalised
+coordinates x' = X/Z, y' = Y/Z, r^2 = x'^2 + y'^2 are distorted to
+
+    x'' = x' (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x'y' + p2 (r^2 + 2 x'^2)
+    y'' = y' (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y'^2) + 2 p2 x'y'
+
+and mapped to pixels u = fx x'' + cx, v = fy y'' + cy. The paper's k1, k2, k5 are OpenCV's k1, k2, k3
+(radial, eq. 3) and its k3, k4 are OpenCV's p1, p2 (tangential, eq. 4); eq. (5) adds the two. OpenCV's
+D = (k1, k2, p1, p2, k3).
+
+Conventions: T is in metres and maps left-camera to right-camera coordinates, x_r = R x_l + T, so a
+right camera to the right of the left one has T_x = -baseline. The file is OpenCV FileStorage YAML with
+the keys of OpenCV's own stereo sample; ``StereoCalibration.load`` reads files written by OpenCV too.
+
+References: Z. Zhang, "A flexible new technique for camera calibration", IEEE TPAMI 22(11), 2000;
+D. C. Brown, "Decentering distortion of lenses", Photogramm. Eng. 32(3), 1966; OpenCV
+``samples/cpp/stereo_calib.cpp``; Bouguet's rectification as in ``cv2.stereoRectify``.
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from PIL import Image
+
+from rovlib.errors import RovlibError, require_positive
+
+MIN_PAIRS = 5  # Zhang's method needs three views; five keep the stereo estimate well conditioned
+SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+STEREO_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-9)
+_MATRICES = ("K1", "D1", "K2", "D2", "R", "T", "E", "F", "R1", "R2", "P1", "P2", "Q")
+
+
+@dataclass(frozen=True, eq=False)
+class StereoCalibration:
+    """A calibrated, rectified stereo rig. Matrices as OpenCV returns them; T in metres."""
+
+    image_size: tuple[int, int]  # (width, height)
+    K1: np.ndarray
+    D1: np.ndarray
+    K2: np.ndarray
+    D2: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    E: np.ndarray
+    F: np.ndarray
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    rms: float
+
+    @property
+    def baseline(self) -> float:
+        """Distance between the optical centres, metres."""
+        return float(np.linalg.norm(self.T))
+
+    @property
+    def rectified_focal_px(self) -> float:
+        """f of the canonical rig after rectification (eq. 6: Z = b f / d)."""
+        return float(self.P1[0, 0])
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write OpenCV FileStorage YAML; written aside and renamed, so never half a file."""
+        path = Path(path)
+        if path.suffix.lower() not in (".yaml", ".yml"):
+            raise RovlibError(f"calibration file {path} must end in .yaml or .yml")
+        if not path.parent.is_dir():
+            raise RovlibError(f"folder {path.parent} for the calibration file does not exist")
+        handle, partial = tempfile.mkstemp(suffix=path.suffix, dir=path.parent, prefix=".partial-")
+        os.close(handle)
+        try:
+            storage = cv2.FileStorage(partial, cv2.FILE_STORAGE_WRITE)
+            storage.write("image_width", int(self.image_size[0]))
+            storage.write("image_height", int(self.image_size[1]))
+            for name in _MATRICES:
+                storage.write(name, np.asarray(getattr(self, name), dtype=np.float64))
+            storage.write("rms", float(self.rms))
+            storage.release()
+            os.replace(partial, path)
+        finally:
+            if os.path.exists(partial):
+                os.remove(partial)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> StereoCalibration:
+        """Read a calibration file written by ``save`` or by OpenCV with the same keys."""
+        path = Path(path)
+        if not path.is_file():
+            raise RovlibError(f"calibration file {path} does not exist")
+        try:
+            storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        except cv2.error:
+            raise RovlibError(f"calibration file {path} is not OpenCV FileStorage YAML") from None
+        try:
+            values = {}
+            for name in _MATRICES:
+                node = storage.getNode(name)
+                matrix = node.mat() if not node.empty() else None
+                if matrix is None:
+                    raise RovlibError(f"calibration file {path} has no matrix {name!r}")
+                values[name] = matrix
+            width, height = (storage.getNode(k).real() for k in ("image_width", "image_height"))
+            rms = storage.getNode("rms").real()
+        finally:
+            storage.release()
+        if not (width > 0 and height > 0):
+            raise RovlibError(f"calibration file {path} has no image_width/image_height")
+        return cls(image_size=(int(width), int(height)), rms=float(rms), **values)
+
+    def rectifier(self) -> Rectifier:
+        """Undistort-and-rectify maps for both cameras, built once for the per-frame loop."""
+        return Rectifier(self)
+
+    def save_ros_camera_info(self, folder: str | os.PathLike, names=("left", "right")) -> list[Path]:
+        """ROS ``camera_info`` YAML, one file per camera (plumb_bob model, rectified P)."""
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise RovlibError(f"folder {folder} for the ROS camera_info files does not exist")
+        written = []
+        for name, K, D, Rr, P in ((names[0], self.K1, self.D1, self.R1, self.P1),
+                                  (names[1], self.K2, self.D2, self.R2, self.P2)):
+            text = "\n".join([
+                f"image_width: {self.image_size[0]}",
+                f"image_height: {self.image_size[1]}",
+                f"camera_name: {name}",
+                _ros_matrix("camera_matrix", K),
+                "distortion_model: plumb_bob",
+                _ros_matrix("distortion_coefficients", np.ravel(D)[None, :5]),
+                _ros_matrix("rectification_matrix", Rr),
+                _ros_matrix("projection_matrix", P),
+            ]) + "\n"
+            target = folder / f"{name}.yaml"
+            partial = target.with_suffix(".yaml.partial")
+            partial.write_text(text)
+            partial.replace(target)
+            written.append(target)
+        return written
+
+
+class Rectifier:
+    """Applies undistortion and rectification to stereo pairs with maps computed once."""
+
+    def __init__(self, calibration: StereoCalibration):
+        self.calibration = calibration
+        size = calibration.image_size
+        c = calibration
+        self._left = cv2.initUndistortRectifyMap(c.K1, c.D1, c.R1, c.P1, size, cv2.CV_16SC2)
+        self._right = cv2.initUndistortRectifyMap(c.K2, c.D2, c.R2, c.P2, size, cv2.CV_16SC2)
+
+    def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        size = self.calibration.image_size
+        for view, image in (("left", left), ("right", right)):
+            if image.shape[1::-1] != tuple(size):
+                raise RovlibError(f"{view} image is {image.shape[1]}x{image.shape[0]}, the "
+                                  f"calibration is for {size[0]}x{size[1]}")
+        return (cv2.remap(left, *self._left, cv2.INTER_LINEAR),
+                cv2.remap(right, *self._right, cv2.INTER_LINEAR))
+
+
+
+@dataclass(frozen=True)
+class Views:
+    """Chessboard corners found in stereo pairs, with what was skipped and why."""
+
+    names: list[tuple[str, str]]               # (left, right) file of each usable pair
+    left: list[np.ndarray]                     # corners per usable pair, N x 1 x 2, float32
+    right: list[np.ndarray]
+    image_size: tuple[int, int]
+    skipped: list[str] = field(default_factory=list)  # "left03.jpg/right03.jpg: not found in right"
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationReport:
+    """A calibration and what it took: per-view errors, RMS of each step, views left out."""
+
+    calibration: StereoCalibration
+    views: Views
+    used: list[int]                 # indices into views.names of the pairs in the final fit
+    rejected: list[str]             # pairs dropped as reprojection-error outliers
+    rms_left: float
+    rms_right: float
+    per_view_error: np.ndarray      # stereo RMS per used pair, pixels (left and right together)
+
+
+def pair_files(left_pattern: str, right_pattern: str) -> list[tuple[str, str]]:
+    """Left and right image files from two globs, paired in sorted name order."""
+    left = sorted(glob.glob(os.path.expanduser(left_pattern)))
+    right = sorted(glob.glob(os.path.expanduser(right_pattern)))
+    for side, files, pattern in (("left", left, left_pattern), ("right", right, right_pattern)):
+        if not files:
+            raise RovlibError(f"no {side} images match {pattern!r}")
+    if len(left) != len(right):
+        raise RovlibError(f"{len(left)} left images ({left_pattern!r}) but {len(right)} right "
+                          f"images ({right_pattern!r}): they must pair up one to one")
+    return list(zip(left, right))
+
+
+def read_gray(path: str | os.PathLike) -> np.ndarray:
+    """An image file as 8-bit grey, or a RovlibError naming the file if it is unreadable."""
+    try:
+        with Image.open(path) as image:
+            image.load()  # decodes fully: a truncated file fails here, not later
+            return np.asarray(image.convert("L"))
+    except (OSError, SyntaxError, ValueError) as error:
+        raise RovlibError(f"cannot read image {path}: {error}") from None
+
+
+def find_corners(gray: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | None:
+    """Inner chessboard corners (N x 1 x 2, float32) refined to sub-pixel, or None."""
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    found, corners = cv2.findChessboardCorners(gray, pattern, flags=flags)
+    if not found:
+        return None
+    return cv2.cornerSubPix(gray, corners, (11, 11), (-1, -1), SUBPIX_CRITERIA)
+
+
+def find_views(pairs: list[tuple[str, str]], pattern: tuple[int, int]) -> Views:
+    """Corners in each pair; a pair where either view lacks the pattern is skipped and named."""
+    names, left_corners, right_corners, skipped = [], [], [], []
+    size = None
+    for left_path, right_path in pairs:
+        images = (read_gray(left_path), read_gray(right_path))
+        for path, image in zip((left_path, right_path), images):
+            shape = image.shape[1::-1]
+            if size is None:
+                size = shape
+            elif shape != size:
+                raise RovlibError(f"image {path} is {shape[0]}x{shape[1]}, but the first image "
+                                  f"is {size[0]}x{size[1]}: all views must have one size")
+        found = [find_corners(image, pattern) for image in images]
+        missing = [side for side, corners in zip(("left", "right"), found) if corners is None]
+        label = f"{Path(left_path).name}/{Path(right_path).name}"
+        if missing:
+            skipped.append(f"{label}: pattern not found in {' and '.join(missing)}")
+            continue
+        names.append((left_path, right_path))
+        left_corners.append(found[0])
+        right_corners.append(found[1])
+    return Views(names, left_corners, right_corners, size, skipped)
+
+
+def board_points(pattern: tuple[int, int], square: float) -> np.ndarray:
+    """Inner-corner coordinates on the board (z = 0), metres, in findChessboardCorners' order."""
+    cols, rows = pattern
+    grid = np.zeros((rows * cols, 3), np.float32)
+    grid[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square
+    return grid
+
+
+def calibrate(views: Views, pattern: tuple[int, int], square: float,
+              reject_outliers: bool = True) -> CalibrationReport:
+    """Mono calibration of each camera (Zhang), then the pair; outlier views dropped once.
+
+    A pair is an outlier when its stereo reprojection RMS exceeds both 1 px and the median plus
+    five median absolute deviations of all pairs: a robust rule that keeps a good set intact.
+    """
+    square = require_positive("square size", square)
+    if len(views.names) < MIN_PAIRS:
+        raise RovlibError(f"the pattern was found in only {len(views.names)} pair(s), at least "
+                          f"{MIN_PAIRS} are needed" + _skipped_suffix(views))
+    used = list(range(len(views.names)))
+    fit = _fit(views, used, pattern, square)
+    rejected = []
+    if reject_outliers:
+        errors = fit[-1]
+        median = np.median(errors)
+        spread = np.median(np.abs(errors - median))
+        outliers = [i for i, e in zip(used, errors) if e > max(1.0, median + 5 * spread)]
+        if outliers and len(used) - len(outliers) >= MIN_PAIRS:
+            rejected = [f"{Path(views.names[i][0]).name}/{Path(views.names[i][1]).name}"
+                        for i in outliers]
+            used = [i for i in used if i not in outliers]
+            fit = _fit(views, used, pattern, square)
+    calibration, rms_left, rms_right, per_view = fit
+    return CalibrationReport(calibration, views, used, rejected, rms_left, rms_right, per_view)
+
+
+def calibrate_files(left_pattern: str, right_pattern: str, pattern: tuple[int, int],
+                    square: float, reject_outliers: bool = True) -> CalibrationReport:
+    """``rovlib calibrate``: pair files, find corners, calibrate, rectify."""
+    require_positive("square size", square)
+    if len(pattern) != 2 or min(pattern) < 2:
+        raise RovlibError(f"pattern must be inner corners COLSxROWS, each at least 2, got {pattern}")
+    views = find_views(pair_files(left_pattern, right_pattern), pattern)
+    return calibrate(views, pattern, square, reject_outliers)
+
+
+def _fit(views: Views, used: list[int], pattern, square):
+    objects = [board_points(pattern, square)] * len(used)
+    left = [views.left[i] for i in used]
+    right = [views.right[i] for i in used]
+    size = views.image_size
+    rms_left, K1, D1, _, _ = cv2.calibrateCamera(objects, left, size, None, None)
+    rms_right, K2, D2, _, _ = cv2.calibrateCamera(objects, right, size, None, None)
+    # Intrinsics from the mono fits are refined together with R, T (OpenCV's recommended path).
+    result = cv2.stereoCalibrateExtended(
+        objects, left, right, K1, D1, K2, D2, size, None, None,
+        flags=cv2.CALIB_USE_INTRINSIC_GUESS, criteria=STEREO_CRITERIA)
+    # OpenCV 4.x and 5.x differ in whether the per-view rvecs/tvecs come back before the errors.
+    rms, K1, D1, K2, D2, R, T, E, F = result[:9]
+    per_view = result[-1]
+    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, size, R, T,
+                                                flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+    calibration = StereoCalibration(size, K1, D1.reshape(1, -1), K2, D2.reshape(1, -1), R,
+                                    T.reshape(3, 1), E, F, R1, R2, P1, P2, Q, float(rms))
+    per_pair = np.sqrt((np.asarray(per_view, float) ** 2).mean(axis=1))
+    return calibration, float(rms_left), float(rms_right), per_pair
+
+
+def rectify_points(calibration: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray):
+    """Raw pixel coordinates (N x 2) of each camera to rectified pixel coordinates."""
+    c = calibration
+    return (cv2.undistortPoints(_points(left_px), c.K1, c.D1, R=c.R1, P=c.P1).reshape(-1, 2),
+            cv2.undistortPoints(_points(right_px), c.K2, c.D2, R=c.R2, P=c.P2).reshape(-1, 2))
+
+
+def triangulate(calibration: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray):
+    """Raw-pixel correspondences to 3-D points (N x 3, metres, rectified left camera frame).
+
+    Rectifies the points, then applies eq. (6), Z = b f / d, through the reprojection matrix Q.
+    Also returns the rectified row difference y_left - y_right, which is zero for a perfect rig.
+    """
+    left, right = rectify_points(calibration, left_px, right_px)
+    disparity = left[:, 0] - right[:, 0]
+    homogeneous = np.column_stack([left, disparity, np.ones(len(left))]) @ calibration.Q.T
+    return homogeneous[:, :3] / homogeneous[:, 3:4], left[:, 1] - right[:, 1]
+
+
+def adjacent_distances(points: np.ndarray, pattern: tuple[int, int]) -> np.ndarray:
+    """Distances between neighbouring inner corners along rows and columns of the board."""
+    cols, rows = pattern
+    grid = points.reshape(rows, cols, 3)
+    return np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
+                           np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel()])
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """Angle of a rotation matrix, degrees."""
+    return math.degrees(float(np.linalg.norm(cv2.Rodrigues(np.asarray(R, float))[0])))
+
+
+def _skipped_suffix(views: Views) -> str:
+    return "; skipped: " + "; ".join(views.skipped) if views.skipped else ""
+
+
+def _points(px: np.ndarray) -> np.ndarray:
+    return np.asarray(px, np.float64).reshape(-1, 1, 2)
+
+
+def _ros_matrix(name: str, matrix: np.ndarray) -> str:
+    matrix = np.atleast_2d(np.asarray(matrix, float))
+    data = ", ".join(f"{v:.10g}" for v in matrix.ravel())
+    return f"{name}:\n  rows: {matrix.shape[0]}\n  cols: {matrix.shape[1]}\n  data: [{data}]"
