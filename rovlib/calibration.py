@@ -73,11 +73,7 @@ class StereoCalibration:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write OpenCV FileStorage YAML; written aside and renamed, so never half a file."""
-        path = Path(path)
-        if path.suffix.lower() not in (".yaml", ".yml"):
-            raise RovlibError(f"calibration file {path} must end in .yaml or .yml")
-        if not path.parent.is_dir():
-            raise RovlibError(f"folder {path.parent} for the calibration file does not exist")
+        path = check_calibration_path(path)
         handle, partial = tempfile.mkstemp(suffix=path.suffix, dir=path.parent, prefix=".partial-")
         os.close(handle)
         try:
@@ -147,6 +143,19 @@ class StereoCalibration:
             partial.replace(target)
             written.append(target)
         return written
+
+
+def check_calibration_path(path: str | os.PathLike) -> Path:
+    """The path a calibration file can be written to, or a RovlibError saying why not.
+
+    The command line calls this before calibrating, so a bad --out fails at once.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in (".yaml", ".yml"):
+        raise RovlibError(f"calibration file {path} must end in .yaml or .yml")
+    if not path.parent.is_dir():
+        raise RovlibError(f"folder {path.parent} for the calibration file does not exist")
+    return path
 
 
 class Rectifier:

@@ -114,13 +114,9 @@ def _run_geometry(args: argparse.Namespace) -> int:
 def _run_calibrate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from rovlib.calibration import calibrate_files
+    from rovlib.calibration import calibrate_files, check_calibration_path
 
-    out = Path(args.out)
-    if out.suffix.lower() not in (".yaml", ".yml"):
-        raise RovlibError(f"--out {out} must end in .yaml or .yml")
-    if not out.parent.is_dir():
-        raise RovlibError(f"--out folder {out.parent} does not exist")
+    out = check_calibration_path(args.out)
     report = calibrate_files(args.left, args.right, args.pattern, args.square,
                              reject_outliers=not args.keep_outliers)
     c = report.calibration
