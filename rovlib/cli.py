@@ -173,18 +173,69 @@ def _build_parser() -> argparse.ArgumentParser:
                     "fuzzy PD controllers), and write one CSV row per row of the paper's table: "
                     "condition, method, iae (mean over seeds), iae_std, unit, paper_iae. A plot "
                     "of seed 0's runs is written beside the CSV (same name, .png).")
-    experiment.add_argument("--table", required=True, type=int, choices=(2, 3, 4, 5),
-                            help="the paper's table: 2 heading, 3 surge, 4 distance, 5 combined")
+    experiment.add_argument("--table", required=True, choices=("2", "3", "4", "5", "all"),
+                            help="the paper's table: 2 heading, 3 surge, 4 distance, 5 combined, "
+                                 "all (2-5, and Table 6's loop times)")
     experiment.add_argument("--out", required=True, metavar="CSV", help="results file (.csv)")
     experiment.add_argument("--seeds", type=int, default=1, help="seeded runs per row (default 1)")
     experiment.add_argument("--method", default="stereo",
-                            help="vision method: stereo (the paper's) or stereo-vo (keyframe PnP "
-                                 "baseline, the paper's \"SLAM stereo\" column); default stereo")
+                            help="vision method: stereo (the paper's), laser (mono + two laser "
+                                 "dots, the paper's \"SLAM lasers\"), stereo-vo (keyframe PnP, "
+                                 "\"SLAM stereo\"), imu (mono + IMU scale filter, \"SLAM "
+                                 "IMU\"), or all (the four side by side); default stereo")
     experiment.add_argument("--duration", type=float, metavar="S",
                             help="seconds per run (default: each scenario's own length)")
     experiment.add_argument("--jobs", type=int, default=1,
                             help="parallel processes through joblib (default 1; -1 all cores)")
     experiment.set_defaults(run=_run_experiment)
+
+    live = commands.add_parser(
+        "live", help="run the closed loop (simulator) and write its run log as it goes",
+        description="Run the whole method in closed loop on the simulated vehicle: rendered "
+                    "stereo frames -> vision -> Kalman filters -> fuzzy PD controllers -> "
+                    "thrusters, one loop per period, and write one flushed CSV row per loop "
+                    "(a killed run keeps every completed loop). Prints a summary: IAE, loop-time "
+                    "percentiles, overruns, faults.")
+    live.add_argument("--scenario", required=True, help="scenario name (rovlib simulate --list)")
+    live.add_argument("--duration", type=float, metavar="S", help="seconds (default: the "
+                      "scenario's own length)")
+    live.add_argument("--log", required=True, metavar="CSV", help="run log to write (.csv)")
+    live.add_argument("--period", type=float, default=0.2, help="loop period, s (default 0.2)")
+    live.add_argument("--config", choices=("fast", "paper"), default="fast",
+                      help="fast: rovlib's pipeline and the fuzzy lookup surface; paper: ORB "
+                           "every frame, whole-row search, scikit-fuzzy live (default fast)")
+    live.add_argument("--method", default="stereo", help="vision method (default stereo)")
+    live.add_argument("--speed", type=float, default=0.2, help="scenario speed, m/s (default 0.2)")
+    live.add_argument("--seed", type=int, default=0)
+    live.add_argument("--realtime", action="store_true",
+                      help="pace loops by the wall clock (default: lockstep with the simulator)")
+    live.add_argument("--vision-timeout", type=float, default=2.0, metavar="S",
+                      help="seconds without valid vision before the safe state (default 2)")
+    live.add_argument("--drop", type=float, default=0.0, metavar="P",
+                      help="fault injection: probability a frame is dropped")
+    live.add_argument("--black", type=float, default=0.0, metavar="P",
+                      help="fault injection: probability a frame is black")
+    live.add_argument("--stuck", type=float, default=0.0, metavar="P",
+                      help="fault injection: probability a camera repeats its last image")
+    live.add_argument("--nan-sensor", action="append", default=[], metavar="SENSOR@T",
+                      help="fault injection: SENSOR (compass, depth, imu) reads NaN at time T s "
+                           "(repeatable)")
+    live.add_argument("--set", action="append", default=[], metavar="T:NAME=VALUE",
+                      help="setpoint change mid-run: from T s on, NAME (heading_deg, surge, "
+                           "distance) is VALUE (repeatable)")
+    live.add_argument("--plot", metavar="PNG", help="also plot the run (Figs 15-20 style)")
+    live.set_defaults(run=_run_live)
+
+    bench = commands.add_parser(
+        "bench", help="time the whole loop per stage, paper and fast configurations side by side",
+        description="Render a simulated survey first, then time vision + filters + controllers "
+                    "per frame for the paper's configuration and rovlib's fast one, interleaved "
+                    "in one run; print median/p95/p99/max per stage and the errors against "
+                    "ground truth.")
+    bench.add_argument("--frames", type=int, default=100, help="stereo pairs (default 100)")
+    bench.add_argument("--scenario", default="survey", help="flight to render (default survey)")
+    bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    bench.set_defaults(run=_run_bench)
     return parser
 
 
@@ -352,22 +403,30 @@ def _run_experiment(args: argparse.Namespace) -> int:
     from rovlib import experiments, tables
 
     out = tables.check_csv_path(args.out)
-    logs = {}
-    rows = experiments.run_table(args.table, args.seeds, args.method, args.duration,
-                                 n_jobs=args.jobs, logs=logs)
-    tables.write_csv(rows, out, ("table", "condition", "method", "iae", "iae_std", "seeds",
-                                 "unit", "paper_iae"))
-    print(f"Table {args.table}, method {args.method}, {args.seeds} seed(s):")
-    for r in rows:
-        print(f"  {r['condition']:52s} IAE {r['iae']:9.3f} +- {r['iae_std']:.3f} {r['unit']:5s}"
-              f"  paper {r['paper_iae']:g}")
+    numbers = list(experiments.TABLES) if args.table == "all" else [int(args.table)]
+    methods = experiments.parse_methods(args.method)
+    logs, rows = {}, []
+    for number in numbers:
+        for method in methods:
+            table_logs = {}
+            rows += experiments.run_table(number, args.seeds, method, args.duration,
+                                          n_jobs=args.jobs, logs=table_logs)
+            logs.update({(number, method, c): log for c, log in table_logs.items()})
+    tables.write_csv(rows, out, experiments.CSV_COLUMNS)
+    print(experiments.side_by_side(rows))
+    if args.table == "all":
+        print()
+        print(experiments.table6_markdown(experiments.loop_times(logs, methods)))
     figure = out.with_suffix(".png")
-    _plot_runs(logs, rows, figure)
+    _plot_runs({(r["table"], r["method"], r["condition"]): logs[(r["table"], r["method"],
+                                                                  r["condition"])]
+                for r in rows}, rows, figure)
     print(f"wrote {out} and {figure}")
     return 0
 
 
 def _plot_runs(logs, rows, path):
+    """One panel per paper row (rows) and method (columns): setpoint, true and measured."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -379,9 +438,13 @@ def _plot_runs(logs, rows, path):
                "surge": ("surge_setpoint_m_s", "surge_m_s", "surge_filtered_m_s", "surge [m/s]"),
                "distance": ("distance_setpoint_m", "distance_m", "distance_filtered_m",
                             "distance from the bottom [m]")}
-    fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.6 * len(rows)), squeeze=False)
-    for ax, row in zip(axes[:, 0], rows):
-        log = logs[row["condition"]]
+    conditions = list(dict.fromkeys((r["table"], r["condition"]) for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    fig, axes = plt.subplots(len(conditions), len(methods), squeeze=False,
+                             figsize=(4.5 * len(methods) + 1, 2.6 * len(conditions)))
+    for row in rows:
+        ax = axes[conditions.index((row["table"], row["condition"])), methods.index(row["method"])]
+        log = logs[(row["table"], row["method"], row["condition"])]
         setpoint, true, measured, label = columns[row["quantity"]]
         shown = log[measured]
         if row["quantity"] == "heading":  # the compass wraps at 360: show it by the true heading
@@ -389,56 +452,79 @@ def _plot_runs(logs, rows, path):
         ax.plot(log["t"], log[setpoint], "k--", lw=1, label="setpoint")
         ax.plot(log["t"], log[true], lw=1.2, label="true")
         ax.plot(log["t"], shown, lw=0.8, alpha=0.7, label="measured (filtered)")
-        ax.set_title(row["condition"], fontsize=9)
+        ax.set_title(f"Table {row['table']}, {row['method']}: {row['condition']}", fontsize=8)
         ax.set_ylabel(label, fontsize=8)
-        ax.legend(fontsize=7, loc="best")
-    axes[-1, 0].set_xlabel("time [s]")
+        ax.legend(fontsize=6, loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
     fig.tight_layout()
     save_atomically(fig, path)
     plt.close(fig)
 
 
-def _millimetres(metres: float) -> str:
-    return "inf" if math.isinf(metres) else f"{metres * 1e3:.1f}"
+def _run_live(args: argparse.Namespace) -> int:
+    from rovlib import loop, pipeline, runlog
+    from rovlib.sim import scenarios
+
+    scenario = scenarios.scenario(args.scenario, args.speed)
+    log_path = runlog.check_log_path(args.log)
+    settings = loop.LoopSettings(
+        period_s=args.period, method=args.method, seed=args.seed,
+        pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
+        fuzzy="skfuzzy" if args.config == "paper" else "lookup",
+        vision_timeout_s=args.vision_timeout)
+    faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
+    sensor_faults = _sensor_faults(args.nan_sensor, args.period)
+    changes = scenarios.with_changes(scenario, args.set)
+    log = loop.run(scenario, args.duration, settings, progress=sys.stderr.isatty(),
+                   log_path=log_path, frame_faults=faults or None,
+                   sensor_faults=sensor_faults or None, realtime=args.realtime,
+                   setpoints=changes)
+    print(loop.describe_summary(log.summary))
+    print(f"wrote {log_path}")
+    if args.plot:
+        figure = _plot_path(args.plot)
+        runlog.save_run_plot(runlog.read_log(log_path), figure)
+        print(f"wrote {figure}")
+    return 0
 
 
-def _range(text: str) -> tuple[float, float]:
-    parts = text.split(":")
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not NEAR:FAR in metres") from None
-    if len(values) == 1:
-        values *= 2
-    if len(values) != 2:
-        raise argparse.ArgumentTypeError(f"{text!r} is not NEAR:FAR in metres")
-    return values[0], values[1]
+def _sensor_faults(items, period):
+    faults = {}
+    for item in items:
+        sensor, _, when = item.partition("@")
+        try:
+            t = float(when)
+        except ValueError:
+            raise RovlibError(f"--nan-sensor wants SENSOR@T (e.g. compass@10), got {item!r}") \
+                from None
+        faults.setdefault(sensor, []).append(round(t / period) * period)
+    return faults
 
 
-def _numbers(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(p) for p in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+def _plot_path(path):
+    from pathlib import Path
+
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise RovlibError(f"plot file must end in .png, got {str(path)!r}")
+    if not path.parent.is_dir():
+        raise RovlibError(f"folder {str(path.parent)!r} does not exist")
+    return path
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(p) for p in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT in pixels") from None
-    return width, height
+def _run_bench(args: argparse.Namespace) -> int:
+    from rovlib import bench, timing
 
-
-def _box(text: str) -> tuple[int, int, int, int]:
-    try:
-        x, y, w, h = (int(p) for p in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,W,H in pixels") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: width and height must be positive")
-    return x, y, w, h
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    result = bench.run(args.frames, args.scenario, progress=sys.stderr.isatty())
+    print(f"{result['frames']} rendered {result['image_size'][0]}x{result['image_size'][1]} "
+          f"stereo pairs ({result['scenario']}), {result['machine']}; rendering excluded")
+    print(bench.table(result))
+    if "ratio_median" in result:
+        print(f"paper / fast whole loop: median {result['ratio_median']:.1f}x, p99 "
+              f"{result['ratio_p99']:.1f}x (paper's Table 6: {bench.PAPER_TABLE6_MS:g} ms on an "
+              f"i7-6700HQ)")
+    timing.save_json(result, args.json)
+    if args.json:
+        print(f"wrote {args.json}")
+    return 0

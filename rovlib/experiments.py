@@ -29,6 +29,11 @@ from rovlib.sim import scenarios
 
 METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four columns, in its order
 UNITS = {"heading": "deg s", "surge": "m", "distance": "m s"}
+CSV_COLUMNS = ("table", "condition", "method", "iae", "iae_std", "seeds", "unit", "paper_iae",
+               "loop_ms_mean")
+PAPER_TABLE6_MS = {"stereo": 176.0, "laser": 153.0, "stereo-vo": 191.0, "imu": 143.0}
+PAPER_NAMES = {"stereo": "stereo vision", "laser": "SLAM lasers", "stereo-vo": "SLAM stereo",
+               "imu": "SLAM IMU"}
 
 
 @dataclass(frozen=True)
@@ -86,10 +91,7 @@ def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: floa
     ``seeds`` seeded runs, beside the paper's. ``logs``, if given, receives seed 0's log per row."""
     if table not in TABLES:
         raise RovlibError(f"table must be one of {', '.join(map(str, TABLES))}, got {table!r}")
-    if method not in loop.VISION_METHODS:
-        missing = [m for m in METHODS if m not in loop.VISION_METHODS]
-        raise RovlibError(f"method {method!r} is not available yet; available: "
-                          f"{', '.join(loop.VISION_METHODS)} (still to come: {', '.join(missing)})")
+    parse_methods(method)
     settings = dataclasses.replace(settings, method=method)
     if int(seeds) < 1:
         raise RovlibError(f"seeds must be at least 1, got {seeds!r}")
@@ -114,5 +116,62 @@ def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: floa
                     "scenario": r.scenario, "speed_m_s": r.speed, "quantity": r.quantity,
                     "iae": float(values.mean()), "iae_std": float(values.std()),
                     "seeds": len(values), "unit": UNITS[r.quantity],
-                    "paper_iae": r.paper[column], "note": r.note})
+                    "paper_iae": r.paper[column], "note": r.note,
+                    "loop_ms_mean": float(np.mean(np.concatenate(
+                        [log["loop_ms"][1:] for log in flight_logs])))})
     return out
+
+
+def parse_methods(text: str) -> list[str]:
+    """``"all"`` or one name of ``METHODS`` (also ``"a,b"``) -> the list of method names."""
+    if text == "all":
+        return list(METHODS)
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    for name in names or [text]:
+        if name not in METHODS:
+            raise RovlibError(f"unknown method {name!r}; known: {', '.join(METHODS)}, all")
+        if name not in loop.VISION_METHODS:
+            raise RovlibError(f"method {name!r} is not available in this build; available: "
+                              f"{', '.join(loop.VISION_METHODS)}")
+    return names
+
+
+def side_by_side(rows: list[dict]) -> str:
+    """Markdown: one line per paper row, our IAE and the paper's for every method run."""
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    by_key = {(r["table"], r["condition"], r["method"]): r for r in rows}
+    head = "| table | condition | unit | " + " | ".join(
+        f"{m} (paper {PAPER_NAMES[m]})" for m in methods) + " |"
+    lines = [head, "|---|---|---|" + "---|" * len(methods)]
+    for table, condition in dict.fromkeys((r["table"], r["condition"]) for r in rows):
+        cells = []
+        for m in methods:
+            r = by_key.get((table, condition, m))
+            cells.append("–" if r is None else f"{r['iae']:.3f} ({r['paper_iae']:g})")
+        unit = next(r["unit"] for r in rows if r["condition"] == condition)
+        lines.append(f"| {table} | {condition} | {unit} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def loop_times(logs: dict, methods) -> dict[str, dict]:
+    """Table 6: the loop's own time (vision + filters + controllers, not rendering) per method,
+    mean and median over every loop of ``logs`` ({(table, method, condition): Log})."""
+    out = {}
+    for method in methods:
+        times = [log["loop_ms"][1:] for (t, m, c), log in logs.items() if m == method]
+        if times:
+            t = np.concatenate(times)
+            out[method] = {"mean_ms": float(t.mean()), "median_ms": float(np.median(t)),
+                           "p99_ms": float(np.percentile(t, 99)), "loops": int(t.size),
+                           "paper_ms": PAPER_TABLE6_MS[method]}
+    return out
+
+
+def table6_markdown(times: dict[str, dict]) -> str:
+    """Table 6 beside the paper's (its i7-6700HQ laptop; ours: this machine)."""
+    lines = ["| method | mean loop [ms] | median | p99 | paper (i7-6700HQ) [ms] |",
+             "|---|---|---|---|---|"]
+    for method, t in times.items():
+        lines.append(f"| {method} ({PAPER_NAMES[method]}) | {t['mean_ms']:.1f} | "
+                     f"{t['median_ms']:.1f} | {t['p99_ms']:.1f} | {t['paper_ms']:g} |")
+    return "\n".join(lines)

@@ -1,15 +1,32 @@
-"""The closed loop of the paper's Fig. 11 in the simulator: stereo frames in, thruster commands out.
+"""The closed loop of the paper's Fig. 11: stereo frames in, thruster commands out, every period.
 
-Every period (0.2 s, the paper's loop): render the stereo pair at the vehicle's pose → the vision
-pipeline (``rovlib.pipeline``) → surge through the camera mount (eqs. 17–20) and distance from the
-bottom → the paper's Kalman filters (eqs. 21–25) → three fuzzy PD controllers (heading on the
-compass, surge and distance on the filtered vision measurements) → thruster mixing → the vehicle
-for one period with the commands held. ``measurement="truth"`` feeds the controllers the true
-values instead (no rendering: fast, for tuning).
+One loop (``Pilot.step``), every ``period_s`` (0.2 s, the paper's): the latest stereo frame →
+the vision method (``rovlib.pipeline`` or a comparison method of ``rovlib.baselines``) → surge
+through the camera mount (eqs. 17–20) and distance from the bottom → the paper's Kalman filters
+(eqs. 21–25) → three fuzzy PD controllers (heading on the compass, surge and distance on the
+filtered vision measurements; Table 1) → thruster mixing (``rovlib.control``). ``fly`` runs it
+against any stereo source (``rovlib.sources``: simulator, two cameras, a recording) and any
+vehicle with the ``VehicleInterface`` shape; ``run`` builds the simulated ones for a scenario.
 
-Safety: when the vision gives no valid estimate the filters predict and the controllers receive
-their filtered values; a controller whose measurement is missing holds its last command
-(``rovlib.fuzzy``); nothing non-finite reaches a thruster (``rovlib.control``).
+Timing: the loop's own work (vision + filters + controllers; not rendering, which is the world)
+is timed every loop and compared with the period — a deadline monitor that counts overruns. With
+``realtime=True`` loops are paced by the wall clock; a late loop is never caught up by queueing:
+the next loop takes whatever frame is newest (the source's ``read`` never blocks) and missed
+ticks are counted. In simulation without ``realtime`` the world waits for the loop (lockstep), so
+the results do not depend on the machine, and overruns are still counted from the measured times.
+
+Degradation and safety, in order:
+
+1. a frame missing, unsynchronised or giving no valid estimate: the filters predict, the surge
+   and distance controllers hold their last command (``rovlib.fuzzy``: for 1 s, then 0);
+   heading control goes on from the compass;
+2. no valid vision for ``vision_timeout_s``: the safe state — surge 0 and, with
+   ``safe_mode="hold-depth"``, the depth when vision was last valid held on the pressure sensor
+   (``"stop"``: all thrusters 0); status ``"safe: …"``. Vision coming back leaves it;
+3. a NaN/inf sensor value is a missing reading (its controller holds, then 0);
+4. nothing non-finite reaches a thruster (``rovlib.control.normalised_mix``; asserted every loop).
+
+The run log (``rovlib.runlog``) is written as the loop runs, one flushed row per loop.
 """
 
 from __future__ import annotations
@@ -17,144 +34,479 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable, Protocol
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from rovlib import control, filters, fuzzy, motion, pipeline
-from rovlib.errors import RovlibError, require_positive
+from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.sim import recording
 from rovlib.sim.disturbances import TetherDrag
-from rovlib.sim.scenarios import Scenario
-from rovlib.sim.sensors import Compass
+from rovlib.sim.scenarios import Scenario, Setpoints
+from rovlib.sim.sensors import Compass, DepthSensor, Imu
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 
-LOG_COLUMNS = ("t", "heading_setpoint_deg", "surge_setpoint_m_s", "distance_setpoint_m",
-               "heading_deg", "surge_m_s", "distance_m", "compass_deg", "surge_raw_m_s",
-               "surge_filtered_m_s", "distance_raw_m", "distance_filtered_m", "vision_valid",
-               "yaw_command", "surge_command", "heave_command", "loop_ms")
+VISION_METHODS = ("stereo", "stereo-vo")
+SAFE_MODES = ("hold-depth", "stop")
+FUZZY_ENGINES = ("lookup", "skfuzzy")
+STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
+                                                              "ms_control")
+LOG_COLUMNS = ("t", "wall_s", "heading_setpoint_deg", "surge_setpoint_m_s",
+               "distance_setpoint_m", "heading_deg", "surge_m_s", "distance_m", "compass_deg",
+               "depth_sensor_m", "surge_raw_m_s", "surge_filtered_m_s", "distance_raw_m",
+               "distance_filtered_m", "vision_valid", "distance_valid", "frame_ok", "safe",
+               "overrun", "yaw_command", "surge_command", "heave_command", "n_features",
+               "n_tracked", "loop_ms") + STAGE_COLUMNS + ("status",)
 
 
 @dataclass(frozen=True)
 class LoopSettings:
-    """How the loop runs: period (s), measurement source, vehicle, rig, pipeline, factors."""
+    """How the loop runs. ``measurement="truth"`` feeds the controllers the true values (no
+    rendering: fast, for tuning); ``fuzzy="skfuzzy"`` evaluates scikit-fuzzy live each loop
+    (the paper's way) instead of the lookup surface."""
 
     period_s: float = 0.2
     measurement: str = "stereo"  # or "truth"
-    method: str = "stereo"  # the vision method: "stereo" (the paper's) or "stereo-vo" (baseline)
+    method: str = "stereo"  # a VISION_METHODS name
     vehicle: str = "videoray"
     rig: recording.Rig = recording.Rig()
     pipeline: pipeline.PipelineConfig = pipeline.FAST
     factors: dict = field(default_factory=dict)  # controller name -> (ke, kd, ku) overrides
     seed: int = 0
+    fuzzy: str = "lookup"
+    vision_timeout_s: float = 2.0
+    safe_mode: str = "hold-depth"
+
+    def check(self) -> "LoopSettings":
+        require_positive("period", self.period_s)
+        require_non_negative("vision timeout", self.vision_timeout_s)
+        for name, value, known in (("measurement", self.measurement, ("stereo", "truth")),
+                                   ("method", self.method, VISION_METHODS),
+                                   ("vehicle", self.vehicle, tuple(PARAMETER_SETS)),
+                                   ("fuzzy engine", self.fuzzy, FUZZY_ENGINES),
+                                   ("safe mode", self.safe_mode, SAFE_MODES)):
+            if value not in known:
+                raise RovlibError(f"unknown {name} {value!r}; known: {', '.join(known)}")
+        return self
+
+
+@dataclass(frozen=True)
+class Readings:
+    """What the vehicle's own sensors say at one loop: NaN for a reading that is missing."""
+
+    t: float
+    heading_rad: float = math.nan  # compass
+    roll_rad: float = math.nan
+    pitch_rad: float = math.nan
+    depth_m: float = math.nan  # pressure sensor, positive down
+    samples: tuple = ()  # sensor samples since the last loop, for methods that use them
+
+
+class VehicleInterface(Protocol):
+    """The shape of a vehicle the loop can drive: the simulator's, or an adapter to a real one.
+
+    ``layout`` is its ``rovlib.sim.thrusters.ThrusterLayout`` (for the mixing's capacities);
+    ``readings()`` returns the latest compass/IMU/depth values without blocking;
+    ``apply(commands, period_s)`` sends normalised thruster commands in [-1, 1] (a real adapter
+    writes them to the thrusters and returns at once; the simulator integrates one period);
+    ``stop()`` sets every thruster to zero. A real adapter may also offer ``truth()`` -> None.
+    """
+
+    layout: object
+
+    def readings(self) -> Readings: ...
+
+    def apply(self, commands: np.ndarray, period_s: float) -> None: ...
+
+    def stop(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What one loop decided, and why: commands, measurements, status, stage times (ms)."""
+
+    commands: np.ndarray
+    yaw: float
+    surge: float
+    heave: float
+    surge_raw: float
+    surge_filtered: float
+    distance_raw: float
+    distance_filtered: float
+    vision_valid: bool
+    distance_valid: bool
+    safe: bool
+    status: str
+    n_features: int
+    n_tracked: int
+    timings_ms: dict
+
+
+def controllers(settings: LoopSettings) -> dict[str, fuzzy.FuzzyPD]:
+    """The three fuzzy PD controllers (+ the safe state's depth hold) with the paper's factors,
+    or the settings' overrides; evaluated by the lookup surface or scikit-fuzzy live."""
+    evaluate = None
+    if settings.fuzzy == "skfuzzy":
+        simulation = fuzzy.reference_controller()
+
+        def evaluate(e, de):
+            return fuzzy.reference_output(e, de, simulation)
+    made = {}
+    for name, preset in (("heading", fuzzy.HEADING), ("surge", fuzzy.SURGE),
+                         ("distance", fuzzy.DISTANCE), ("depth", fuzzy.DISTANCE)):
+        overrides = {"evaluate": evaluate}
+        factors = settings.factors.get(name)
+        if factors is not None:
+            overrides["scaling"] = tuple(factors)
+        if name == "depth":
+            overrides.update(setpoint_range=None, name="depth hold")
+        made[name] = preset.controller(settings.period_s, **overrides)
+    return made
+
+
+class Pilot:
+    """One loop of the method (see the module docstring): ``step(frame, readings, setpoints)``.
+
+    ``vision`` is the method's front end (``process(left, right) -> Estimate``); None measures
+    nothing (``measurement="truth"``: pass ``truth=(surge, distance)`` to ``step``).
+    """
+
+    def __init__(self, settings: LoopSettings, calibration, layout):
+        self.settings = settings.check()
+        self.layout = layout
+        self.vision = None if settings.measurement == "truth" else \
+            vision_method(settings, calibration)
+        self.surge_filter = filters.PaperFilter(filters.SURGE, settings.period_s)
+        self.distance_filter = filters.PaperFilter(filters.DISTANCE, settings.period_s)
+        self.pd = controllers(settings)
+        self._last_valid_t = None
+        self._hold_depth = math.nan
+        self._last_depth = math.nan
+
+    def step(self, t: float, frame, readings: Readings, setpoints: Setpoints,
+             truth: tuple[float, float] | None = None) -> Decision:
+        clock = time.perf_counter()
+        settings = self.settings
+        timings = {}
+        estimate, frame_status = None, "no frame"
+        if self.vision is not None:
+            for sample in readings.samples:
+                observe = getattr(self.vision, "observe", None)
+                if observe is not None:
+                    observe(sample)
+            if frame is not None and frame.synchronised:
+                estimate = self.vision.process(frame.left, frame.right)
+                timings.update(estimate.timings_ms)
+                frame_status = estimate.reason
+            elif frame is not None:
+                frame_status = "unsynchronised pair"
+        vision_done = time.perf_counter()
+        if estimate is not None:
+            valid, distance_ok = estimate.valid, estimate.distance_valid
+            surge_raw = float(motion.body_twist(estimate.twist, settings.rig.tilt_rad)[0]) \
+                if valid else math.nan
+            distance_raw = estimate.distance_m if distance_ok else math.nan
+        elif self.vision is None and truth is not None:
+            valid = distance_ok = True
+            surge_raw, distance_raw = truth
+        else:
+            valid = distance_ok = False
+            surge_raw = distance_raw = math.nan
+        surge = self.surge_filter.step(None if not valid else surge_raw)
+        distance = self.distance_filter.step(None if not distance_ok else distance_raw)
+        filters_done = time.perf_counter()
+        if math.isfinite(readings.depth_m):
+            self._last_depth = readings.depth_m
+        if valid and distance_ok:
+            self._last_valid_t = t
+            self._hold_depth = self._last_depth
+        since = t - (self._last_valid_t if self._last_valid_t is not None else 0.0)
+        safe = since > settings.vision_timeout_s + 1e-9
+        heading_deg = math.degrees(readings.heading_rad)
+        yaw = self.pd["heading"].command(math.degrees(setpoints.heading_rad), heading_deg)
+        if safe:
+            surge_cmd = 0.0
+            self.pd["surge"].reset()
+            self.pd["distance"].reset()
+            if settings.safe_mode == "hold-depth" and math.isfinite(self._hold_depth):
+                # too shallow (depth < held depth) -> positive error -> go down (heave > 0)
+                heave = self.pd["depth"].command(self._hold_depth, readings.depth_m)
+            else:
+                heave = 0.0
+            yaw = yaw if settings.safe_mode == "hold-depth" else 0.0
+            status = f"safe: no valid vision for {since:.1f} s ({frame_status})"
+        else:
+            self.pd["depth"].reset()
+            surge_cmd = self.pd["surge"].command(
+                setpoints.surge_m_s, surge if valid and self.surge_filter.started else None)
+            # distance error = setpoint - measured > 0: too close to the bottom -> rise (heave < 0)
+            heave = -self.pd["distance"].command(
+                setpoints.distance_m, distance if distance_ok and self.distance_filter.started
+                else None)
+            status = "ok" if valid and distance_ok else f"holding: {frame_status}"
+        commands = control.normalised_mix(self.layout, surge_cmd, yaw, heave)
+        if not np.all(np.isfinite(commands)):  # normalised_mix guarantees it; a bug otherwise
+            raise RovlibError("non-finite thruster command")
+        done = time.perf_counter()
+        timings.update(ms_vision=(vision_done - clock) * 1e3,
+                       ms_filters=(filters_done - vision_done) * 1e3,
+                       ms_control=(done - filters_done) * 1e3, loop=(done - clock) * 1e3)
+        return Decision(commands, yaw, surge_cmd, heave, surge_raw, surge, distance_raw,
+                        distance, bool(valid), bool(distance_ok), bool(safe), status,
+                        estimate.n_features if estimate else 0,
+                        estimate.n_tracked if estimate else 0, timings)
+
+
+def vision_method(settings: LoopSettings, calibration):
+    """The vision front end of ``settings.method`` (``rovlib.baselines`` for the comparisons)."""
+    rate = 1.0 / settings.period_s
+    if settings.method == "stereo":
+        return pipeline.VisionPipeline(calibration, settings.pipeline, rate)
+    if settings.method == "stereo-vo":
+        from rovlib.baselines.stereo_vo import StereoOdometry
+
+        return StereoOdometry(calibration, rate_hz=rate)
+    raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
+
+
+class SimulatedVehicle:
+    """The simulated vehicle (``VehicleInterface``): Fossen dynamics, tether, compass, IMU and
+    pressure sensor, and the true state for the log. ``sensor_faults`` maps a sensor name
+    ("compass", "depth", "imu") to loop times (s) at which it reads NaN (fault injection)."""
+
+    def __init__(self, settings: LoopSettings, camera, eta0, sensor_faults: dict | None = None):
+        self.settings = settings
+        self.camera = camera
+        self.vehicle = Vehicle(PARAMETER_SETS[settings.vehicle], dt=recording.PHYSICS_DT_S,
+                               eta0=eta0,
+                               tether=TetherDrag(anchor_ned=(0.0, 0.0, 0.0), seed=settings.seed))
+        self.layout = self.vehicle.layout
+        self.compass = Compass(seed=settings.seed)
+        self.imu = Imu(seed=settings.seed + 1)
+        self.depth = DepthSensor(seed=settings.seed + 2)
+        self.faults = {k: {round(float(t), 6) for t in v} for k, v in (sensor_faults or {}).items()}
+        unknown = set(self.faults) - {"compass", "depth", "imu"}
+        if unknown:
+            raise RovlibError(f"unknown sensor {sorted(unknown)[0]!r} in sensor faults; "
+                              f"known: compass, depth, imu")
+        self.nan_readings = 0
+
+    @property
+    def t(self) -> float:
+        return self.vehicle.t
+
+    def pose(self) -> np.ndarray:
+        return self.vehicle.eta
+
+    def readings(self) -> Readings:
+        t, eta, nu = self.vehicle.t, self.vehicle.eta, self.vehicle.nu
+        heading = self.compass.read(t, eta, nu).heading
+        imu = self.imu.read(t, eta, nu)
+        depth = self.depth.read(t, eta, nu).depth
+        roll, pitch = imu.roll, imu.pitch
+        key = round(t, 6)
+        if key in self.faults.get("compass", ()):
+            heading = math.nan
+        if key in self.faults.get("depth", ()):
+            depth = math.nan
+        if key in self.faults.get("imu", ()):
+            roll = pitch = math.nan
+        self.nan_readings += sum(not math.isfinite(v) for v in (heading, depth, roll))
+        return Readings(t, heading, roll, pitch, depth, (imu,))
+
+    def truth(self) -> tuple[float, float, float]:
+        """(true heading in degrees, surge m/s, distance from the bottom along the axis m)."""
+        eta, nu = self.vehicle.eta, self.vehicle.nu
+        return (math.degrees(eta[5]), float(nu[0]), recording.axis_distance(self.camera, eta))
+
+    def apply(self, commands: np.ndarray, period_s: float) -> None:
+        for _ in range(max(1, round(period_s / recording.PHYSICS_DT_S))):
+            self.vehicle.step(commands, kind="commands")
+
+    def stop(self) -> None:
+        self.apply(np.zeros(self.layout.count), 0.0)
 
 
 @dataclass
 class Log:
-    """One row per loop, columns as ``LOG_COLUMNS`` (arrays after ``finish``)."""
+    """One row per loop, columns as ``LOG_COLUMNS`` (``log[name]`` gives an array)."""
 
     columns: dict = field(default_factory=lambda: {c: [] for c in LOG_COLUMNS})
+    summary: dict = field(default_factory=dict)
 
     def add(self, **values):
         for key in LOG_COLUMNS:
-            self.columns[key].append(values[key])
+            self.columns[key].append(values.get(key, math.nan))
 
     def __getitem__(self, key: str) -> np.ndarray:
-        return np.asarray(self.columns[key], float)
+        values = self.columns[key]
+        return np.asarray(values, object if key == "status" else float)
 
     def __len__(self) -> int:
         return len(self.columns["t"])
 
 
-def controllers(settings: LoopSettings) -> dict[str, fuzzy.FuzzyPD]:
-    """The three fuzzy PD controllers with the paper's factors, or the settings' overrides."""
-    made = {}
-    for name, preset in (("heading", fuzzy.HEADING), ("surge", fuzzy.SURGE),
-                         ("distance", fuzzy.DISTANCE)):
-        factors = settings.factors.get(name)
-        made[name] = preset.controller(settings.period_s) if factors is None else \
-            preset.controller(settings.period_s, scaling=tuple(factors))
-    return made
-
-
-def run(scenario: Scenario, duration: float | None = None, settings: LoopSettings = LoopSettings(),
-        progress: bool = False) -> Log:
-    """Fly ``scenario`` in closed loop and return the log (see the module docstring)."""
-    duration = scenario.duration_s if duration is None else require_positive("duration", duration)
-    if settings.measurement not in ("stereo", "truth"):
-        raise RovlibError(f"measurement must be 'stereo' or 'truth', got {settings.measurement!r}")
-    if settings.vehicle not in PARAMETER_SETS:
-        raise RovlibError(f"unknown vehicle {settings.vehicle!r}; known: {', '.join(PARAMETER_SETS)}")
-    period = require_positive("period", settings.period_s)
-    camera = recording.build_camera(settings.rig, settings.seed)
-    vehicle = Vehicle(PARAMETER_SETS[settings.vehicle], dt=recording.PHYSICS_DT_S,
-                      eta0=recording.start_pose(camera, scenario),
-                      tether=TetherDrag(anchor_ned=(0.0, 0.0, 0.0), seed=settings.seed))
-    layout = vehicle.layout
-    compass = Compass(seed=settings.seed)
-    vision = _vision(settings, camera.calibration, period) \
-        if settings.measurement == "stereo" else None
-    surge_filter = filters.PaperFilter(filters.SURGE, period)
-    distance_filter = filters.PaperFilter(filters.DISTANCE, period)
-    pd = controllers(settings)
-    substeps = max(1, round(period / recording.PHYSICS_DT_S))
+def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoints],
+        duration: float, settings: LoopSettings = LoopSettings(), calibration=None, *,
+        log_path=None, metadata: dict | None = None, realtime: bool = False,
+        progress: bool = False, name: str = "loop", on_loop=None) -> Log:
+    """Run the loop for ``duration`` s: ``source`` (None with ``measurement="truth"``) →
+    ``Pilot`` → ``vehicle``; ``setpoints(t)`` may change at any time. Returns the ``Log`` with a
+    ``summary``; with ``log_path`` the run log is also written as it goes (``rovlib.runlog``).
+    ``on_loop(row, frame, pilot)``, if given, is called after every loop (live displays)."""
+    settings = settings.check()
+    duration = require_positive("duration", duration)
+    period = settings.period_s
+    pilot = Pilot(settings, calibration if calibration is not None else
+                  getattr(getattr(source, "camera", None), "calibration", None), vehicle.layout)
+    truth_of = getattr(vehicle, "truth", None)
     log = Log()
+    writer = None
+    if log_path:
+        from rovlib import runlog
+
+        writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata or {})
     steps = int(math.floor(duration / period + 1e-9)) + 1
-    for k in tqdm(range(steps), desc=scenario.name, disable=not progress):
-        t = k * period
-        eta, nu = vehicle.eta, vehicle.nu
-        setpoints = scenario.setpoints(t)
-        started = time.perf_counter()
-        true_distance = recording.axis_distance(camera, eta)
-        true_surge = float(nu[0])
-        if vision is not None:
-            left, right, _ = camera.render(eta)
-            started = time.perf_counter()  # rendering is the world, not the loop
-            estimate = vision.process(left, right)
-            valid = estimate.valid
-            surge_raw = float(motion.body_twist(estimate.twist, settings.rig.tilt_rad)[0]) \
-                if valid else math.nan
-            distance_raw = estimate.distance_m if estimate.distance_valid else math.nan
-        else:
-            valid, surge_raw, distance_raw = True, true_surge, true_distance
-        surge = surge_filter.step(None if math.isnan(surge_raw) else surge_raw)
-        distance = distance_filter.step(None if math.isnan(distance_raw) else distance_raw)
-        heading_deg = math.degrees(compass.read(t, eta, nu).heading)
-        yaw = pd["heading"].command(math.degrees(setpoints.heading_rad), heading_deg)
-        surge_cmd = pd["surge"].command(setpoints.surge_m_s,
-                                        surge if surge_filter.started else None)
-        # distance error = setpoint - measured > 0: too close to the bottom -> rise (heave < 0)
-        heave = -pd["distance"].command(setpoints.distance_m,
-                                        distance if distance_filter.started else None)
-        commands = control.normalised_mix(layout, surge_cmd, yaw, heave)
-        loop_ms = (time.perf_counter() - started) * 1e3
-        log.add(t=t, heading_setpoint_deg=math.degrees(setpoints.heading_rad),
-                surge_setpoint_m_s=setpoints.surge_m_s, distance_setpoint_m=setpoints.distance_m,
-                heading_deg=math.degrees(eta[5]), surge_m_s=true_surge, distance_m=true_distance,
-                compass_deg=heading_deg, surge_raw_m_s=surge_raw, surge_filtered_m_s=surge,
-                distance_raw_m=distance_raw, distance_filtered_m=distance,
-                vision_valid=float(valid), yaw_command=yaw, surge_command=surge_cmd,
-                heave_command=heave, loop_ms=loop_ms)
-        for _ in range(substeps):
-            vehicle.step(commands, kind="commands")
+    overruns = missed_ticks = 0
+    start = time.monotonic()
+    try:
+        for k in tqdm(range(steps), desc=name, disable=not progress):
+            t = k * period
+            if realtime:
+                late = time.monotonic() - start - t
+                if late > period:  # never queue up: skip the ticks that are already gone
+                    missed_ticks += int(late // period)
+                    continue
+                time.sleep(max(0.0, -late))
+            wall = time.monotonic() - start
+            readings = vehicle.readings()
+            wanted = setpoints(t)
+            truth = truth_of() if truth_of is not None else None
+            frame = None
+            if source is not None and not source.finished:
+                frame = source.read()
+            decision = pilot.step(t, frame, readings, wanted,
+                                  truth=None if truth is None else truth[1:])
+            overrun = decision.timings_ms["loop"] > period * 1e3
+            overruns += overrun
+            vehicle.apply(decision.commands, period)
+            row = _row(t, wall, wanted, truth, readings, decision, overrun)
+            log.add(**row)
+            if writer is not None:
+                writer.write(row)
+            if on_loop is not None:
+                on_loop(row, frame, pilot)
+    except KeyboardInterrupt:
+        vehicle.stop()
+        raise
+    finally:
+        if writer is not None:
+            writer.close()
+    vehicle.stop()
+    log.summary = summarise(log, period, overruns=overruns, missed_ticks=missed_ticks,
+                            source_stats=dict(getattr(source, "stats", {}) or {}),
+                            nan_readings=getattr(vehicle, "nan_readings", 0))
     return log
 
 
-VISION_METHODS = ("stereo", "stereo-vo")
+def _row(t, wall, wanted, truth, readings, decision: Decision, overrun: bool) -> dict:
+    nan = math.nan
+    heading, surge, distance = truth if truth is not None else (nan, nan, nan)
+    row = dict(t=t, wall_s=wall, heading_setpoint_deg=math.degrees(wanted.heading_rad),
+               surge_setpoint_m_s=wanted.surge_m_s, distance_setpoint_m=wanted.distance_m,
+               heading_deg=heading, surge_m_s=surge, distance_m=distance,
+               compass_deg=math.degrees(readings.heading_rad), depth_sensor_m=readings.depth_m,
+               surge_raw_m_s=decision.surge_raw, surge_filtered_m_s=decision.surge_filtered,
+               distance_raw_m=decision.distance_raw,
+               distance_filtered_m=decision.distance_filtered,
+               vision_valid=float(decision.vision_valid),
+               distance_valid=float(decision.distance_valid),
+               frame_ok=float(decision.status == "ok"), safe=float(decision.safe),
+               overrun=float(overrun), yaw_command=decision.yaw, surge_command=decision.surge,
+               heave_command=decision.heave, n_features=decision.n_features,
+               n_tracked=decision.n_tracked, loop_ms=decision.timings_ms["loop"],
+               status=decision.status)
+    for stage in pipeline.STAGES:
+        row[f"ms_{stage}"] = decision.timings_ms.get(stage, nan)
+    for stage in ("ms_vision", "ms_filters", "ms_control"):
+        row[stage] = decision.timings_ms[stage]
+    return row
 
 
-def _vision(settings: LoopSettings, calibration, period: float):
-    """The vision front end of ``settings.method`` (``rovlib.baselines`` for the comparisons)."""
-    if settings.method == "stereo":
-        return pipeline.VisionPipeline(calibration, settings.pipeline, 1.0 / period)
-    if settings.method == "stereo-vo":
-        from rovlib.baselines.stereo_vo import StereoOdometry
+def run(scenario: Scenario, duration: float | None = None, settings: LoopSettings = LoopSettings(),
+        progress: bool = False, *, log_path=None, frame_faults: dict | None = None,
+        sensor_faults: dict | None = None, realtime: bool = False,
+        setpoints: Callable[[float], Setpoints] | None = None, on_loop=None) -> Log:
+    """Fly ``scenario`` in closed loop in the simulator and return the log.
 
-        return StereoOdometry(calibration, settings.pipeline, 1.0 / period)
-    raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
+    ``frame_faults`` (keyword arguments of ``rovlib.sources.FaultySource``: dropped, black,
+    stuck frames) and ``sensor_faults`` (see ``SimulatedVehicle``) inject faults; ``setpoints``
+    replaces the scenario's profile (e.g. a setpoint change mid-run).
+    """
+    duration = scenario.duration_s if duration is None else require_positive("duration", duration)
+    settings = settings.check()
+    camera = recording.build_camera(settings.rig, settings.seed)
+    vehicle = SimulatedVehicle(settings, camera, recording.start_pose(camera, scenario),
+                               sensor_faults)
+    source = None
+    if settings.measurement == "stereo":
+        from rovlib import sources
+
+        source = sources.SimulatedSource(camera, vehicle.pose)
+        if frame_faults:
+            source = sources.FaultySource(source, seed=settings.seed, **frame_faults)
+    metadata = {"scenario": scenario.name, "speed_m_s": scenario.speed, "duration_s": duration,
+                "period_s": settings.period_s, "method": settings.method,
+                "measurement": settings.measurement, "vehicle": settings.vehicle,
+                "seed": settings.seed, "fuzzy": settings.fuzzy}
+    return fly(source, vehicle, setpoints or scenario.setpoints, duration, settings,
+               camera.calibration, log_path=log_path, metadata=metadata, realtime=realtime,
+               progress=progress, name=scenario.name, on_loop=on_loop)
 
 
-def iae(log: Log, quantity: str) -> float:
+def summarise(log, period_s: float, **counts) -> dict:
+    """IAE per quantity, loop-time percentiles, overruns, vision/safe fractions, fault counts."""
+    loop_ms = np.asarray(log["loop_ms"], float)
+    commands = np.column_stack([log[c] for c in ("yaw_command", "surge_command",
+                                                 "heave_command")])
+    summary = {"loops": len(log), "period_ms": period_s * 1e3}
+    for quantity in ("heading", "surge", "distance"):
+        summary[f"iae_{quantity}"] = iae(log, quantity) if len(log) > 1 else math.nan
+    if len(loop_ms):
+        for p in (50, 95, 99):
+            summary[f"loop_ms_p{p}"] = float(np.percentile(loop_ms, p))
+        summary["loop_ms_max"] = float(loop_ms.max())
+    summary.update(overruns=int(counts.pop("overruns", 0)),
+                   missed_ticks=int(counts.pop("missed_ticks", 0)),
+                   vision_valid_fraction=float(np.mean(log["vision_valid"])) if len(log) else 0.0,
+                   safe_loops=int(np.sum(log["safe"])),
+                   non_finite_commands=int(np.sum(~np.isfinite(commands))),
+                   nan_sensor_readings=int(counts.pop("nan_readings", 0)))
+    for key, value in counts.pop("source_stats", {}).items():
+        summary[f"frames_{key}"] = value
+    return summary
+
+
+def describe_summary(summary: dict) -> str:
+    """The summary of a run as a few readable lines."""
+    s = summary
+    lines = [f"{s['loops']} loops of {s['period_ms']:.0f} ms: IAE heading {s['iae_heading']:.3f} "
+             f"deg s, surge {s['iae_surge']:.4f} m, distance {s['iae_distance']:.4f} m s"]
+    if "loop_ms_p50" in s:
+        lines.append(f"loop time median {s['loop_ms_p50']:.1f} ms, p95 {s['loop_ms_p95']:.1f}, "
+                     f"p99 {s['loop_ms_p99']:.1f}, max {s['loop_ms_max']:.1f}; overruns "
+                     f"{s['overruns']}, missed ticks {s['missed_ticks']}")
+    frames = ", ".join(f"{k.removeprefix('frames_')} {v}" for k, v in s.items()
+                       if k.startswith("frames_"))
+    lines.append(f"vision valid {s['vision_valid_fraction']:.0%} of loops; safe state "
+                 f"{s['safe_loops']} loops; NaN sensor readings {s['nan_sensor_readings']}; "
+                 f"non-finite commands {s['non_finite_commands']}"
+                 + (f"; frames: {frames}" if frames else ""))
+    return "\n".join(lines)
+
+
+def iae(log, quantity: str) -> float:
     """Integral of the absolute error, ∫|setpoint − true value| dt, over the log (paper §3).
 
     ``heading`` in degree-seconds (the error wrapped to ±180°), ``surge`` in metres
@@ -165,9 +517,9 @@ def iae(log: Log, quantity: str) -> float:
                "distance": ("distance_setpoint_m", "distance_m")}
     if quantity not in columns:
         raise RovlibError(f"unknown quantity {quantity!r}; known: {', '.join(columns)}")
-    setpoint, value = (log[c] for c in columns[quantity])
+    setpoint, value = (np.asarray(log[c], float) for c in columns[quantity])
     error = setpoint - value
     if quantity == "heading":
         error = (error + 180.0) % 360.0 - 180.0
-    t = log["t"]
+    t = np.asarray(log["t"], float)
     return float(np.sum(np.abs(error[:-1]) * np.diff(t)))

@@ -30,6 +30,7 @@ deeper than the vehicle's envelope behaves the same for a downward camera).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -158,6 +159,42 @@ def scenario(name: str, speed: float = 0.2) -> Scenario:
     table, controlled, factory = _FACTORIES[name]
     profile, duration, description = factory(speed)
     return Scenario(name, table, controlled, speed, duration, description, profile)
+
+
+CHANGEABLE = {"heading_deg": "heading_rad", "surge": "surge_m_s", "distance": "distance_m"}
+
+
+def with_changes(s: Scenario, changes) -> Callable[[float], Setpoints]:
+    """``s.setpoints`` with setpoint changes mid-run: each change ``"T:NAME=VALUE"`` (or a
+    tuple (T, NAME, VALUE)) sets NAME (heading_deg, surge m/s, distance m) to VALUE from T s on,
+    overriding the scenario's profile for that quantity."""
+    parsed = []
+    for change in changes:
+        if isinstance(change, str):
+            when, _, rest = change.partition(":")
+            name, _, value = rest.partition("=")
+        else:
+            when, name, value = change
+        try:
+            when, value = float(when), float(value)
+        except (TypeError, ValueError):
+            raise RovlibError(f"setpoint change wants T:NAME=VALUE (e.g. 30:surge=0.1), got "
+                              f"{change!r}") from None
+        if name not in CHANGEABLE or not (math.isfinite(when) and math.isfinite(value)):
+            raise RovlibError(f"setpoint change {change!r}: NAME must be one of "
+                              f"{', '.join(CHANGEABLE)} and T, VALUE finite numbers")
+        parsed.append((when, CHANGEABLE[name],
+                       math.radians(value) if name == "heading_deg" else value))
+    parsed.sort(key=lambda c: c[0])
+
+    def setpoints(t: float) -> Setpoints:
+        values = dataclasses.asdict(s.setpoints(t))
+        for when, field_name, value in parsed:
+            if t >= when - 1e-9:
+                values[field_name] = value
+        return Setpoints(**values)
+
+    return setpoints
 
 
 def all_scenarios(speed: float = 0.2) -> list[Scenario]:
