@@ -279,9 +279,8 @@ class RecordingSource(StereoSource):
         return images
 
     def close(self) -> None:
-        for capture in self._captures or ():
+        for capture in self._captures or ():  # None: an image recording, nothing to release
             capture.release()
-        self._captures = self._captures and []
         super().close()
 
 
