@@ -462,6 +462,52 @@ def _plot_runs(logs, rows, path):
     plt.close(fig)
 
 
+
+def _millimetres(metres: float) -> str:
+    return "inf" if math.isinf(metres) else f"{metres * 1e3:.1f}"
+
+
+def _range(text: str) -> tuple[float, float]:
+    parts = text.split(":")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NEAR:FAR in metres") from None
+    if len(values) == 1:
+        values *= 2
+    if len(values) != 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NEAR:FAR in metres")
+    return values[0], values[1]
+
+
+def _numbers(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(p) for p in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT in pixels") from None
+    return width, height
+
+
+def _box(text: str) -> tuple[int, int, int, int]:
+    try:
+        x, y, w, h = (int(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,W,H in pixels") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: width and height must be positive")
+    return x, y, w, h
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
 def _run_live(args: argparse.Namespace) -> int:
     from rovlib import loop, pipeline, runlog
     from rovlib.sim import scenarios

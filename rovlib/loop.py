@@ -31,6 +31,7 @@ The run log (``rovlib.runlog``) is written as the loop runs, one flushed row per
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -405,9 +406,16 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
             writer.close()
     vehicle.stop()
     log.summary = summarise(log, period, overruns=overruns, missed_ticks=missed_ticks,
-                            source_stats=dict(getattr(source, "stats", {}) or {}),
+                            source_stats=_stats(source),
                             nan_readings=getattr(vehicle, "nan_readings", 0))
     return log
+
+
+def _stats(source) -> dict:
+    stats = getattr(source, "stats", None)
+    if stats is None:
+        return {}
+    return dataclasses.asdict(stats) if dataclasses.is_dataclass(stats) else dict(stats)
 
 
 def _row(t, wall, wanted, truth, readings, decision: Decision, overrun: bool) -> dict:

@@ -250,3 +250,29 @@ def _unwrap(degrees: np.ndarray) -> np.ndarray:
     finite = np.isfinite(out)
     out[finite] = np.unwrap(out[finite], period=360.0)
     return out
+
+
+def check_log_path(path: str | os.PathLike) -> Path:
+    """``path`` as a new run log's path, checked before a run starts: a .csv file in an existing
+    folder that does not exist yet (a run log is never overwritten)."""
+    path = Path(path)
+    if path.suffix.lower() != ".csv":
+        raise RovlibError(f"run log must be a .csv file, got {str(path)!r}")
+    if not path.parent.is_dir():
+        raise RovlibError(f"folder {str(path.parent)!r} for the run log does not exist")
+    if path.exists():
+        raise RovlibError(f"run log {str(path)!r} exists already: choose a new name")
+    return path
+
+
+def save_run_plot(record, path: str | os.PathLike) -> Path:
+    """``plot_run(record)`` written to ``path`` (PNG) atomically."""
+    import matplotlib.pyplot as plt
+
+    from rovlib.plots import save_atomically
+
+    fig = plot_run(record)
+    try:
+        return save_atomically(fig, Path(path))
+    finally:
+        plt.close(fig)

@@ -87,8 +87,8 @@ def test_experiment_table_rows_carry_the_papers_numbers():
     assert all(np.isfinite(r["iae"]) and r["iae"] >= 0 for r in rows)
     with pytest.raises(RovlibError, match="table must be one of 2, 3, 4, 5"):
         experiments.run_table(7)
-    with pytest.raises(RovlibError, match="not available yet"):
-        experiments.run_table(2, method="laser")
+    with pytest.raises(RovlibError, match="unknown method 'mono'; known: stereo, laser"):
+        experiments.run_table(2, method="mono")
 
 
 def test_cli_experiment_writes_csv_and_plot(tmp_path, capsys):
