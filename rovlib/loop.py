@@ -78,6 +78,7 @@ class LoopSettings:
     fuzzy: str = "lookup"
     vision_timeout_s: float = 2.0
     safe_mode: str = "hold-depth"
+    max_speed_m_s: float = 1.5  # above the top speed of inspection-class ROVs (Pro III: 1.3 m/s)
 
     def check(self) -> "LoopSettings":
         require_positive("period", self.period_s)
@@ -184,6 +185,23 @@ class Pilot:
         self._last_valid_t = None
         self._hold_depth = math.nan
         self._last_depth = math.nan
+        self._last_images = None
+        self._processed_t = None
+
+    def _stuck(self, frame) -> str:
+        """"left/right camera stuck" when an image repeats the last one byte for byte: a live
+        camera's sensor noise never does, and a frozen image would give a confident wrong
+        disparity (a wrong depth and speed) rather than no estimate."""
+        if frame is None:
+            return ""
+        images = (frame.left, frame.right)
+        previous, self._last_images = self._last_images, images
+        if previous is None:
+            return ""
+        for side, image, before in zip(("left", "right"), images, previous):
+            if image is before or (image.shape == before.shape and np.array_equal(image, before)):
+                return f"{side} camera stuck (image repeats)"
+        return ""
 
     def step(self, t: float, frame, readings: Readings, setpoints: Setpoints,
              truth: tuple[float, float] | None = None) -> Decision:
@@ -196,18 +214,29 @@ class Pilot:
                 observe = getattr(self.vision, "observe", None)
                 if observe is not None:
                     observe(sample)
-            if frame is not None and frame.synchronised:
+            stuck = self._stuck(frame)
+            if frame is not None and frame.synchronised and not stuck:
+                # after a missing frame the motion spans more than one period: the velocity is
+                # the displacement over the time actually elapsed (the frames' own clock)
+                self.vision.dt = settings.period_s if self._processed_t is None else \
+                    max(float(frame.t) - self._processed_t, 1e-3)
+                self._processed_t = float(frame.t)
                 estimate = self.vision.process(frame.left, frame.right)
                 timings.update(estimate.timings_ms)
                 frame_status = estimate.reason
             elif frame is not None:
-                frame_status = "unsynchronised pair"
+                frame_status = stuck or "unsynchronised pair"
         vision_done = time.perf_counter()
         if estimate is not None:
             valid, distance_ok = estimate.valid, estimate.distance_valid
             surge_raw = float(motion.body_twist(estimate.twist, settings.rig.tilt_rad)[0]) \
                 if valid else math.nan
             distance_raw = estimate.distance_m if distance_ok else math.nan
+            # a measurement the vehicle cannot physically produce is a vision failure (e.g.
+            # features matched across a gap too long to overlap), not a speed to chase
+            if valid and abs(surge_raw) > settings.max_speed_m_s:
+                valid, surge_raw = False, math.nan
+                frame_status = f"implausible surge (> {settings.max_speed_m_s:g} m/s)"
         elif self.vision is None and truth is not None:
             valid = distance_ok = True
             surge_raw, distance_raw = truth
@@ -327,6 +356,28 @@ class SimulatedVehicle:
 
     def stop(self) -> None:
         self.apply(np.zeros(self.layout.count), 0.0)
+
+
+class DryRunVehicle:
+    """A vehicle that sends nothing (``VehicleInterface``): for running the loop on a recording
+    or on cameras off the vehicle. Its sensors read NaN, so heading control stays at zero
+    output; the commands the loop would have sent are kept in ``sent``."""
+
+    def __init__(self, vehicle: str = "videoray"):
+        self.layout = PARAMETER_SETS[vehicle].thrusters
+        self.sent: list[np.ndarray] = []
+        self.stopped = False
+        self._t = 0.0
+
+    def readings(self) -> Readings:
+        return Readings(self._t)
+
+    def apply(self, commands: np.ndarray, period_s: float) -> None:
+        self.sent.append(np.array(commands, float))
+        self._t += period_s
+
+    def stop(self) -> None:
+        self.stopped = True
 
 
 @dataclass

@@ -1,0 +1,184 @@
+"""The live loop: run log as it goes, kill safety, faults, safe state, setpoint changes, deadline
+monitor, the ``live`` and ``bench`` commands, and the same loop on a recording."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from rovlib import loop, runlog, sources
+from rovlib.cli import main
+from rovlib.errors import RovlibError
+from rovlib.sim import recording, scenarios
+
+COMMANDS = ("yaw_command", "surge_command", "heave_command")
+
+
+def test_run_log_is_written_as_the_loop_runs_and_matches_the_log(tmp_path):
+    path = tmp_path / "run.csv"
+    log = loop.run(scenarios.scenario("constant-surge", 0.2), 3.0, log_path=path)
+    record = runlog.read_log(path)
+    assert not record.truncated and len(record) == len(log) == 16
+    assert record.metadata["scenario"] == "constant-surge"
+    for column in ("t", "surge_filtered_m_s", "distance_raw_m", "heave_command", "ms_detect"):
+        assert np.allclose(record[column], log[column], equal_nan=True)
+    assert loop.iae(record, "distance") == pytest.approx(loop.iae(log, "distance"))
+    with pytest.raises(RovlibError, match="exists"):
+        loop.run(scenarios.scenario("constant-surge", 0.2), 1.0, log_path=path)
+    assert len(runlog.read_log(path)) == 16  # the refused run touched nothing
+
+
+def test_killing_a_run_keeps_every_completed_loop(tmp_path):
+    path = tmp_path / "killed.csv"
+    process = subprocess.Popen([sys.executable, "-m", "rovlib", "live", "--scenario",
+                                "constant-surge", "--duration", "60", "--log", str(path)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               env={**os.environ, "TQDM_DISABLE": "1"})
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if path.exists() and path.read_text().count("\n") >= 12:  # magic, header, 10 rows
+                break
+            time.sleep(0.2)
+        process.send_signal(signal.SIGKILL)
+        process.wait(30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    record = runlog.read_log(path)
+    assert len(record) >= 10
+    t = record["t"]
+    assert np.allclose(np.diff(t), 0.2)  # no row lost or garbled in between
+    assert np.all(np.isfinite(np.column_stack([record[c] for c in COMMANDS])))
+
+
+def test_injected_faults_are_counted_and_never_reach_a_thruster():
+    log = loop.run(scenarios.scenario("constant-surge", 0.2), 12.0,
+                   frame_faults={"drop": 0.1, "black": 0.1, "stuck": 0.1},
+                   sensor_faults={"compass": [2.0, 2.2, 5.0], "depth": [3.0]})
+    s = log.summary
+    assert s["frames_injected_drop"] > 0 and s["frames_injected_black"] > 0
+    assert s["frames_injected_stuck"] > 0
+    assert s["nan_sensor_readings"] == 4
+    assert s["non_finite_commands"] == 0
+    assert np.all(np.isfinite(np.column_stack([log[c] for c in COMMANDS])))
+    assert np.isnan(log["compass_deg"][[10, 11, 25]]).all()
+    # most loops still have valid vision, and surge is held near its setpoint despite the faults
+    assert 0.5 < s["vision_valid_fraction"] < 0.95
+    late = log["t"] > 8
+    assert np.abs(log["surge_m_s"][late] - 0.2).max() < 0.05
+
+
+def test_lost_vision_holds_then_goes_safe_holding_depth_and_recovers():
+    black = set(range(20, 45))  # frames 4.0-8.8 s black
+    settings = loop.LoopSettings(vision_timeout_s=1.0)
+    log = loop.run(scenarios.scenario("constant-surge", 0.2), 14.0, settings,
+                   frame_faults={"black": black})
+    t, safe, status = log["t"], log["safe"] == 1, log["status"]
+    lost = (t >= 4.0) & (t < 9.0)
+    assert not log["vision_valid"][lost].any()
+    holding = lost & ~safe
+    assert holding.sum() >= 4 and all(s.startswith("holding") for s in status[holding])
+    assert safe.sum() >= 15 and all(s.startswith("safe") for s in status[safe])
+    assert np.all(log["surge_command"][safe] == 0)
+    depth = log["depth_sensor_m"]
+    held = depth[np.flatnonzero(lost)[0] - 1]
+    assert np.abs(depth[safe] - held).max() < 0.05  # depth held on the pressure sensor
+    assert not safe[t > 10.5].any() and log["vision_valid"][t > 10.5].all()  # recovered
+
+
+def test_a_setpoint_change_mid_run_is_followed():
+    s = scenarios.scenario("constant-surge", 0.2)
+    changed = scenarios.with_changes(s, ["6:surge=0.1", "6:distance=0.3"])
+    log = loop.run(s, 20.0, loop.LoopSettings(measurement="truth"), setpoints=changed)
+    t = log["t"]
+    assert np.all(log["surge_setpoint_m_s"][t < 6] == 0.2)
+    assert np.all(log["surge_setpoint_m_s"][t >= 6] == 0.1)
+    late = t > 16
+    assert np.abs(log["surge_m_s"][late] - 0.1).max() < 0.03
+    assert np.abs(log["distance_m"][late] - 0.3).max() < 0.02
+    for bad in (["6:roll=1"], ["x:surge=0.1"], ["6:surge=nan"]):
+        with pytest.raises(RovlibError, match="setpoint change"):
+            scenarios.with_changes(s, bad)
+
+
+class _SlowVision:
+    def __init__(self, inner, seconds):
+        self.inner, self.seconds = inner, seconds
+
+    def process(self, left, right):
+        time.sleep(self.seconds)
+        return self.inner.process(left, right)
+
+
+def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypatch):
+    original = loop.vision_method
+    monkeypatch.setattr(loop, "vision_method",
+                        lambda settings, calibration: _SlowVision(original(settings, calibration),
+                                                                  0.25))
+    log = loop.run(scenarios.scenario("constant-surge", 0.2), 1.0)
+    assert log.summary["overruns"] == len(log) == 6
+    assert log["overrun"].all()
+    log = loop.run(scenarios.scenario("constant-surge", 0.2), 2.0, realtime=True)
+    # each loop takes > 1 period: the next tick is gone by then and is skipped, never queued
+    assert log.summary["missed_ticks"] >= 3 and len(log) <= 8
+
+
+def test_the_same_loop_runs_on_a_recording(tmp_path):
+    folder = recording.simulate(scenarios.scenario("survey", 0.15), tmp_path / "rec", 3.0)
+    source = sources.RecordingSource(folder / "left", folder / "right")
+    from rovlib.calibration import StereoCalibration
+
+    calibration = StereoCalibration.load(folder / "calib.yaml")
+    vehicle = loop.DryRunVehicle()
+    s = scenarios.scenario("survey", 0.15)
+    log = loop.fly(source, vehicle, s.setpoints, 3.0, loop.LoopSettings(), calibration)
+    truth = recording.read_truth(folder / "truth.csv")
+    valid = log["vision_valid"][1:-1] == 1
+    assert valid.mean() > 0.8
+    error = np.abs(log["distance_raw_m"][1:-1] - truth["distance_m"][1:])[valid]
+    assert np.median(error) < 0.005
+    assert len(vehicle.sent) == len(log) and np.all(np.isfinite(vehicle.sent))
+
+
+def test_live_command_summary_and_errors(tmp_path, capsys):
+    path = tmp_path / "live.csv"
+    figure = tmp_path / "live.png"
+    assert main(["live", "--scenario", "constant-distance", "--duration", "2", "--log",
+                 str(path), "--plot", str(figure), "--black", "0.3", "--nan-sensor",
+                 "compass@1"]) == 0
+    out = capsys.readouterr().out
+    assert "IAE heading" in out and "overruns" in out and "injected_black" in out
+    assert "NaN sensor readings 1" in out and "non-finite commands 0" in out
+    assert len(runlog.read_log(path)) == 11 and figure.stat().st_size > 10_000
+    assert main(["live", "--scenario", "constant-distance", "--duration", "2", "--log",
+                 str(path)]) == 2
+    assert "exists already" in capsys.readouterr().err
+    assert main(["live", "--scenario", "nowhere", "--log", str(tmp_path / "b.csv")]) == 2
+    assert main(["live", "--scenario", "survey", "--log", str(tmp_path / "c.csv"),
+                 "--nan-sensor", "sonar@3"]) == 2
+    assert "unknown sensor 'sonar'" in capsys.readouterr().err
+    assert not (tmp_path / "c.csv").exists()
+
+
+def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--frames", "8", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert "whole loop" in capsys.readouterr().out
+    for name in ("paper", "fast"):
+        r = result[name]
+        assert set(r["loop_ms"]) >= {"median", "p95", "p99", "max"}
+        assert {"detect", "filters", "control"} <= set(r["stages"])
+        for stage in r["stages"].values():
+            assert set(stage) >= {"median", "p95", "p99", "max"}
+        # errors against the simulator's truth: the loop measures, not guesses
+        assert r["surge_error_m_s"]["median"] < 0.02 and r["distance_error_m"]["median"] < 0.01
+    assert result["ratio_median"] > 0
+    assert main(["bench", "--frames", "2"]) == 2
