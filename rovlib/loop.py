@@ -199,7 +199,9 @@ class Pilot:
         if previous is None:
             return ""
         for side, image, before in zip(("left", "right"), images, previous):
-            if image is before or (image.shape == before.shape and np.array_equal(image, before)):
+            repeats = image is before or (image.shape == before.shape and
+                                          np.array_equal(image, before))
+            if repeats and image.size and image.min() != image.max():  # blank: vision says so
                 return f"{side} camera stuck (image repeats)"
         return ""
 
