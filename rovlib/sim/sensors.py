@@ -1,4 +1,5 @@
-"""The vehicle's own sensors, sampled from the true state: compass, IMU attitude, pressure depth.
+"""The vehicle's own sensors, sampled from the true state: compass, IMU attitude, pressure depth,
+and a strapdown inertial unit (accelerometer and gyro) for visual-inertial baselines.
 
 Hożyń & Żak (2021) fly a VideoRay Pro 4 whose heading comes from a 3-axis compass, roll and pitch
 from an ADXL330 accelerometer (§3), and whose built-in pressure sensor read depth with an error
@@ -17,6 +18,31 @@ bias):
 
 Default rates and the compass and IMU noise levels are assumptions (typical of low-cost MEMS parts
 on inspection-class ROVs), stated next to each default.
+
+Inertial unit (:class:`InertialUnit`, at the body origin CO, body axes). It needs the body
+acceleration ν̇ as well as (η, ν), so its ``read`` takes ``nu_dot`` (the caller passes a finite
+difference over the physics step). With R = R_zyx(φ, θ, ψ) (body to NED) and g_n = (0, 0, g):
+
+* accelerometer (specific force): f_m = v̇ + ω × v − Rᵀ g_n + b_a + n_a (at rest f = (0, 0, −g));
+* gyro: ω_m = ω + b_g + n_g;
+* roll and pitch from the unit's AHRS as :class:`Imu` gives them: φ_m = φ + n_φ, θ_m = θ + n_θ.
+
+The white noises n_a, n_g have the densities N_a, N_g (Allan convention, the Allan deviation at
+τ = 1 s; per sample σ = N √rate, as Kalibr and the EuRoC data set define them: Burri et al.,
+"The EuRoC micro aerial vehicle datasets", IJRR 35(10), 2016). Each bias is drawn once per run
+(turn-on bias, σ_b0, from the seeded Generator) and then walks: b ← b + K √Δt n between samples
+Δt apart (bias random walk K). An IMU away from CO would also feel ω̇ × r + ω × (ω × r); this one
+sits at CO. Defaults (per axis):
+
+* N_a = 280 µg/√Hz: the ADXL330 datasheet's X/Y noise density (Analog Devices, ADXL330 Rev. A,
+  2007; Z is 350 µg/√Hz), the accelerometer of the paper's vehicle (§3);
+* N_g = 0.03 °/s/√Hz: a typical low-cost MEMS gyro of the time, between the InvenSense
+  MPU-6050 (0.005 °/s/√Hz) and the Analog Devices ADXRS610 (0.05 °/s/√Hz) datasheets;
+* σ_b0 = 0.03 m/s² (3 mg) and 0.2 °/s: assumed residual turn-on biases after the usual
+  calibration (the raw ADXL330 zero-g offset is up to ±150 mg; raw MEMS gyro nulls are °/s);
+* K_a = 1e-3 m/s²/√s, K_g = 2e-5 rad/s/√s: assumed, of the order of the EuRoC ADIS16448 model
+  (3e-3 and 1.9e-5) — a cheaper part drifts no less;
+* 100 Hz; roll and pitch σ = 0.5° as :class:`Imu`.
 """
 
 from __future__ import annotations
@@ -28,8 +54,19 @@ import numpy as np
 
 from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
 from rovlib.sim.thrusters import finite_array
+from rovlib.sim.vehicle import rotation_matrix
 
 TWO_PI = 2.0 * math.pi
+GRAVITY = 9.81  # m/s², g_n = (0, 0, g) in NED
+
+# InertialUnit defaults (module docstring for the sources)
+ACCEL_NOISE_DENSITY = 280e-6 * GRAVITY  # m/s²/√Hz, ADXL330 X/Y
+GYRO_NOISE_DENSITY = math.radians(0.03)  # rad/s/√Hz
+ACCEL_TURN_ON_BIAS_STD = 0.03  # m/s²
+GYRO_TURN_ON_BIAS_STD = math.radians(0.2)  # rad/s
+ACCEL_BIAS_WALK = 1e-3  # m/s²/√s
+GYRO_BIAS_WALK = 2e-5  # rad/s/√s
+ATTITUDE_NOISE_STD = math.radians(0.5)  # rad, AHRS roll and pitch, as Imu
 
 
 def wrap_2pi(angle: float) -> float:
@@ -52,6 +89,15 @@ class ImuSample:
     roll: float  # rad
     pitch: float  # rad
     yaw_rate: float  # rad/s, body r
+
+
+@dataclass(frozen=True, eq=False)
+class InertialSample:
+    time: float  # s
+    specific_force: np.ndarray  # m/s², body axes (3,): accelerometer, f = v̇ + ω×v − Rᵀg_n
+    angular_rate: np.ndarray  # rad/s, body axes (3,): gyro (p, q, r)
+    roll: float  # rad, from the AHRS
+    pitch: float  # rad, from the AHRS
 
 
 @dataclass(frozen=True)
@@ -129,6 +175,83 @@ class Imu(PeriodicSensor):
                          yaw_rate=float(nu[5] + self.rate_bias + self.rate_noise_std * noise[2]))
 
 
+class InertialUnit(PeriodicSensor):
+    """Accelerometer, gyro and AHRS roll/pitch at the body origin (module docstring for the model
+    and the sources of the defaults).
+
+    ``read(t, eta, nu, nu_dot)`` returns the latest sample like the other sensors; :meth:`drain`
+    returns every sample taken since the previous drain (a filter needs all of them).
+    ``accel_bias`` and ``gyro_bias`` are the true current biases (for tests and plots).
+    """
+
+    def __init__(self, rate_hz: float = 100.0, *,
+                 accel_noise_density: float = ACCEL_NOISE_DENSITY,
+                 gyro_noise_density: float = GYRO_NOISE_DENSITY,
+                 accel_bias_std: float = ACCEL_TURN_ON_BIAS_STD,
+                 gyro_bias_std: float = GYRO_TURN_ON_BIAS_STD,
+                 accel_bias_walk: float = ACCEL_BIAS_WALK,
+                 gyro_bias_walk: float = GYRO_BIAS_WALK,
+                 attitude_noise_std: float = ATTITUDE_NOISE_STD,
+                 gravity: float = GRAVITY, seed=None):
+        super().__init__(rate_hz, seed)
+        self.accel_noise_density = require_non_negative("accel_noise_density", accel_noise_density)
+        self.gyro_noise_density = require_non_negative("gyro_noise_density", gyro_noise_density)
+        self.accel_bias_walk = require_non_negative("accel_bias_walk", accel_bias_walk)
+        self.gyro_bias_walk = require_non_negative("gyro_bias_walk", gyro_bias_walk)
+        self.attitude_noise_std = require_non_negative("attitude_noise_std", attitude_noise_std)
+        self.gravity = require_positive("gravity", gravity)
+        # turn-on biases: one draw per run, first from the Generator so a seed fixes them
+        self.accel_bias = require_non_negative("accel_bias_std", accel_bias_std) * \
+            self._rng.standard_normal(3)
+        self.gyro_bias = require_non_negative("gyro_bias_std", gyro_bias_std) * \
+            self._rng.standard_normal(3)
+        self._nu_dot = np.zeros(6)
+        self._pending: list[InertialSample] = []
+
+    @property
+    def accel_noise_std(self) -> float:
+        """Per-sample accelerometer noise σ = N_a √rate (m/s²)."""
+        return self.accel_noise_density * math.sqrt(self.rate_hz)
+
+    @property
+    def gyro_noise_std(self) -> float:
+        """Per-sample gyro noise σ = N_g √rate (rad/s)."""
+        return self.gyro_noise_density * math.sqrt(self.rate_hz)
+
+    def read(self, t: float, eta, nu, nu_dot) -> InertialSample:
+        """The latest sample at time t, taking a new one from (η, ν, ν̇) if it is due."""
+        self._nu_dot = finite_array("nu_dot", nu_dot, (6,))
+        before = self._latest
+        sample = super().read(t, eta, nu)
+        if sample is not before:
+            self._pending.append(sample)
+        return sample
+
+    def drain(self) -> list[InertialSample]:
+        """Every sample taken since the previous call (oldest first), and forget them."""
+        pending, self._pending = self._pending, []
+        return pending
+
+    def _measure(self, t, eta, nu) -> InertialSample:
+        if self._latest is not None:
+            # the biases walk over the time since the previous sample
+            root_dt = math.sqrt(t - self._latest.time)
+            self.accel_bias = self.accel_bias + \
+                self.accel_bias_walk * root_dt * self._rng.standard_normal(3)
+            self.gyro_bias = self.gyro_bias + \
+                self.gyro_bias_walk * root_dt * self._rng.standard_normal(3)
+        v, omega = nu[:3], nu[3:]
+        R = rotation_matrix(eta[3], eta[4], eta[5])
+        force = self._nu_dot[:3] + np.cross(omega, v) - R.T @ np.array([0.0, 0.0, self.gravity])
+        noise = self._rng.standard_normal(8)
+        return InertialSample(
+            time=t,
+            specific_force=force + self.accel_bias + self.accel_noise_std * noise[:3],
+            angular_rate=omega + self.gyro_bias + self.gyro_noise_std * noise[3:6],
+            roll=float(eta[3] + self.attitude_noise_std * noise[6]),
+            pitch=float(eta[4] + self.attitude_noise_std * noise[7]))
+
+
 class DepthSensor(PeriodicSensor):
     """Pressure depth. Defaults: 10 Hz (assumed), σ = 20 mm / 3 (the paper's "less than 20 mm"
     error read as a 3σ bound), no bias."""
@@ -144,5 +267,5 @@ class DepthSensor(PeriodicSensor):
                                                + self.noise_std * self._rng.standard_normal()))
 
 
-__all__ = ["Compass", "CompassSample", "DepthSample", "DepthSensor", "Imu", "ImuSample",
-           "PeriodicSensor", "wrap_2pi"]
+__all__ = ["Compass", "CompassSample", "DepthSample", "DepthSensor", "GRAVITY", "Imu", "ImuSample",
+           "InertialSample", "InertialUnit", "PeriodicSensor", "wrap_2pi"]
