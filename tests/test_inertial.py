@@ -94,7 +94,8 @@ def test_white_noise_matches_the_configured_densities():
     # Allan deviation at tau = 0.5 s is N / sqrt(tau) for white noise
     tau_samples = 50
     for values, density in ((forces, 3e-3), (rates, 5e-4)):
-        means = values[: len(values) // tau_samples * tau_samples].reshape(-1, tau_samples, 3).mean(1)
+        whole = len(values) // tau_samples * tau_samples
+        means = values[:whole].reshape(-1, tau_samples, 3).mean(1)
         allan = np.sqrt(0.5 * np.mean(np.diff(means, axis=0) ** 2, axis=0))
         np.testing.assert_allclose(allan, density / math.sqrt(0.5), rtol=0.10)
 
@@ -207,7 +208,7 @@ def fly(distance0, seed=0, duration=40.0, vision=lambda t: True, plan=_plan):
     for k in range(1, int(round(duration / DT)) + 1):
         previous = nu
         eta, nu = vehicle.step(plan(vehicle.t))
-        unit.read(vehicle.t, eta, nu, (nu - previous) / DT)  # as a caller would: backward difference
+        unit.read(vehicle.t, eta, nu, (nu - previous) / DT)  # as a caller would: backward diff.
         twists.append(camera_twist(nu, MOUNT).v)
         if k % FRAME_STEPS:
             continue

@@ -31,12 +31,12 @@ body axes m = R_bc v_unit, and
 
     m = (v̄_b + mean(ω × r)) / D + noise,    σ_m = σ_rel |m| + σ_unit,
 
-per component, with v̄_b the mean body velocity over the interval since the previous ``update``. v̄_b is written
-as v_b − c_v with c_v = v̂_b − mean(v̂_b) taken from the filter's own propagated velocities and
+per component, with v̄_b the mean body velocity over the interval since the previous ``update``,
+written as v_b − c_v with c_v = v̂_b − mean(v̂_b) from the filter's own propagated velocities,
 held fixed in the Jacobian (over one frame interval it hardly depends on the state); this removes
-the lag of a mean twist against an instantaneous velocity (3 % at 0.1 m/s² and 5 Hz). The noise is
-put on m, where it is, rather than on the implicit form 0 = D m − v_b − ω × r: in the implicit form
-a noise-only m at hover looks like information on D and pulls D towards v/m ≈ 0 (errors in
+the lag of a mean twist against an instantaneous velocity (a Δt / 2: 10 mm/s, 3 % of 0.3 m/s, at
+0.1 m/s² and 5 Hz). The noise is put on m, where it is, rather than on the implicit form
+0 = D m − v_b − ω × r: in the implicit form a noise-only m at hover would look like information on D and pull D towards v/m ≈ 0 (errors in
 variables); here ∂h/∂D = −(v̄ + ω×r)/D² vanishes at hover, as it should. The EKF evaluates that
 Jacobian at its estimate v̂, which at hover is itself noise; so ∂h/∂D is used only when the
 measured |m| exceeds ``min_motion_snr`` (3) times σ_unit, otherwise the update corrects v_b (and
@@ -45,7 +45,8 @@ D only through its correlation with v_b) — without this gate a hovering filter
 
 Assumptions and approximations: the bottom is flat and horizontal; the frame is taken at the time
 of the last IMU sample before ``update`` (no camera-IMU delay); the IMU sits at the body origin;
-gyro bias is not estimated (it enters only through ω × v and the lever arm, mm/s at 0.2 °/s); AHRS
+gyro bias is not estimated (it enters only through ω × v, absorbed by b_a while the speed is
+steady, and the lever arm, < 1 mm/s at 0.2 °/s; on the test flight it changes nothing visible); AHRS
 roll/pitch errors are white (they leak g·δφ into the horizontal acceleration, modelled as process
 noise); the front end's scale refers to D at the end of its frame interval (if it uses the first
 frame's D, the error is Ḋ Δt / D, 1 % at 25 mm/s vertical speed, 0.5 m, 5 Hz).
@@ -132,7 +133,8 @@ class ScaleFilter:
                  converged_ratio: float = 0.05, min_motion_snr: float = 3.0,
                  gravity: float = GRAVITY):
         if not isinstance(mount, Mount):
-            raise RovlibError(f"mount must be a rovlib.sim.camera.Mount, got {type(mount).__name__}")
+            raise RovlibError("mount must be a rovlib.sim.camera.Mount, got "
+                              f"{type(mount).__name__}")
         self.R_bc = mount.rotation
         self.lever = mount.position
         self.axis = self.R_bc[:, 2]
@@ -245,8 +247,10 @@ class ScaleFilter:
             self._flag = (f"optical axis {math.degrees(math.acos(min(axis_down, 1.0))):.0f} deg "
                           "off vertical: distance held")
         Phi = np.eye(N_STATE) + F * dt
+        # accelerometer white noise, plus the AHRS error leaking gravity (white per sample)
         q_v = self.accel_noise_density ** 2 * dt + (self.gravity * self.attitude_noise_std * dt) ** 2
-        Q = np.diag([q_v] * 3 + [self.distance_walk ** 2 * dt] + [self.accel_bias_walk ** 2 * dt] * 3)
+        Q = np.diag([q_v] * 3 + [self.distance_walk ** 2 * dt]
+                    + [self.accel_bias_walk ** 2 * dt] * 3)
         x_new = self.x + xdot * dt
         P_new = Phi @ self.P @ Phi.T + Q
         if not self._accept(x_new, P_new):
