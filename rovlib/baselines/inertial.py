@@ -36,8 +36,8 @@ written as v_b − c_v with c_v = v̂_b − mean(v̂_b) from the filter's own pr
 held fixed in the Jacobian (over one frame interval it hardly depends on the state); this removes
 the lag of a mean twist against an instantaneous velocity (a Δt / 2: 10 mm/s, 3 % of 0.3 m/s, at
 0.1 m/s² and 5 Hz). The noise is put on m, where it is, rather than on the implicit form
-0 = D m − v_b − ω × r: in the implicit form a noise-only m at hover would look like information on D and pull D towards v/m ≈ 0 (errors in
-variables); here ∂h/∂D = −(v̄ + ω×r)/D² vanishes at hover, as it should. The EKF evaluates that
+0 = D m − v_b − ω × r: in the implicit form a noise-only m at hover would look like
+information on D and pull D towards v/m ≈ 0 (errors in variables); here ∂h/∂D = −(v̄ + ω×r)/D² vanishes at hover, as it should. The EKF evaluates that
 Jacobian at its estimate v̂, which at hover is itself noise; so ∂h/∂D is used only when the
 measured |m| exceeds ``min_motion_snr`` (3) times σ_unit, otherwise the update corrects v_b (and
 D only through its correlation with v_b) — without this gate a hovering filter's σ_D fell from
