@@ -37,8 +37,8 @@ held fixed in the Jacobian (over one frame interval it hardly depends on the sta
 the lag of a mean twist against an instantaneous velocity (a Δt / 2: 10 mm/s, 3 % of 0.3 m/s, at
 0.1 m/s² and 5 Hz). The noise is put on m, where it is, rather than on the implicit form
 0 = D m − v_b − ω × r: in the implicit form a noise-only m at hover would look like
-information on D and pull D towards v/m ≈ 0 (errors in variables); here ∂h/∂D = −(v̄ + ω×r)/D² vanishes at hover, as it should. The EKF evaluates that
-Jacobian at its estimate v̂, which at hover is itself noise; so ∂h/∂D is used only when the
+information on D and pull D towards v/m ≈ 0 (errors in variables); here ∂h/∂D = −(v̄ + ω×r)/D²
+vanishes at hover, as it should. The EKF evaluates that Jacobian at its estimate v̂, which at hover is itself noise; so ∂h/∂D is used only when the
 measured |m| exceeds ``min_motion_snr`` (3) times σ_unit, otherwise the update corrects v_b (and
 D only through its correlation with v_b) — without this gate a hovering filter's σ_D fell from
 0.3 m to a spurious 0.06 m in 2 s while D moved by 0.2 m.
@@ -248,7 +248,8 @@ class ScaleFilter:
                           "off vertical: distance held")
         Phi = np.eye(N_STATE) + F * dt
         # accelerometer white noise, plus the AHRS error leaking gravity (white per sample)
-        q_v = self.accel_noise_density ** 2 * dt + (self.gravity * self.attitude_noise_std * dt) ** 2
+        q_v = (self.accel_noise_density ** 2 * dt
+               + (self.gravity * self.attitude_noise_std * dt) ** 2)
         Q = np.diag([q_v] * 3 + [self.distance_walk ** 2 * dt]
                     + [self.accel_bias_walk ** 2 * dt] * 3)
         x_new = self.x + xdot * dt
