@@ -32,16 +32,16 @@ body axes m = R_bc v_unit, and
     m = (v̄_b + mean(ω × r)) / D + noise,    σ_m = σ_rel |m| + σ_unit,
 
 per component, with v̄_b the mean body velocity over the interval since the previous ``update``,
-written as v_b − c_v with c_v = v̂_b − mean(v̂_b) from the filter's own propagated velocities,
-held fixed in the Jacobian (over one frame interval it hardly depends on the state); this removes
-the lag of a mean twist against an instantaneous velocity (a Δt / 2: 10 mm/s, 3 % of 0.3 m/s, at
-0.1 m/s² and 5 Hz). The noise is put on m, where it is, rather than on the implicit form
-0 = D m − v_b − ω × r: in the implicit form a noise-only m at hover would look like
-information on D and pull D towards v/m ≈ 0 (errors in variables); here ∂h/∂D = −(v̄ + ω×r)/D²
-vanishes at hover, as it should. The EKF evaluates that Jacobian at its estimate v̂, which at hover is itself noise; so ∂h/∂D is used only when the
-measured |m| exceeds ``min_motion_snr`` (3) times σ_unit, otherwise the update corrects v_b (and
-D only through its correlation with v_b) — without this gate a hovering filter's σ_D fell from
-0.3 m to a spurious 0.06 m in 2 s while D moved by 0.2 m.
+written as v_b − c_v with c_v = v̂_b − mean(v̂_b) from the filter's own propagated velocities, held
+fixed in the Jacobian (over one frame interval it hardly depends on the state); this removes the
+lag of a mean twist against an instantaneous velocity (a Δt / 2: 10 mm/s, 3 % of 0.3 m/s, at 0.1
+m/s² and 5 Hz). The noise is put on m, where it is, rather than on the implicit form 0 = D m − v_b
+− ω × r: in the implicit form a noise-only m at hover would look like information on D and pull D
+towards v/m ≈ 0 (errors in variables); here ∂h/∂D = −(v̄ + ω×r)/D² vanishes at hover, as it should.
+The EKF evaluates that Jacobian at its estimate v̂, which at hover is itself noise; so ∂h/∂D is
+used only when the measured |m| exceeds ``min_motion_snr`` (3) times σ_unit, otherwise the update
+corrects v_b (and D only through its correlation with v_b) — without this gate a hovering filter's
+σ_D fell from 0.3 m to a spurious 0.06 m in 2 s while D moved by 0.2 m.
 
 Assumptions and approximations: the bottom is flat and horizontal; the frame is taken at the time
 of the last IMU sample before ``update`` (no camera-IMU delay); the IMU sits at the body origin;
