@@ -45,7 +45,7 @@ from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.sim import recording
 from rovlib.sim.disturbances import TetherDrag
 from rovlib.sim.scenarios import Scenario, Setpoints
-from rovlib.sim.sensors import Compass, DepthSensor, Imu
+from rovlib.sim.sensors import Compass, DepthSensor, Imu, InertialUnit
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 
 VISION_METHODS = ("stereo", "stereo-vo")
@@ -317,6 +317,9 @@ class SimulatedVehicle:
         self.compass = Compass(seed=settings.seed)
         self.imu = Imu(seed=settings.seed + 1)
         self.depth = DepthSensor(seed=settings.seed + 2)
+        # the accelerometer and gyro only where a method uses them (IMU + mono): sampling every
+        # physics step costs time the other methods should not pay
+        self.inertial = InertialUnit(seed=settings.seed + 3) if settings.method == "imu" else None
         self.faults = {k: {round(float(t), 6) for t in v} for k, v in (sensor_faults or {}).items()}
         unknown = set(self.faults) - {"compass", "depth", "imu"}
         if unknown:
@@ -345,7 +348,8 @@ class SimulatedVehicle:
         if key in self.faults.get("imu", ()):
             roll = pitch = math.nan
         self.nan_readings += sum(not math.isfinite(v) for v in (heading, depth, roll))
-        return Readings(t, heading, roll, pitch, depth, (imu,))
+        samples = (imu,) + (tuple(self.inertial.drain()) if self.inertial is not None else ())
+        return Readings(t, heading, roll, pitch, depth, samples)
 
     def truth(self) -> tuple[float, float, float]:
         """(true heading in degrees, surge m/s, distance from the bottom along the axis m)."""
@@ -354,10 +358,14 @@ class SimulatedVehicle:
 
     def apply(self, commands: np.ndarray, period_s: float) -> None:
         for _ in range(max(1, round(period_s / recording.PHYSICS_DT_S))):
+            before = self.vehicle.nu
             self.vehicle.step(commands, kind="commands")
+            if self.inertial is not None:  # ν̇ over the physics step, for the specific force
+                v = self.vehicle
+                self.inertial.read(v.t, v.eta, v.nu, (v.nu - before) / recording.PHYSICS_DT_S)
 
     def stop(self) -> None:
-        self.apply(np.zeros(self.layout.count), 0.0)
+        self.vehicle.step(np.zeros(self.layout.count), kind="commands")
 
 
 class DryRunVehicle:
