@@ -169,13 +169,21 @@ class Rectifier:
         self._right = cv2.initUndistortRectifyMap(c.K2, c.D2, c.R2, c.P2, size, cv2.CV_16SC2)
 
     def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        size = self.calibration.image_size
-        for view, image in (("left", left), ("right", right)):
-            if image.shape[1::-1] != tuple(size):
-                raise RovlibError(f"{view} image is {image.shape[1]}x{image.shape[0]}, the "
-                                  f"calibration is for {size[0]}x{size[1]}")
+        self._check_size("left", left)
+        self._check_size("right", right)
         return (cv2.remap(left, *self._left, cv2.INTER_LINEAR),
                 cv2.remap(right, *self._right, cv2.INTER_LINEAR))
+
+    def rectify_left(self, image: np.ndarray) -> np.ndarray:
+        """The left image alone, undistorted and rectified with the left map (monocular methods)."""
+        self._check_size("left", image)
+        return cv2.remap(image, *self._left, cv2.INTER_LINEAR)
+
+    def _check_size(self, view: str, image: np.ndarray) -> None:
+        size = self.calibration.image_size
+        if image.shape[1::-1] != tuple(size):
+            raise RovlibError(f"{view} image is {image.shape[1]}x{image.shape[0]}, the "
+                              f"calibration is for {size[0]}x{size[1]}")
 
 
 

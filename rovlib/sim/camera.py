@@ -47,6 +47,18 @@ image's mean is ``target_level`` of full scale (auto exposure, shared by both ca
 synchronised rig). The backscatter term ignores the lamps' geometry (its B_inf stands for the veil
 they produce at this standoff), and noise is signal-independent: both are stated simplifications.
 
+Laser scalers (optional, ``Lasers``). Two laser pointers parallel to the left optical axis start at the
+left optical centre +-separation/2 along the left camera's x axis (the usual two-dot scaler of
+inspection ROVs, the paper's "SLAM lasers" rig). Each beam is ray-cast to the bottom like the optical
+axis; its spot is a Gaussian of 1/e^2 radius ``spot_radius_m`` (sigma = radius / 2) on the bottom's
+tangent plane at the hit point, seen through each lens model (distortion included) on a small patch
+of pixels around its projection, with radiance power exp(-c (l + r)) (l the beam's path in water, r
+the range to the camera; a collimated beam does not spread, so there is no inverse square). It is
+added to the linear image after auto exposure (the spot covers < 0.1 % of the frame; a real auto
+exposure would dim the frame by a fraction of a percent) and before blur and noise, so it is blurred
+like the rest and saturates near 255. Not modelled: the beams' glow in the water, occlusion of a spot
+from the right camera by relief, speckle.
+
 References: T. I. Fossen, Handbook of Marine Craft Hydrodynamics and Motion Control, Wiley 2011;
 J. S. Jaffe, "Computer modeling and the design of optimal underwater imaging systems", IEEE J. Oceanic
 Eng. 15(2), 1990; B. L. McGlamery, "A computer model for underwater camera systems", Proc. SPIE 208,
@@ -192,6 +204,32 @@ TURBID = Optics(attenuation_per_m=1.6, backscatter=0.45, ambient=0.05, lamps=_RO
 
 
 @dataclass(frozen=True)
+class Lasers:
+    """Two parallel laser pointers on the left camera (module docstring, "Laser scalers").
+
+    Assumed values: 10 cm apart (the common spacing of ROV laser scalers), spots of 4 mm 1/e^2
+    radius (a few-mW green pointer after a metre of water), ``power`` the spot's peak radiance in
+    units of full scale before attenuation (10: the core saturates to beyond 1 m in the pool and
+    turbid presets; a few-mW pointer outshines lamps and daylight by far).
+    """
+
+    separation_m: float = 0.10
+    spot_radius_m: float = 0.004
+    power: float = 10.0
+
+    def __post_init__(self) -> None:
+        require_positive("lasers separation_m", self.separation_m)
+        require_positive("lasers spot_radius_m", self.spot_radius_m)
+        require_positive("lasers power", self.power)
+
+    @property
+    def origins(self) -> np.ndarray:
+        """2 x 3: the beams' origins in the left camera frame, (-s/2, 0, 0) then (+s/2, 0, 0)."""
+        half = 0.5 * self.separation_m
+        return np.array([[-half, 0.0, 0.0], [half, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
 class CameraTwist:
     """A camera's own velocity in its own frame (OpenCV axes): v (m/s) and omega (rad/s)."""
 
@@ -210,7 +248,10 @@ class RenderTruth:
     Rotations are world <- camera, positions the optical centres in the world (NED, metres).
     ``depth`` is Z along the left optical axis for each pixel of the distorted left image (float32,
     metres; NaN where the pixel sees open water). ``distance_m`` is the distance from the left
-    optical centre to the bottom along its optical axis.
+    optical centre to the bottom along its optical axis. With lasers: ``laser_points`` (2 x 3, world)
+    where the beams (``Lasers.origins`` order) meet the bottom, NaN rows for a beam that misses;
+    ``laser_left_px`` and ``laser_right_px`` (2 x 2) their projections into the distorted images,
+    NaN where a spot is out of view. None without lasers.
     """
 
     eta: np.ndarray
@@ -222,6 +263,9 @@ class RenderTruth:
     distance_m: float
     gain: float
     blur_px: tuple[float, float]
+    laser_points: np.ndarray | None = None
+    laser_left_px: np.ndarray | None = None
+    laser_right_px: np.ndarray | None = None
 
 
 def camera_twist(nu, mount: Mount = Mount()) -> CameraTwist:
@@ -315,7 +359,8 @@ class StereoCamera:
     """
 
     def __init__(self, calibration: StereoCalibration, seabed: Seabed, mount: Mount = Mount(),
-                 optics: Optics = POOL, seed: int | np.random.Generator = 0):
+                 optics: Optics = POOL, seed: int | np.random.Generator = 0,
+                 lasers: Lasers | None = None):
         _check_calibration(calibration)
         if not isinstance(seabed, Seabed):
             raise RovlibError(f"seabed must be a Seabed, got {type(seabed).__name__}")
@@ -323,6 +368,9 @@ class StereoCamera:
             raise RovlibError(f"mount must be a Mount, got {type(mount).__name__}")
         if not isinstance(optics, Optics):
             raise RovlibError(f"optics must be an Optics, got {type(optics).__name__}")
+        if lasers is not None and not isinstance(lasers, Lasers):
+            raise RovlibError(f"lasers must be a Lasers or None, got {type(lasers).__name__}")
+        self.lasers = lasers
         self.calibration = calibration
         self.seabed = seabed
         self.mount = mount
@@ -383,6 +431,11 @@ class StereoCamera:
         if optics.auto_exposure:
             mean_level = cv2.mean(views[0].linear)[0]
             gain = optics.target_level / mean_level if mean_level > 1e-6 else 1.0
+        laser_truth = {}
+        if self.lasers is not None:
+            clock.lap("blur")  # the exposure, as without lasers
+            laser_truth = self._draw_lasers(views, R_wl, p_wl, R_wr, p_wr)
+            clock.lap("lasers")
         images, sigmas = [], []
         for view in views:
             sigma = math.hypot(optics.blur_px, optics.forward_scatter_px_per_m * view.mean_range)
@@ -403,8 +456,62 @@ class StereoCamera:
             sigmas.append(sigma)
         truth = RenderTruth(eta=eta, left_rotation=R_wl, left_position=p_wl, right_rotation=R_wr,
                             right_position=p_wr, depth=views[0].depth, distance_m=distance,
-                            gain=float(gain), blur_px=(sigmas[0], sigmas[1]))
+                            gain=float(gain), blur_px=(sigmas[0], sigmas[1]), **laser_truth)
         return images[0], images[1], truth
+
+    def _draw_lasers(self, views, R_wl, p_wl, R_wr, p_wr) -> dict:
+        """Add both laser spots to both views' linear images; their truth (RenderTruth fields)."""
+        lasers = self.lasers
+        direction = R_wl[:, 2].reshape(3, 1)
+        points, lengths = np.full((2, 3), np.nan), np.full(2, np.nan)
+        for i, offset in enumerate(lasers.origins):
+            origin = p_wl + R_wl @ offset
+            t = _intersect_exact(self.seabed, origin, direction)[0]
+            if np.isfinite(t):
+                points[i], lengths[i] = origin + t * direction[:, 0], t
+        c = self.calibration
+        pixels = []
+        for view, lens, K, D, (R_wc, p_wc) in zip(views, self._lenses, (c.K1, c.K2), (c.D1, c.D2),
+                                                  ((R_wl, p_wl), (R_wr, p_wr))):
+            pixels.append(np.array([self._draw_spot(view.linear, lens, K, D, R_wc, p_wc, point,
+                                                    length)
+                                    for point, length in zip(points, lengths)]))
+        return {"laser_points": points, "laser_left_px": pixels[0], "laser_right_px": pixels[1]}
+
+    def _draw_spot(self, linear, lens: _Lens, K, D, R_wc, p_wc, point, beam_length) -> np.ndarray:
+        """Add one spot to ``linear`` on a small patch; its distorted pixel (NaN out of view)."""
+        nowhere = np.full(2, np.nan)
+        if not np.all(np.isfinite(point)):
+            return nowhere
+        P = R_wc.T @ (point - p_wc)
+        if P[2] <= _MIN_DZ:
+            return nowhere
+        K, D = np.asarray(K, float), np.asarray(D, float)
+        pixel = cv2.projectPoints(P.reshape(1, 1, 3), np.zeros(3), np.zeros(3), K, D)[0].ravel()
+        height, width = linear.shape
+        sigma = 0.5 * self.lasers.spot_radius_m
+        # 4 sigma of the spot, at the depth of its nearest point, bounds its image (plus blur).
+        half = min(200, math.ceil(4 * sigma * K[0, 0] / max(P[2] - 4 * sigma, 1e-3)) + 2)
+        u0, v0 = int(round(pixel[0])), int(round(pixel[1]))
+        rows = slice(max(0, v0 - half), min(height, v0 + half + 1))
+        cols = slice(max(0, u0 - half), min(width, u0 + half + 1))
+        if rows.start < rows.stop and cols.start < cols.stop:
+            x, y = lens.x[rows, cols].astype(np.float64), lens.y[rows, cols].astype(np.float64)
+            rays = R_wc[:, 0, None, None] * x + R_wc[:, 1, None, None] * y \
+                + R_wc[:, 2, None, None]
+            # Each pixel sees the bottom's tangent plane at the spot (exact on a flat bottom).
+            normal = _up_normal(self.seabed, point.reshape(3, 1)).ravel()
+            denominator = np.einsum("i,ihw->hw", normal, rays)
+            t = np.where(denominator < -_MIN_DZ,
+                         float(normal @ (point - p_wc)) / np.minimum(denominator, -_MIN_DZ), -1.0)
+            seen = rays * t - (point - p_wc).reshape(3, 1, 1)
+            radius2 = np.einsum("ihw,ihw->hw", seen, seen)
+            path = beam_length + float(np.linalg.norm(point - p_wc))
+            peak = self.lasers.power * math.exp(-self.optics.attenuation_per_m * path)
+            spot = np.where(t > 0, peak * np.exp(-radius2 / (2 * sigma**2)), 0.0)
+            linear[rows, cols] += spot.astype(np.float32)
+        inside = -0.5 <= pixel[0] <= width - 0.5 and -0.5 <= pixel[1] <= height - 0.5
+        return pixel if inside else nowhere
 
     def _texture_level(self, distance: float) -> int:
         """Pyramid level whose texels are at least 1/MAX_TEXELS_PER_PIXEL of a pixel on the axis.

@@ -40,7 +40,8 @@ from tqdm.auto import tqdm
 from rovlib import config
 from rovlib.errors import RovlibError, require_positive
 from rovlib.sim.autopilot import Autopilot
-from rovlib.sim.camera import CLEAR_WATER, POOL, TURBID, Mount, StereoCamera, simulated_calibration
+from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoCamera,
+                               simulated_calibration)
 from rovlib.sim.disturbances import TetherDrag
 from rovlib.sim.scenarios import POOL_DEPTH_M, Scenario
 from rovlib.sim.scene import Seabed, euvp_texture
@@ -55,11 +56,13 @@ EXTRA_COLUMNS = ("x_m", "y_m", "depth_m", "roll_deg", "pitch_deg", "heading_deg"
 
 @dataclass(frozen=True)
 class Rig:
-    """How the stereo rig is built: baseline (m), tilt (rad), water preset name."""
+    """How the stereo rig is built: baseline (m), tilt (rad), water preset name, and whether the
+    left camera carries the two parallel laser pointers (``rovlib.sim.camera.Lasers()``)."""
 
     baseline_m: float = 0.10
     tilt_rad: float = 0.0
     water: str = "pool"
+    lasers: bool = False
 
 
 @dataclass
@@ -83,7 +86,7 @@ def build_camera(rig: Rig = Rig(), seed: int = 0, seabed: Seabed | None = None) 
     seabed = seabed or Seabed(depth=POOL_DEPTH_M, texture=euvp_texture(seed=seed))
     calibration = simulated_calibration(baseline=rig.baseline_m)
     return StereoCamera(calibration, seabed, Mount(tilt_rad=rig.tilt_rad), WATER[rig.water],
-                        seed=seed)
+                        seed=seed, lasers=Lasers() if rig.lasers else None)
 
 
 def axis_distance(camera: StereoCamera, eta: np.ndarray) -> float:
