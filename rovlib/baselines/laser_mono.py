@@ -94,7 +94,7 @@ class LaserMonoOdometry(MonoOdometry):
             raise RovlibError(f"threshold must be a grey level within 1-255, got {threshold!r}")
         self.threshold = int(threshold)
         self.dots = _NONE
-        # Rows of the real optical axis's row (y = 0 in the real camera) in the rectified image.
+        # The real camera's row through the optical axis (y = 0) in the rectified image, a line.
         height = int(calibration.image_size[1])
         x = np.array([-0.5, 0.0, 0.5])
         rays = self.R1 @ np.vstack([x, np.zeros(3), np.ones(3)])
@@ -120,12 +120,13 @@ class LaserMonoOdometry(MonoOdometry):
         # (murky water, relative threshold) are the brightest things about: no such texture.
         clean_level = 0.5 * (threshold + cv2.mean(band)[0]) if threshold >= self.threshold \
             else np.inf
+        x0s, y0s, ws, hs, areas = stats.T
+        axis_rows = np.polyval(self._axis_line, x0s + 0.5 * ws) - top
+        near = (areas >= MIN_AREA_PX) & (y0s - 2 <= axis_rows) & (axis_rows <= y0s + hs + 1)
+        near[0] = False  # the background
         candidates = []
-        for k in range(1, count):
+        for k in np.flatnonzero(near):  # not specks, and on the axis row
             x0, y0, w, h, area = stats[k]
-            axis_row = self._axis_row(x0 + 0.5 * w) - top
-            if area < MIN_AREA_PX or not y0 - 2 <= axis_row <= y0 + h + 1:
-                continue  # a speck, or off the axis row
             probe = 1.0 + PROBE_FRACTION * np.sqrt(area / np.pi)
             m = int(np.ceil(probe)) + 1
             if x0 < m or y0 < m or x0 + w + m > band.shape[1] or y0 + h + m > band.shape[0]:
@@ -172,10 +173,6 @@ class LaserMonoOdometry(MonoOdometry):
             return _replace(dots, f"laser dot depths {depths[0]:.3g} and {depths[1]:.3g} m differ "
                                   f"by {100 * spread:.0f} % (> {100 * MAX_DEPTH_DIFFERENCE:.0f} %)")
         return Dots(dots.pixels, depths, dots.radii_px, distance, True, "ok")
-
-    def _axis_row(self, u: float) -> float:
-        """The rectified row of the real optical axis's row (y = 0) at column ``u``."""
-        return float(np.polyval(self._axis_line, u))
 
     def _mask(self, gray: np.ndarray) -> np.ndarray | None:
         """Find this frame's dots (kept for ``_scale``) and blank a disc around each."""
@@ -242,7 +239,10 @@ def _disc_core(blob: np.ndarray, grey: np.ndarray, clean_level: float, probe: fl
         if keep.sum() < 8:
             return None
         A = np.column_stack([x[keep], y[keep], np.ones(keep.sum())])
-        D, E, F = np.linalg.lstsq(A, -(x[keep] ** 2 + y[keep] ** 2), rcond=None)[0]
+        try:  # normal equations: three unknowns, well conditioned for an arc of a few pixels
+            D, E, F = np.linalg.solve(A.T @ A, A.T @ -(x[keep] ** 2 + y[keep] ** 2))
+        except np.linalg.LinAlgError:
+            return None
         cu, cv_ = -D / 2, -E / 2
         radius = math.sqrt(max(cu * cu + cv_ * cv_ - F, 0.0))
         off = np.abs(np.hypot(x - cu, y - cv_) - radius)
