@@ -43,12 +43,13 @@ from tqdm.auto import tqdm
 from rovlib import control, filters, fuzzy, motion, pipeline
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.sim import recording
+from rovlib.sim.camera import Lasers, Mount
 from rovlib.sim.disturbances import TetherDrag
 from rovlib.sim.scenarios import Scenario, Setpoints
 from rovlib.sim.sensors import Compass, DepthSensor, Imu, InertialUnit
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 
-VISION_METHODS = ("stereo", "stereo-vo")
+VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
 SAFE_MODES = ("hold-depth", "stop")
 FUZZY_ENGINES = ("lookup", "skfuzzy")
 STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
@@ -174,11 +175,13 @@ class Pilot:
     nothing (``measurement="truth"``: pass ``truth=(surge, distance)`` to ``step``).
     """
 
-    def __init__(self, settings: LoopSettings, calibration, layout):
+    def __init__(self, settings: LoopSettings, calibration, layout, mount: Mount | None = None,
+                 distance0: float = 0.4):
         self.settings = settings.check()
         self.layout = layout
         self.vision = None if settings.measurement == "truth" else \
-            vision_method(settings, calibration)
+            vision_method(settings, calibration, mount, distance0)
+        self.rejected_samples = 0
         self.surge_filter = filters.PaperFilter(filters.SURGE, settings.period_s)
         self.distance_filter = filters.PaperFilter(filters.DISTANCE, settings.period_s)
         self.pd = controllers(settings)
@@ -212,10 +215,12 @@ class Pilot:
         timings = {}
         estimate, frame_status = None, "no frame"
         if self.vision is not None:
-            for sample in readings.samples:
-                observe = getattr(self.vision, "observe", None)
-                if observe is not None:
+            observe = getattr(self.vision, "observe", None)
+            for sample in readings.samples if observe is not None else ():
+                try:
                     observe(sample)
+                except RovlibError:  # a NaN reading is a missing one: skipped and counted
+                    self.rejected_samples += 1
             stuck = self._stuck(frame)
             if frame is not None and frame.synchronised and not stuck:
                 # after a missing frame the motion spans more than one period: the velocity is
@@ -290,15 +295,29 @@ class Pilot:
                         estimate.n_tracked if estimate else 0, timings)
 
 
-def vision_method(settings: LoopSettings, calibration):
-    """The vision front end of ``settings.method`` (``rovlib.baselines`` for the comparisons)."""
+def vision_method(settings: LoopSettings, calibration, mount: Mount | None = None,
+                  distance0: float = 0.4):
+    """The vision front end of ``settings.method``: the paper's stereo pipeline or one of the
+    comparison methods of ``rovlib.baselines`` (laser + mono, stereo VO, IMU + mono).
+    ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm), ``distance0``
+    the distance the run starts at (the IMU method's prior)."""
     rate = 1.0 / settings.period_s
+    mount = mount or Mount(tilt_rad=settings.rig.tilt_rad)
     if settings.method == "stereo":
         return pipeline.VisionPipeline(calibration, settings.pipeline, rate)
     if settings.method == "stereo-vo":
         from rovlib.baselines.stereo_vo import StereoOdometry
 
         return StereoOdometry(calibration, rate_hz=rate)
+    if settings.method == "laser":
+        from rovlib.baselines.laser_mono import LaserMonoOdometry
+
+        return LaserMonoOdometry(calibration, rate_hz=rate, tilt_rad=mount.tilt_rad,
+                                 separation_m=Lasers().separation_m)
+    if settings.method == "imu":
+        from rovlib.baselines.imu_mono import ImuMonoOdometry
+
+        return ImuMonoOdometry(calibration, rate_hz=rate, mount=mount, distance0=distance0)
     raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
 
 
@@ -412,16 +431,21 @@ class Log:
 def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoints],
         duration: float, settings: LoopSettings = LoopSettings(), calibration=None, *,
         log_path=None, metadata: dict | None = None, realtime: bool = False,
-        progress: bool = False, name: str = "loop", on_loop=None) -> Log:
+        progress: bool = False, name: str = "loop", on_loop=None,
+        mount: Mount | None = None) -> Log:
     """Run the loop for ``duration`` s: ``source`` (None with ``measurement="truth"``) →
     ``Pilot`` → ``vehicle``; ``setpoints(t)`` may change at any time. Returns the ``Log`` with a
     ``summary``; with ``log_path`` the run log is also written as it goes (``rovlib.runlog``).
-    ``on_loop(row, frame, pilot)``, if given, is called after every loop (live displays)."""
+    ``on_loop(row, frame, pilot)``, if given, is called after every loop (live displays).
+    ``mount`` is the left camera's mount on the body (default: the source's camera's)."""
     settings = settings.check()
     duration = require_positive("duration", duration)
     period = settings.period_s
+    camera = getattr(source, "camera", None)
     pilot = Pilot(settings, calibration if calibration is not None else
-                  getattr(getattr(source, "camera", None), "calibration", None), vehicle.layout)
+                  getattr(camera, "calibration", None), vehicle.layout,
+                  mount=mount or getattr(camera, "mount", None),
+                  distance0=setpoints(0.0).distance_m)
     truth_of = getattr(vehicle, "truth", None)
     log = Log()
     writer = None
@@ -515,14 +539,17 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     """
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
     settings = settings.check()
-    camera = recording.build_camera(settings.rig, settings.seed)
+    rig = settings.rig
+    if settings.method == "laser" and settings.measurement == "stereo":
+        rig = dataclasses.replace(rig, lasers=True)  # the laser pointers are on this vehicle
+    camera = recording.build_camera(rig, settings.seed)
     vehicle = SimulatedVehicle(settings, camera, recording.start_pose(camera, scenario),
                                sensor_faults)
     source = None
     if settings.measurement == "stereo":
         from rovlib import sources
 
-        source = sources.SimulatedSource(camera, vehicle.pose)
+        source = sources.SimulatedSource(camera, vehicle.pose, clock=lambda: vehicle.t)
         if frame_faults:
             source = sources.FaultySource(source, seed=settings.seed, **frame_faults)
     metadata = {"scenario": scenario.name, "speed_m_s": scenario.speed, "duration_s": duration,
@@ -531,7 +558,7 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
                 "seed": settings.seed, "fuzzy": settings.fuzzy}
     return fly(source, vehicle, setpoints or scenario.setpoints, duration, settings,
                camera.calibration, log_path=log_path, metadata=metadata, realtime=realtime,
-               progress=progress, name=scenario.name, on_loop=on_loop)
+               progress=progress, name=scenario.name, on_loop=on_loop, mount=camera.mount)
 
 
 def summarise(log, period_s: float, **counts) -> dict:

@@ -48,7 +48,5 @@ def test_experiments_accept_the_stereo_vo_method_with_its_paper_column():
     rows = experiments.run_table(4, duration=2.0, method="stereo-vo")
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4
     assert [r["paper_iae"] for r in rows] == [191.6, 199.7, 90.2, 90.3]  # the SLAM stereo column
-    with pytest.raises(Exception, match="still to come: laser, imu"):
-        experiments.run_table(4, method="laser")
     with pytest.raises(Exception, match="unknown method"):
         loop.run(scenarios.scenario("combined"), 1.0, loop.LoopSettings(method="mono"))
