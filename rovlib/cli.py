@@ -426,41 +426,17 @@ def _run_experiment(args: argparse.Namespace) -> int:
 
 
 def _plot_runs(logs, rows, path):
-    """One panel per paper row (rows) and method (columns): setpoint, true and measured."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from rovlib import experiments
     from rovlib.plots import save_atomically
 
-    columns = {"heading": ("heading_setpoint_deg", "heading_deg", "compass_deg", "heading [deg]"),
-               "surge": ("surge_setpoint_m_s", "surge_m_s", "surge_filtered_m_s", "surge [m/s]"),
-               "distance": ("distance_setpoint_m", "distance_m", "distance_filtered_m",
-                            "distance from the bottom [m]")}
-    conditions = list(dict.fromkeys((r["table"], r["condition"]) for r in rows))
-    methods = list(dict.fromkeys(r["method"] for r in rows))
-    fig, axes = plt.subplots(len(conditions), len(methods), squeeze=False,
-                             figsize=(4.5 * len(methods) + 1, 2.6 * len(conditions)))
-    for row in rows:
-        ax = axes[conditions.index((row["table"], row["condition"])), methods.index(row["method"])]
-        log = logs[(row["table"], row["method"], row["condition"])]
-        setpoint, true, measured, label = columns[row["quantity"]]
-        shown = log[measured]
-        if row["quantity"] == "heading":  # the compass wraps at 360: show it by the true heading
-            shown = log[true] + (shown - log[true] + 180) % 360 - 180
-        ax.plot(log["t"], log[setpoint], "k--", lw=1, label="setpoint")
-        ax.plot(log["t"], log[true], lw=1.2, label="true")
-        ax.plot(log["t"], shown, lw=0.8, alpha=0.7, label="measured (filtered)")
-        ax.set_title(f"Table {row['table']}, {row['method']}: {row['condition']}", fontsize=8)
-        ax.set_ylabel(label, fontsize=8)
-        ax.legend(fontsize=6, loc="best")
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
-    fig.tight_layout()
+    fig = experiments.plot_runs(logs, rows)
     save_atomically(fig, path)
     plt.close(fig)
-
 
 
 def _millimetres(metres: float) -> str:

@@ -1,8 +1,10 @@
-"""The paper's pool experiments rerun in the simulator: Tables 2–5 (paper §3.1–3.3).
+"""The paper's pool experiments rerun in the simulator: Tables 2–6 (paper §3.1–3.4).
 
 Each row of a table is a scenario (``rovlib.sim.scenarios``) flown in closed loop
-(``rovlib.loop``) with the stereo-vision measurements in the loop, and the IAE of the controlled
-quantity against the truth. Runs are seeded and independent, so rows × seeds go through joblib:
+(``rovlib.loop``) with one of the paper's four measurement methods in the loop — its stereo
+vision, or the analogues of its "SLAM lasers", "SLAM stereo" and "SLAM IMU" set-ups
+(``rovlib.baselines``) — and the IAE of the controlled quantity against the truth; Table 6 is the
+mean time of the loop's own work (vision + filters + controllers, not rendering) per method. Runs are seeded and independent, so rows × seeds go through joblib:
 ``n_jobs`` processes here, or a cluster through any joblib backend (``joblib.parallel_config
 (backend="dask")``) without changing this code.
 
@@ -175,3 +177,39 @@ def table6_markdown(times: dict[str, dict]) -> str:
         lines.append(f"| {method} ({PAPER_NAMES[method]}) | {t['mean_ms']:.1f} | "
                      f"{t['median_ms']:.1f} | {t['p99_ms']:.1f} | {t['paper_ms']:g} |")
     return "\n".join(lines)
+
+
+PLOT_COLUMNS = {"heading": ("heading_setpoint_deg", "heading_deg", "compass_deg", "heading [deg]"),
+                "surge": ("surge_setpoint_m_s", "surge_m_s", "surge_filtered_m_s", "surge [m/s]"),
+                "distance": ("distance_setpoint_m", "distance_m", "distance_filtered_m",
+                             "distance from the bottom [m]")}
+
+
+def plot_runs(logs: dict, rows: list[dict]):
+    """Figs 15–20 style: one panel per paper row (rows of panels) and method (columns) with the
+    setpoint, the true value and the filtered measurement. ``logs``: {(table, method,
+    condition): Log}; ``rows``: what ``run_table`` returned."""
+    import matplotlib.pyplot as plt
+
+    conditions = list(dict.fromkeys((r["table"], r["condition"]) for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    fig, axes = plt.subplots(len(conditions), len(methods), squeeze=False,
+                             figsize=(4.5 * len(methods) + 1, 2.6 * len(conditions)))
+    for row in rows:
+        ax = axes[conditions.index((row["table"], row["condition"])), methods.index(row["method"])]
+        log = logs[(row["table"], row["method"], row["condition"])]
+        setpoint, true, measured, label = PLOT_COLUMNS[row["quantity"]]
+        shown = log[measured]
+        if row["quantity"] == "heading":  # the compass wraps at 360: show it by the true heading
+            shown = log[true] + (shown - log[true] + 180) % 360 - 180
+        ax.plot(log["t"], log[setpoint], "k--", lw=1, label="setpoint")
+        ax.plot(log["t"], log[true], lw=1.2, label="true")
+        ax.plot(log["t"], shown, lw=0.8, alpha=0.7, label="measured (filtered)")
+        ax.set_title(f"{PAPER_NAMES[row['method']]} ({row['method']}): {row['condition']}",
+                     fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
+        ax.legend(fontsize=6, loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
