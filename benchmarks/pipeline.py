@@ -1,12 +1,19 @@
 """Time the vision pipeline per stage on rendered 768 x 576 stereo pairs, per configuration.
 
-    python benchmarks/pipeline.py [--frames N] [--json out.json]
+    python benchmarks/pipeline.py [--frames N] [--scenario NAME] [--start S] [--configs A,B]
+                                  [--json out.json]
 
-The frames come from the simulator flying the ``survey`` scenario (0.15 m/s, 0.40-0.50 m); rendering
-happens before any timing. Configurations run side by side: for each frame, each configuration
-processes it in turn (each with its own previous frame), so load on the shared machine hits them
-alike. Reported per stage: median and 95th percentile in ms, and the velocity and distance errors
-against the ground truth.
+The frames come from the simulator flying a scenario (default ``survey`` at 0.15 m/s, 0.40-0.50 m,
+from its start; ``variable-heading`` at 0.2 m/s from 28 s covers the first 90 deg heading step,
+yaw rates up to ~50 deg/s); only the frames timed are rendered, all before any timing.
+Configurations run side by side: for each frame, each configuration processes it in turn (each with
+its own previous frame), so load on the shared machine hits them alike. ``fast`` is rovlib's best
+(the KLT tracking front end, ``pipeline.TRACKING``), ``descriptor`` the ORB-per-frame front end
+with a narrowed row search (``pipeline.DESCRIPTOR``, the former FAST), ``paper`` the paper's.
+Reported per stage: median and 95th percentile in ms (and the 99th in the JSON and the second
+table), the share of frames with a valid velocity, and the errors against the ground truth on the
+same frames: |v| of the camera's v (the surge, untilted rig) and |d| of the distance, median and
+90th percentile.
 """
 
 from __future__ import annotations
@@ -25,19 +32,26 @@ CONFIGS = {
     "fast ccoeff": pipeline.FAST,
     "fast ccorr": dataclasses.replace(pipeline.FAST, match_method="ccorr"),
     "fast sqdiff": dataclasses.replace(pipeline.FAST, match_method="sqdiff"),
+    "descriptor ccoeff": pipeline.DESCRIPTOR,
     "paper ccoeff": pipeline.PAPER,
     "paper ccorr": dataclasses.replace(pipeline.PAPER, match_method="ccorr"),
     "paper sqdiff": dataclasses.replace(pipeline.PAPER, match_method="sqdiff"),
 }
+SCENARIOS = {"survey": (0.15, 0.0), "variable-heading": (0.2, 28.0),
+             "variable-distance": (0.2, 28.0)}  # speed (m/s), default start (s)
 
 
-def run(frames: int = 60) -> dict:
+def run(frames: int = 60, scenario: str = "survey", start_s: float | None = None,
+        configs=None) -> dict:
+    speed, default_start = SCENARIOS[scenario]
+    start_s = default_start if start_s is None else start_s
+    configs = CONFIGS if configs is None else {name: CONFIGS[name] for name in configs}
     camera = recording.build_camera()
-    flight = list(recording.fly(scenarios.scenario("survey", 0.15), duration=(frames - 1) / 5.0,
-                                camera=camera))
+    flight = recording.fly_window(scenarios.scenario(scenario, speed), start_s, frames,
+                                  camera=camera)
     truth = recording.truth_rows(flight)
-    pipelines = {name: pipeline.VisionPipeline(camera.calibration, c) for name, c in CONFIGS.items()}
-    estimates = {name: [] for name in CONFIGS}
+    pipelines = {name: pipeline.VisionPipeline(camera.calibration, c) for name, c in configs.items()}
+    estimates = {name: [] for name in configs}
     for frame in flight:
         for name, p in pipelines.items():
             estimates[name].append(p.process(*frame.images))
@@ -50,27 +64,59 @@ def run(frames: int = 60) -> dict:
         error_d = [abs(e.distance_m - t["distance_m"]) for e, t in zip(found, truth)
                    if e.distance_valid]
         result[name] = {"stages_ms": stages, "valid_share": len(pairs) / len(truth),
-                        "surge_error_median_m_s": float(np.median(error_v)) if error_v else None,
-                        "distance_error_median_m": float(np.median(error_d)) if error_d else None}
+                        "distance_valid_share": len(error_d) / len(truth),
+                        "surge_error_median_m_s": _stat(error_v, 50),
+                        "surge_error_p90_m_s": _stat(error_v, 90),
+                        "distance_error_median_m": _stat(error_d, 50),
+                        "distance_error_p90_m": _stat(error_d, 90),
+                        "frames": len(flight), "scenario": scenario, "start_s": start_s}
     return result
+
+
+def _stat(errors, percentile):
+    return float(np.percentile(errors, percentile)) if errors else None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60, help="stereo pairs (default 60)")
+    parser.add_argument("--scenario", default="survey", choices=sorted(SCENARIOS),
+                        help="flight to render (default survey)")
+    parser.add_argument("--start", type=float, help="seconds into the flight to start rendering "
+                        "(default: 0 for survey, 28 for the others, just before a step)")
+    parser.add_argument("--configs", help=f"comma-separated subset of: {', '.join(CONFIGS)}")
     parser.add_argument("--json", help="also write the results here")
     args = parser.parse_args(argv)
-    result = run(args.frames)
+    names = None if not args.configs else [n.strip() for n in args.configs.split(",")]
+    unknown = [n for n in names or () if n not in CONFIGS]
+    if unknown:
+        parser.error(f"unknown configuration(s) {', '.join(unknown)}; known: {', '.join(CONFIGS)}")
+    result = run(args.frames, args.scenario, args.start, names)
     stages = (*pipeline.STAGES, "total")
-    print(f"{'configuration':14s} " + " ".join(f"{s:>13s}" for s in stages) +
+    width = max(14, *(len(n) for n in result))
+    print(f"{'configuration':{width}s} " + " ".join(f"{s:>13s}" for s in stages) +
           "   valid  |v err| mm/s  |d err| mm")
     for name, r in result.items():
         cells = " ".join(f"{r['stages_ms'][s]['median']:5.1f}/{r['stages_ms'][s]['p95']:5.1f}"
                          .rjust(13) for s in stages)
         v, d = r["surge_error_median_m_s"], r["distance_error_median_m"]
-        print(f"{name:14s} {cells}   {r['valid_share']:5.0%}  "
+        print(f"{name:{width}s} {cells}   {r['valid_share']:5.0%}  "
               f"{'-' if v is None else f'{v * 1e3:11.2f}'}  {'-' if d is None else f'{d * 1e3:9.2f}'}")
     print("(each stage: median/p95 ms per stereo pair)")
+    first = next(iter(result.values()))
+    print(f"\n{first['frames']} frames of {first['scenario']} from {first['start_s']:g} s: "
+          f"total ms median/p95/p99; errors against the truth, median/p90")
+    print(f"{'configuration':{width}s}  {'total median/p95/p99':>22s}  {'valid v/d':>9s}  "
+          f"{'|v| mm/s':>13s}  {'|d| mm':>11s}")
+    for name, r in result.items():
+        t = r["stages_ms"]["total"]
+        v = (r["surge_error_median_m_s"], r["surge_error_p90_m_s"])
+        d = (r["distance_error_median_m"], r["distance_error_p90_m"])
+        fmt = (lambda pair, scale, digits: "-" if pair[0] is None else
+               f"{pair[0] * scale:.{digits}f}/{pair[1] * scale:.{digits}f}")
+        print(f"{name:{width}s}  {t['median']:6.1f}/{t['p95']:6.1f}/{t['p99']:6.1f}  "
+              f"{r['valid_share']:4.0%}/{r['distance_valid_share']:4.0%}  "
+              f"{fmt(v, 1e3, 2):>13s}  {fmt(d, 1e3, 3):>11s}")
     timing.save_json(result, args.json)
     return 0
 

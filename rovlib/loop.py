@@ -150,7 +150,11 @@ def _vision(settings: LoopSettings, calibration, period: float):
     if settings.method == "stereo-vo":
         from rovlib.baselines.stereo_vo import StereoOdometry
 
-        return StereoOdometry(calibration, settings.pipeline, 1.0 / period)
+        # keyframe matching needs every frame's descriptors: a tracking config (the default
+        # FAST) gives way to the descriptor front end
+        config = settings.pipeline if settings.pipeline.tracker == "descriptor" else \
+            pipeline.DESCRIPTOR
+        return StereoOdometry(calibration, config, 1.0 / period)
     raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
 
 

@@ -85,14 +85,17 @@ class VelocityEstimate:
 def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarray, dt: float,
                    Z_second: np.ndarray | None = None, jacobian: str = "mean",
                    robust: bool = True, rng: np.random.Generator | None = None,
-                   inlier_threshold: float | None = None) -> VelocityEstimate:
+                   inlier_threshold: float | None = None,
+                   sampling: str = "sequential") -> VelocityEstimate:
     """The camera twist that moves normalised points ``s_first`` (N x 2, depths Z_first) to
     ``s_second`` in ``dt`` seconds (eqs. 13–16), robustly; see the module docstring.
 
     ``jacobian``: ``current`` (L at the first frame, the paper's) or ``mean`` (needs Z_second).
     Points with non-finite coordinates or non-positive depth are left out before solving.
     ``inlier_threshold`` (normalised units per second) defaults to 3 px of image motion per
-    frame at f = 864 px.
+    frame at f = 864 px. ``sampling``: how RANSAC draws its three-point sets from ``rng`` —
+    ``sequential`` (one ``rng.choice`` per set, the original draw) or ``vectorised`` (all sets at
+    once, the same distribution in a fraction of the time; the tracking front end's).
     """
     dt = require_positive("dt", dt)
     if jacobian not in ("current", "mean"):
@@ -126,7 +129,10 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
                                                    f"{condition:.3g})", condition), good)
     threshold = inlier_threshold if inlier_threshold is not None else 3.0 / 864.0 / dt
     if robust:
-        twist, inliers = _robust_solve(L, sdot, threshold, rng or np.random.default_rng(0))
+        if sampling not in ("sequential", "vectorised"):
+            raise RovlibError(f"sampling must be 'sequential' or 'vectorised', got {sampling!r}")
+        twist, inliers = _robust_solve(L, sdot, threshold, rng or np.random.default_rng(0),
+                                       sampling == "vectorised")
     else:
         twist, inliers = _lstsq(L, sdot), np.ones(n, bool)
     if twist is None or inliers.sum() < MIN_POINTS:
@@ -166,12 +172,16 @@ def _lstsq(L, sdot):
     return np.linalg.lstsq(L, sdot, rcond=None)[0]
 
 
-def _robust_solve(L, sdot, threshold, rng):
+def _robust_solve(L, sdot, threshold, rng, vectorised=False):
     """RANSAC over three-point sets for the consensus, then Tukey-IRLS on all points."""
     n = L.shape[0] // 2
     per_point = L.reshape(n, 2, 6), sdot.reshape(n, 2)
     best_inliers, best_count = None, -1
-    samples = np.array([rng.choice(n, 3, replace=False) for _ in range(RANSAC_ITERATIONS)])
+    if vectorised:  # three distinct indices per set: the smallest of n uniform keys
+        samples = np.argpartition(rng.random((RANSAC_ITERATIONS, n)), 2, axis=1)[:, :3] \
+            if n > 3 else np.tile(np.arange(n), (RANSAC_ITERATIONS, 1))
+    else:
+        samples = np.array([rng.choice(n, 3, replace=False) for _ in range(RANSAC_ITERATIONS)])
     A = per_point[0][samples].reshape(RANSAC_ITERATIONS, 6, 6)
     b = per_point[1][samples].reshape(RANSAC_ITERATIONS, 6)
     solvable = np.linalg.cond(A) < 1e8  # a degenerate triple (collinear points) says nothing

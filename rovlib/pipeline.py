@@ -13,6 +13,21 @@ The distance from the bottom is where the left optical axis meets a plane fitted
 triangulated points (the altitude is the plane's distance along its normal); on a flat bottom both
 are exact, on relief they are those of the local mean plane.
 
+Two front ends, chosen by ``PipelineConfig.tracker``:
+
+- ``descriptor`` (``PAPER``, ``DESCRIPTOR``): the chain above, ORB re-detected in every frame. The
+  stereo VO baseline (``rovlib.baselines.stereo_vo``) needs it: it matches descriptors to keyframes.
+- ``klt`` (``TRACKING``, which is ``FAST``): the points are followed instead of re-found
+  (``rovlib.tracking``): pyramidal Lucas–Kanade (Lucas & Kanade 1981; Bouguet 2000) carries the
+  last frame's points into the new left image from where the last twist predicts them (eq. 13),
+  with a forward–backward check, and each point into the right image from its last disparity,
+  checked against the rectified epipolar line (§2.3.3); FAST corners top the points up in empty
+  grid cells; rectification (§2.3.1–2.3.2) is applied to the point coordinates, not to the
+  images. Where tracking fails (a jump, a loss) it falls back to ORB matches between the two
+  images, and where no disparity can be guessed (first frame, after a loss) to the row template
+  search on rectified images. Triangulation, the velocity solve (eqs. 13–16) and the distance are
+  the same. The twist needs ``min_inliers`` consensus points.
+
 ``process`` never raises for bad image content: a frame with too few features, no stereo matches
 or no consensus gives an ``Estimate`` with ``valid`` (velocity) or ``distance_valid`` False, finite
 zeros in place of the numbers, and the reason.
@@ -23,20 +38,25 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
-from rovlib import config, enhance, features, motion, stereo
+from rovlib import config, enhance, features, motion, stereo, tracking
 from rovlib.calibration import StereoCalibration
 from rovlib.errors import RovlibError, require_positive
 from rovlib.images import check_image
 
 STAGES = ("rectify", "enhance", "detect", "stereo", "triangulate", "track", "solve")
 MIN_PLANE_POINTS = 10
+TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Choices of the pipeline. ``PAPER`` is what the paper describes; ``FAST`` rovlib's best."""
+    """Choices of the pipeline. ``PAPER`` is what the paper describes; ``FAST`` rovlib's best
+    (``TRACKING``); ``DESCRIPTOR`` the descriptor front end with rovlib's narrowed row search. The
+    ``klt_*``, ``fb_px``, ``epipolar_px``, ``refill`` and ``min_inliers`` fields are the ``klt``
+    tracker's (``match_method``, ``window`` and ``distance_range_m`` serve both)."""
 
     enhancement: str = "he"
     detector: str = "orb"
@@ -50,10 +70,23 @@ class PipelineConfig:
     jacobian: str = "mean"
     robust: bool = True
     ratio: float = 0.8
+    # Front end: "descriptor" re-detects ORB in every frame and matches descriptors (the paper's);
+    # "klt" tracks the points by Lucas-Kanade in time and from left to right (rovlib.tracking).
+    tracker: str = "descriptor"
+    klt_window: int = 11  # LK window, px of the half-resolution image (22 px at full resolution)
+    klt_levels: int = 2  # LK pyramid levels above the half-resolution image
+    fb_px: float = 0.5  # forward-backward tolerance, half-resolution px
+    epipolar_px: float = 1.0  # |y_left - y_right| allowed in rectified px
+    refill: float = 0.8  # detect new points when fewer than refill x max_features remain
+    min_inliers: int = 12  # a klt twist needs this many consensus points (one jump fools fewer)
 
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
-FAST = PipelineConfig()
+DESCRIPTOR = PipelineConfig()
+# LK tracking: ~200 points suffice for six unknowns, and every point costs LK time twice.
+TRACKING = PipelineConfig(tracker="klt", enhancement="none", max_features=200)
+FAST = TRACKING
+TRACKERS = ("descriptor", "klt")
 
 
 @dataclass(frozen=True)
@@ -86,6 +119,19 @@ class _Frame:
     xyz: np.ndarray  # N x 3 in the rectified left frame, NaN rows where stereo failed
 
 
+@dataclass
+class _Tracks:
+    """The klt front end's points at the last frame (all with a valid disparity)."""
+
+    small: np.ndarray  # the left image at half resolution
+    raw: np.ndarray  # N x 2 float32, raw left pixels (full resolution)
+    rect: np.ndarray  # N x 2, rectified left pixels
+    disparity: np.ndarray  # N, rectified px
+    twist: np.ndarray | None  # the last valid twist (rectified frame), for the prediction
+    twist_age: int  # frames since that twist was measured
+    plane: np.ndarray | None  # disparity = a x + b y + c over the points (rectified px)
+
+
 class VisionPipeline:
     """``process(left, right)`` per stereo pair, in time order; ``reset()`` forgets the last frame."""
 
@@ -112,19 +158,30 @@ class VisionPipeline:
         self.R1 = np.asarray(calibration.R1, float)
         self._previous: _Frame | None = None
         self._rng = np.random.default_rng(0)
+        if settings.tracker not in TRACKERS:
+            raise RovlibError(f"unknown tracker {settings.tracker!r}; known: {', '.join(TRACKERS)}")
+        self._klt: _Tracks | None = None
+        if settings.tracker == "klt":
+            self._rig = tracking.RigPoints(calibration)
+            self._orb = cv2.ORB_create(500)
+            self._fast_threshold = tracking.FAST_THRESHOLD
+            width, height = calibration.image_size
+            # grid cell (full-resolution px) such that ~1.5 x max_features cells cover the image
+            self._cell = max(8, int(np.sqrt(width * height / (1.5 * settings.max_features))))
 
     def reset(self) -> None:
         self._previous = None
+        self._klt = None
 
     def process(self, left: np.ndarray, right: np.ndarray) -> Estimate:
         """One loop on a raw (distorted) stereo pair of the calibration's size."""
         timings = {}
         clock = time.perf_counter()
 
-        def lap(stage):
+        def lap(stage):  # a stage may run in pieces (klt): its times add up
             nonlocal clock
             now = time.perf_counter()
-            timings[stage] = (now - clock) * 1e3
+            timings[stage] = timings.get(stage, 0.0) + (now - clock) * 1e3
             clock = now
 
         try:  # a frame of the wrong kind is a frame without an estimate, not a crash
@@ -132,13 +189,18 @@ class VisionPipeline:
             check_image(right, "right image")
             if left.ndim == 3:
                 left, right = enhance.to_gray(left), enhance.to_gray(right)
-            rect_left, rect_right = self.rectifier.rectify(left, right)
+            if self.settings.tracker == "klt":
+                self._check_size(left, right)
+            else:
+                rect_left, rect_right = self.rectifier.rectify(left, right)
         except RovlibError as error:
-            self._previous = None
+            self.reset()
             lap("rectify")
             empty = features.Features((), None, 0.0)
             return self._result(np.zeros(6), False, str(error), empty, 0, 0, 0, 0.0, 0.0, False,
                                 timings, lap)
+        if self.settings.tracker == "klt":
+            return self._process_klt(left, right, timings, lap)
         lap("rectify")
         gray_left, gray_right = self.enhance(rect_left), self.enhance(rect_right)
         lap("enhance")
@@ -196,8 +258,9 @@ class VisionPipeline:
         timings["total"] = sum(timings[s] for s in STAGES)
         if not np.all(np.isfinite(twist)):
             twist, valid, reason = np.zeros(6), False, "non-finite velocity"
+        n_features = found if isinstance(found, int) else len(found.keypoints)
         return Estimate(twist if valid else np.zeros(6), bool(valid), reason,
-                        len(found.keypoints), n_stereo, n_tracked, n_inliers, distance, altitude,
+                        n_features, n_stereo, n_tracked, n_inliers, distance, altitude,
                         distance_ok, timings)
 
     def _search_range(self):
@@ -238,3 +301,182 @@ class VisionPipeline:
         if not (normal[2] > 0.2 and altitude > 0):  # plane seen edge-on or behind the camera
             return 0.0, 0.0, False
         return altitude / float(normal[2]), altitude, True
+
+    # --- the klt front end (rovlib.tracking) --------------------------------------------------
+
+    def _check_size(self, left: np.ndarray, right: np.ndarray) -> None:
+        size = tuple(self.calibration.image_size)
+        for view, image in (("left", left), ("right", right)):
+            if image.shape[1::-1] != size:
+                raise RovlibError(f"{view} image is {image.shape[1]}x{image.shape[0]}, the "
+                                  f"calibration is for {size[0]}x{size[1]}")
+
+    def _process_klt(self, left, right, timings, lap) -> Estimate:
+        """One loop of the tracking front end (``rovlib.tracking``); same stages and contract.
+
+        Stages: ``rectify`` the point coordinates, ``enhance`` (and halve) the images, ``track``
+        the last points into this left image, ``detect`` new ones where they thinned out,
+        ``stereo`` by LK into the right image, ``triangulate`` (eq. 6), ``solve`` (eqs. 13–16).
+        """
+        s = self.settings
+        lap("rectify")
+        small_left, small_right = (tracking.reduce(self.enhance(image)) for image in (left, right))
+        lap("enhance")
+        state, self._klt = self._klt, None
+        prev_index = np.empty(0, int)
+        raw = np.empty((0, 2), np.float32)
+        guess_disparity = np.empty(0)
+        note = ""
+        if state is not None and len(state.raw):
+            half, ok, note = self._follow(state, small_left)
+            prev_index = np.flatnonzero(ok)
+            raw = half[ok] * 2.0
+            guess_disparity = state.disparity[ok]
+        lap("track")
+        wanted = s.max_features - len(raw)
+        if len(raw) < s.refill * s.max_features:
+            new, self._fast_threshold = tracking.detect(small_left, raw / 2.0, self._cell / 2.0,
+                                                        wanted, self._fast_threshold)
+            new = new * 2.0
+            raw = np.vstack([raw, new]).astype(np.float32)
+        lap("detect")
+        rect = self._rig.rectify(raw, 0)
+        plane = state.plane if state is not None else None
+        fresh = rect[len(guess_disparity):]  # new points: the last frame's disparity plane
+        guess_disparity = np.concatenate([guess_disparity, fresh @ plane[:2] + plane[2]
+                                          if plane is not None else np.full(len(fresh), np.nan)])
+        lap("rectify")
+        disparity = self._stereo_klt(left, right, small_left, small_right, raw, rect,
+                                     guess_disparity)
+        lap("stereo")
+        xyz = stereo.triangulate(rect, disparity, self.f, self.cx, self.cy, self.baseline) \
+            if len(rect) else np.empty((0, 3))
+        distance, altitude, distance_ok = self._distance(xyz)
+        good = np.isfinite(disparity)
+        normalised = np.column_stack([(rect[:, 0] - self.cx) / self.f,
+                                      (rect[:, 1] - self.cy) / self.f]) if len(rect) else \
+            np.empty((0, 2))
+        frame = _Frame(normalised[good], None, xyz[good, 2], xyz[good])
+        lap("triangulate")
+        n_tracked = len(prev_index)
+        previous, self._previous = self._previous, frame
+        if state is None or previous is None:
+            twist_rect, valid, reason, n_pairs, n_inliers = np.zeros(6), False, "first frame", 0, 0
+        else:
+            tracked = good[:n_tracked]  # tracked points that kept a stereo match
+            first, second = prev_index[tracked], np.flatnonzero(tracked)
+            second_in_frame = np.cumsum(good)[second] - 1
+            estimate = motion.solve_velocity(
+                previous.normalised[first], frame.normalised[second_in_frame],
+                previous.depth[first], self.dt, frame.depth[second_in_frame]
+                if s.jacobian == "mean" else None, jacobian=s.jacobian, robust=s.robust,
+                rng=self._rng, sampling="vectorised")
+            twist_rect, valid, reason = estimate.twist, estimate.valid, estimate.reason
+            n_pairs, n_inliers = len(first), estimate.n_inliers
+            if valid and n_inliers < s.min_inliers:
+                valid, reason = False, f"{n_inliers} consensus points, {s.min_inliers} needed"
+            if not valid and note:
+                reason = f"{reason} ({note})"
+        # The prediction keeps the last valid twist through a few lost frames: the vehicle does
+        # not stop because the camera lost its points, and the prediction is what finds them again.
+        if valid:
+            last_twist, age = twist_rect, 0
+        elif state is not None and state.twist is not None and state.twist_age < TWIST_MEMORY:
+            last_twist, age = state.twist, state.twist_age + 1
+        else:
+            last_twist, age = None, 0
+        self._klt = _Tracks(small_left, raw[good], rect[good], disparity[good], last_twist, age,
+                            self._plane(rect[good], disparity[good]))
+        twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
+        return self._result(twist, valid, reason, int(len(raw)), int(good.sum()), n_pairs
+                            if state is not None and previous is not None else n_tracked,
+                            n_inliers, distance, altitude, distance_ok, timings, lap)
+
+    def _follow(self, state: _Tracks, small_left: np.ndarray):
+        """The last points in this (half-resolution) left image: (positions, ok, note).
+
+        First from where the last twist predicts them; if too few survive the forward–backward
+        check, from no prediction with two pyramid levels more (the vehicle may have just
+        started or stopped turning); if still too few, from a similarity transform fitted to ORB
+        matches between the two images (a jump too large for LK's pyramid)."""
+        s = self.settings
+        points = state.raw / 2.0
+        enough = max(motion.MIN_POINTS, s.min_inliers, len(points) // 3)
+        guess = self._predict(state)
+        half, ok = tracking.track_fb(state.small, small_left, points, guess, s.klt_window,
+                                     s.klt_levels, s.fb_px)
+        if ok.sum() >= enough:
+            return half, ok, ""
+        tried = [(int(ok.sum()), half, ok)]
+        half, ok = tracking.track_fb(state.small, small_left, points, None, s.klt_window,
+                                     s.klt_levels + 2, s.fb_px)
+        tried.append((int(ok.sum()), half, ok))
+        if ok.sum() < enough:
+            guess = tracking.similarity_guess(state.small, small_left, points, self._orb)
+            if guess is not None:
+                half, ok = tracking.track_fb(state.small, small_left, points, guess,
+                                             s.klt_window, 1, s.fb_px)
+                tried.append((int(ok.sum()), half, ok))
+        count, half, ok = max(tried, key=lambda t: t[0])
+        return half, ok, "" if count >= enough else f"tracking lost: {count} of {len(points)} " \
+                                                     f"points followed"
+
+    def _predict(self, state: _Tracks):
+        """Half-resolution positions the last twist moves the points to (eq. 13), or None."""
+        if state.twist is None:
+            return None
+        depth = self.baseline * self.f / state.disparity
+        x, y = (state.rect[:, 0] - self.cx) / self.f, (state.rect[:, 1] - self.cy) / self.f
+        motion_ = (motion.interaction_matrix(x, y, depth) @ state.twist).reshape(-1, 2) * self.dt
+        rect = state.rect + motion_ * self.f
+        if not np.isfinite(rect).all():
+            return None
+        return self._rig.raw(rect, 0) / 2.0
+
+    def _stereo_klt(self, left, right, small_left, small_right, raw, rect, guess):
+        """Disparity (rectified px, NaN where not found) of each left point: LK from the guessed
+        disparity into the right image, kept if on the same rectified row within the range.
+        Points without a guess, and all points when LK found too few, are searched by template
+        matching along the row (§2.3.3) on the rectified images, as the descriptor front end."""
+        s = self.settings
+        n = len(raw)
+        disparity = np.full(n, np.nan)
+        if n == 0:
+            return disparity
+        lo, hi = self.disparity_range if self.disparity_range else (1.0, float(rect[:, 0].max()))
+        has = np.isfinite(guess)
+        if has.any():
+            index = np.flatnonzero(has)
+            d0 = np.clip(guess[has], lo, hi)
+            right_guess = self._rig.raw(np.column_stack([rect[has, 0] - d0, rect[has, 1]]), 1)
+            half, ok = tracking.lk(small_left, small_right, raw[has] / 2.0, right_guess / 2.0,
+                                   s.klt_window, s.klt_levels)
+            right_rect = self._rig.rectify(half[ok] * 2.0, 1)
+            d = rect[index[ok], 0] - right_rect[:, 0]
+            same_row = np.abs(rect[index[ok], 1] - right_rect[:, 1]) <= s.epipolar_px
+            disparity[index[ok]] = np.where(same_row & (d >= lo) & (d <= hi), d, np.nan)
+        if has.all() and np.isfinite(disparity).sum() >= max(MIN_PLANE_POINTS, n // 3):
+            return disparity
+        # No usable prior (first frame, after a loss, a jump in distance): search the rows.
+        missing = ~np.isfinite(disparity)
+        rect_left, rect_right = self.rectifier.rectify(left, right)
+        gray_left, gray_right = self.enhance(rect_left), self.enhance(rect_right)
+        found = stereo.match(gray_left, gray_right, rect[missing], s.match_method,
+                             self.disparity_range, window=s.window)
+        disparity[missing] = np.where(found.valid, found.disparity, np.nan)
+        return disparity
+
+    def _plane(self, rect: np.ndarray, disparity: np.ndarray):
+        """(a, b, c) with disparity ≈ a x + b y + c (rectified px): exact for a flat bottom, where
+        1/Z is affine in the image coordinates; the guess for new points' disparities."""
+        if len(rect) < MIN_PLANE_POINTS:
+            return None
+        A = np.column_stack([rect, np.ones(len(rect))])
+        keep = np.ones(len(rect), bool)
+        for _ in range(2):  # fit, drop the far-off points (3 MAD), refit
+            coefficients = np.linalg.lstsq(A[keep], disparity[keep], rcond=None)[0]
+            residual = np.abs(A @ coefficients - disparity)
+            keep = residual <= 3 * 1.4826 * np.median(residual[keep]) + 0.5
+            if keep.sum() < MIN_PLANE_POINTS:
+                return None
+        return coefficients if np.isfinite(coefficients).all() else None

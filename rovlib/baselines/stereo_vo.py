@@ -2,8 +2,9 @@
 mode; Mur-Artal & Tardós, IEEE T-RO 33(5), 2017), without loop closure or bundle adjustment.
 
 Map points are triangulated once per keyframe (the same rectification, ORB and row block matching
-as the stereo method, ``rovlib.pipeline``). Every frame's ORB features are matched to the
-keyframe's and its pose relative to the keyframe is found by PnP with RANSAC (``cv2.solvePnPRansac``
+as the stereo method's descriptor front end, ``rovlib.pipeline.DESCRIPTOR``, the default here; the
+tracking front end keeps no descriptors and is refused). Every frame's ORB features are matched to
+the keyframe's and its pose relative to the keyframe is found by PnP with RANSAC (``cv2.solvePnPRansac``
 on normalised rectified coordinates, refined by Levenberg–Marquardt on the inliers; Lepetit et al.,
 "EPnP", IJCV 2009). The speed is the difference of consecutive poses over the frame interval — the
 camera's mean twist, the same quantity as the stereo method's. A new keyframe is taken when fewer
@@ -19,7 +20,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from rovlib.pipeline import FAST, PipelineConfig, VisionPipeline
+from rovlib.errors import RovlibError
+from rovlib.pipeline import DESCRIPTOR, PipelineConfig, VisionPipeline
 
 MIN_POINTS = 12
 REKEY_INLIERS = 120
@@ -29,8 +31,11 @@ REPROJECTION_PX = 2.0
 class StereoOdometry(VisionPipeline):
     """``process(left, right)`` -> ``Estimate``, as ``VisionPipeline``, by keyframe PnP."""
 
-    def __init__(self, calibration, settings: PipelineConfig = FAST, rate_hz: float = 5.0,
+    def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR, rate_hz: float = 5.0,
                  rekey_inliers: int = REKEY_INLIERS):
+        if settings.tracker != "descriptor":  # keyframe matching needs every frame's descriptors
+            raise RovlibError(f"stereo VO needs the descriptor tracker, got {settings.tracker!r} "
+                              f"(use pipeline.DESCRIPTOR)")
         super().__init__(calibration, settings, rate_hz)
         self.rekey_inliers = int(rekey_inliers)
         self._keyframe = None

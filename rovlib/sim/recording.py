@@ -38,7 +38,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from rovlib import config
-from rovlib.errors import RovlibError, require_positive
+from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import CLEAR_WATER, POOL, TURBID, Mount, StereoCamera, simulated_calibration
 from rovlib.sim.disturbances import TetherDrag
@@ -233,3 +233,26 @@ def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
     if not rows:
         raise RovlibError(f"{path} has no rows")
     return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+
+
+def fly_window(scenario: Scenario, start_s: float, frames: int,
+               rate: float = config.FRAME_RATE_HZ, camera: StereoCamera | None = None,
+               seed: int = 0) -> list[Frame]:
+    """``frames`` rendered frames of ``scenario`` from ``start_s`` on (e.g. around a heading step).
+
+    The flight is the same as ``fly``'s (the autopilot flies on the true state, never on images),
+    so it is flown without rendering up to the window and only the window is rendered; each frame's
+    distance is then the renderer's own.
+    """
+    if int(frames) < 1:
+        raise RovlibError(f"frames must be at least 1, got {frames!r}")
+    camera = camera or build_camera(seed=seed)
+    first = int(round(require_non_negative("start_s", start_s) * rate))
+    window = []
+    for k, frame in enumerate(fly(scenario, (first + frames - 1) / rate + 1e-9, rate,
+                                  seed=seed, render=False, camera=camera)):
+        if k >= first:
+            left, right, truth = camera.render(frame.eta)
+            frame.images, frame.distance_m = (left, right), truth.distance_m
+            window.append(frame)
+    return window[:frames]

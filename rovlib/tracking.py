@@ -1,0 +1,182 @@
+"""Feature tracking for the vision pipeline's ``klt`` front end (``rovlib.pipeline``).
+
+The paper (§2.4, Fig. 1) re-detects ORB features in every left image, matches them to the previous
+frame by descriptor and finds each one's stereo counterpart by template matching along the
+rectified row (§2.3.3). Between two frames 0.2 s apart the image moves by tens of pixels at most,
+so the same correspondences can be found far more cheaply by following the points themselves:
+
+- Temporal: the previous frame's points are tracked into the new left image by pyramidal
+  Lucas–Kanade (B. D. Lucas & T. Kanade, "An iterative image registration technique with an
+  application to stereo vision", IJCAI 1981; coarse-to-fine as in J.-Y. Bouguet, "Pyramidal
+  implementation of the Lucas Kanade feature tracker", Intel, 2000; ``cv2.calcOpticalFlowPyrLK``),
+  starting from where the previous twist predicts them (the interaction matrix, eq. 13, applied
+  to the last velocity), and kept only if tracking back lands within ``fb_px`` of where they
+  started (the forward–backward check: Z. Kalal, K. Mikolajczyk & J. Matas, "Forward-backward
+  error: automatic detection of tracking failures", ICPR 2010).
+- Stereo: each left point is tracked by LK into the right image from the disparity it had in the
+  previous frame (or, for a new point, from the disparity plane of the previous frame's points),
+  and kept only if, in rectified coordinates, the counterpart lies on the same row (|Δy| <=
+  ``epipolar_px``) at a disparity within the searched range: the rectified epipolar constraint of
+  §2.3.3 used as a test instead of a search.
+- Rectification (§2.3.1–2.3.2) is applied to point coordinates (``cv2.undistortPoints`` with R1/P1
+  and R2/P2) rather than to whole images; the images are tracked raw.
+- New points come from FAST corners (E. Rosten & T. Drummond, ECCV 2006), the strongest one per
+  cell of a grid, in cells not already holding a tracked point, so they cover the image evenly.
+
+All LK runs on the images reduced by 2 (``cv2.pyrDown``): the rendered and the real underwater
+images are blurred by forward scatter, so the half-resolution image keeps the texture, LK's
+sub-pixel accuracy holds at half resolution (a few hundredths of a pixel), and building LK's
+pyramids, the dominant cost at full resolution, falls fourfold.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
+# Half-resolution pixels: LK's minimum-eigenvalue test on a flat patch (cv2's default 1e-4 lets
+# nearly flat patches through; noise then drives them).
+MIN_EIGEN = 1e-3
+FAST_THRESHOLD = 20  # DN, the first FAST threshold; then adapted within FAST_LIMITS
+FAST_LIMITS = (5, 80)
+
+
+def reduce(image: np.ndarray) -> np.ndarray:
+    """The image at half resolution (Gaussian pyramid level 1): x_half = x_full / 2."""
+    return cv2.pyrDown(image)
+
+
+def lk(first: np.ndarray, second: np.ndarray, points: np.ndarray, guess: np.ndarray | None,
+       window: int, levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """LK from ``first`` to ``second`` (N x 2 float32 -> N x 2, ok), from ``guess`` if given."""
+    if len(points) == 0:
+        return np.empty((0, 2), np.float32), np.zeros(0, bool)
+    p0 = np.ascontiguousarray(points, np.float32).reshape(-1, 1, 2)
+    flags = 0
+    if guess is not None:
+        p1 = np.ascontiguousarray(guess, np.float32).reshape(-1, 1, 2).copy()
+        flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+    else:
+        p1 = None
+    p1, status, _ = cv2.calcOpticalFlowPyrLK(first, second, p0, p1, winSize=(window, window),
+                                             maxLevel=levels, criteria=LK_CRITERIA, flags=flags,
+                                             minEigThreshold=MIN_EIGEN)
+    p1 = p1.reshape(-1, 2)
+    ok = status.ravel().astype(bool) & np.isfinite(p1).all(axis=1)
+    height, width = second.shape[:2]
+    margin = window / 2
+    ok &= (p1[:, 0] >= margin) & (p1[:, 0] <= width - 1 - margin) & \
+          (p1[:, 1] >= margin) & (p1[:, 1] <= height - 1 - margin)
+    return p1, ok
+
+
+def track_fb(first, second, points, guess, window, levels, fb_px):
+    """LK forward, then back; a point is kept if it returns within ``fb_px`` of its start."""
+    forward, ok = lk(first, second, points, guess, window, levels)
+    if not ok.any() or fb_px <= 0:  # fb_px <= 0: no backward check
+        return forward, ok
+    # Back from where it landed, starting at where it began: a correct track needs no search
+    # on the way back, only refinement, so one pyramid level above the image is enough.
+    back, ok_back = lk(second, first, forward[ok], points[ok], window, 1)
+    good = ok_back & (np.linalg.norm(back - points[ok], axis=1) <= fb_px)
+    ok[np.flatnonzero(ok)[~good]] = False
+    return forward, ok
+
+
+def detect(image: np.ndarray, occupied: np.ndarray, cell: float, wanted: int,
+           threshold: int = 20, border: int = 8) -> tuple[np.ndarray, int]:
+    """Up to ``wanted`` FAST corners (M x 2 float32), the strongest per empty ``cell`` x ``cell``
+    square; ``occupied`` (K x 2) are points already held, whose cells are skipped. Also returns
+    the threshold for the next call: FAST's cost and count grow as its threshold falls, and the
+    contrast that gives enough corners differs from scene to scene, so it follows the count
+    (between ``FAST_LIMITS``)."""
+    if wanted <= 0:
+        return np.empty((0, 2), np.float32), threshold
+    keypoints = cv2.FastFeatureDetector_create(int(threshold), True).detect(image)
+    found = len(keypoints)
+    if found < 4 * wanted:
+        threshold = max(FAST_LIMITS[0], int(threshold * 0.7))
+    elif found > 20 * wanted:
+        threshold = min(FAST_LIMITS[1], int(threshold * 1.3) + 1)
+    if not keypoints:
+        return np.empty((0, 2), np.float32), threshold
+    points = cv2.KeyPoint_convert(keypoints).reshape(-1, 2)
+    response = np.array([k.response for k in keypoints], np.float32)
+    height, width = image.shape[:2]
+    inside = (points[:, 0] >= border) & (points[:, 0] < width - border) & \
+             (points[:, 1] >= border) & (points[:, 1] < height - border)
+    points, response = points[inside], response[inside]
+    columns = int(np.ceil(width / cell))
+    cells = (points[:, 1] // cell).astype(np.int64) * columns + (points[:, 0] // cell).astype(
+        np.int64)
+    if len(occupied):
+        held = np.floor(np.asarray(occupied, float) / cell).astype(np.int64)
+        taken = np.unique(held[:, 1] * columns + held[:, 0])
+        free = ~np.isin(cells, taken)
+        points, response, cells = points[free], response[free], cells[free]
+    order = np.argsort(-response, kind="stable")
+    _, first = np.unique(cells[order], return_index=True)
+    best = order[first]
+    best = best[np.argsort(-response[best], kind="stable")][:wanted]
+    return points[best].astype(np.float32), threshold
+
+
+def similarity_guess(first, second, points, orb, minimum: int = 15):
+    """Where ``points`` of ``first`` should be in ``second`` by a similarity transform fitted
+    (RANSAC) to ORB matches between the two images, or None: the fallback when LK loses them."""
+    k1, d1 = orb.detectAndCompute(first, None)
+    k2, d2 = orb.detectAndCompute(second, None)
+    if d1 is None or d2 is None or len(k1) < minimum or len(k2) < minimum:
+        return None
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(d1, d2, k=2)
+    pairs = [(m.queryIdx, m.trainIdx) for m, *rest in matches
+             if rest and m.distance < 0.8 * rest[0].distance]
+    if len(pairs) < minimum:
+        return None
+    pairs = np.array(pairs)
+    a = cv2.KeyPoint_convert(k1)[pairs[:, 0]]
+    b = cv2.KeyPoint_convert(k2)[pairs[:, 1]]
+    transform, inliers = cv2.estimateAffinePartial2D(a, b, method=cv2.RANSAC,
+                                                     ransacReprojThreshold=2.0)
+    if transform is None or inliers is None or int(inliers.sum()) < minimum:
+        return None
+    return (points @ transform[:, :2].T + transform[:, 2]).astype(np.float32)
+
+
+class RigPoints:
+    """Raw pixel <-> rectified pixel coordinates of the two cameras (``cv2.undistortPoints`` and
+    ``cv2.projectPoints`` with the calibration's K, D, R1/R2, P1/P2)."""
+
+    CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6)
+
+    def __init__(self, calibration):
+        c = calibration
+        self.K = (np.asarray(c.K1, float), np.asarray(c.K2, float))
+        self.D = (np.asarray(c.D1, float).ravel(), np.asarray(c.D2, float).ravel())
+        self.R = (np.asarray(c.R1, float), np.asarray(c.R2, float))
+        self.P = (np.asarray(c.P1, float), np.asarray(c.P2, float))
+        # rectified -> camera rotation as a Rodrigues vector, for projectPoints
+        self.rvec = tuple(cv2.Rodrigues(R.T)[0] for R in self.R)
+
+    def rectify(self, raw: np.ndarray, side: int) -> np.ndarray:
+        """Raw pixels (N x 2) of camera ``side`` (0 left, 1 right) -> rectified pixels."""
+        if len(raw) == 0:
+            return np.empty((0, 2))
+        points = np.asarray(raw, np.float64).reshape(-1, 1, 2)
+        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4; 5 takes the criteria directly
+            return cv2.undistortPointsIter(points, self.K[side], self.D[side], self.R[side],
+                                           self.P[side], self.CRITERIA).reshape(-1, 2)
+        return cv2.undistortPoints(points, self.K[side], self.D[side], R=self.R[side],
+                                   P=self.P[side], criteria=self.CRITERIA).reshape(-1, 2)
+
+    def raw(self, rectified: np.ndarray, side: int) -> np.ndarray:
+        """Rectified pixels (N x 2) of camera ``side`` -> raw (distorted) pixels."""
+        if len(rectified) == 0:
+            return np.empty((0, 2), np.float32)
+        P = self.P[side]
+        rays = np.column_stack([(rectified[:, 0] - P[0, 2]) / P[0, 0],
+                                (rectified[:, 1] - P[1, 2]) / P[1, 1], np.ones(len(rectified))])
+        projected = cv2.projectPoints(rays, self.rvec[side], np.zeros(3), self.K[side],
+                                      self.D[side])[0]
+        return projected.reshape(-1, 2).astype(np.float32)
