@@ -103,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:{width}s} {cells}   {r['valid_share']:5.0%}  "
               f"{'-' if v is None else f'{v * 1e3:11.2f}'}  {'-' if d is None else f'{d * 1e3:9.2f}'}")
     print("(each stage: median/p95 ms per stereo pair)")
+    print(f"{'p99 ms':{width}s} " + " ".join(f"{s:>13s}" for s in stages))
+    for name, r in result.items():
+        print(f"{name:{width}s} " + " ".join(f"{r['stages_ms'][s]['p99']:13.1f}" for s in stages))
     first = next(iter(result.values()))
     print(f"\n{first['frames']} frames of {first['scenario']} from {first['start_s']:g} s: "
           f"total ms median/p95/p99; errors against the truth, median/p90")

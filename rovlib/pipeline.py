@@ -83,8 +83,8 @@ class PipelineConfig:
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
 DESCRIPTOR = PipelineConfig()
-# LK tracking: ~200 points suffice for six unknowns, and every point costs LK time twice.
-TRACKING = PipelineConfig(tracker="klt", enhancement="none", max_features=200)
+# LK tracking: ~150 points suffice for six unknowns, and every point costs LK time twice.
+TRACKING = PipelineConfig(tracker="klt", enhancement="none", max_features=150)
 FAST = TRACKING
 TRACKERS = ("descriptor", "klt")
 
@@ -330,15 +330,14 @@ class VisionPipeline:
         if state is not None and len(state.raw):
             half, ok, note = self._follow(state, small_left)
             prev_index = np.flatnonzero(ok)
-            raw = half[ok] * 2.0
+            raw = tracking.to_full(half[ok])
             guess_disparity = state.disparity[ok]
         lap("track")
         wanted = s.max_features - len(raw)
         if len(raw) < s.refill * s.max_features:
-            new, self._fast_threshold = tracking.detect(small_left, raw / 2.0, self._cell / 2.0,
-                                                        wanted, self._fast_threshold)
-            new = new * 2.0
-            raw = np.vstack([raw, new]).astype(np.float32)
+            new, self._fast_threshold = tracking.detect(
+                small_left, tracking.to_half(raw), self._cell / 2, wanted, self._fast_threshold)
+            raw = np.vstack([raw, tracking.to_full(new)]).astype(np.float32)
         lap("detect")
         rect = self._rig.rectify(raw, 0)
         plane = state.plane if state is not None else None
@@ -358,12 +357,11 @@ class VisionPipeline:
             np.empty((0, 2))
         frame = _Frame(normalised[good], None, xyz[good, 2], xyz[good])
         lap("triangulate")
-        n_tracked = len(prev_index)
         previous, self._previous = self._previous, frame
         if state is None or previous is None:
             twist_rect, valid, reason, n_pairs, n_inliers = np.zeros(6), False, "first frame", 0, 0
         else:
-            tracked = good[:n_tracked]  # tracked points that kept a stereo match
+            tracked = good[:len(prev_index)]  # tracked points that kept a stereo match
             first, second = prev_index[tracked], np.flatnonzero(tracked)
             second_in_frame = np.cumsum(good)[second] - 1
             estimate = motion.solve_velocity(
@@ -388,8 +386,7 @@ class VisionPipeline:
         self._klt = _Tracks(small_left, raw[good], rect[good], disparity[good], last_twist, age,
                             self._plane(rect[good], disparity[good]))
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
-        return self._result(twist, valid, reason, int(len(raw)), int(good.sum()), n_pairs
-                            if state is not None and previous is not None else n_tracked,
+        return self._result(twist, valid, reason, int(len(raw)), int(good.sum()), n_pairs,
                             n_inliers, distance, altitude, distance_ok, timings, lap)
 
     def _follow(self, state: _Tracks, small_left: np.ndarray):
@@ -400,7 +397,7 @@ class VisionPipeline:
         started or stopped turning); if still too few, from a similarity transform fitted to ORB
         matches between the two images (a jump too large for LK's pyramid)."""
         s = self.settings
-        points = state.raw / 2.0
+        points = tracking.to_half(state.raw)
         enough = max(motion.MIN_POINTS, s.min_inliers, len(points) // 3)
         guess = self._predict(state)
         half, ok = tracking.track_fb(state.small, small_left, points, guess, s.klt_window,
@@ -431,7 +428,7 @@ class VisionPipeline:
         rect = state.rect + motion_ * self.f
         if not np.isfinite(rect).all():
             return None
-        return self._rig.raw(rect, 0) / 2.0
+        return tracking.to_half(self._rig.raw(rect, 0))
 
     def _stereo_klt(self, left, right, small_left, small_right, raw, rect, guess):
         """Disparity (rectified px, NaN where not found) of each left point: LK from the guessed
@@ -449,9 +446,10 @@ class VisionPipeline:
             index = np.flatnonzero(has)
             d0 = np.clip(guess[has], lo, hi)
             right_guess = self._rig.raw(np.column_stack([rect[has, 0] - d0, rect[has, 1]]), 1)
-            half, ok = tracking.lk(small_left, small_right, raw[has] / 2.0, right_guess / 2.0,
+            half, ok = tracking.lk(small_left, small_right, tracking.to_half(raw[has]),
+                                   tracking.to_half(right_guess),
                                    s.klt_window, s.klt_levels)
-            right_rect = self._rig.rectify(half[ok] * 2.0, 1)
+            right_rect = self._rig.rectify(tracking.to_full(half[ok]), 1)
             d = rect[index[ok], 0] - right_rect[:, 0]
             same_row = np.abs(rect[index[ok], 1] - right_rect[:, 1]) <= s.epipolar_px
             disparity[index[ok]] = np.where(same_row & (d >= lo) & (d <= hi), d, np.nan)

@@ -23,7 +23,7 @@ so the same correspondences can be found far more cheaply by following the point
 - New points come from FAST corners (E. Rosten & T. Drummond, ECCV 2006), the strongest one per
   cell of a grid, in cells not already holding a tracked point, so they cover the image evenly.
 
-All LK runs on the images reduced by 2 (``cv2.pyrDown``): the rendered and the real underwater
+All LK runs on the images reduced by 2 (2 x 2 block means): the rendered and the real underwater
 images are blurred by forward scatter, so the half-resolution image keeps the texture, LK's
 sub-pixel accuracy holds at half resolution (a few hundredths of a pixel), and building LK's
 pyramids, the dominant cost at full resolution, falls fourfold.
@@ -43,8 +43,20 @@ FAST_LIMITS = (5, 80)
 
 
 def reduce(image: np.ndarray) -> np.ndarray:
-    """The image at half resolution (Gaussian pyramid level 1): x_half = x_full / 2."""
-    return cv2.pyrDown(image)
+    """The image at half resolution, each pixel the mean of a 2 x 2 block (``to_half``)."""
+    height, width = image.shape[:2]
+    return cv2.resize(image, (width // 2, height // 2), interpolation=cv2.INTER_AREA)
+
+
+def to_half(points: np.ndarray) -> np.ndarray:
+    """Full-resolution pixel coordinates -> those of ``reduce``'s image (pixel centres at
+    integers: half-pixel i covers full pixels 2i and 2i + 1, centred at 2i + 0.5)."""
+    return ((np.asarray(points, np.float32) - 0.5) * 0.5).astype(np.float32)
+
+
+def to_full(points: np.ndarray) -> np.ndarray:
+    """``reduce``'s pixel coordinates -> full-resolution ones (inverse of ``to_half``)."""
+    return (np.asarray(points, np.float32) * 2.0 + 0.5).astype(np.float32)
 
 
 def lk(first: np.ndarray, second: np.ndarray, points: np.ndarray, guess: np.ndarray | None,

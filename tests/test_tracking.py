@@ -1,0 +1,115 @@
+"""The KLT tracking front end (``pipeline.TRACKING``, now ``FAST``) against the simulator's ground
+truth on rendered flights, beside the paper's configuration on the same frames, and on bad frames
+(black, noise, wrong size, a jump elsewhere) that must give invalid estimates with a reason and be
+recovered from, never NaN."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from rovlib import pipeline
+from rovlib.baselines.stereo_vo import StereoOdometry
+from rovlib.errors import RovlibError
+from rovlib.sim import recording, scenarios
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return recording.build_camera()
+
+
+def run(camera, frames, settings):
+    p = pipeline.VisionPipeline(camera.calibration, settings)
+    return [p.process(*f.images) for f in frames]
+
+
+def errors(estimates, frames):
+    """|twist - truth| per valid interval (N x 6) and |distance - truth| per frame with one."""
+    truth = [recording.interval_twist(a, b) for a, b in zip(frames, frames[1:])]
+    twist = np.array([np.abs(e.twist - t) for e, t in zip(estimates[1:], truth) if e.valid])
+    distance = np.array([abs(e.distance_m - f.distance_m) for e, f in zip(estimates, frames)
+                         if e.distance_valid])
+    return twist.reshape(-1, 6), distance
+
+
+def check_no_worse_than_paper(camera, frames, limit_m_s):
+    fast, paper = run(camera, frames, pipeline.FAST), run(camera, frames, pipeline.PAPER)
+    assert all(np.all(np.isfinite(e.twist)) for e in fast)
+    assert not fast[0].valid and fast[0].reason == "first frame"
+    valid = np.mean([e.valid for e in fast[1:]])
+    assert valid >= np.mean([e.valid for e in paper[1:]]) - 0.05 and valid >= 0.9
+    assert all(e.distance_valid for e in fast)
+    twist_fast, d_fast = errors(fast, frames)
+    twist_paper, d_paper = errors(paper, frames)
+    # surge is the camera's v on this untilted rig; m/s, with a 1 mm/s margin on the medians
+    for i in (0, 1):
+        assert np.median(twist_fast[:, i]) <= np.median(twist_paper[:, i]) + 0.001, i
+        assert np.percentile(twist_fast[:, i], 90) <= np.percentile(twist_paper[:, i], 90) + 0.002
+        assert np.median(twist_fast[:, i]) <= limit_m_s
+    assert np.median(twist_fast[:, 5]) <= np.median(twist_paper[:, 5]) + np.radians(0.2)  # yaw
+    # distance: both are within a few hundredths of a millimetre; margin 0.1 mm
+    assert np.median(d_fast) <= np.median(d_paper) + 1e-4 and np.median(d_fast) < 1e-3
+    return fast
+
+
+def test_survey_velocity_and_distance_no_worse_than_paper(camera):
+    frames = recording.fly_window(scenarios.scenario("survey", 0.15), 0.0, 20, camera=camera)
+    fast = check_no_worse_than_paper(camera, frames, 0.005)
+    assert set(fast[1].timings_ms) == {*pipeline.STAGES, "total"}
+    assert fast[1].n_tracked >= 50 and fast[1].n_inliers >= 50
+
+
+def test_heading_step_at_50_deg_per_s_keeps_valid_estimates(camera):
+    # the 0 -> 90 deg step at 30 s: yaw rate 0 to ~52 deg/s within one frame, then decaying
+    frames = recording.fly_window(scenarios.scenario("variable-heading", 0.2), 29.6, 14,
+                                  camera=camera)
+    assert max(abs(f.nu[5]) for f in frames) > np.radians(45)
+    # while it turns, lateral speed and pitch rate trade off (eq. 13: the same image motion),
+    # for both configurations: hence the looser absolute limit
+    fast = check_no_worse_than_paper(camera, frames, 0.015)
+    assert all(e.valid for e in fast[1:])
+
+
+def test_bad_frames_are_invalid_with_a_reason_and_recovered_from(camera):
+    frames = recording.fly_window(scenarios.scenario("survey", 0.15), 0.0, 22, camera=camera)
+    rng = np.random.default_rng(3)
+    height, width = frames[0].images[0].shape
+    elsewhere = frames[8].eta + np.array([2.5, -1.5, 0.0, 0.0, 0.0, 2.0])  # a jump (teleport)
+    jump = camera.render(elsewhere)[:2]
+    bad = {3: (np.zeros((height, width), np.uint8),) * 2,
+           7: tuple(rng.integers(0, 256, (height, width), dtype=np.uint8) for _ in range(2)),
+           11: (np.zeros((10, 10), np.uint8),) * 2,
+           15: jump}
+    p = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    truth = [recording.interval_twist(a, b) for a, b in zip(frames, frames[1:])]
+    estimates = []
+    for k, frame in enumerate(frames):
+        e = p.process(*bad.get(k, frame.images))
+        estimates.append(e)
+        assert np.all(np.isfinite(e.twist)) and np.isfinite(e.distance_m)
+        assert np.isfinite(e.altitude_m) and all(np.isfinite(list(e.timings_ms.values())))
+        if not e.valid:
+            assert np.all(e.twist == 0) and e.reason
+    for k in bad:
+        # the bad frame and the one after it (its previous frame was the bad one) say nothing
+        assert not estimates[k].valid and not estimates[k + 1].valid, (k, estimates[k].reason)
+        assert estimates[k + 2].valid, (k, estimates[k + 2].reason)  # recovered
+    assert "image is 10x10" in estimates[11].reason
+    good = [k for k in range(1, len(frames)) if estimates[k].valid]
+    assert len(good) >= len(frames) - 1 - 2 * len(bad)
+    error = np.array([abs(estimates[k].twist[1] - truth[k - 1][1]) for k in good])
+    assert np.median(error) < 0.005 and error.max() < 0.03  # no wild twist slipped through
+
+
+def test_configurations_and_the_descriptor_baseline(camera):
+    assert pipeline.FAST is pipeline.TRACKING and pipeline.FAST.tracker == "klt"
+    assert pipeline.DESCRIPTOR.tracker == pipeline.PAPER.tracker == "descriptor"
+    assert pipeline.PAPER.distance_range_m is None and not pipeline.PAPER.adaptive_range
+    assert pipeline.PAPER.jacobian == "current" and pipeline.PAPER.detector == "orb"
+    with pytest.raises(RovlibError, match="unknown tracker"):
+        pipeline.VisionPipeline(camera.calibration,
+                                dataclasses.replace(pipeline.FAST, tracker="sift-flow"))
+    assert StereoOdometry(camera.calibration).settings is pipeline.DESCRIPTOR
+    with pytest.raises(RovlibError, match="descriptor tracker"):
+        StereoOdometry(camera.calibration, pipeline.FAST)
