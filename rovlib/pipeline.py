@@ -22,8 +22,7 @@ Two front ends, chosen by ``PipelineConfig.tracker``:
   last frame's points into the new left image from where the last twist predicts them (eq. 13),
   with a forward–backward check, and each point into the right image from its last disparity,
   checked against the rectified epipolar line (§2.3.3); FAST corners top the points up in empty
-  grid cells; rectification (§2.3.1–2.3.2) is applied to the point coordinates, not to the
-  images. Where tracking fails (a jump, a loss) it falls back to ORB matches between the two
+  grid cells; all of it on the rectified images at half resolution (§2.3.1–2.3.2). Where tracking fails (a jump, a loss) it falls back to ORB matches between the two
   images, and where no disparity can be guessed (first frame, after a loss) to the row template
   search on rectified images. Triangulation, the velocity solve (eqs. 13–16) and the distance are
   the same. The twist needs ``min_inliers`` consensus points.
@@ -48,6 +47,7 @@ from rovlib.images import check_image
 
 STAGES = ("rectify", "enhance", "detect", "stereo", "triangulate", "track", "solve")
 MIN_PLANE_POINTS = 10
+FAST_MOTION_PX = 60  # klt: predicted image motion (half-resolution px) that calls for more LK
 TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
@@ -75,6 +75,9 @@ class PipelineConfig:
     tracker: str = "descriptor"
     klt_window: int = 11  # LK window, px of the half-resolution image (22 px at full resolution)
     klt_levels: int = 2  # LK pyramid levels above the half-resolution image
+    klt_stereo_window: int = 15  # left -> right LK window, half-resolution px: a larger patch
+    # averages more noise out of the disparity, and with one level and a close guess it is cheap
+    klt_stereo_levels: int = 1  # left -> right: the guess (last disparity) is close
     fb_px: float = 0.5  # forward-backward tolerance, half-resolution px
     epipolar_px: float = 1.0  # |y_left - y_right| allowed in rectified px
     refill: float = 0.8  # detect new points when fewer than refill x max_features remain
@@ -123,9 +126,8 @@ class _Frame:
 class _Tracks:
     """The klt front end's points at the last frame (all with a valid disparity)."""
 
-    small: np.ndarray  # the left image at half resolution
-    raw: np.ndarray  # N x 2 float32, raw left pixels (full resolution)
-    rect: np.ndarray  # N x 2, rectified left pixels
+    small: np.ndarray  # the rectified left image at half resolution
+    rect: np.ndarray  # N x 2 float32, rectified left pixels (full resolution)
     disparity: np.ndarray  # N, rectified px
     twist: np.ndarray | None  # the last valid twist (rectified frame), for the prediction
     twist_age: int  # frames since that twist was measured
@@ -162,7 +164,7 @@ class VisionPipeline:
             raise RovlibError(f"unknown tracker {settings.tracker!r}; known: {', '.join(TRACKERS)}")
         self._klt: _Tracks | None = None
         if settings.tracker == "klt":
-            self._rig = tracking.RigPoints(calibration)
+            self._half = tracking.HalfRectifier(calibration)
             self._orb = cv2.ORB_create(500)
             self._fast_threshold = tracking.FAST_THRESHOLD
             width, height = calibration.image_size
@@ -314,38 +316,37 @@ class VisionPipeline:
     def _process_klt(self, left, right, timings, lap) -> Estimate:
         """One loop of the tracking front end (``rovlib.tracking``); same stages and contract.
 
-        Stages: ``rectify`` the point coordinates, ``enhance`` (and halve) the images, ``track``
+        Stages: ``enhance``, ``rectify`` the images at half resolution, ``track``
         the last points into this left image, ``detect`` new ones where they thinned out,
         ``stereo`` by LK into the right image, ``triangulate`` (eq. 6), ``solve`` (eqs. 13–16).
         """
         s = self.settings
-        lap("rectify")
-        small_left, small_right = (tracking.reduce(self.enhance(image)) for image in (left, right))
+        left, right = self.enhance(left), self.enhance(right)
         lap("enhance")
+        small_left, small_right = self._half.rectify(left, 0), self._half.rectify(right, 1)
+        lap("rectify")
         state, self._klt = self._klt, None
         prev_index = np.empty(0, int)
-        raw = np.empty((0, 2), np.float32)
+        rect = np.empty((0, 2), np.float32)
         guess_disparity = np.empty(0)
         note = ""
-        if state is not None and len(state.raw):
+        if state is not None and len(state.rect):
             half, ok, note = self._follow(state, small_left)
             prev_index = np.flatnonzero(ok)
-            raw = tracking.to_full(half[ok])
+            rect = tracking.to_full(half[ok])
             guess_disparity = state.disparity[ok]
         lap("track")
-        wanted = s.max_features - len(raw)
-        if len(raw) < s.refill * s.max_features:
+        wanted = s.max_features - len(rect)
+        if len(rect) < s.refill * s.max_features:
             new, self._fast_threshold = tracking.detect(
-                small_left, tracking.to_half(raw), self._cell / 2, wanted, self._fast_threshold)
-            raw = np.vstack([raw, tracking.to_full(new)]).astype(np.float32)
+                small_left, tracking.to_half(rect), self._cell / 2, wanted, self._fast_threshold)
+            rect = np.vstack([rect, tracking.to_full(new)]).astype(np.float32)
         lap("detect")
-        rect = self._rig.rectify(raw, 0)
         plane = state.plane if state is not None else None
         fresh = rect[len(guess_disparity):]  # new points: the last frame's disparity plane
         guess_disparity = np.concatenate([guess_disparity, fresh @ plane[:2] + plane[2]
                                           if plane is not None else np.full(len(fresh), np.nan)])
-        lap("rectify")
-        disparity = self._stereo_klt(left, right, small_left, small_right, raw, rect,
+        disparity = self._stereo_klt(left, right, small_left, small_right, rect,
                                      guess_disparity)
         lap("stereo")
         xyz = stereo.triangulate(rect, disparity, self.f, self.cx, self.cy, self.baseline) \
@@ -383,10 +384,10 @@ class VisionPipeline:
             last_twist, age = state.twist, state.twist_age + 1
         else:
             last_twist, age = None, 0
-        self._klt = _Tracks(small_left, raw[good], rect[good], disparity[good], last_twist, age,
+        self._klt = _Tracks(small_left, rect[good], disparity[good], last_twist, age,
                             self._plane(rect[good], disparity[good]))
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
-        return self._result(twist, valid, reason, int(len(raw)), int(good.sum()), n_pairs,
+        return self._result(twist, valid, reason, int(len(rect)), int(good.sum()), n_pairs,
                             n_inliers, distance, altitude, distance_ok, timings, lap)
 
     def _follow(self, state: _Tracks, small_left: np.ndarray):
@@ -397,11 +398,16 @@ class VisionPipeline:
         started or stopped turning); if still too few, from a similarity transform fitted to ORB
         matches between the two images (a jump too large for LK's pyramid)."""
         s = self.settings
-        points = tracking.to_half(state.raw)
+        points = tracking.to_half(state.rect)
         enough = max(motion.MIN_POINTS, s.min_inliers, len(points) // 3)
         guess = self._predict(state)
-        half, ok = tracking.track_fb(state.small, small_left, points, guess, s.klt_window,
-                                     s.klt_levels, s.fb_px)
+        window, levels = s.klt_window, s.klt_levels
+        if guess is not None and np.median(np.abs(guess - points).max(axis=1)) > FAST_MOTION_PX:
+            # fast image motion (close to the bottom): the patch changes more between frames
+            # (scale, blur), and a larger window and one more level hold on to it
+            window, levels = window + 4, levels + 1
+        half, ok = tracking.track_fb(state.small, small_left, points, guess, window, levels,
+                                     s.fb_px)
         if ok.sum() >= enough:
             return half, ok, ""
         tried = [(int(ok.sum()), half, ok)]
@@ -428,15 +434,15 @@ class VisionPipeline:
         rect = state.rect + motion_ * self.f
         if not np.isfinite(rect).all():
             return None
-        return tracking.to_half(self._rig.raw(rect, 0))
+        return tracking.to_half(rect)
 
-    def _stereo_klt(self, left, right, small_left, small_right, raw, rect, guess):
+    def _stereo_klt(self, left, right, small_left, small_right, rect, guess):
         """Disparity (rectified px, NaN where not found) of each left point: LK from the guessed
         disparity into the right image, kept if on the same rectified row within the range.
         Points without a guess, and all points when LK found too few, are searched by template
         matching along the row (§2.3.3) on the rectified images, as the descriptor front end."""
         s = self.settings
-        n = len(raw)
+        n = len(rect)
         disparity = np.full(n, np.nan)
         if n == 0:
             return disparity
@@ -445,15 +451,17 @@ class VisionPipeline:
         if has.any():
             index = np.flatnonzero(has)
             d0 = np.clip(guess[has], lo, hi)
-            right_guess = self._rig.raw(np.column_stack([rect[has, 0] - d0, rect[has, 1]]), 1)
-            half, ok = tracking.lk(small_left, small_right, tracking.to_half(raw[has]),
-                                   tracking.to_half(right_guess),
-                                   s.klt_window, s.klt_levels)
-            right_rect = self._rig.rectify(tracking.to_full(half[ok]), 1)
+            right_guess = np.column_stack([rect[has, 0] - d0, rect[has, 1]])
+            half, ok = tracking.lk(small_left, small_right, tracking.to_half(rect[has]),
+                                   tracking.to_half(right_guess), s.klt_stereo_window,
+                                   s.klt_stereo_levels)
+            right_rect = tracking.to_full(half[ok])
             d = rect[index[ok], 0] - right_rect[:, 0]
             same_row = np.abs(rect[index[ok], 1] - right_rect[:, 1]) <= s.epipolar_px
             disparity[index[ok]] = np.where(same_row & (d >= lo) & (d <= hi), d, np.nan)
-        if has.all() and np.isfinite(disparity).sum() >= max(MIN_PLANE_POINTS, n // 3):
+        # Enough for the plane and the solve: searching the rows as well would not find more
+        # where the bottom is too close for the right camera to see most of the left image.
+        if has.all() and np.isfinite(disparity).sum() >= min(2 * MIN_PLANE_POINTS, n):
             return disparity
         # No usable prior (first frame, after a loss, a jump in distance): search the rows.
         missing = ~np.isfinite(disparity)

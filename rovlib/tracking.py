@@ -18,12 +18,15 @@ so the same correspondences can be found far more cheaply by following the point
   and kept only if, in rectified coordinates, the counterpart lies on the same row (|Δy| <=
   ``epipolar_px``) at a disparity within the searched range: the rectified epipolar constraint of
   §2.3.3 used as a test instead of a search.
-- Rectification (§2.3.1–2.3.2) is applied to point coordinates (``cv2.undistortPoints`` with R1/P1
-  and R2/P2) rather than to whole images; the images are tracked raw.
+- Rectification (§2.3.1–2.3.2) is applied to the images reduced by 2 (``HalfRectifier``), a
+  quarter of the pixels of the full remap. Tracking the raw images and rectifying only the point
+  coordinates (``cv2.undistortPoints``) was tried and is cheaper still, but the two cameras'
+  distortions differ across a patch, and LK's translation then comes out biased by ~0.01 px of
+  disparity: +23 µm in distance at 0.45 m against ~0 on rectified images (survey flight).
 - New points come from FAST corners (E. Rosten & T. Drummond, ECCV 2006), the strongest one per
   cell of a grid, in cells not already holding a tracked point, so they cover the image evenly.
 
-All LK runs on the images reduced by 2 (2 x 2 block means): the rendered and the real underwater
+All LK runs on these half-resolution images (2 x 2 block means, then remapped): the rendered and the real underwater
 images are blurred by forward scatter, so the half-resolution image keeps the texture, LK's
 sub-pixel accuracy holds at half resolution (a few hundredths of a pixel), and building LK's
 pyramids, the dominant cost at full resolution, falls fourfold.
@@ -156,39 +159,24 @@ def similarity_guess(first, second, points, orb, minimum: int = 15):
     return (points @ transform[:, :2].T + transform[:, 2]).astype(np.float32)
 
 
-class RigPoints:
-    """Raw pixel <-> rectified pixel coordinates of the two cameras (``cv2.undistortPoints`` and
-    ``cv2.projectPoints`` with the calibration's K, D, R1/R2, P1/P2)."""
-
-    CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6)
+class HalfRectifier:
+    """Undistort-and-rectify maps from a raw image reduced by 2 (``reduce``) to the rectified
+    image at half resolution: rectified half pixel (u, v) is full rectified pixel (2u + 0.5,
+    2v + 0.5) (``to_full``), so points tracked in it are in rectified coordinates already."""
 
     def __init__(self, calibration):
         c = calibration
-        self.K = (np.asarray(c.K1, float), np.asarray(c.K2, float))
-        self.D = (np.asarray(c.D1, float).ravel(), np.asarray(c.D2, float).ravel())
-        self.R = (np.asarray(c.R1, float), np.asarray(c.R2, float))
-        self.P = (np.asarray(c.P1, float), np.asarray(c.P2, float))
-        # rectified -> camera rotation as a Rodrigues vector, for projectPoints
-        self.rvec = tuple(cv2.Rodrigues(R.T)[0] for R in self.R)
+        width, height = c.image_size
+        self.size = (width // 2, height // 2)
+        half = np.diag([0.5, 0.5, 1.0])
+        shift = np.array([[1.0, 0.0, -0.25], [0.0, 1.0, -0.25], [0.0, 0.0, 1.0]])
+        self._maps = []
+        for K, D, R, P in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2)):
+            K_half = shift @ half @ np.asarray(K, float)  # x_half = (x - 0.5) / 2
+            P_half = shift @ half @ np.asarray(P, float)[:, :3]
+            self._maps.append(cv2.initUndistortRectifyMap(K_half, D, R, P_half, self.size,
+                                                          cv2.CV_16SC2))
 
-    def rectify(self, raw: np.ndarray, side: int) -> np.ndarray:
-        """Raw pixels (N x 2) of camera ``side`` (0 left, 1 right) -> rectified pixels."""
-        if len(raw) == 0:
-            return np.empty((0, 2))
-        points = np.asarray(raw, np.float64).reshape(-1, 1, 2)
-        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4; 5 takes the criteria directly
-            return cv2.undistortPointsIter(points, self.K[side], self.D[side], self.R[side],
-                                           self.P[side], self.CRITERIA).reshape(-1, 2)
-        return cv2.undistortPoints(points, self.K[side], self.D[side], R=self.R[side],
-                                   P=self.P[side], criteria=self.CRITERIA).reshape(-1, 2)
-
-    def raw(self, rectified: np.ndarray, side: int) -> np.ndarray:
-        """Rectified pixels (N x 2) of camera ``side`` -> raw (distorted) pixels."""
-        if len(rectified) == 0:
-            return np.empty((0, 2), np.float32)
-        P = self.P[side]
-        rays = np.column_stack([(rectified[:, 0] - P[0, 2]) / P[0, 0],
-                                (rectified[:, 1] - P[1, 2]) / P[1, 1], np.ones(len(rectified))])
-        projected = cv2.projectPoints(rays, self.rvec[side], np.zeros(3), self.K[side],
-                                      self.D[side])[0]
-        return projected.reshape(-1, 2).astype(np.float32)
+    def rectify(self, image: np.ndarray, side: int) -> np.ndarray:
+        """The half-resolution rectified image of camera ``side`` (0 left, 1 right)."""
+        return cv2.remap(reduce(image), *self._maps[side], cv2.INTER_LINEAR)
