@@ -159,8 +159,9 @@ def _build_parser() -> argparse.ArgumentParser:
     odometry.add_argument("--match", choices=("ccoeff", "ccorr", "sqdiff"), default="ccoeff",
                           help="block-matching score (default %(default)s, the paper's choice)")
     odometry.add_argument("--config", choices=("fast", "paper"), default="fast",
-                          help="fast: rovlib's pipeline; paper: whole-row search, Jacobian at "
-                               "the first frame, plain least squares (default %(default)s)")
+                          help="fast: rovlib's pipeline (KLT tracking); paper: ORB in every "
+                               "frame, whole-row search, Jacobian at the first frame "
+                               "(default %(default)s)")
     odometry.add_argument("--tilt-deg", type=float, default=0.0,
                           help="camera tilt forward on the vehicle, degrees, for the surge "
                                "speed (default %(default)s)")

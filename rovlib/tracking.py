@@ -26,10 +26,12 @@ so the same correspondences can be found far more cheaply by following the point
 - New points come from FAST corners (E. Rosten & T. Drummond, ECCV 2006), the strongest one per
   cell of a grid, in cells not already holding a tracked point, so they cover the image evenly.
 
-All LK runs on these half-resolution images (2 x 2 block means, then remapped): the rendered and the real underwater
-images are blurred by forward scatter, so the half-resolution image keeps the texture, LK's
-sub-pixel accuracy holds at half resolution (a few hundredths of a pixel), and building LK's
-pyramids, the dominant cost at full resolution, falls fourfold.
+All LK runs on these half-resolution images (2 x 2 block means, then remapped): underwater images
+(the rendered ones too) are blurred by forward scatter, so little texture is lost, while building
+LK's pyramids and its windows, the dominant costs (LK on 300 points took ~9 ms per call at full
+resolution here), shrink fourfold. On the rendered survey flight the velocity errors fell 3-4x
+against the paper's configuration and the distance errors stay at ~10 µm (the paper's ~7 µm:
+fewer points, coarser pixels); ``benchmarks/pipeline.py`` measures both.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ import cv2
 import numpy as np
 
 LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
-# Half-resolution pixels: LK's minimum-eigenvalue test on a flat patch (cv2's default 1e-4 lets
-# nearly flat patches through; noise then drives them).
+# LK's minimum-eigenvalue threshold (of the window's gradient matrix per pixel), stricter than
+# cv2's default 1e-4: a nearly flat patch is moved by noise, not by the scene.
 MIN_EIGEN = 1e-3
 FAST_THRESHOLD = 20  # DN, the first FAST threshold; then adapted within FAST_LIMITS
 FAST_LIMITS = (5, 80)

@@ -42,14 +42,15 @@ def check_no_worse_than_paper(camera, frames, limit_m_s):
     assert all(e.distance_valid for e in fast)
     twist_fast, d_fast = errors(fast, frames)
     twist_paper, d_paper = errors(paper, frames)
-    # surge is the camera's v on this untilted rig; m/s, with a 1 mm/s margin on the medians
+    # surge is the camera's v on this untilted rig; m/s, margins 0.5 mm/s (medians), 1 mm/s (p90)
     for i in (0, 1):
-        assert np.median(twist_fast[:, i]) <= np.median(twist_paper[:, i]) + 0.001, i
-        assert np.percentile(twist_fast[:, i], 90) <= np.percentile(twist_paper[:, i], 90) + 0.002
+        assert np.median(twist_fast[:, i]) <= np.median(twist_paper[:, i]) + 0.0005, i
+        assert np.percentile(twist_fast[:, i], 90) <= np.percentile(twist_paper[:, i], 90) + 0.001
         assert np.median(twist_fast[:, i]) <= limit_m_s
-    assert np.median(twist_fast[:, 5]) <= np.median(twist_paper[:, 5]) + np.radians(0.2)  # yaw
-    # distance: both are within a few hundredths of a millimetre; margin 0.1 mm
-    assert np.median(d_fast) <= np.median(d_paper) + 1e-4 and np.median(d_fast) < 1e-3
+    assert np.median(twist_fast[:, 5]) <= np.median(twist_paper[:, 5]) + np.radians(0.05)  # yaw
+    # distance: both within ~10 um on these frames (the tracker's noise is a little higher over
+    # longer flights: fewer points, half resolution); margin 10 um
+    assert np.median(d_fast) <= np.median(d_paper) + 1e-5 and np.median(d_fast) < 1e-3
     return fast
 
 
