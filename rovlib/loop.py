@@ -305,19 +305,23 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
     mount = mount or Mount(tilt_rad=settings.rig.tilt_rad)
     if settings.method == "stereo":
         return pipeline.VisionPipeline(calibration, settings.pipeline, rate)
+    # keyframe and monocular matching need every frame's descriptors: a tracking config (the
+    # default FAST) gives way to the descriptor front end for the comparison methods
+    config = settings.pipeline if settings.pipeline.tracker == "descriptor" else \
+        pipeline.DESCRIPTOR
     if settings.method == "stereo-vo":
         from rovlib.baselines.stereo_vo import StereoOdometry
 
-        return StereoOdometry(calibration, rate_hz=rate)
+        return StereoOdometry(calibration, config, rate)
     if settings.method == "laser":
         from rovlib.baselines.laser_mono import LaserMonoOdometry
 
-        return LaserMonoOdometry(calibration, rate_hz=rate, tilt_rad=mount.tilt_rad,
+        return LaserMonoOdometry(calibration, config, rate, tilt_rad=mount.tilt_rad,
                                  separation_m=Lasers().separation_m)
     if settings.method == "imu":
         from rovlib.baselines.imu_mono import ImuMonoOdometry
 
-        return ImuMonoOdometry(calibration, rate_hz=rate, mount=mount, distance0=distance0)
+        return ImuMonoOdometry(calibration, config, rate, mount=mount, distance0=distance0)
     raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
 
 

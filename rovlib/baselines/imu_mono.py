@@ -23,7 +23,7 @@ from __future__ import annotations
 from rovlib import config
 from rovlib.baselines.inertial import ScaleFilter
 from rovlib.baselines.mono import MonoOdometry
-from rovlib.pipeline import FAST, PipelineConfig
+from rovlib.pipeline import DESCRIPTOR, PipelineConfig
 from rovlib.sim.camera import Mount
 from rovlib.sim.sensors import InertialSample
 
@@ -33,7 +33,7 @@ class ImuMonoOdometry(MonoOdometry):
     samples) to ``observe`` between frames. ``mount`` is the left camera's mount on the body
     (lever arm and tilt); ``distance0`` ± ``distance_std0`` the prior axis distance (m)."""
 
-    def __init__(self, calibration, settings: PipelineConfig = FAST,
+    def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR,
                  rate_hz: float = config.FRAME_RATE_HZ, mount: Mount = Mount(),
                  distance0: float = 0.4, distance_std0: float = 0.1):
         super().__init__(calibration, settings, rate_hz, tilt_rad=mount.tilt_rad)

@@ -44,7 +44,7 @@ import numpy as np
 from rovlib import config
 from rovlib.baselines.mono import MonoOdometry
 from rovlib.errors import RovlibError, require_positive
-from rovlib.pipeline import FAST, PipelineConfig
+from rovlib.pipeline import DESCRIPTOR, PipelineConfig
 
 DISTANCE_RANGE_M = (0.1, 3.0)
 MAX_DEPTH_DIFFERENCE = 0.30  # |Z1 - Z2| / mean: a steeper bottom than ~15° across 10 cm is no plane
@@ -85,7 +85,7 @@ class LaserMonoOdometry(MonoOdometry):
     """``MonoOdometry`` whose distance (and so scale) comes from two laser dots ``separation_m``
     apart (module docstring). ``threshold`` is the grey level above which a pixel can be a dot."""
 
-    def __init__(self, calibration, settings: PipelineConfig = FAST,
+    def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR,
                  rate_hz: float = config.FRAME_RATE_HZ, tilt_rad: float = 0.0,
                  separation_m: float = 0.10, threshold: int = THRESHOLD):
         super().__init__(calibration, settings, rate_hz, tilt_rad)

@@ -54,7 +54,7 @@ from rovlib import config, enhance, features
 from rovlib.errors import RovlibError, as_finite
 from rovlib.geometry import mount_rotation
 from rovlib.images import check_image
-from rovlib.pipeline import FAST, PipelineConfig, VisionPipeline, _Frame
+from rovlib.pipeline import DESCRIPTOR, PipelineConfig, VisionPipeline, _Frame
 from rovlib.sim.vehicle import rotation_matrix
 
 # A point whose ray meets the unit-distance bottom farther than this (near the horizon under a steep
@@ -71,8 +71,11 @@ class MonoOdometry(VisionPipeline):
     tilt (``rovlib.sim.camera.Mount``).
     """
 
-    def __init__(self, calibration, settings: PipelineConfig = FAST,
+    def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR,
                  rate_hz: float = config.FRAME_RATE_HZ, tilt_rad: float = 0.0):
+        if settings.tracker != "descriptor":  # tracking to the previous frame is by descriptors
+            raise RovlibError(f"monocular odometry needs the descriptor tracker, got "
+                              f"{settings.tracker!r} (use pipeline.DESCRIPTOR)")
         super().__init__(calibration, settings, rate_hz)
         tilt = as_finite("tilt_rad", tilt_rad)
         if not abs(tilt) < math.pi / 2:

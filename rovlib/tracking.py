@@ -1,0 +1,184 @@
+"""Feature tracking for the vision pipeline's ``klt`` front end (``rovlib.pipeline``).
+
+The paper (§2.4, Fig. 1) re-detects ORB features in every left image, matches them to the previous
+frame by descriptor and finds each one's stereo counterpart by template matching along the
+rectified row (§2.3.3). Between two frames 0.2 s apart the image moves by tens of pixels at most,
+so the same correspondences can be found far more cheaply by following the points themselves:
+
+- Temporal: the previous frame's points are tracked into the new left image by pyramidal
+  Lucas–Kanade (B. D. Lucas & T. Kanade, "An iterative image registration technique with an
+  application to stereo vision", IJCAI 1981; coarse-to-fine as in J.-Y. Bouguet, "Pyramidal
+  implementation of the Lucas Kanade feature tracker", Intel, 2000; ``cv2.calcOpticalFlowPyrLK``),
+  starting from where the previous twist predicts them (the interaction matrix, eq. 13, applied
+  to the last velocity), and kept only if tracking back lands within ``fb_px`` of where they
+  started (the forward–backward check: Z. Kalal, K. Mikolajczyk & J. Matas, "Forward-backward
+  error: automatic detection of tracking failures", ICPR 2010).
+- Stereo: each left point is tracked by LK into the right image from the disparity it had in the
+  previous frame (or, for a new point, from the disparity plane of the previous frame's points),
+  and kept only if, in rectified coordinates, the counterpart lies on the same row (|Δy| <=
+  ``epipolar_px``) at a disparity within the searched range: the rectified epipolar constraint of
+  §2.3.3 used as a test instead of a search.
+- Rectification (§2.3.1–2.3.2) is applied to the images reduced by 2 (``HalfRectifier``), a
+  quarter of the pixels of the full remap. Tracking the raw images and rectifying only the point
+  coordinates (``cv2.undistortPoints``) was tried and is cheaper still, but the two cameras'
+  distortions differ across a patch, and LK's translation then comes out biased by ~0.01 px of
+  disparity: +23 µm in distance at 0.45 m against ~0 on rectified images (survey flight).
+- New points come from FAST corners (E. Rosten & T. Drummond, ECCV 2006), the strongest one per
+  cell of a grid, in cells not already holding a tracked point, so they cover the image evenly.
+
+All LK runs on these half-resolution images (2 x 2 block means, then remapped): underwater images
+(the rendered ones too) are blurred by forward scatter, so little texture is lost, while building
+LK's pyramids and its windows, the dominant costs (LK on 300 points took ~9 ms per call at full
+resolution here), shrink fourfold. On the rendered survey flight the velocity errors fell 3-4x
+against the paper's configuration and the distance errors stay at ~10 µm (the paper's ~7 µm:
+fewer points, coarser pixels); ``benchmarks/pipeline.py`` measures both.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
+# LK's minimum-eigenvalue threshold (of the window's gradient matrix per pixel), stricter than
+# cv2's default 1e-4: a nearly flat patch is moved by noise, not by the scene.
+MIN_EIGEN = 1e-3
+FAST_THRESHOLD = 20  # DN, the first FAST threshold; then adapted within FAST_LIMITS
+FAST_LIMITS = (5, 80)
+
+
+def reduce(image: np.ndarray) -> np.ndarray:
+    """The image at half resolution, each pixel the mean of a 2 x 2 block (``to_half``)."""
+    height, width = image.shape[:2]
+    return cv2.resize(image, (width // 2, height // 2), interpolation=cv2.INTER_AREA)
+
+
+def to_half(points: np.ndarray) -> np.ndarray:
+    """Full-resolution pixel coordinates -> those of ``reduce``'s image (pixel centres at
+    integers: half-pixel i covers full pixels 2i and 2i + 1, centred at 2i + 0.5)."""
+    return ((np.asarray(points, np.float32) - 0.5) * 0.5).astype(np.float32)
+
+
+def to_full(points: np.ndarray) -> np.ndarray:
+    """``reduce``'s pixel coordinates -> full-resolution ones (inverse of ``to_half``)."""
+    return (np.asarray(points, np.float32) * 2.0 + 0.5).astype(np.float32)
+
+
+def lk(first: np.ndarray, second: np.ndarray, points: np.ndarray, guess: np.ndarray | None,
+       window: int, levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """LK from ``first`` to ``second`` (N x 2 float32 -> N x 2, ok), from ``guess`` if given."""
+    if len(points) == 0:
+        return np.empty((0, 2), np.float32), np.zeros(0, bool)
+    p0 = np.ascontiguousarray(points, np.float32).reshape(-1, 1, 2)
+    flags = 0
+    if guess is not None:
+        p1 = np.ascontiguousarray(guess, np.float32).reshape(-1, 1, 2).copy()
+        flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+    else:
+        p1 = None
+    p1, status, _ = cv2.calcOpticalFlowPyrLK(first, second, p0, p1, winSize=(window, window),
+                                             maxLevel=levels, criteria=LK_CRITERIA, flags=flags,
+                                             minEigThreshold=MIN_EIGEN)
+    p1 = p1.reshape(-1, 2)
+    ok = status.ravel().astype(bool) & np.isfinite(p1).all(axis=1)
+    height, width = second.shape[:2]
+    margin = window / 2
+    ok &= (p1[:, 0] >= margin) & (p1[:, 0] <= width - 1 - margin) & \
+          (p1[:, 1] >= margin) & (p1[:, 1] <= height - 1 - margin)
+    return p1, ok
+
+
+def track_fb(first, second, points, guess, window, levels, fb_px):
+    """LK forward, then back; a point is kept if it returns within ``fb_px`` of its start."""
+    forward, ok = lk(first, second, points, guess, window, levels)
+    if not ok.any() or fb_px <= 0:  # fb_px <= 0: no backward check
+        return forward, ok
+    # Back from where it landed, starting at where it began: a correct track needs no search
+    # on the way back, only refinement, so one pyramid level above the image is enough.
+    back, ok_back = lk(second, first, forward[ok], points[ok], window, 1)
+    good = ok_back & (np.linalg.norm(back - points[ok], axis=1) <= fb_px)
+    ok[np.flatnonzero(ok)[~good]] = False
+    return forward, ok
+
+
+def detect(image: np.ndarray, occupied: np.ndarray, cell: float, wanted: int,
+           threshold: int = 20, border: int = 8) -> tuple[np.ndarray, int]:
+    """Up to ``wanted`` FAST corners (M x 2 float32), the strongest per empty ``cell`` x ``cell``
+    square; ``occupied`` (K x 2) are points already held, whose cells are skipped. Also returns
+    the threshold for the next call: FAST's cost and count grow as its threshold falls, and the
+    contrast that gives enough corners differs from scene to scene, so it follows the count
+    (between ``FAST_LIMITS``)."""
+    if wanted <= 0:
+        return np.empty((0, 2), np.float32), threshold
+    keypoints = cv2.FastFeatureDetector_create(int(threshold), True).detect(image)
+    found = len(keypoints)
+    if found < 4 * wanted:
+        threshold = max(FAST_LIMITS[0], int(threshold * 0.7))
+    elif found > 20 * wanted:
+        threshold = min(FAST_LIMITS[1], int(threshold * 1.3) + 1)
+    if not keypoints:
+        return np.empty((0, 2), np.float32), threshold
+    points = cv2.KeyPoint_convert(keypoints).reshape(-1, 2)
+    response = np.array([k.response for k in keypoints], np.float32)
+    height, width = image.shape[:2]
+    inside = (points[:, 0] >= border) & (points[:, 0] < width - border) & \
+             (points[:, 1] >= border) & (points[:, 1] < height - border)
+    points, response = points[inside], response[inside]
+    columns = int(np.ceil(width / cell))
+    cells = (points[:, 1] // cell).astype(np.int64) * columns + (points[:, 0] // cell).astype(
+        np.int64)
+    if len(occupied):
+        held = np.floor(np.asarray(occupied, float) / cell).astype(np.int64)
+        taken = np.unique(held[:, 1] * columns + held[:, 0])
+        free = ~np.isin(cells, taken)
+        points, response, cells = points[free], response[free], cells[free]
+    order = np.argsort(-response, kind="stable")
+    _, first = np.unique(cells[order], return_index=True)
+    best = order[first]
+    best = best[np.argsort(-response[best], kind="stable")][:wanted]
+    return points[best].astype(np.float32), threshold
+
+
+def similarity_guess(first, second, points, orb, minimum: int = 15):
+    """Where ``points`` of ``first`` should be in ``second`` by a similarity transform fitted
+    (RANSAC) to ORB matches between the two images, or None: the fallback when LK loses them."""
+    k1, d1 = orb.detectAndCompute(first, None)
+    k2, d2 = orb.detectAndCompute(second, None)
+    if d1 is None or d2 is None or len(k1) < minimum or len(k2) < minimum:
+        return None
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(d1, d2, k=2)
+    pairs = [(m.queryIdx, m.trainIdx) for m, *rest in matches
+             if rest and m.distance < 0.8 * rest[0].distance]
+    if len(pairs) < minimum:
+        return None
+    pairs = np.array(pairs)
+    a = cv2.KeyPoint_convert(k1)[pairs[:, 0]]
+    b = cv2.KeyPoint_convert(k2)[pairs[:, 1]]
+    transform, inliers = cv2.estimateAffinePartial2D(a, b, method=cv2.RANSAC,
+                                                     ransacReprojThreshold=2.0)
+    if transform is None or inliers is None or int(inliers.sum()) < minimum:
+        return None
+    return (points @ transform[:, :2].T + transform[:, 2]).astype(np.float32)
+
+
+class HalfRectifier:
+    """Undistort-and-rectify maps from a raw image reduced by 2 (``reduce``) to the rectified
+    image at half resolution: rectified half pixel (u, v) is full rectified pixel (2u + 0.5,
+    2v + 0.5) (``to_full``), so points tracked in it are in rectified coordinates already."""
+
+    def __init__(self, calibration):
+        c = calibration
+        width, height = c.image_size
+        self.size = (width // 2, height // 2)
+        half = np.diag([0.5, 0.5, 1.0])
+        shift = np.array([[1.0, 0.0, -0.25], [0.0, 1.0, -0.25], [0.0, 0.0, 1.0]])
+        self._maps = []
+        for K, D, R, P in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2)):
+            K_half = shift @ half @ np.asarray(K, float)  # x_half = (x - 0.5) / 2
+            P_half = shift @ half @ np.asarray(P, float)[:, :3]
+            self._maps.append(cv2.initUndistortRectifyMap(K_half, D, R, P_half, self.size,
+                                                          cv2.CV_16SC2))
+
+    def rectify(self, image: np.ndarray, side: int) -> np.ndarray:
+        """The half-resolution rectified image of camera ``side`` (0 left, 1 right)."""
+        return cv2.remap(reduce(image), *self._maps[side], cv2.INTER_LINEAR)
