@@ -116,12 +116,16 @@ class _SlowVision:
         time.sleep(self.seconds)
         return self.inner.process(left, right)
 
+    def __setattr__(self, name, value):  # the loop sets the frame interval on the vision
+        if name == "dt":
+            self.inner.dt = value
+        object.__setattr__(self, name, value)
+
 
 def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypatch):
     original = loop.vision_method
     monkeypatch.setattr(loop, "vision_method",
-                        lambda settings, calibration: _SlowVision(original(settings, calibration),
-                                                                  0.25))
+                        lambda *args, **kwargs: _SlowVision(original(*args, **kwargs), 0.25))
     log = loop.run(scenarios.scenario("constant-surge", 0.2), 1.0)
     assert log.summary["overruns"] == len(log) == 6
     assert log["overrun"].all()
