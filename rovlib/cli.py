@@ -526,14 +526,9 @@ def _sensor_faults(items, period):
 
 
 def _plot_path(path):
-    from pathlib import Path
+    from rovlib.tables import check_output_path
 
-    path = Path(path)
-    if path.suffix.lower() != ".png":
-        raise RovlibError(f"plot file must end in .png, got {str(path)!r}")
-    if not path.parent.is_dir():
-        raise RovlibError(f"folder {str(path.parent)!r} does not exist")
-    return path
+    return check_output_path(path, ".png", "plot file")
 
 
 def _run_bench(args: argparse.Namespace) -> int:

@@ -134,6 +134,21 @@ class _Tracks:
     plane: np.ndarray | None  # disparity = a x + b y + c over the points (rectified px)
 
 
+def stage_clock():
+    """(timings, lap): ``lap(stage)`` adds the milliseconds since the previous lap to
+    ``timings[stage]`` (a stage may run in pieces: its times add up)."""
+    timings = {}
+    clock = time.perf_counter()
+
+    def lap(stage):
+        nonlocal clock
+        now = time.perf_counter()
+        timings[stage] = timings.get(stage, 0.0) + (now - clock) * 1e3
+        clock = now
+
+    return timings, lap
+
+
 class VisionPipeline:
     """``process(left, right)`` per stereo pair, in time order; ``reset()`` forgets the last frame."""
 
@@ -177,14 +192,7 @@ class VisionPipeline:
 
     def process(self, left: np.ndarray, right: np.ndarray) -> Estimate:
         """One loop on a raw (distorted) stereo pair of the calibration's size."""
-        timings = {}
-        clock = time.perf_counter()
-
-        def lap(stage):  # a stage may run in pieces (klt): its times add up
-            nonlocal clock
-            now = time.perf_counter()
-            timings[stage] = timings.get(stage, 0.0) + (now - clock) * 1e3
-            clock = now
+        timings, lap = stage_clock()
 
         try:  # a frame of the wrong kind is a frame without an estimate, not a crash
             check_image(left, "left image")

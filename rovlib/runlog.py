@@ -255,11 +255,9 @@ def _unwrap(degrees: np.ndarray) -> np.ndarray:
 def check_log_path(path: str | os.PathLike) -> Path:
     """``path`` as a new run log's path, checked before a run starts: a .csv file in an existing
     folder that does not exist yet (a run log is never overwritten)."""
-    path = Path(path)
-    if path.suffix.lower() != ".csv":
-        raise RovlibError(f"run log must be a .csv file, got {str(path)!r}")
-    if not path.parent.is_dir():
-        raise RovlibError(f"folder {str(path.parent)!r} for the run log does not exist")
+    from rovlib.tables import check_output_path
+
+    path = check_output_path(path, ".csv", "run log")
     if path.exists():
         raise RovlibError(f"run log {str(path)!r} exists already: choose a new name")
     return path

@@ -11,14 +11,19 @@ from pathlib import Path
 from rovlib.errors import RovlibError
 
 
-def check_csv_path(path: str | os.PathLike, what: str = "results file") -> Path:
-    """The path a CSV can be written to, or a RovlibError saying why not."""
+def check_output_path(path: str | os.PathLike, suffix: str, what: str) -> Path:
+    """The path a ``suffix`` file can be written to, or a RovlibError saying why not."""
     path = Path(path)
-    if path.suffix.lower() != ".csv":
-        raise RovlibError(f"{what} {path} must end in .csv")
+    if path.suffix.lower() != suffix:
+        raise RovlibError(f"{what} {path} must end in {suffix}")
     if not path.parent.is_dir():
         raise RovlibError(f"folder {path.parent} for the {what} does not exist")
     return path
+
+
+def check_csv_path(path: str | os.PathLike, what: str = "results file") -> Path:
+    """The path a CSV can be written to, or a RovlibError saying why not."""
+    return check_output_path(path, ".csv", what)
 
 
 def write_csv(rows: list[dict], path: str | os.PathLike, columns=()) -> Path:

@@ -46,7 +46,6 @@ Hydrodynamics and Motion Control, Wiley 2011 (attitude).
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -54,7 +53,7 @@ from rovlib import config, enhance, features
 from rovlib.errors import RovlibError, as_finite
 from rovlib.geometry import mount_rotation
 from rovlib.images import check_image
-from rovlib.pipeline import DESCRIPTOR, PipelineConfig, VisionPipeline, _Frame
+from rovlib.pipeline import DESCRIPTOR, PipelineConfig, VisionPipeline, _Frame, stage_clock
 from rovlib.sim.vehicle import rotation_matrix
 
 # A point whose ray meets the unit-distance bottom farther than this (near the horizon under a steep
@@ -119,14 +118,7 @@ class MonoOdometry(VisionPipeline):
 
     def process(self, left: np.ndarray, right: np.ndarray | None = None):
         """One loop on a raw (distorted) left image of the calibration's size; ``right`` is ignored."""
-        timings = {}
-        clock = time.perf_counter()
-
-        def lap(stage):  # accumulates: the scale is timed with the distance ("triangulate")
-            nonlocal clock
-            now = time.perf_counter()
-            timings[stage] = timings.get(stage, 0.0) + (now - clock) * 1e3
-            clock = now
+        timings, lap = stage_clock()  # the scale is timed with the distance ("triangulate")
 
         try:  # a frame of the wrong kind is a frame without an estimate, not a crash
             check_image(left, "left image")
