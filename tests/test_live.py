@@ -125,13 +125,13 @@ class _SlowVision:
 def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypatch):
     original = loop.vision_method
     monkeypatch.setattr(loop, "vision_method",
-                        lambda *args, **kwargs: _SlowVision(original(*args, **kwargs), 0.25))
+                        lambda *args, **kwargs: _SlowVision(original(*args, **kwargs), 0.45))
     log = loop.run(scenarios.scenario("constant-surge", 0.2), 1.0)
     assert log.summary["overruns"] == len(log) == 6
     assert log["overrun"].all()
     log = loop.run(scenarios.scenario("constant-surge", 0.2), 2.0, realtime=True)
-    # each loop takes > 1 period: the next tick is gone by then and is skipped, never queued
-    assert log.summary["missed_ticks"] >= 3 and len(log) <= 8
+    # each loop takes > 2 periods: the next tick is gone by then and is skipped, never queued
+    assert log.summary["missed_ticks"] >= 4 and len(log) <= 6
 
 
 def test_the_same_loop_runs_on_a_recording(tmp_path):
