@@ -209,11 +209,14 @@ class Pilot:
         return ""
 
     def step(self, t: float, frame, readings: Readings, setpoints: Setpoints,
-             truth: tuple[float, float] | None = None) -> Decision:
+             truth: tuple[float, float] | None = None, missing: str = "no frame") -> Decision:
+        """One loop at time ``t``: ``frame`` (None if the source delivered none; ``missing``
+        says why), the sensor ``readings``, the ``setpoints``; ``truth`` = (surge, distance) is
+        used only with ``measurement="truth"``."""
         clock = time.perf_counter()
         settings = self.settings
         timings = {}
-        estimate, frame_status = None, "no frame"
+        estimate, frame_status = None, missing
         if self.vision is not None:
             observe = getattr(self.vision, "observe", None)
             for sample in readings.samples if observe is not None else ():
@@ -476,8 +479,10 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
             frame = None
             if source is not None and not source.finished:
                 frame = source.read()
+            missing = f"source finished: {source.status}" if source is not None and \
+                source.finished else "no frame"
             decision = pilot.step(t, frame, readings, wanted,
-                                  truth=None if truth is None else truth[1:])
+                                  truth=None if truth is None else truth[1:], missing=missing)
             overrun = decision.timings_ms["loop"] > period * 1e3
             overruns += overrun
             vehicle.apply(decision.commands, period)

@@ -151,6 +151,20 @@ def test_the_same_loop_runs_on_a_recording(tmp_path):
     assert len(vehicle.sent) == len(log) and np.all(np.isfinite(vehicle.sent))
 
 
+def test_a_camera_that_stops_delivering_ends_in_the_safe_state(tmp_path):
+    folder = recording.simulate(scenarios.scenario("constant-surge", 0.2), tmp_path / "rec", 2.0)
+    from rovlib.calibration import StereoCalibration
+
+    source = sources.RecordingSource(folder / "left", folder / "right")  # 11 frames, then none
+    log = loop.fly(source, loop.DryRunVehicle(), scenarios.scenario("constant-surge").setpoints,
+                   6.0, loop.LoopSettings(vision_timeout_s=1.0),
+                   StereoCalibration.load(folder / "calib.yaml"))
+    t, status = log["t"], log["status"]
+    assert log["vision_valid"][1:11].all() and not log["vision_valid"][11:].any()
+    assert all("source finished: end of recording" in s for s in status[11:])
+    assert log["safe"][t > 3.3].all() and np.all(log["surge_command"][t > 3.3] == 0)
+
+
 def test_live_command_summary_and_errors(tmp_path, capsys):
     path = tmp_path / "live.csv"
     figure = tmp_path / "live.png"
