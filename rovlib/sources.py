@@ -13,6 +13,8 @@ one camera frame, so the loop keeps its period and predicts across the gap (``ro
   decoded, so the pair is as close in time as the cameras allow; a pair whose grab stamps differ
   by more than ``max_skew_s`` is delivered but flagged ``synchronised=False`` (the paper's rig has
   no hardware trigger either; the stereo match assumes both views see the same instant).
+* ``ThreadedSource`` wraps any source (cameras above all) in a background reader, so that
+  ``read`` never waits: the newest frame or None.
 * ``FaultySource`` wraps any source and injects faults (dropped, black, frozen camera) to test
   the loop's handling of them.
 
@@ -75,6 +77,7 @@ class SourceStats:
     injected_drop: int = 0
     injected_black: int = 0
     injected_stuck: int = 0
+    skipped: int = 0  # ThreadedSource: frames replaced by a newer one before the loop read them
 
 
 class StereoSource:
@@ -325,8 +328,9 @@ class CameraSource(StereoSource):
     from both devices and checked on every frame (a frame of another size is dropped: the
     calibration holds for one size only).
 
-    Assumption: ``grab`` returns within one camera frame (a device that hangs blocks the loop;
-    a grabbing thread per camera would be the remedy). ``capture`` makes the VideoCapture
+    ``grab`` waits for the camera's next frame (a device that hangs, for the driver's timeout):
+    in a live loop wrap the source in ``ThreadedSource`` so that only a background thread
+    waits. ``capture`` makes the VideoCapture
     (tests pass fakes with grab/retrieve/get/isOpened/release).
     """
 
@@ -404,6 +408,51 @@ class CameraSource(StereoSource):
         for cap in self._captures:
             cap.release()
         self._captures = []
+        super().close()
+
+
+class ThreadedSource(StereoSource):
+    """``source`` read continuously by a background thread; ``read`` returns at once with the
+    newest frame not yet returned, or None if none has arrived since the last read.
+
+    This is how a live loop should hold cameras: a ``CameraSource`` grab waits for the next
+    camera frame (and a hanging device for the driver's timeout), which would stall the loop;
+    here only the thread waits. Frames that arrive faster than the loop reads them are replaced
+    by newer ones (``stats.skipped``): the loop always works on the latest view, never on a
+    queue. ``finished`` once the wrapped source has finished and its last frame was read.
+    """
+
+    def __init__(self, source: StereoSource):
+        import threading
+
+        super().__init__()
+        self.source = source
+        self._lock = threading.Lock()
+        self._latest: StereoFrame | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="rovlib-source", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set() and not self.source.finished:
+            frame = self.source.read()
+            if frame is not None:
+                with self._lock:
+                    if self._latest is not None:
+                        self.stats.skipped += 1
+                    self._latest = frame
+
+    def _read(self) -> StereoFrame | None:
+        with self._lock:
+            frame, self._latest = self._latest, None
+        if frame is None and self.source.finished:
+            self._finish(self.source.status)
+        return frame
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.source.close()
         super().close()
 
 

@@ -9,6 +9,7 @@ import pytest
 from rovlib.errors import RovlibError
 from rovlib.images import read_gray
 from rovlib.sim import recording, scenarios
+from rovlib import sources
 from rovlib.sources import (CameraSource, FaultySource, RecordingSource, SimulatedSource,
                             StereoFrame, StereoSource)
 
@@ -223,3 +224,33 @@ def test_simulated_source_renders_at_the_pose_it_is_given():
     np.testing.assert_allclose(second.truth.eta, eta + [0.05, 0, 0, 0, 0, 0])
     assert first.left.shape == camera.image_size[::-1] and first.left.dtype == np.uint8
     assert not np.array_equal(first.left, second.left)
+
+
+class _SlowSource(sources.StereoSource):
+    """A camera whose every frame takes ``seconds`` to arrive, for ``count`` frames."""
+
+    def __init__(self, seconds, count):
+        super().__init__()
+        self.seconds, self.count, self.index = seconds, count, 0
+
+    def _read(self):
+        if self.index >= self.count:
+            self._finish("stopped delivering")
+            return None
+        time.sleep(self.seconds)
+        image = np.full((4, 6), self.index, np.uint8)
+        self.index += 1
+        return sources.StereoFrame(self.index - 1, 0.1 * self.index, image, image, 0.0, 0.0)
+
+
+def test_threaded_source_never_waits_and_gives_the_newest_frame():
+    slow = sources.ThreadedSource(_SlowSource(0.5, 2))
+    started = time.monotonic()
+    assert slow.read() is None  # the first frame is still on its way: no waiting for it
+    assert time.monotonic() - started < 0.2
+    time.sleep(1.3)
+    frame = slow.read()
+    assert frame is not None and frame.index == 1  # the newest; frame 0 was replaced
+    assert slow.stats.skipped == 1
+    assert slow.read() is None and slow.finished and slow.status == "stopped delivering"
+    slow.close()
