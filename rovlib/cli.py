@@ -225,6 +225,14 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="setpoint change mid-run: from T s on, NAME (heading_deg, surge, "
                            "distance) is VALUE (repeatable)")
     live.add_argument("--plot", metavar="PNG", help="also plot the run (Figs 15-20 style)")
+    live.add_argument("--recording", nargs=2, metavar=("LEFT", "RIGHT"),
+                      help="dry run on a recording instead of the simulator: two image folders "
+                           "or globs, or two video files (needs --calib); commands are logged, "
+                           "not sent")
+    live.add_argument("--cameras", nargs=2, metavar=("LEFT", "RIGHT"),
+                      help="dry run on two cameras (device numbers or URLs; needs --calib), "
+                           "paced by the wall clock; commands are logged, not sent")
+    live.add_argument("--calib", metavar="YAML", help="rig calibration for --recording/--cameras")
     live.set_defaults(run=_run_live)
 
     bench = commands.add_parser(
@@ -499,10 +507,13 @@ def _run_live(args: argparse.Namespace) -> int:
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = scenarios.with_changes(scenario, args.set)
-    log = loop.run(scenario, args.duration, settings, progress=sys.stderr.isatty(),
-                   log_path=log_path, frame_faults=faults or None,
-                   sensor_faults=sensor_faults or None, realtime=args.realtime,
-                   setpoints=changes)
+    if args.recording or args.cameras:
+        log = _dry_run(args, scenario, settings, changes, log_path, faults)
+    else:
+        log = loop.run(scenario, args.duration, settings, progress=sys.stderr.isatty(),
+                       log_path=log_path, frame_faults=faults or None,
+                       sensor_faults=sensor_faults or None, realtime=args.realtime,
+                       setpoints=changes)
     print(loop.describe_summary(log.summary))
     print(f"wrote {log_path}")
     if args.plot:
@@ -510,6 +521,36 @@ def _run_live(args: argparse.Namespace) -> int:
         runlog.save_run_plot(runlog.read_log(log_path), figure)
         print(f"wrote {figure}")
     return 0
+
+
+def _dry_run(args, scenario, settings, setpoints, log_path, faults):
+    """The loop on a recording or two cameras with a vehicle that sends nothing."""
+    from rovlib import loop, sources
+    from rovlib.calibration import StereoCalibration
+
+    if args.recording and args.cameras:
+        raise RovlibError("give --recording or --cameras, not both")
+    if not args.calib:
+        raise RovlibError("--recording and --cameras need the rig's --calib file")
+    calibration = StereoCalibration.load(args.calib)
+    if args.recording:
+        source = sources.RecordingSource(*args.recording)
+    else:
+        devices = [int(d) if d.isdigit() else d for d in args.cameras]
+        source = sources.ThreadedSource(sources.CameraSource(
+            *devices, image_size=tuple(int(v) for v in calibration.image_size)))
+    if faults:
+        source = sources.FaultySource(source, seed=args.seed, **faults)
+    duration = args.duration or scenario.duration_s
+    metadata = {"scenario": scenario.name, "source": " ".join(args.recording or args.cameras),
+                "dry_run": True, "period_s": settings.period_s, "method": settings.method}
+    try:
+        return loop.fly(source, loop.DryRunVehicle(settings.vehicle), setpoints, duration,
+                        settings, calibration, log_path=log_path, metadata=metadata,
+                        realtime=bool(args.cameras) or args.realtime,
+                        progress=sys.stderr.isatty(), name=scenario.name)
+    finally:
+        source.close()
 
 
 def _sensor_faults(items, period):

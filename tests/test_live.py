@@ -185,6 +185,20 @@ def test_live_command_summary_and_errors(tmp_path, capsys):
     assert not (tmp_path / "c.csv").exists()
 
 
+def test_live_command_dry_run_on_a_recording(tmp_path, capsys):
+    folder = recording.simulate(scenarios.scenario("survey", 0.15), tmp_path / "rec", 2.0)
+    path = tmp_path / "dry.csv"
+    assert main(["live", "--scenario", "survey", "--duration", "2", "--log", str(path),
+                 "--recording", str(folder / "left"), str(folder / "right"), "--calib",
+                 str(folder / "calib.yaml")]) == 0
+    record = runlog.read_log(path)
+    assert record.metadata["dry_run"] and len(record) == 11
+    assert record["vision_valid"][1:].all()
+    assert main(["live", "--scenario", "survey", "--log", str(tmp_path / "e.csv"),
+                 "--recording", str(folder / "left"), str(folder / "right")]) == 2
+    assert "need the rig's --calib" in capsys.readouterr().err
+
+
 def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "--frames", "8", "--json", str(out)]) == 0
