@@ -32,7 +32,7 @@ from rovlib.sim import scenarios
 METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four columns, in its order
 UNITS = {"heading": "deg s", "surge": "m", "distance": "m s"}
 CSV_COLUMNS = ("table", "condition", "method", "iae", "iae_std", "seeds", "unit", "paper_iae",
-               "loop_ms_mean")
+               "loop_ms_mean", "bottom_contacts")
 PAPER_TABLE6_MS = {"stereo": 176.0, "laser": 153.0, "stereo-vo": 191.0, "imu": 143.0}
 PAPER_NAMES = {"stereo": "stereo vision", "laser": "SLAM lasers", "stereo-vo": "SLAM stereo",
                "imu": "SLAM IMU"}
@@ -120,7 +120,9 @@ def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: floa
                     "seeds": len(values), "unit": UNITS[r.quantity],
                     "paper_iae": r.paper[column], "note": r.note,
                     "loop_ms_mean": float(np.mean(np.concatenate(
-                        [log["loop_ms"][1:] for log in flight_logs])))})
+                        [log["loop_ms"][1:] for log in flight_logs]))),
+                    "bottom_contacts": int(sum(log.summary.get("bottom_contacts", 0)
+                                               for log in flight_logs))})
     return out
 
 

@@ -51,6 +51,7 @@ from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
 SAFE_MODES = ("hold-depth", "stop")
+BOTTOM_CLEARANCE_M = 0.05  # the simulated frame's skids: cameras no closer to the bottom
 FUZZY_ENGINES = ("lookup", "skfuzzy")
 STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
                                                               "ms_control")
@@ -352,6 +353,7 @@ class SimulatedVehicle:
             raise RovlibError(f"unknown sensor {sorted(unknown)[0]!r} in sensor faults; "
                               f"known: compass, depth, imu")
         self.nan_readings = 0
+        self.bottom_contacts = 0  # loops in which the vehicle touched the bottom
 
     @property
     def t(self) -> float:
@@ -383,12 +385,32 @@ class SimulatedVehicle:
         return (math.degrees(eta[5]), float(nu[0]), recording.axis_distance(self.camera, eta))
 
     def apply(self, commands: np.ndarray, period_s: float) -> None:
+        touched = False
         for _ in range(max(1, round(period_s / recording.PHYSICS_DT_S))):
             before = self.vehicle.nu
             self.vehicle.step(commands, kind="commands")
+            touched |= self._bottom_contact()
             if self.inertial is not None:  # ν̇ over the physics step, for the specific force
                 v = self.vehicle
                 self.inertial.read(v.t, v.eta, v.nu, (v.nu - before) / recording.PHYSICS_DT_S)
+        self.bottom_contacts += touched
+
+    def _bottom_contact(self) -> bool:
+        """The bottom stops the vehicle: a camera may come no closer to it than
+        ``BOTTOM_CLEARANCE_M`` (the frame's skids), and the downward velocity is lost (an
+        inelastic touch). A method that misjudges the distance bumps the bottom — counted in the
+        summary — rather than ending the run."""
+        eta = self.vehicle.eta
+        gaps = [float(self.camera.seabed.depth_at(p[0], p[1])) - p[2]
+                for _, p in self.camera.poses(eta)]
+        lift = BOTTOM_CLEARANCE_M - min(gaps)
+        if lift <= 0:
+            return False
+        nu = self.vehicle.nu
+        eta[2] -= lift
+        nu[2] = min(nu[2], 0.0)  # body heave: no further motion into the bottom
+        self.vehicle.reset(eta, nu, self.vehicle.n, t0=self.vehicle.t)
+        return True
 
     def stop(self) -> None:
         self.vehicle.step(np.zeros(self.layout.count), kind="commands")
@@ -501,7 +523,8 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     vehicle.stop()
     log.summary = summarise(log, period, overruns=overruns, missed_ticks=missed_ticks,
                             source_stats=_stats(source),
-                            nan_readings=getattr(vehicle, "nan_readings", 0))
+                            nan_readings=getattr(vehicle, "nan_readings", 0),
+                            bottom_contacts=getattr(vehicle, "bottom_contacts", 0))
     return log
 
 
@@ -587,7 +610,8 @@ def summarise(log, period_s: float, **counts) -> dict:
                    vision_valid_fraction=float(np.mean(log["vision_valid"])) if len(log) else 0.0,
                    safe_loops=int(np.sum(log["safe"])),
                    non_finite_commands=int(np.sum(~np.isfinite(commands))),
-                   nan_sensor_readings=int(counts.pop("nan_readings", 0)))
+                   nan_sensor_readings=int(counts.pop("nan_readings", 0)),
+                   bottom_contacts=int(counts.pop("bottom_contacts", 0)))
     for key, value in counts.pop("source_stats", {}).items():
         summary[f"frames_{key}"] = value
     return summary
@@ -605,7 +629,8 @@ def describe_summary(summary: dict) -> str:
     frames = ", ".join(f"{k.removeprefix('frames_')} {v}" for k, v in s.items()
                        if k.startswith("frames_"))
     lines.append(f"vision valid {s['vision_valid_fraction']:.0%} of loops; safe state "
-                 f"{s['safe_loops']} loops; NaN sensor readings {s['nan_sensor_readings']}; "
+                 f"{s['safe_loops']} loops; bottom touched in {s['bottom_contacts']} loops; "
+                 f"NaN sensor readings {s['nan_sensor_readings']}; "
                  f"non-finite commands {s['non_finite_commands']}"
                  + (f"; frames: {frames}" if frames else ""))
     return "\n".join(lines)

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from rovlib import loop, runlog, sources
+from rovlib import control, loop, runlog, sources
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.sim import recording, scenarios
@@ -214,3 +214,17 @@ def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
         assert r["surge_error_m_s"]["median"] < 0.02 and r["distance_error_m"]["median"] < 0.01
     assert result["ratio_median"] > 0
     assert main(["bench", "--frames", "2"]) == 2
+
+
+def test_the_bottom_stops_the_vehicle_and_the_touch_is_counted():
+    settings = loop.LoopSettings()
+    camera = recording.build_camera(settings.rig, 0)
+    eta = recording.start_pose(camera, scenarios.scenario("constant-distance"))
+    eta[2] += 0.4 - 0.07  # cameras 7 cm above the bottom
+    vehicle = loop.SimulatedVehicle(settings, camera, eta)
+    down = control.normalised_mix(vehicle.layout, 0.0, 0.0, 1.0)  # full thrust downwards
+    for _ in range(10):
+        vehicle.apply(down, 0.2)
+    gaps = [camera.seabed.depth_at(p[0], p[1]) - p[2] for _, p in camera.poses(vehicle.pose())]
+    assert min(gaps) >= loop.BOTTOM_CLEARANCE_M - 1e-9
+    assert vehicle.bottom_contacts >= 5 and vehicle.vehicle.nu[2] <= 1e-9
