@@ -170,7 +170,7 @@ def controllers(settings: LoopSettings) -> dict[str, fuzzy.FuzzyPD]:
 
 
 class Pilot:
-    """One loop of the method (see the module docstring): ``step(frame, readings, setpoints)``.
+    """One loop of the method (see the module docstring): ``step(t, frame, readings, setpoints)``.
 
     ``vision`` is the method's front end (``process(left, right) -> Estimate``); None measures
     nothing (``measurement="truth"``: pass ``truth=(surge, distance)`` to ``step``).
