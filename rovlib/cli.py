@@ -210,6 +210,9 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--seed", type=int, default=0)
     live.add_argument("--realtime", action="store_true",
                       help="pace loops by the wall clock (default: lockstep with the simulator)")
+    live.add_argument("--surge-integral", type=float, default=0.0, metavar="KI",
+                      help="integral action on surge, command per metre of accumulated error "
+                           "(beyond the paper, whose controllers are PD; default 0)")
     live.add_argument("--vision-timeout", type=float, default=2.0, metavar="S",
                       help="seconds without valid vision before the safe state (default 2)")
     live.add_argument("--drop", type=float, default=0.0, metavar="P",
@@ -503,7 +506,7 @@ def _run_live(args: argparse.Namespace) -> int:
         period_s=args.period, method=args.method, seed=args.seed,
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
-        vision_timeout_s=args.vision_timeout)
+        vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral)
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = scenarios.with_changes(scenario, args.set)

@@ -51,6 +51,7 @@ from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
 SAFE_MODES = ("hold-depth", "stop")
+INTEGRAL_LIMIT = 0.5  # the integral term's share of the surge command, at most
 BOTTOM_CLEARANCE_M = 0.05  # the simulated frame's skids: cameras no closer to the bottom
 FUZZY_ENGINES = ("lookup", "skfuzzy")
 STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
@@ -81,10 +82,12 @@ class LoopSettings:
     vision_timeout_s: float = 2.0
     safe_mode: str = "hold-depth"
     max_speed_m_s: float = 1.5  # above the top speed of inspection-class ROVs (Pro III: 1.3 m/s)
+    surge_integral: float = 0.0  # k_i (command per m): integral action on surge, beyond the paper
 
     def check(self) -> "LoopSettings":
         require_positive("period", self.period_s)
         require_non_negative("vision timeout", self.vision_timeout_s)
+        require_non_negative("surge integral gain", self.surge_integral)
         for name, value, known in (("measurement", self.measurement, ("stereo", "truth")),
                                    ("method", self.method, VISION_METHODS),
                                    ("vehicle", self.vehicle, tuple(PARAMETER_SETS)),
@@ -191,6 +194,21 @@ class Pilot:
         self._last_depth = math.nan
         self._last_images = None
         self._processed_t = None
+        self._integral = 0.0  # ∫ surge error dt, for the optional integral action
+
+    def _surge_integral(self, setpoint: float, measured: float | None, command: float) -> float:
+        """The fuzzy PD's surge command plus k_i ∫e dt (``surge_integral``; 0, the paper's PD,
+        by default). A PD must leave a steady error to push against the drag; the integral
+        removes it. It integrates only on a valid measurement and is clamped to ±``INTEGRAL_
+        LIMIT`` of the command (anti-windup)."""
+        ki = self.settings.surge_integral
+        if ki <= 0:
+            return command
+        if measured is not None:
+            self._integral += (setpoint - measured) * self.settings.period_s
+            self._integral = float(np.clip(self._integral, -INTEGRAL_LIMIT / ki,
+                                           INTEGRAL_LIMIT / ki))
+        return float(np.clip(command + ki * self._integral, -1.0, 1.0))
 
     def _stuck(self, frame) -> str:
         """"left/right camera stuck" when an image repeats the last one byte for byte: a live
@@ -268,6 +286,7 @@ class Pilot:
         yaw = self.pd["heading"].command(math.degrees(setpoints.heading_rad), heading_deg)
         if safe:
             surge_cmd = 0.0
+            self._integral = 0.0
             self.pd["surge"].reset()
             self.pd["distance"].reset()
             if settings.safe_mode == "hold-depth" and math.isfinite(self._hold_depth):
@@ -279,8 +298,9 @@ class Pilot:
             status = f"safe: no valid vision for {since:.1f} s ({frame_status})"
         else:
             self.pd["depth"].reset()
-            surge_cmd = self.pd["surge"].command(
-                setpoints.surge_m_s, surge if valid and self.surge_filter.started else None)
+            measured = surge if valid and self.surge_filter.started else None
+            surge_cmd = self.pd["surge"].command(setpoints.surge_m_s, measured)
+            surge_cmd = self._surge_integral(setpoints.surge_m_s, measured, surge_cmd)
             # distance error = setpoint - measured > 0: too close to the bottom -> rise (heave < 0)
             heave = -self.pd["distance"].command(
                 setpoints.distance_m, distance if distance_ok and self.distance_filter.started

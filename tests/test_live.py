@@ -228,3 +228,16 @@ def test_the_bottom_stops_the_vehicle_and_the_touch_is_counted():
     gaps = [camera.seabed.depth_at(p[0], p[1]) - p[2] for _, p in camera.poses(vehicle.pose())]
     assert min(gaps) >= loop.BOTTOM_CLEARANCE_M - 1e-9
     assert vehicle.bottom_contacts >= 5 and vehicle.vehicle.nu[2] <= 1e-9
+
+
+def test_surge_integral_action_removes_the_pds_drag_offset():
+    s = scenarios.scenario("constant-surge", 0.2)
+
+    def offset(ki):
+        log = loop.run(s, 40.0, loop.LoopSettings(measurement="truth", surge_integral=ki))
+        return np.mean(log["surge_m_s"][log["t"] >= 15] - 0.2)
+
+    assert offset(0.0) < -0.01  # the paper's PD pushes against the drag with a steady error
+    assert abs(offset(1.0)) < 0.003
+    with pytest.raises(RovlibError, match="surge integral gain"):
+        loop.LoopSettings(surge_integral=-1.0).check()
