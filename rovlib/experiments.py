@@ -181,17 +181,13 @@ def table6_markdown(times: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-PLOT_COLUMNS = {"heading": ("heading_setpoint_deg", "heading_deg", "compass_deg", "heading [deg]"),
-                "surge": ("surge_setpoint_m_s", "surge_m_s", "surge_filtered_m_s", "surge [m/s]"),
-                "distance": ("distance_setpoint_m", "distance_m", "distance_filtered_m",
-                             "distance from the bottom [m]")}
-
-
 def plot_runs(logs: dict, rows: list[dict]):
-    """Figs 15–20 style: one panel per paper row (rows of panels) and method (columns) with the
-    setpoint, the true value and the filtered measurement. ``logs``: {(table, method,
+    """Figs 15–20 style: one panel per paper row (rows of panels) and method (columns), drawn by
+    ``rovlib.runlog.plot_log`` (setpoint, true, raw and filtered). ``logs``: {(table, method,
     condition): Log}; ``rows``: what ``run_table`` returned."""
     import matplotlib.pyplot as plt
+
+    from rovlib.runlog import plot_log
 
     conditions = list(dict.fromkeys((r["table"], r["condition"]) for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
@@ -199,19 +195,8 @@ def plot_runs(logs: dict, rows: list[dict]):
                              figsize=(4.5 * len(methods) + 1, 2.6 * len(conditions)))
     for row in rows:
         ax = axes[conditions.index((row["table"], row["condition"])), methods.index(row["method"])]
-        log = logs[(row["table"], row["method"], row["condition"])]
-        setpoint, true, measured, label = PLOT_COLUMNS[row["quantity"]]
-        shown = log[measured]
-        if row["quantity"] == "heading":  # the compass wraps at 360: show it by the true heading
-            shown = log[true] + (shown - log[true] + 180) % 360 - 180
-        ax.plot(log["t"], log[setpoint], "k--", lw=1, label="setpoint")
-        ax.plot(log["t"], log[true], lw=1.2, label="true")
-        ax.plot(log["t"], shown, lw=0.8, alpha=0.7, label="measured (filtered)")
+        plot_log(logs[(row["table"], row["method"], row["condition"])], row["quantity"], ax)
         ax.set_title(f"{PAPER_NAMES[row['method']]} ({row['method']}): {row['condition']}",
                      fontsize=8)
-        ax.set_ylabel(label, fontsize=8)
-        ax.legend(fontsize=6, loc="best")
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
     fig.tight_layout()
     return fig

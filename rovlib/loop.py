@@ -473,6 +473,9 @@ class Log:
         values = self.columns[key]
         return np.asarray(values, object if key == "status" else float)
 
+    def __contains__(self, key: str) -> bool:
+        return key in self.columns
+
     def __len__(self) -> int:
         return len(self.columns["t"])
 
