@@ -142,7 +142,11 @@ class TetherDrag:
         if current_ned is not None:
             v_ned = v_ned - np.asarray(current_ned, dtype=float)
         f_body = R.T @ self.force_ned(eta, v_ned)
-        return np.concatenate([f_body, np.cross(self._r, f_body)])
+        r = self._r  # r × f written out: np.cross costs more than the rest of this call
+        return np.array([f_body[0], f_body[1], f_body[2],
+                         r[1] * f_body[2] - r[2] * f_body[1],
+                         r[2] * f_body[0] - r[0] * f_body[2],
+                         r[0] * f_body[1] - r[1] * f_body[0]])
 
     def advance(self, dt: float) -> None:
         """Move the random pull on by dt seconds."""

@@ -464,8 +464,8 @@ class Vehicle:
         vc_dot = None if current_rate is None else finite_array("current_rate", current_rate, (3,))
         return self._dynamics(eta, nu, tau, vc, vc_dot)
 
-    def _dynamics(self, eta, nu, tau, vc, vc_dot):
-        R = rotation_matrix(eta[3], eta[4], eta[5])
+    def _dynamics(self, eta, nu, tau, vc, vc_dot, R=None):
+        R = rotation_matrix(eta[3], eta[4], eta[5]) if R is None else R
         T = attitude_transform(eta[3], eta[4])
         eta_dot = np.concatenate([R @ nu[:3], T @ nu[3:]])
         forcing = tau - self.restoring(eta) - _coriolis_force(self._M_RB, nu)
@@ -528,10 +528,10 @@ class Vehicle:
 
         def derivative(eta, nu, n):
             tau = tau_in if commands is None else layout._tau(n)
+            R = rotation_matrix(eta[3], eta[4], eta[5])  # once for the tether and the dynamics
             if tether is not None:
-                R = rotation_matrix(eta[3], eta[4], eta[5])
                 tau = tau + tether.tau(eta, nu, R, vc)
-            eta_dot, nu_dot = self._dynamics(eta, nu, tau, vc, None)
+            eta_dot, nu_dot = self._dynamics(eta, nu, tau, vc, None, R)
             n_dot = np.zeros_like(n) if commands is None else layout.n_dot(n, commands)
             return eta_dot, nu_dot, n_dot
 
