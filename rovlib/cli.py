@@ -179,11 +179,18 @@ def _build_parser() -> argparse.ArgumentParser:
                                  "all (2-5, and Table 6's loop times)")
     experiment.add_argument("--out", required=True, metavar="CSV", help="results file (.csv)")
     experiment.add_argument("--seeds", type=int, default=1, help="seeded runs per row (default 1)")
-    experiment.add_argument("--method", default="stereo",
-                            help="vision method: stereo (the paper's), laser (mono + two laser "
-                                 "dots, the paper's \"SLAM lasers\"), stereo-vo (keyframe PnP, "
-                                 "\"SLAM stereo\"), imu (mono + IMU scale filter, \"SLAM "
-                                 "IMU\"), or all (the four side by side); default stereo")
+    experiment.add_argument("--method", default="stereo-fast",
+                            help="comparison column(s), comma-separated: stereo-paper (the "
+                                 "paper's pipeline as it describes it), stereo-descriptor (the "
+                                 "paper's method on the comparison methods' ORB front end), "
+                                 "stereo-fast (rovlib's KLT front end; alias stereo), laser "
+                                 "(mono + two laser dots, the paper's \"SLAM lasers\"), "
+                                 "stereo-vo (keyframe PnP, \"SLAM stereo\"), imu (mono + IMU "
+                                 "scale filter, \"SLAM IMU\"), or all; default stereo-fast")
+    experiment.add_argument("--flights", metavar="CSV",
+                            help="one row per finished flight, appended as each ends; flights "
+                                 "already in it from the same code are not flown again "
+                                 "(default: OUT_flights.csv beside --out)")
     experiment.add_argument("--duration", type=float, metavar="S",
                             help="seconds per run (default: each scenario's own length)")
     experiment.add_argument("--jobs", type=int, default=1,
@@ -417,23 +424,24 @@ def _run_experiment(args: argparse.Namespace) -> int:
     out = tables.check_csv_path(args.out)
     numbers = list(experiments.TABLES) if args.table == "all" else [int(args.table)]
     methods = experiments.parse_methods(args.method)
-    logs, rows = {}, []
-    for number in numbers:
-        for method in methods:
-            table_logs = {}
-            rows += experiments.run_table(number, args.seeds, method, args.duration,
-                                          n_jobs=args.jobs, logs=table_logs)
-            logs.update({(number, method, c): log for c, log in table_logs.items()})
+    flights_path = args.flights or out.with_name(out.stem + "_flights.csv")
+    logs = {}
+    rows, flights = experiments.campaign(numbers, methods, args.seeds, args.duration,
+                                         n_jobs=args.jobs, flights_path=flights_path, logs=logs,
+                                         progress=sys.stderr.isatty())
     tables.write_csv(rows, out, experiments.CSV_COLUMNS)
     print(experiments.side_by_side(rows))
     if args.table == "all":
         print()
-        print(experiments.table6_markdown(experiments.loop_times(logs, methods)))
+        print(experiments.table6_markdown(experiments.loop_times(flights, methods)))
     figure = out.with_suffix(".png")
-    _plot_runs({(r["table"], r["method"], r["condition"]): logs[(r["table"], r["method"],
-                                                                  r["condition"])]
-                for r in rows}, rows, figure)
-    print(f"wrote {out} and {figure}")
+    wanted = {(r["table"], r["method"], r["condition"]) for r in rows}
+    if wanted <= set(logs):
+        _plot_runs({key: logs[key] for key in wanted}, rows, figure)
+        print(f"wrote {out}, {flights_path} (one row per flight) and {figure}")
+    else:
+        print(f"wrote {out} and {flights_path} (one row per flight); no plot: seed 0's flights "
+              f"came from {flights_path}, which keeps their numbers, not their logs")
     return 0
 
 

@@ -19,20 +19,27 @@ above every other entry) — and Table 5's stereo distance entry 1283.5 is out o
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import hashlib
+import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from joblib import Parallel, delayed
+from scipy import stats
+from tqdm.auto import tqdm
 
-from rovlib import loop
+from rovlib import loop, pipeline
+from rovlib import tables as tables_module
 from rovlib.errors import RovlibError, require_positive
 from rovlib.sim import scenarios
 
 METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four columns, in its order
 UNITS = {"heading": "deg s", "surge": "m", "distance": "m s"}
-CSV_COLUMNS = ("table", "condition", "method", "iae", "iae_std", "seeds", "unit", "paper_iae",
-               "loop_ms_mean", "bottom_contacts")
+CSV_COLUMNS = ("table", "condition", "method", "front_end", "iae", "iae_std", "ci95", "seeds",
+               "unit", "paper_iae", "loop_ms_mean", "bottom_contacts")
 PAPER_TABLE6_MS = {"stereo": 176.0, "laser": 153.0, "stereo-vo": 191.0, "imu": 143.0}
 PAPER_NAMES = {"stereo": "stereo vision", "laser": "SLAM lasers", "stereo-vo": "SLAM stereo",
                "imu": "SLAM IMU"}
@@ -80,103 +87,320 @@ TABLES: dict[int, tuple[Row, ...]] = {
 }
 
 
-def _fly(scenario_name: str, speed: float, seed: int, duration: float | None,
-         settings: loop.LoopSettings) -> loop.Log:
-    s = scenarios.scenario(scenario_name, speed)
-    return loop.run(s, duration, dataclasses.replace(settings, seed=seed))
+@dataclass(frozen=True)
+class Column:
+    """One column of the comparison: a measurement method on a named front end.
+
+    ``method`` is a ``rovlib.loop.VISION_METHODS`` name, ``config`` one of ``CONFIGS`` (the
+    pipeline configuration its front end runs), ``paper`` the paper's column it reruns."""
+
+    name: str
+    method: str
+    config: str
+    paper: str
+    description: str
+
+
+CONFIGS = {"paper": pipeline.PAPER, "descriptor": pipeline.DESCRIPTOR, "fast": pipeline.FAST}
+# Every column says its front end. The three comparison methods need every frame's ORB
+# descriptors (keyframe and monocular matching), so they run on the descriptor front end;
+# ``stereo-descriptor`` is the paper's method on that same front end, the fair comparison with
+# them, and ``stereo-paper`` the paper's method exactly as it describes it (§2.3).
+COLUMNS = {c.name: c for c in (
+    Column("stereo-paper", "stereo", "paper", "stereo",
+           "the paper's pipeline: ORB in every frame, whole-row block matching, Jacobian at the "
+           "current frame"),
+    Column("stereo-descriptor", "stereo", "descriptor", "stereo",
+           "ORB in every frame, block matching near the last distance, mean Jacobian: the "
+           "comparison methods' front end"),
+    Column("stereo-fast", "stereo", "fast", "stereo",
+           "rovlib's default: KLT tracking at half resolution, FAST top-up"),
+    Column("laser", "laser", "descriptor", "laser", "mono ORB scaled by two laser dots (eq. 1)"),
+    Column("stereo-vo", "stereo-vo", "descriptor", "stereo-vo",
+           "keyframe stereo VO: PnP + RANSAC, pose differencing"),
+    Column("imu", "imu", "descriptor", "imu", "mono ORB scaled by a visual-inertial filter"),
+)}
+ALIASES = {"stereo": "stereo-fast"}  # the loop's own name for its default
+
+
+def column(name: str) -> Column:
+    """The column called ``name`` (or an alias of one); an unknown name lists the known."""
+    name = ALIASES.get(name, name)
+    if name not in COLUMNS:
+        raise RovlibError(f"unknown method {name!r}; known: {', '.join(COLUMNS)}, "
+                          f"{', '.join(ALIASES)}, all")
+    return COLUMNS[name]
+
+
+def column_settings(name: str, settings: loop.LoopSettings = loop.LoopSettings()
+                    ) -> loop.LoopSettings:
+    """``settings`` with the method and the pipeline configuration of column ``name``."""
+    c = column(name)
+    return dataclasses.replace(settings, method=c.method, pipeline=CONFIGS[c.config])
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One closed-loop run of a campaign: a scenario at a speed, a column, a seed."""
+
+    scenario: str
+    speed: float
+    column: str
+    seed: int
+    duration: float | None
+
+    def key(self, code: str) -> tuple:
+        return (self.scenario, f"{self.speed:g}", self.column, str(self.seed),
+                "" if self.duration is None else f"{self.duration:g}", code)
+
+
+FLIGHT_COLUMNS = ("scenario", "speed_m_s", "column", "seed", "duration_s", "code",
+                  "iae_heading", "iae_surge", "iae_distance", "loop_ms_mean", "loop_ms_median",
+                  "loop_ms_p99", "loops",
+                  "vision_valid_fraction", "bottom_contacts")
+
+
+def code_version() -> str:
+    """A hash of every source file of the package: a cached flight is reused only when the code
+    that flew it is the code that runs now."""
+    root = Path(__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _fly(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log]:
+    s = scenarios.scenario(flight.scenario, flight.speed)
+    run_settings = dataclasses.replace(column_settings(flight.column, settings), seed=flight.seed)
+    return flight, loop.run(s, flight.duration, run_settings)
+
+
+def _flight_row(flight: Flight, log: loop.Log, code: str) -> dict:
+    return {"scenario": flight.scenario, "speed_m_s": flight.speed, "column": flight.column,
+            "seed": flight.seed, "duration_s": "" if flight.duration is None else flight.duration,
+            "code": code, **{f"iae_{q}": loop.iae(log, q) for q in UNITS},
+            "loop_ms_mean": float(np.mean(log["loop_ms"][1:])),
+            "loop_ms_median": float(np.median(log["loop_ms"][1:])),
+            "loop_ms_p99": float(np.percentile(log["loop_ms"][1:], 99)), "loops": len(log),
+            "vision_valid_fraction": log.summary["vision_valid_fraction"],
+            "bottom_contacts": log.summary.get("bottom_contacts", 0)}
+
+
+def _read_flights(path: Path, code: str) -> dict[tuple, dict]:
+    """The finished flights in ``path`` flown by this code, by key (a torn last line, from a
+    killed campaign, is skipped)."""
+    if not path.exists():
+        return {}
+    done = {}
+    with open(path, newline="") as file:
+        for row in csv.DictReader(file):
+            if row.get("code") != code or None in row.values():
+                continue
+            try:
+                flight = Flight(row["scenario"], float(row["speed_m_s"]), row["column"],
+                                int(row["seed"]), float(row["duration_s"])
+                                if row["duration_s"] else None)
+                values = {k: float(row[k]) for k in FLIGHT_COLUMNS[6:]}
+            except (KeyError, ValueError):
+                continue
+            done[flight.key(code)] = {**row, **values}
+    return done
+
+
+def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
+             duration: float | None = None, settings: loop.LoopSettings = loop.LoopSettings(),
+             n_jobs: int = 1, flights_path=None, logs: dict | None = None,
+             progress: bool = False) -> tuple[list[dict], list[dict]]:
+    """Tables ``tables`` (2-5) for every column of ``columns`` over seeds 0..``seeds``-1.
+
+    Every flight (scenario × speed × column × seed; Table 5's three rows share one flight) is
+    one joblib task, all of them in one pool so that both cores stay busy. With ``flights_path``
+    each finished flight is appended to that CSV at once (``FLIGHT_COLUMNS``), and flights already
+    there from the same code (``code_version``) are not flown again: a killed campaign resumes.
+    ``logs``, if given, receives seed 0's log per (table, column, condition) of the flights
+    flown now (a cached flight keeps its numbers, not its log).
+    Returns (table rows: ``aggregate``, flight rows)."""
+    for table in tables:
+        if table not in TABLES:
+            raise RovlibError(f"table must be one of {', '.join(map(str, TABLES))}, got {table!r}")
+    names = [column(c).name for c in columns]
+    if int(seeds) < 1:
+        raise RovlibError(f"seeds must be at least 1, got {seeds!r}")
+    if duration is not None:
+        require_positive("duration", duration)
+    code = code_version()
+    path = None if flights_path is None else tables_module.check_csv_path(flights_path,
+                                                                           "flights file")
+    done = {} if path is None else _read_flights(path, code)
+    wanted = list(dict.fromkeys(
+        Flight(r.scenario, r.speed, name, seed, duration)
+        for seed in range(int(seeds)) for name in names for t in tables for r in TABLES[t]))
+    todo = [f for f in wanted if f.key(code) not in done]
+    flown = {}
+    if todo:
+        tasks = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+            delayed(_fly)(f, settings) for f in todo)
+        appending = None if path is None else open(path, "a", newline="")
+        try:
+            if appending is not None and appending.tell() == 0:
+                csv.writer(appending).writerow(FLIGHT_COLUMNS)
+            for flight, log in tqdm(tasks, total=len(todo), desc="flights", disable=not progress):
+                row = _flight_row(flight, log, code)
+                flown[flight.key(code)] = row
+                if appending is not None:
+                    csv.DictWriter(appending, FLIGHT_COLUMNS).writerow(
+                        {k: tables_module._cell(v) for k, v in row.items()})
+                    appending.flush()
+                if logs is not None and flight.seed == 0:
+                    for t in tables:
+                        for r in TABLES[t]:
+                            if (r.scenario, r.speed) == (flight.scenario, flight.speed):
+                                logs[(t, flight.column, r.condition)] = log
+        finally:
+            if appending is not None:
+                appending.close()
+    flights = [{**done, **flown}[f.key(code)] for f in wanted]
+    return aggregate(flights, tables, names), flights
+
+
+def aggregate(flights: list[dict], tables=tuple(TABLES), columns=None) -> list[dict]:
+    """One row per paper row and column: the mean IAE over the seeds flown, its standard
+    deviation and the half-width of its 95 % interval (Student's t), beside the paper's value."""
+    columns = columns or list(dict.fromkeys(f["column"] for f in flights))
+    out = []
+    for table in tables:
+        for c in columns:
+            for r in TABLES[table]:
+                runs = [f for f in flights if f["column"] == c and f["scenario"] == r.scenario
+                        and float(f["speed_m_s"]) == r.speed]
+                if not runs:
+                    continue
+                values = np.array([float(f[f"iae_{r.quantity}"]) for f in runs])
+                paper_column = METHODS.index(COLUMNS[c].paper)
+                out.append({"table": table, "condition": r.condition, "method": c,
+                            "scenario": r.scenario, "speed_m_s": r.speed, "quantity": r.quantity,
+                            "iae": float(values.mean()), "iae_std": _std(values),
+                            "ci95": _half_width(values), "seeds": len(values),
+                            "unit": UNITS[r.quantity], "paper_iae": r.paper[paper_column],
+                            "note": r.note, "front_end": COLUMNS[c].config,
+                            "loop_ms_mean": float(np.mean([float(f["loop_ms_mean"])
+                                                           for f in runs])),
+                            "bottom_contacts": int(sum(float(f["bottom_contacts"])
+                                                       for f in runs))})
+    return out
+
+
+def _std(values: np.ndarray) -> float:
+    return float(values.std(ddof=1)) if len(values) > 1 else 0.0
+
+
+def _half_width(values: np.ndarray) -> float:
+    """Half-width of the 95 % interval of the mean (Student's t); NaN for one value."""
+    if len(values) < 2:
+        return math.nan
+    return float(stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / math.sqrt(len(values)))
+
+
+def paired_difference(flights: list[dict], first: str, second: str, table: int,
+                      condition: str) -> dict:
+    """IAE of column ``first`` minus ``second`` on one paper row, seed by seed (the same seed is
+    the same world, sensors and noise for both): mean, 95 % interval, and whether the interval
+    excludes zero (the difference is larger than the spread between seeds)."""
+    row = next(r for r in TABLES[table] if r.condition == condition)
+
+    def by_seed(name):
+        return {int(f["seed"]): float(f[f"iae_{row.quantity}"]) for f in flights
+                if f["column"] == name and f["scenario"] == row.scenario
+                and float(f["speed_m_s"]) == row.speed}
+
+    a, b = by_seed(first), by_seed(second)
+    seeds = sorted(set(a) & set(b))
+    d = np.array([a[s] - b[s] for s in seeds])
+    half = _half_width(d) if len(d) else math.nan
+    mean = float(d.mean()) if len(d) else math.nan
+    return {"table": table, "condition": condition, "first": first, "second": second,
+            "seeds": len(d), "difference": mean, "ci95": half,
+            "significant": bool(len(d) > 1 and abs(mean) > half)}
 
 
 def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: float | None = None,
               settings: loop.LoopSettings = loop.LoopSettings(), n_jobs: int = 1,
               logs: dict | None = None) -> list[dict]:
-    """The rows of paper table ``table`` (2-5) for ``method``: mean and spread of our IAE over
-    ``seeds`` seeded runs, beside the paper's. ``logs``, if given, receives seed 0's log per row."""
-    if table not in TABLES:
-        raise RovlibError(f"table must be one of {', '.join(map(str, TABLES))}, got {table!r}")
-    parse_methods(method)
-    settings = dataclasses.replace(settings, method=method)
-    if int(seeds) < 1:
-        raise RovlibError(f"seeds must be at least 1, got {seeds!r}")
-    if duration is not None:
-        require_positive("duration", duration)
-    rows = TABLES[table]
-    flights = sorted({(r.scenario, r.speed) for r in rows})  # Table 5 flies one scenario 3 times
-    jobs = [(f, seed) for f in flights for seed in range(int(seeds))]
-    results = Parallel(n_jobs=n_jobs)(delayed(_fly)(name, speed, seed, duration, settings)
-                                      for (name, speed), seed in jobs)
-    by_flight = {}
-    for (flight, seed), log in zip(jobs, results):
-        by_flight.setdefault(flight, []).append(log)
-    out = []
-    column = METHODS.index(method)
-    for r in rows:
-        flight_logs = by_flight[(r.scenario, r.speed)]
-        values = np.array([loop.iae(log, r.quantity) for log in flight_logs])
-        if logs is not None:
-            logs[r.condition] = flight_logs[0]
-        out.append({"table": table, "condition": r.condition, "method": method,
-                    "scenario": r.scenario, "speed_m_s": r.speed, "quantity": r.quantity,
-                    "iae": float(values.mean()), "iae_std": float(values.std()),
-                    "seeds": len(values), "unit": UNITS[r.quantity],
-                    "paper_iae": r.paper[column], "note": r.note,
-                    "loop_ms_mean": float(np.mean(np.concatenate(
-                        [log["loop_ms"][1:] for log in flight_logs]))),
-                    "bottom_contacts": int(sum(log.summary.get("bottom_contacts", 0)
-                                               for log in flight_logs))})
-    return out
+    """The rows of paper table ``table`` (2-5) for column ``method``: mean and spread of our IAE
+    over ``seeds`` seeded runs, beside the paper's. ``logs``, if given, receives seed 0's log
+    per row (keyed by condition)."""
+    flown = {} if logs is not None else None
+    rows, _ = campaign((table,), (method,), seeds, duration, settings, n_jobs, logs=flown)
+    if logs is not None:
+        logs.update({c: log for (t, m, c), log in flown.items()})
+    return rows
 
 
 def parse_methods(text: str) -> list[str]:
-    """``"all"`` or one name of ``METHODS`` (also ``"a,b"``) -> the list of method names."""
+    """``"all"`` or column names of ``COLUMNS`` (also ``"a,b"``) -> the list of column names."""
     if text == "all":
-        return list(METHODS)
+        return list(COLUMNS)
     names = [n.strip() for n in str(text).split(",") if n.strip()]
-    for name in names or [text]:
-        if name not in METHODS:
-            raise RovlibError(f"unknown method {name!r}; known: {', '.join(METHODS)}, all")
-        if name not in loop.VISION_METHODS:
-            raise RovlibError(f"method {name!r} is not available in this build; available: "
-                              f"{', '.join(loop.VISION_METHODS)}")
-    return names
+    return [column(name).name for name in names or [text]]
+
+
+def _label(name: str) -> str:
+    c = column(name)
+    return f"{c.name} ({c.config} front end; paper {PAPER_NAMES[c.paper]})"
 
 
 def side_by_side(rows: list[dict]) -> str:
-    """Markdown: one line per paper row, our IAE and the paper's for every method run."""
+    """Markdown: one line per paper row, for every column our mean IAE ± the half-width of its 95 %
+    interval (with more than one seed) and the paper's value in brackets."""
     methods = list(dict.fromkeys(r["method"] for r in rows))
     by_key = {(r["table"], r["condition"], r["method"]): r for r in rows}
-    head = "| table | condition | unit | " + " | ".join(
-        f"{m} (paper {PAPER_NAMES[m]})" for m in methods) + " |"
+    head = "| table | condition | unit | " + " | ".join(_label(m) for m in methods) + " |"
     lines = [head, "|---|---|---|" + "---|" * len(methods)]
     for table, condition in dict.fromkeys((r["table"], r["condition"]) for r in rows):
         cells = []
         for m in methods:
             r = by_key.get((table, condition, m))
-            cells.append("–" if r is None else f"{r['iae']:.3f} ({r['paper_iae']:g})")
+            if r is None:
+                cells.append("–")
+                continue
+            spread = f" ± {r['ci95']:.2g}" if r.get("seeds", 1) > 1 else ""
+            cells.append(f"{r['iae']:.4g}{spread} ({r['paper_iae']:g})")
         unit = next(r["unit"] for r in rows if r["condition"] == condition)
         lines.append(f"| {table} | {condition} | {unit} | " + " | ".join(cells) + " |")
+    seeds = sorted({r.get("seeds", 1) for r in rows})
+    lines.append(f"\nMean IAE over {', '.join(map(str, seeds))} seed(s)"
+                 + (" ± half-width of the 95 % interval of the mean" if max(seeds) > 1 else "")
+                 + "; the paper's value in brackets.")
     return "\n".join(lines)
 
 
-def loop_times(logs: dict, methods) -> dict[str, dict]:
-    """Table 6: the loop's own time (vision + filters + controllers, not rendering) per method,
-    mean and median over every loop of ``logs`` ({(table, method, condition): Log})."""
+def loop_times(flights: list[dict], methods=None) -> dict[str, dict]:
+    """Table 6: the loop's own time (vision + filters + controllers, not rendering) per column
+    over every flight of ``flights`` (``campaign``'s flight rows): the mean over every loop, the
+    median of the flights' medians and the largest of their p99s."""
     out = {}
-    for method in methods:
-        times = [log["loop_ms"][1:] for (t, m, c), log in logs.items() if m == method]
-        if times:
-            t = np.concatenate(times)
-            out[method] = {"mean_ms": float(t.mean()), "median_ms": float(np.median(t)),
-                           "p99_ms": float(np.percentile(t, 99)), "loops": int(t.size),
-                           "paper_ms": PAPER_TABLE6_MS[method]}
+    for method in methods or list(dict.fromkeys(f["column"] for f in flights)):
+        runs = [f for f in flights if f["column"] == method]
+        if runs:
+            loops = np.array([float(f["loops"]) - 1 for f in runs])
+            means = np.array([float(f["loop_ms_mean"]) for f in runs])
+            out[method] = {"mean_ms": float(np.sum(means * loops) / np.sum(loops)),
+                           "median_ms": float(np.median([float(f["loop_ms_median"])
+                                                         for f in runs])),
+                           "p99_ms": float(max(float(f["loop_ms_p99"]) for f in runs)),
+                           "loops": int(loops.sum()), "flights": len(runs),
+                           "paper_ms": PAPER_TABLE6_MS[column(method).paper]}
     return out
 
 
 def table6_markdown(times: dict[str, dict]) -> str:
     """Table 6 beside the paper's (its i7-6700HQ laptop; ours: this machine)."""
-    lines = ["| method | mean loop [ms] | median | p99 | paper (i7-6700HQ) [ms] |",
+    lines = ["| method | mean loop [ms] | median | worst p99 | paper (i7-6700HQ) [ms] |",
              "|---|---|---|---|---|"]
     for method, t in times.items():
-        lines.append(f"| {method} ({PAPER_NAMES[method]}) | {t['mean_ms']:.1f} | "
+        lines.append(f"| {_label(method)} | {t['mean_ms']:.1f} | "
                      f"{t['median_ms']:.1f} | {t['p99_ms']:.1f} | {t['paper_ms']:g} |")
     return "\n".join(lines)
 
@@ -196,7 +420,7 @@ def plot_runs(logs: dict, rows: list[dict]):
     for row in rows:
         ax = axes[conditions.index((row["table"], row["condition"])), methods.index(row["method"])]
         plot_log(logs[(row["table"], row["method"], row["condition"])], row["quantity"], ax)
-        ax.set_title(f"{PAPER_NAMES[row['method']]} ({row['method']}): {row['condition']}",
+        ax.set_title(f"{_label(row['method'])}: {row['condition']}",
                      fontsize=8)
     fig.tight_layout()
     return fig

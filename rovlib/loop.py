@@ -20,9 +20,12 @@ Degradation and safety, in order:
 1. a frame missing, unsynchronised or giving no valid estimate: the filters predict, the surge
    and distance controllers hold their last command (``rovlib.fuzzy``: for 1 s, then 0);
    heading control goes on from the compass;
-2. no valid vision for ``vision_timeout_s``: the safe state — surge 0 and, with
-   ``safe_mode="hold-depth"``, the depth when vision was last valid held on the pressure sensor
-   (``"stop"``: all thrusters 0); status ``"safe: …"``. Vision coming back leaves it;
+2. no valid velocity for ``vision_timeout_s``: the safe state — surge 0 and, with
+   ``safe_mode="hold-depth"``, the depth when the distance was last valid (before any, the depth
+   of the start) held on the pressure sensor (``"stop"``: all thrusters 0); status ``"safe: …"``.
+   Vision coming back leaves it. A valid velocity but no valid distance for the timeout (the IMU
+   method before its scale converges) keeps surge control and holds the depth instead (status
+   ``"holding depth: …"``; with ``"stop"`` it is the safe state);
 3. a NaN/inf sensor value is a missing reading (its controller holds, then 0);
 4. nothing non-finite reaches a thruster (``rovlib.control.normalised_mix``; asserted every loop).
 
@@ -179,17 +182,17 @@ class Pilot:
     nothing (``measurement="truth"``: pass ``truth=(surge, distance)`` to ``step``).
     """
 
-    def __init__(self, settings: LoopSettings, calibration, layout, mount: Mount | None = None,
-                 distance0: float = 0.4):
+    def __init__(self, settings: LoopSettings, calibration, layout, mount: Mount | None = None):
         self.settings = settings.check()
         self.layout = layout
         self.vision = None if settings.measurement == "truth" else \
-            vision_method(settings, calibration, mount, distance0)
+            vision_method(settings, calibration, mount)
         self.rejected_samples = 0
         self.surge_filter = filters.PaperFilter(filters.SURGE, settings.period_s)
         self.distance_filter = filters.PaperFilter(filters.DISTANCE, settings.period_s)
         self.pd = controllers(settings)
-        self._last_valid_t = None
+        self._last_valid_t = None  # of a valid velocity
+        self._last_distance_t = None  # of a valid velocity and distance
         self._hold_depth = math.nan
         self._last_depth = math.nan
         self._last_images = None
@@ -277,11 +280,18 @@ class Pilot:
         filters_done = time.perf_counter()
         if math.isfinite(readings.depth_m):
             self._last_depth = readings.depth_m
-        if valid and distance_ok:
+        if valid:
             self._last_valid_t = t
+        if valid and distance_ok:
+            self._last_distance_t = t
             self._hold_depth = self._last_depth
+        elif not math.isfinite(self._hold_depth):
+            self._hold_depth = self._last_depth  # no distance yet: hold the depth of the start
+        timeout = settings.vision_timeout_s + 1e-9
         since = t - (self._last_valid_t if self._last_valid_t is not None else 0.0)
-        safe = since > settings.vision_timeout_s + 1e-9
+        since_distance = t - (self._last_distance_t if self._last_distance_t is not None else 0.0)
+        can_hold_depth = settings.safe_mode == "hold-depth" and math.isfinite(self._hold_depth)
+        safe = since > timeout or (since_distance > timeout and not can_hold_depth)
         heading_deg = math.degrees(readings.heading_rad)
         yaw = self.pd["heading"].command(math.degrees(setpoints.heading_rad), heading_deg)
         if safe:
@@ -289,23 +299,31 @@ class Pilot:
             self._integral = 0.0
             self.pd["surge"].reset()
             self.pd["distance"].reset()
-            if settings.safe_mode == "hold-depth" and math.isfinite(self._hold_depth):
+            if can_hold_depth:
                 # too shallow (depth < held depth) -> positive error -> go down (heave > 0)
                 heave = self.pd["depth"].command(self._hold_depth, readings.depth_m)
             else:
                 heave = 0.0
             yaw = yaw if settings.safe_mode == "hold-depth" else 0.0
-            status = f"safe: no valid vision for {since:.1f} s ({frame_status})"
+            status = f"safe: no valid vision for {max(since, since_distance):.1f} s ({frame_status})"
         else:
-            self.pd["depth"].reset()
             measured = surge if valid and self.surge_filter.started else None
             surge_cmd = self.pd["surge"].command(setpoints.surge_m_s, measured)
             surge_cmd = self._surge_integral(setpoints.surge_m_s, measured, surge_cmd)
-            # distance error = setpoint - measured > 0: too close to the bottom -> rise (heave < 0)
-            heave = -self.pd["distance"].command(
-                setpoints.distance_m, distance if distance_ok and self.distance_filter.started
-                else None)
-            status = "ok" if valid and distance_ok else f"holding: {frame_status}"
+            if since_distance > timeout:
+                # a velocity but no distance for the timeout (e.g. the IMU method's scale not yet
+                # converged): go on surging and hold the depth on the pressure sensor
+                self.pd["distance"].reset()
+                heave = self.pd["depth"].command(self._hold_depth, readings.depth_m)
+                status = f"holding depth: no valid distance for {since_distance:.1f} s " \
+                         f"({frame_status})"
+            else:
+                self.pd["depth"].reset()
+                # distance error = setpoint - measured > 0: too close -> rise (heave < 0)
+                heave = -self.pd["distance"].command(
+                    setpoints.distance_m, distance if distance_ok and self.distance_filter.started
+                    else None)
+                status = "ok" if valid and distance_ok else f"holding: {frame_status}"
         commands = control.normalised_mix(self.layout, surge_cmd, yaw, heave)
         if not np.all(np.isfinite(commands)):  # normalised_mix guarantees it; a bug otherwise
             raise RovlibError("non-finite thruster command")
@@ -319,12 +337,10 @@ class Pilot:
                         estimate.n_tracked if estimate else 0, timings)
 
 
-def vision_method(settings: LoopSettings, calibration, mount: Mount | None = None,
-                  distance0: float = 0.4):
+def vision_method(settings: LoopSettings, calibration, mount: Mount | None = None):
     """The vision front end of ``settings.method``: the paper's stereo pipeline or one of the
     comparison methods of ``rovlib.baselines`` (laser + mono, stereo VO, IMU + mono).
-    ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm), ``distance0``
-    the distance the run starts at (the IMU method's prior)."""
+    ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm)."""
     rate = 1.0 / settings.period_s
     mount = mount or Mount(tilt_rad=settings.rig.tilt_rad)
     if settings.method == "stereo":
@@ -345,7 +361,7 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
     if settings.method == "imu":
         from rovlib.baselines.imu_mono import ImuMonoOdometry
 
-        return ImuMonoOdometry(calibration, config, rate, mount=mount, distance0=distance0)
+        return ImuMonoOdometry(calibration, config, rate, mount=mount)
     raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
 
 
@@ -496,8 +512,7 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     camera = getattr(source, "camera", None)
     pilot = Pilot(settings, calibration if calibration is not None else
                   getattr(camera, "calibration", None), vehicle.layout,
-                  mount=mount or getattr(camera, "mount", None),
-                  distance0=setpoints(0.0).distance_m)
+                  mount=mount or getattr(camera, "mount", None))
     truth_of = getattr(vehicle, "truth", None)
     log = Log()
     writer = None

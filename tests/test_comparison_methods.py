@@ -18,26 +18,33 @@ def distance_runs():
     return {m: loop.run(s, 36.0, loop.LoopSettings(method=m)) for m in loop.VISION_METHODS}
 
 
-@pytest.mark.parametrize("method", loop.VISION_METHODS)
+@pytest.mark.parametrize("method", [m for m in loop.VISION_METHODS if m != "imu"])
 def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, method):
     log = distance_runs[method]
     assert log.summary["non_finite_commands"] == 0
     assert log["vision_valid"][1:].mean() > 0.85
     valid = log["distance_valid"] == 1
+    assert valid[1:].mean() > 0.85
     # against the renderer's true optical-axis distance (independent of every method)
     error = np.abs(log["distance_raw_m"][valid] - log["distance_m"][valid])
-    assert np.median(error) < (0.05 if method == "imu" else 0.005)
-    # the 0.4 -> 0.2 m step at 30 s is followed by all (the distance controller closes on vision)
+    assert np.median(error) < 0.005
+    # the 0.4 -> 0.2 m step at 30 s is followed (the distance controller closes on vision)
     late = log["t"] > 33
     assert log["distance_m"][late].max() < 0.37
 
 
-def test_stereo_measures_distance_better_than_imu_mono(distance_runs):
-    def median_error(log):
-        valid = log["distance_valid"] == 1
-        return np.median(np.abs(log["distance_raw_m"][valid] - log["distance_m"][valid]))
-
-    assert median_error(distance_runs["stereo"]) < median_error(distance_runs["imu"]) / 5
+def test_imu_mono_reports_no_distance_before_its_scale_converges(distance_runs):
+    # at constant speed the IMU method's D is not observable (rovlib.baselines.inertial): it
+    # must say so rather than report its prior, and the loop holds depth meanwhile
+    log = distance_runs["imu"]
+    assert log.summary["non_finite_commands"] == 0
+    assert log["vision_valid"][1:].mean() > 0.85  # the velocity, scaled by the filter's D
+    assert log["distance_valid"].mean() < 0.2
+    holding = np.array([s.startswith("holding depth") for s in log["status"]])
+    assert holding.mean() > 0.5
+    assert np.all(np.isnan(log["distance_raw_m"][log["distance_valid"] == 0]))
+    # not following the 0.2 m step at 30 s: with no distance it cannot
+    assert log["distance_m"][log["t"] > 33].min() > 0.3
 
 
 def test_mono_methods_process_one_image(distance_runs):
@@ -46,26 +53,25 @@ def test_mono_methods_process_one_image(distance_runs):
     assert np.nanmedian(distance_runs["stereo"]["ms_stereo"]) > 0.0
 
 
-def test_imu_mono_scale_converges_on_a_moving_camera():
-    # the IMU method's distance comes from its scale filter only: started 50 % wrong, the
-    # vehicle surging at 0.2 m/s brings it to the true distance
+def test_imu_mono_prior_is_not_the_start():
+    # the filter's prior is its own, not the distance the run starts at (no truth leaks in)
+    from rovlib.baselines.imu_mono import PRIOR_DISTANCE_M
+    from rovlib.sim import recording
+
     s = scenarios.scenario("constant-surge", 0.2)
-    original = loop.vision_method
+    camera = recording.build_camera(recording.Rig(), 0)
+    start = recording.axis_distance(camera, recording.start_pose(camera, s))
+    pilot = loop.Pilot(loop.LoopSettings(method="imu"), camera.calibration,
+                       camera_layout(), mount=camera.mount)
+    assert isinstance(pilot.vision, ImuMonoOdometry)
+    assert pilot.vision.filter.distance == PRIOR_DISTANCE_M
+    assert abs(PRIOR_DISTANCE_M - start) > 0.05
 
-    def wrong_prior(settings, calibration, mount=None, distance0=0.4):
-        return ImuMonoOdometry(calibration, rate_hz=5.0, mount=mount, distance0=0.6,
-                               distance_std0=0.3)
 
-    try:
-        loop.vision_method = wrong_prior
-        log = loop.run(s, 20.0, loop.LoopSettings(method="imu"))
-    finally:
-        loop.vision_method = original
-    error = np.abs(log["distance_raw_m"] - log["distance_m"])
-    assert error[0] > 0.15  # the prior: 0.6 m for a true 0.4 m
-    # at constant speed D is observable only slowly (module docstring of rovlib.baselines.inertial):
-    # the error falls by an order of magnitude in 20 s, not at once
-    assert np.median(error[log["t"] > 18]) < 0.03 and error[log["t"] > 18].max() < 0.04
+def camera_layout():
+    from rovlib.sim.vehicle import PARAMETER_SETS
+
+    return PARAMETER_SETS["videoray"].thrusters
 
 
 def test_side_by_side_tables_and_table6(tmp_path, capsys):
@@ -73,16 +79,57 @@ def test_side_by_side_tables_and_table6(tmp_path, capsys):
     assert main(["experiment", "--table", "4", "--method", "all", "--duration", "1.0",
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "SLAM lasers" in text and "SLAM IMU" in text
+    assert "SLAM lasers" in text and "SLAM IMU" in text and "descriptor front end" in text
     lines = out.read_text().splitlines()
-    assert len(lines) == 1 + 4 * 4
-    rows = [r for r in experiments.run_table(4, duration=1.0, method="laser")]
-    assert [r["paper_iae"] for r in rows] == [187.9, 189.8, 77.1, 88.5]
-    logs = {(4, "laser", "x"): loop.run(scenarios.scenario("constant-distance"), 1.0,
-                                        loop.LoopSettings(method="laser"))}
-    times = experiments.loop_times(logs, ["laser"])
-    assert times["laser"]["paper_ms"] == 153.0 and times["laser"]["mean_ms"] > 0
-    assert "153" in experiments.table6_markdown(times)
+    assert len(lines) == 1 + 4 * len(experiments.COLUMNS)
+    flights = (tmp_path / "all_flights.csv").read_text().splitlines()
+    assert len(flights) == 1 + 4 * len(experiments.COLUMNS)  # Table 4: four flights a column
     assert main(["experiment", "--table", "4", "--method", "slam", "--out",
                  str(tmp_path / "x.csv")]) == 2
     assert "unknown method 'slam'" in capsys.readouterr().err
+
+
+def test_each_column_flies_its_own_front_end():
+    for name, c in experiments.COLUMNS.items():
+        settings = experiments.column_settings(name)
+        assert settings.method == c.method
+        assert settings.pipeline == experiments.CONFIGS[c.config]
+    # the comparison methods and stereo-descriptor share one front end: the fair comparison
+    shared = {c.config for c in experiments.COLUMNS.values() if c.method != "stereo"}
+    assert shared == {experiments.COLUMNS["stereo-descriptor"].config}
+    assert experiments.column("stereo").name == "stereo-fast"
+
+
+def test_a_killed_campaign_resumes_from_its_flights_file(tmp_path):
+    path = tmp_path / "flights.csv"
+    rows, flights = experiments.campaign((4,), ("stereo-fast",), 2, 1.0, flights_path=path)
+    assert len(flights) == 8 and [r["seeds"] for r in rows] == [2] * 4
+    text = path.read_text()
+    # a campaign killed mid-write: a torn last line, and one flight missing
+    kept = text.splitlines()[:-1]
+    path.write_text("\n".join(kept) + "\n" + kept[-1][:20])
+    logs = {}
+    again, _ = experiments.campaign((4,), ("stereo-fast",), 2, 1.0, flights_path=path, logs=logs)
+    assert len(logs) == 0 or all(key[1] == "stereo-fast" for key in logs)
+    assert [r["iae"] for r in again] == pytest.approx([r["iae"] for r in rows], rel=1e-6)
+    # a flight of other code is never reused
+    rows_other = path.read_text().replace(experiments.code_version(), "0" * 16)
+    path.write_text(rows_other)
+    assert experiments._read_flights(path, experiments.code_version()) == {}
+
+
+def test_paired_difference_and_interval():
+    flights = [{"column": c, "scenario": "constant-surge", "speed_m_s": 0.1, "seed": s,
+                "iae_surge": v, "loop_ms_mean": 10.0, "bottom_contacts": 0}
+               for c, values in (("stereo-fast", (1.0, 2.0, 3.0)), ("laser", (1.5, 2.4, 3.6)))
+               for s, v in enumerate(values)]
+    d = experiments.paired_difference(flights, "laser", "stereo-fast", 3, "u = 0.1 m/s, constant course")
+    # differences 0.5, 0.4, 0.6: mean 0.5, sd 0.1, t(0.975, 2) = 4.303
+    assert d["difference"] == pytest.approx(0.5)
+    assert d["ci95"] == pytest.approx(4.302653 * 0.1 / np.sqrt(3), rel=1e-5)
+    assert d["significant"]
+    # unpaired, the seeds' spread (sd 1) would swamp the same 0.5
+    rows = experiments.aggregate(flights, (3,), ["stereo-fast", "laser"])
+    a = next(r for r in rows if r["method"] == "stereo-fast" and r["condition"].endswith("constant course")
+             and r["speed_m_s"] == 0.1)
+    assert a["ci95"] == pytest.approx(4.302653 * 1.0 / np.sqrt(3), rel=1e-5)

@@ -77,7 +77,10 @@ def test_blind_cameras_never_reach_the_thrusters_as_nan(monkeypatch):
     assert not log["vision_valid"].any()
     for column in ("yaw_command", "surge_command", "heave_command"):
         assert np.all(np.isfinite(log[column]))
-    assert np.all(log["surge_command"] == 0) and np.all(log["heave_command"] == 0)
+    assert np.all(log["surge_command"] == 0)
+    # blind from the start: the safe state holds the starting depth on the pressure sensor
+    assert log["status"][-1].startswith("safe")
+    assert np.abs(log["distance_m"] - log["distance_m"][0]).max() < 0.01
 
 
 def test_experiment_table_rows_carry_the_papers_numbers():
@@ -87,7 +90,7 @@ def test_experiment_table_rows_carry_the_papers_numbers():
     assert all(np.isfinite(r["iae"]) and r["iae"] >= 0 for r in rows)
     with pytest.raises(RovlibError, match="table must be one of 2, 3, 4, 5"):
         experiments.run_table(7)
-    with pytest.raises(RovlibError, match="unknown method 'mono'; known: stereo, laser"):
+    with pytest.raises(RovlibError, match="unknown method 'mono'; known: stereo-paper, stereo-descriptor"):
         experiments.run_table(2, method="mono")
 
 
@@ -96,7 +99,7 @@ def test_cli_experiment_writes_csv_and_plot(tmp_path, capsys):
     assert main(["experiment", "--table", "4", "--duration", "1.0", "--out", str(out)]) == 0
     assert out.exists() and out.with_suffix(".png").exists()
     text = out.read_text().splitlines()
-    assert text[0].startswith("table,condition,method,iae,iae_std,seeds,unit,paper_iae")
+    assert text[0].startswith("table,condition,method,front_end,iae,iae_std,ci95,seeds,unit,paper_iae")
     assert len(text) == 5
     assert main(["experiment", "--table", "4", "--out", str(tmp_path / "x.txt")]) == 2
     assert "must end in .csv" in capsys.readouterr().err

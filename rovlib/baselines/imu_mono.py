@@ -14,8 +14,13 @@ What it is not: ORB-SLAM3's tightly coupled visual-inertial bundle adjustment (n
 keyframes, no pre-integration, attitude from the AHRS rather than estimated). Its weakness is the
 method's own, not the implementation's: D is observable only while the camera moves (best while it
 accelerates), so at hover or at constant speed the distance rests on the prior and on the
-accelerometer's drift. The filter is started at the distance the run starts at (the first distance
-setpoint, ± ``distance_std0``) — the same start every method gets.
+accelerometer's drift. The filter starts from its own prior, ``PRIOR_DISTANCE_M`` ± ``PRIOR_
+DISTANCE_STD_M``: a guess in the middle of the paper's envelope, not where a run starts (the
+simulated runs start at their first distance setpoint, 0.4 m), so nothing of the world's truth
+enters it. Until the filter has converged (σ_D / D below its threshold) the distance is reported
+as not valid; the twist is still given, scaled by the filter's current D and flagged in ``reason``,
+because the camera must move for D to become observable at all (the loop holds depth on the
+pressure sensor meanwhile: ``rovlib.loop``).
 """
 
 from __future__ import annotations
@@ -27,6 +32,9 @@ from rovlib.pipeline import DESCRIPTOR, PipelineConfig
 from rovlib.sim.camera import Mount
 from rovlib.sim.sensors import InertialSample
 
+PRIOR_DISTANCE_M = 0.5  # m along the axis: the middle of the 0.2-0.6 m envelope, rounded up
+PRIOR_DISTANCE_STD_M = 0.2  # m: covers the envelope at 1.5 sigma
+
 
 class ImuMonoOdometry(MonoOdometry):
     """``process(left, right=None)`` -> ``Estimate``; feed every ``InertialSample`` (and attitude
@@ -35,7 +43,8 @@ class ImuMonoOdometry(MonoOdometry):
 
     def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR,
                  rate_hz: float = config.FRAME_RATE_HZ, mount: Mount = Mount(),
-                 distance0: float = 0.4, distance_std0: float = 0.1):
+                 distance0: float = PRIOR_DISTANCE_M,
+                 distance_std0: float = PRIOR_DISTANCE_STD_M):
         super().__init__(calibration, settings, rate_hz, tilt_rad=mount.tilt_rad)
         self.mount = mount
         self.distance0, self.distance_std0 = distance0, distance_std0
@@ -51,10 +60,10 @@ class ImuMonoOdometry(MonoOdometry):
     def _scale(self, gray, unit_twist, valid):
         estimate = self.filter.update(unit_twist[:3] if valid else None)
         reason = "ok" if estimate.ok else f"scale not converged: {estimate.reason}"
-        # the filter's D is always a usable number (clamped to its range, never NaN); whether it
-        # has converged is reported, but a controller needs a distance to start moving at all
-        return float(estimate.distance), True, reason
+        return float(estimate.distance), estimate.ok, reason
 
     def _interval_scale(self, distance_m: float, ok: bool) -> float | None:
-        # the filter's D refers to the end of the interval its visual measurement covered
-        return distance_m if ok else None
+        # the filter's D (clamped to its range, never NaN) refers to the end of the interval its
+        # visual measurement covered; it scales the twist even before it has converged (module
+        # docstring), while the distance itself is reported only once it has
+        return distance_m if distance_m > 0 else None

@@ -75,12 +75,17 @@ import numpy as np
 
 from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
 from rovlib.sim.camera import Mount
-from rovlib.sim.sensors import (ACCEL_BIAS_WALK, ACCEL_NOISE_DENSITY, ATTITUDE_NOISE_STD,
-                                GRAVITY, InertialSample)
+from rovlib.sim.sensors import InertialSample
 from rovlib.sim.thrusters import finite_array
 from rovlib.sim.vehicle import skew
 
 V, D, B = slice(0, 3), 3, slice(4, 7)  # state layout
+# The filter's own noise model, from datasheets, not the simulated sensor's: a filter tuned with the
+# world's exact noise is flattered (notebook 07 shows what a mismatch does).
+STANDARD_GRAVITY = 9.80665  # m/s², the conventional value (the local g differs by < 0.3 %)
+ACCEL_NOISE_DENSITY = 350e-6 * STANDARD_GRAVITY  # m/s²/√Hz: ADXL330 datasheet, its worst (z) axis
+ATTITUDE_NOISE_STD = math.radians(1.0)  # rad: a MEMS AHRS datasheet's dynamic roll/pitch accuracy
+ACCEL_BIAS_WALK = 2e-3  # m/s²/√s: not in the datasheet; a conservative consumer-MEMS in-run value
 N_STATE = 7
 MIN_AXIS_DOWN = 0.2  # d·c below this (axis > 78° off vertical): D = h / a_z is ill-conditioned
 
@@ -116,7 +121,7 @@ class ScaleFilter:
     Prior: D = ``distance0`` ± ``distance_std0`` (the vehicle starts near its first distance
     setpoint), v_b = ``velocity0`` ± ``velocity_std0``, b_a = 0 ± ``accel_bias_std0``. Process
     noise: the IMU's ``accel_noise_density`` and ``accel_bias_walk`` and the AHRS's
-    ``attitude_noise_std`` (defaults those of :class:`~rovlib.sim.sensors.InertialUnit`), and a
+    ``attitude_noise_std`` (defaults: the datasheet values above, not the simulator's), and a
     ``distance_walk`` (m/√s) for a bottom that is not quite flat. Visual noise per component of m:
     ``relative_velocity_std`` |m| + ``unit_velocity_std`` (1/s at unit distance: 2 mm/s at 1 m).
     ``ok`` needs σ_D / D < ``converged_ratio`` and no guard having fired in the last interval.
@@ -131,7 +136,7 @@ class ScaleFilter:
                  unit_velocity_std: float = 0.002, relative_velocity_std: float = 0.02,
                  distance_range: tuple[float, float] = (0.05, 5.0),
                  converged_ratio: float = 0.05, min_motion_snr: float = 3.0,
-                 gravity: float = GRAVITY):
+                 gravity: float = STANDARD_GRAVITY):
         if not isinstance(mount, Mount):
             raise RovlibError("mount must be a rovlib.sim.camera.Mount, got "
                               f"{type(mount).__name__}")
