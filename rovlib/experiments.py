@@ -22,7 +22,10 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import json
 import math
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -209,6 +212,37 @@ def _read_flights(path: Path, code: str) -> dict[tuple, dict]:
     return done
 
 
+def _log_file(log_dir: Path, flight: Flight, code: str) -> Path:
+    return log_dir / ("_".join(flight.key(code)).replace("/", "-") + ".npz")
+
+
+def _save_log(log_dir: Path, flight: Flight, code: str, log: loop.Log) -> None:
+    """Seed 0's log, written through a temporary file (a killed campaign leaves no torn log)."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    target = _log_file(log_dir, flight, code)
+    handle, temporary = tempfile.mkstemp(dir=log_dir, suffix=".partial.npz")
+    os.close(handle)
+    try:
+        columns = {k: np.asarray(log[k], str if k == "status" else float) for k in log.columns}
+        np.savez_compressed(temporary, summary=np.array(json.dumps(log.summary)), **columns)
+        os.replace(temporary, target)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def _load_log(log_dir: Path, flight: Flight, code: str) -> loop.Log | None:
+    target = _log_file(log_dir, flight, code)
+    if not target.exists():
+        return None
+    with np.load(target) as data:
+        columns = {k: data[k].tolist() for k in data.files if k != "summary"}
+        summary = json.loads(str(data["summary"]))
+    if set(columns) != set(loop.LOG_COLUMNS):
+        return None
+    return loop.Log(columns=columns, summary=summary)
+
+
 def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
              duration: float | None = None, settings: loop.LoopSettings = loop.LoopSettings(),
              n_jobs: int = 1, flights_path=None, logs: dict | None = None,
@@ -219,8 +253,8 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
     one joblib task, all of them in one pool so that both cores stay busy. With ``flights_path``
     each finished flight is appended to that CSV at once (``FLIGHT_COLUMNS``), and flights already
     there from the same code (``code_version``) are not flown again: a killed campaign resumes.
-    ``logs``, if given, receives seed 0's log per (table, column, condition) of the flights
-    flown now (a cached flight keeps its numbers, not its log).
+    Seed 0's logs are kept beside it (``FLIGHTS_logs/``, one ``.npz`` per flight) for the plots.
+    ``logs``, if given, receives seed 0's log per (table, column, condition).
     Returns (table rows: ``aggregate``, flight rows)."""
     for table in tables:
         if table not in TABLES:
@@ -237,7 +271,17 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
     wanted = list(dict.fromkeys(
         Flight(r.scenario, r.speed, name, seed, duration)
         for seed in range(int(seeds)) for name in names for t in tables for r in TABLES[t]))
-    todo = [f for f in wanted if f.key(code) not in done]
+    log_dir = None if path is None else path.with_name(path.stem + "_logs")
+    cached_logs = {}
+    if logs is not None and log_dir is not None:
+        for f in wanted:
+            if f.seed == 0 and f.key(code) in done:
+                log = _load_log(log_dir, f, code)
+                if log is not None:
+                    cached_logs[f] = log
+    # a cached flight is flown again only when its log is wanted and was not kept
+    todo = [f for f in wanted if f.key(code) not in done
+            or (logs is not None and f.seed == 0 and f not in cached_logs)]
     flown = {}
     if todo:
         tasks = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
@@ -253,14 +297,19 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
                     csv.DictWriter(appending, FLIGHT_COLUMNS).writerow(
                         {k: tables_module._cell(v) for k, v in row.items()})
                     appending.flush()
-                if logs is not None and flight.seed == 0:
-                    for t in tables:
-                        for r in TABLES[t]:
-                            if (r.scenario, r.speed) == (flight.scenario, flight.speed):
-                                logs[(t, flight.column, r.condition)] = log
+                if flight.seed == 0:
+                    cached_logs[flight] = log
+                    if log_dir is not None:
+                        _save_log(log_dir, flight, code, log)
         finally:
             if appending is not None:
                 appending.close()
+    if logs is not None:
+        for flight, log in cached_logs.items():
+            for t in tables:
+                for r in TABLES[t]:
+                    if (r.scenario, r.speed) == (flight.scenario, flight.speed):
+                        logs[(t, flight.column, r.condition)] = log
     flights = [{**done, **flown}[f.key(code)] for f in wanted]
     return aggregate(flights, tables, names), flights
 
@@ -325,6 +374,32 @@ def paired_difference(flights: list[dict], first: str, second: str, table: int,
             "significant": bool(len(d) > 1 and abs(mean) > half)}
 
 
+def compare_columns(flights: list[dict], first: str, second: str,
+                    tables=tuple(TABLES)) -> list[dict]:
+    """``paired_difference`` of ``first`` − ``second`` on every row of ``tables`` both flew."""
+    flown = {(f["column"], f["scenario"], float(f["speed_m_s"])) for f in flights}
+    return [paired_difference(flights, first, second, t, r.condition)
+            for t in tables for r in TABLES[t]
+            if {(first, r.scenario, r.speed), (second, r.scenario, r.speed)} <= flown]
+
+
+def comparison_markdown(differences: list[dict]) -> str:
+    """Markdown: per row, the paired IAE difference with its 95 % interval and the verdict."""
+    lines = ["| table | condition | first − second | 95 % interval | seeds | verdict |",
+             "|---|---|---|---|---|---|"]
+    for d in differences:
+        if d["seeds"] < 2:
+            verdict = "one seed: no interval"
+        elif not d["significant"]:
+            verdict = "within the spread"
+        else:
+            verdict = f"{d['first'] if d['difference'] < 0 else d['second']} better"
+        half = "–" if not np.isfinite(d["ci95"]) else f"± {d['ci95']:.2g}"
+        lines.append(f"| {d['table']} | {d['condition']} | {d['difference']:+.4g} | {half} | "
+                     f"{d['seeds']} | {verdict} |")
+    return "\n".join(lines)
+
+
 def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: float | None = None,
               settings: loop.LoopSettings = loop.LoopSettings(), n_jobs: int = 1,
               logs: dict | None = None) -> list[dict]:
@@ -348,7 +423,7 @@ def parse_methods(text: str) -> list[str]:
 
 def _label(name: str) -> str:
     c = column(name)
-    return f"{c.name} ({c.config} front end; paper {PAPER_NAMES[c.paper]})"
+    return f"{c.name} ({c.config} front end; paper: {PAPER_NAMES[c.paper]})"
 
 
 def side_by_side(rows: list[dict]) -> str:
