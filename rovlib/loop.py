@@ -86,6 +86,7 @@ class LoopSettings:
     safe_mode: str = "hold-depth"
     max_speed_m_s: float = 1.5  # above the top speed of inspection-class ROVs (Pro III: 1.3 m/s)
     surge_integral: float = 0.0  # k_i (command per m): integral action on surge, beyond the paper
+    imu_filter: dict = field(default_factory=dict)  # ScaleFilter overrides for the IMU method
 
     def check(self) -> "LoopSettings":
         require_positive("period", self.period_s)
@@ -361,7 +362,7 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
     if settings.method == "imu":
         from rovlib.baselines.imu_mono import ImuMonoOdometry
 
-        return ImuMonoOdometry(calibration, config, rate, mount=mount)
+        return ImuMonoOdometry(calibration, config, rate, mount=mount, **settings.imu_filter)
     raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
 
 

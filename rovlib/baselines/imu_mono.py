@@ -39,16 +39,19 @@ PRIOR_DISTANCE_STD_M = 0.2  # m: covers the envelope at 1.5 sigma
 class ImuMonoOdometry(MonoOdometry):
     """``process(left, right=None)`` -> ``Estimate``; feed every ``InertialSample`` (and attitude
     samples) to ``observe`` between frames. ``mount`` is the left camera's mount on the body
-    (lever arm and tilt); ``distance0`` ± ``distance_std0`` the prior axis distance (m)."""
+    (lever arm and tilt); ``distance0`` ± ``distance_std0`` the prior axis distance (m);
+    ``filter_options`` go to the :class:`~rovlib.baselines.inertial.ScaleFilter` (e.g. the noise
+    it assumes)."""
 
     def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR,
                  rate_hz: float = config.FRAME_RATE_HZ, mount: Mount = Mount(),
                  distance0: float = PRIOR_DISTANCE_M,
-                 distance_std0: float = PRIOR_DISTANCE_STD_M):
+                 distance_std0: float = PRIOR_DISTANCE_STD_M, **filter_options):
         super().__init__(calibration, settings, rate_hz, tilt_rad=mount.tilt_rad)
         self.mount = mount
         self.distance0, self.distance_std0 = distance0, distance_std0
-        self.filter = ScaleFilter(mount, distance0=distance0, distance_std0=distance_std0)
+        self.filter = ScaleFilter(mount, distance0=distance0, distance_std0=distance_std0,
+                                  **filter_options)
 
     def observe(self, sample) -> None:
         """An ``InertialSample`` propagates the scale filter (and sets the attitude); any other
