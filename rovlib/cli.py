@@ -30,8 +30,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error: ``rovlib COMMAND: error: ...`` and exit status 2 (the
+    usage is one ``--help`` away; subcommands' parsers are of this class too)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rovlib",
         description="Stereo vision for vision-based control of inspection-class ROVs "
                     "(Hożyń & Żak 2021).")
@@ -501,9 +509,6 @@ def _box(text: str) -> tuple[int, int, int, int]:
     return x, y, w, h
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
 def _run_live(args: argparse.Namespace) -> int:
     from rovlib import loop, pipeline, runlog
     from rovlib.sim import scenarios
@@ -598,3 +603,7 @@ def _run_bench(args: argparse.Namespace) -> int:
     if args.json:
         print(f"wrote {args.json}")
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
