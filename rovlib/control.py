@@ -4,7 +4,7 @@ Each of the paper's controllers gives a normalised demand in [-1, 1]: heading ->
 surge, distance from the bottom -> heave. ``normalised_mix`` scales each by what the vehicle's
 thrusters can deliver in that direction (ahead and astern differ: T = k n|n| with different
 forward and reverse k) and hands the forces to the layout's mixer, which keeps the yaw demand when
-the horizontal thrusters saturate (``rovlib.sim.thrusters.ThrusterLayout.mix``). A non-finite
+the horizontal thrusters saturate (``rovlib.allocation.ThrusterLayout.mix``). A non-finite
 demand is replaced by 0 before it can reach a thruster.
 """
 
@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from rovlib.sim.thrusters import ThrusterLayout
+from rovlib.allocation import ThrusterLayout
 
 _DOF = {"surge": 0, "heave": 2, "yaw": 5}
 _HUGE = 1e9

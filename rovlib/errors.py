@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 
 class RovlibError(ValueError):
     """A user-facing error: bad argument, unreadable file, impossible configuration."""
@@ -38,6 +40,32 @@ def as_finite(name: str, value: float) -> float:
     if not math.isfinite(number):
         raise RovlibError(f"{name} must be finite, got {value!r}")
     return number
+
+
+def finite_array(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """``value`` as a float array of ``shape`` with only finite entries, else raise naming
+    ``name``."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise RovlibError(f"{name} must be numbers, got {value!r}") from None
+    if shape is not None and array.shape != shape:
+        raise RovlibError(f"{name} must have shape {shape}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise RovlibError(f"{name} must be finite, got {array.tolist()!r}")
+    return array
+
+
+def finite_vector(name: str, value, length: int) -> np.ndarray:
+    """``value`` flattened to ``length`` finite floats (any nesting), else raise naming
+    ``name``."""
+    try:
+        vector = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise RovlibError(f"{name} must be {length} numbers, got {value!r}") from None
+    if vector.size != length or not np.all(np.isfinite(vector)):
+        raise RovlibError(f"{name} must be {length} finite numbers, got {value!r}")
+    return vector
 
 
 def name_list(names, kind: str, known) -> list[str]:

@@ -6,7 +6,8 @@ through the camera mount (eqs. 17–20) and distance from the bottom → the pap
 (eqs. 21–25) → three fuzzy PD controllers (heading on the compass, surge and distance on the
 filtered vision measurements; Table 1) → thruster mixing (``rovlib.control``). ``fly`` runs it
 against any stereo source (``rovlib.sources``: simulator, two cameras, a recording) and any
-vehicle with the ``VehicleInterface`` shape; ``run`` builds the simulated ones for a scenario.
+vehicle with the ``VehicleInterface`` shape (``rovlib.vehicles``); ``run`` builds the simulated
+ones (``rovlib.sources.SimulatedSource``, ``rovlib.sim.simulated_vehicle``) for a scenario.
 
 Timing: the loop's own work (vision + filters + controllers; not rendering, which is the world)
 is timed every loop and compared with the period — a deadline monitor that counts overruns. With
@@ -38,24 +39,26 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Callable
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from rovlib import control, filters, fuzzy, motion, pipeline
 from rovlib.errors import RovlibError, require_non_negative, require_positive
+from rovlib.rig import Lasers, Mount
+# the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
+# its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
 from rovlib.sim import recording
-from rovlib.sim.camera import Lasers, Mount
-from rovlib.sim.disturbances import TetherDrag
 from rovlib.sim.scenarios import Scenario, Setpoints
-from rovlib.sim.sensors import Compass, DepthSensor, Imu, InertialUnit
-from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
+from rovlib.sim.simulated_vehicle import BOTTOM_CLEARANCE_M, SimulatedVehicle
+from rovlib.sim.vehicle import PARAMETER_SETS
+# the vehicle side; DryRunVehicle is kept importable from here, as are the two above
+from rovlib.vehicles import DryRunVehicle, Readings, VehicleInterface
 
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
 SAFE_MODES = ("hold-depth", "stop")
 INTEGRAL_LIMIT = 0.5  # the integral term's share of the surge command, at most
-BOTTOM_CLEARANCE_M = 0.05  # the simulated frame's skids: cameras no closer to the bottom
 FUZZY_ENGINES = ("lookup", "skfuzzy")
 STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
                                                               "ms_control")
@@ -99,37 +102,6 @@ class LoopSettings:
             if value not in known:
                 raise RovlibError(f"unknown {name} {value!r}; known: {', '.join(known)}")
         return self
-
-
-@dataclass(frozen=True)
-class Readings:
-    """What the vehicle's own sensors say at one loop: NaN for a reading that is missing."""
-
-    t: float
-    heading_rad: float = math.nan  # compass
-    roll_rad: float = math.nan
-    pitch_rad: float = math.nan
-    depth_m: float = math.nan  # pressure sensor, positive down
-    samples: tuple = ()  # sensor samples since the last loop, for methods that use them
-
-
-class VehicleInterface(Protocol):
-    """The shape of a vehicle the loop can drive: the simulator's, or an adapter to a real one.
-
-    ``layout`` is its ``rovlib.sim.thrusters.ThrusterLayout`` (for the mixing's capacities);
-    ``readings()`` returns the latest compass/IMU/depth values without blocking;
-    ``apply(commands, period_s)`` sends normalised thruster commands in [-1, 1] (a real adapter
-    writes them to the thrusters and returns at once; the simulator integrates one period);
-    ``stop()`` sets every thruster to zero. A real adapter may also offer ``truth()`` -> None.
-    """
-
-    layout: object
-
-    def readings(self) -> Readings: ...
-
-    def apply(self, commands: np.ndarray, period_s: float) -> None: ...
-
-    def stop(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -363,115 +335,6 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
 
         return ImuMonoOdometry(calibration, config, rate, mount=mount)
     raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
-
-
-class SimulatedVehicle:
-    """The simulated vehicle (``VehicleInterface``): Fossen dynamics, tether, compass, IMU and
-    pressure sensor, and the true state for the log. ``sensor_faults`` maps a sensor name
-    ("compass", "depth", "imu") to loop times (s) at which it reads NaN (fault injection)."""
-
-    def __init__(self, settings: LoopSettings, camera, eta0, sensor_faults: dict | None = None):
-        self.settings = settings
-        self.camera = camera
-        self.vehicle = Vehicle(PARAMETER_SETS[settings.vehicle], dt=recording.PHYSICS_DT_S,
-                               eta0=eta0,
-                               tether=TetherDrag(anchor_ned=(0.0, 0.0, 0.0), seed=settings.seed))
-        self.layout = self.vehicle.layout
-        self.compass = Compass(seed=settings.seed)
-        self.imu = Imu(seed=settings.seed + 1)
-        self.depth = DepthSensor(seed=settings.seed + 2)
-        # the accelerometer and gyro only where a method uses them (IMU + mono): sampling every
-        # physics step costs time the other methods should not pay
-        self.inertial = InertialUnit(seed=settings.seed + 3) if settings.method == "imu" else None
-        self.faults = {k: {round(float(t), 6) for t in v} for k, v in (sensor_faults or {}).items()}
-        unknown = set(self.faults) - {"compass", "depth", "imu"}
-        if unknown:
-            raise RovlibError(f"unknown sensor {sorted(unknown)[0]!r} in sensor faults; "
-                              f"known: compass, depth, imu")
-        self.nan_readings = 0
-        self.bottom_contacts = 0  # loops in which the vehicle touched the bottom
-
-    @property
-    def t(self) -> float:
-        return self.vehicle.t
-
-    def pose(self) -> np.ndarray:
-        return self.vehicle.eta
-
-    def readings(self) -> Readings:
-        t, eta, nu = self.vehicle.t, self.vehicle.eta, self.vehicle.nu
-        heading = self.compass.read(t, eta, nu).heading
-        imu = self.imu.read(t, eta, nu)
-        depth = self.depth.read(t, eta, nu).depth
-        roll, pitch = imu.roll, imu.pitch
-        key = round(t, 6)
-        if key in self.faults.get("compass", ()):
-            heading = math.nan
-        if key in self.faults.get("depth", ()):
-            depth = math.nan
-        if key in self.faults.get("imu", ()):
-            roll = pitch = math.nan
-        self.nan_readings += sum(not math.isfinite(v) for v in (heading, depth, roll))
-        samples = (imu,) + (tuple(self.inertial.drain()) if self.inertial is not None else ())
-        return Readings(t, heading, roll, pitch, depth, samples)
-
-    def truth(self) -> tuple[float, float, float]:
-        """(true heading in degrees, surge m/s, distance from the bottom along the axis m)."""
-        eta, nu = self.vehicle.eta, self.vehicle.nu
-        return (math.degrees(eta[5]), float(nu[0]), recording.axis_distance(self.camera, eta))
-
-    def apply(self, commands: np.ndarray, period_s: float) -> None:
-        touched = False
-        for _ in range(max(1, round(period_s / recording.PHYSICS_DT_S))):
-            before = self.vehicle.nu
-            self.vehicle.step(commands, kind="commands")
-            touched |= self._bottom_contact()
-            if self.inertial is not None:  # ν̇ over the physics step, for the specific force
-                v = self.vehicle
-                self.inertial.read(v.t, v.eta, v.nu, (v.nu - before) / recording.PHYSICS_DT_S)
-        self.bottom_contacts += touched
-
-    def _bottom_contact(self) -> bool:
-        """The bottom stops the vehicle: a camera may come no closer to it than
-        ``BOTTOM_CLEARANCE_M`` (the frame's skids), and the downward velocity is lost (an
-        inelastic touch). A method that misjudges the distance bumps the bottom — counted in the
-        summary — rather than ending the run."""
-        eta = self.vehicle.eta
-        gaps = [float(self.camera.seabed.depth_at(p[0], p[1])) - p[2]
-                for _, p in self.camera.poses(eta)]
-        lift = BOTTOM_CLEARANCE_M - min(gaps)
-        if lift <= 0:
-            return False
-        nu = self.vehicle.nu
-        eta[2] -= lift
-        nu[2] = min(nu[2], 0.0)  # body heave: no further motion into the bottom
-        self.vehicle.reset(eta, nu, self.vehicle.n, t0=self.vehicle.t)
-        return True
-
-    def stop(self) -> None:
-        self.vehicle.step(np.zeros(self.layout.count), kind="commands")
-
-
-class DryRunVehicle:
-    """A vehicle that sends nothing (``VehicleInterface``): for running the loop on a recording
-    or on cameras off the vehicle. Its sensors read NaN, so heading control stays at zero
-    output; the commands the loop would have sent are kept in ``sent``."""
-
-    def __init__(self, vehicle: str = "videoray"):
-        self.layout = PARAMETER_SETS[vehicle].thrusters
-        self.sent: list[np.ndarray] = []
-        self.stopped = False
-        self._t = 0.0
-
-    def readings(self) -> Readings:
-        return Readings(self._t)
-
-    def apply(self, commands: np.ndarray, period_s: float) -> None:
-        self.sent.append(np.array(commands, float))
-        self._t += period_s
-
-    def stop(self) -> None:
-        self.stopped = True
 
 
 @dataclass

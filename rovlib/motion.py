@@ -41,7 +41,7 @@ import numpy as np
 
 from rovlib.errors import RovlibError, require_positive
 from rovlib.geometry import mount_rotation
-from rovlib.sim.vehicle import attitude_transform, rotation_matrix
+from rovlib.kinematics import attitude_transform, rotation_matrix
 
 MIN_POINTS = 3  # eq. (16): three points give the six equations for six velocities
 MAX_CONDITION = 1e4  # of the column-scaled stacked matrix: above it the points are nearly collinear

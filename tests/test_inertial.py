@@ -12,9 +12,12 @@ import pytest
 
 from rovlib.baselines.inertial import ScaleFilter
 from rovlib.errors import RovlibError
-from rovlib.sim.camera import Mount, camera_twist
-from rovlib.sim.sensors import GRAVITY, InertialSample, InertialUnit
-from rovlib.sim.vehicle import VIDEORAY_PRO3, Vehicle, rotation_matrix
+from rovlib.kinematics import rotation_matrix
+from rovlib.measurements import InertialSample
+from rovlib.rig import Mount
+from rovlib.sim.camera import camera_twist
+from rovlib.sim.sensors import GRAVITY, InertialUnit
+from rovlib.sim.vehicle import VIDEORAY_PRO3, Vehicle
 
 DT = 0.01  # physics step, s
 FRAME_STEPS = 20  # 5 Hz frames, the paper's rate

@@ -15,11 +15,12 @@ from rovlib import motion
 from rovlib.baselines.laser_mono import LaserMonoOdometry
 from rovlib.baselines.mono import MonoOdometry
 from rovlib.errors import RovlibError
+from rovlib.measurements import ImuSample
+from rovlib.rig import Lasers, Mount
 from rovlib.sim import recording, scenarios
-from rovlib.sim.camera import Lasers, Mount, StereoCamera, simulated_calibration
+from rovlib.sim.camera import StereoCamera, simulated_calibration
 from rovlib.sim.recording import Rig, build_camera
 from rovlib.sim.scene import Seabed, uniform_texture
-from rovlib.sim.sensors import ImuSample
 
 FLOOR = 2.0  # m below the surface
 

@@ -7,8 +7,9 @@ import pytest
 
 from rovlib import motion
 from rovlib.errors import RovlibError
-from rovlib.sim.camera import Mount, camera_twist
-from rovlib.sim.vehicle import kinematics_J
+from rovlib.kinematics import kinematics_J
+from rovlib.rig import Mount
+from rovlib.sim.camera import camera_twist
 
 
 def project(P):

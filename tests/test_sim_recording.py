@@ -11,7 +11,7 @@ from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
 from rovlib.sim import recording, scenarios
-from rovlib.sim.vehicle import rotation_matrix
+from rovlib.kinematics import rotation_matrix
 
 
 def test_scenarios_span_the_papers_ranges():

@@ -16,8 +16,9 @@ import pytest
 
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
-from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lamp, Mount, Optics, StereoCamera,
-                               camera_twist, simulated_calibration)
+from rovlib.rig import Mount
+from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lamp, Optics, StereoCamera, camera_twist,
+                               simulated_calibration)
 from rovlib.sim.scene import Box, Marker, Rock, Seabed, euvp_texture, uniform_texture
 
 DEPTH = 3.0  # pool floor, metres below the surface

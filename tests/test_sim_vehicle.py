@@ -1,22 +1,19 @@
-"""rovlib.sim.vehicle against independent truth: rotations from scipy, exact rotation under constant
-body rates (matrix exponential), steady speeds as roots of the damping equation (brentq), energy
-bookkeeping, hydrostatics; and its refusal of bad parameters."""
+"""rovlib.sim.vehicle against independent truth: η̇ = J(η) ν, steady speeds as roots of the damping
+equation (brentq), energy bookkeeping, hydrostatics; and its refusal of bad parameters."""
 
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.integrate import quad_vec
-from scipy.linalg import expm
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
 from rovlib.errors import RovlibError
+from rovlib.kinematics import kinematics_J
 from rovlib.sim.disturbances import TetherDrag, TetherParams, WaterCurrent
-from rovlib.sim.vehicle import (BLUEROV2, VIDEORAY_PRO3, Vehicle, VehicleParams,
-                                attitude_transform, characterise, coriolis_from_mass,
-                                kinematics_J, rotation_matrix, skew)
+from rovlib.sim.vehicle import (BLUEROV2, VIDEORAY_PRO3, Vehicle, VehicleParams, characterise,
+                                coriolis_from_mass)
 
 NEUTRAL = replace(VIDEORAY_PRO3, buoyancy=VIDEORAY_PRO3.weight)  # W = B, CG below CB
 # W = B, CG = CB: g(eta) = 0, and a force at CO excites no pitch (with CG below CB the lightly
@@ -30,48 +27,18 @@ def damping_root(force, lin, quad):
     return brentq(f, *sorted((0.0, math.copysign(50.0, force))), xtol=1e-12)
 
 
-# --- kinematics -----------------------------------------------------------------------------
-
-def test_T_zyx_33_is_cos_phi_over_cos_theta():
-    phi, theta = 0.5, 0.3
-    T = attitude_transform(phi, theta)
-    assert T[2, 2] == pytest.approx(math.cos(phi) / math.cos(theta), rel=1e-15)
-    assert T[2, 2] != pytest.approx(math.cos(theta) / math.cos(phi))  # the paper's misprint
-
-
-def test_R_zyx_is_scipy_intrinsic_zyx():
-    rng = np.random.default_rng(3)
-    for phi, theta, psi in rng.uniform(-3, 3, size=(5, 3)) * [1, 0.45, 1]:
-        expected = Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()
-        np.testing.assert_allclose(rotation_matrix(phi, theta, psi), expected, atol=1e-14)
-
+# --- kinematics through the vehicle (the kinematics themselves: tests/test_kinematics.py) -------
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_J_matches_finite_differences_under_constant_body_rates(seed):
+def test_the_vehicle_moves_by_J_nu(seed):
     rng = np.random.default_rng(seed)
     eta = np.concatenate([rng.normal(size=3), rng.uniform(-1.2, 1.2, 3) * [1, 0.8, 2.5]])
     nu = rng.normal(size=6)
-    v, w = nu[:3], nu[3:]
-    R0 = rotation_matrix(*eta[3:])
-    R = lambda t: R0 @ expm(skew(w) * t)  # noqa: E731 - exact attitude under constant body rates
-
-    def euler(t):
-        psi, theta, phi = Rotation.from_matrix(R(t)).as_euler("ZYX")
-        return np.unwrap(np.array([phi, theta, psi]) - eta[3:]) + eta[3:]
-
-    h = 1e-5
-    position_rate = quad_vec(lambda t: R(t) @ v, -h, h, epsabs=1e-14)[0] / (2 * h)
-    attitude_rate = (euler(h) - euler(-h)) / (2 * h)
-    J = kinematics_J(eta)
-    np.testing.assert_allclose(J[:3, :3] @ v, position_rate, atol=1e-8)
-    np.testing.assert_allclose(J[3:, 3:] @ w, attitude_rate, atol=1e-6)
     eta_dot, _ = Vehicle(NEUTRAL).dynamics(eta, nu, np.zeros(6))
-    np.testing.assert_allclose(eta_dot, J @ nu, atol=1e-14)
+    np.testing.assert_allclose(eta_dot, kinematics_J(eta) @ nu, atol=1e-14)
 
 
-def test_singular_pitch_is_refused():
-    with pytest.raises(RovlibError, match="theta"):
-        attitude_transform(0.1, math.pi / 2)
+def test_singular_start_is_refused():
     with pytest.raises(RovlibError, match="theta"):
         Vehicle(eta0=[0, 0, 0, 0, math.pi / 2, 0])
 

@@ -22,7 +22,8 @@ from rovlib.data import data_path
 from rovlib.errors import RovlibError
 from rovlib.features import Method
 from rovlib.images import read_gray
-from rovlib.sim.camera import CLEAR_WATER, POOL, Mount, StereoCamera, simulated_calibration
+from rovlib.rig import Mount
+from rovlib.sim.camera import CLEAR_WATER, POOL, StereoCamera, simulated_calibration
 from rovlib.sim.scene import Rock, Seabed, euvp_texture
 
 DEPTH = 2.0  # pool floor, metres below the surface

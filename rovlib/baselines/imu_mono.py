@@ -28,9 +28,9 @@ from __future__ import annotations
 from rovlib import config
 from rovlib.baselines.inertial import ScaleFilter
 from rovlib.baselines.mono import MonoOdometry
+from rovlib.measurements import InertialSample
 from rovlib.pipeline import DESCRIPTOR, PipelineConfig
-from rovlib.sim.camera import Mount
-from rovlib.sim.sensors import InertialSample
+from rovlib.rig import Mount
 
 PRIOR_DISTANCE_M = 0.5  # m along the axis: the middle of the 0.2-0.6 m envelope, rounded up
 PRIOR_DISTANCE_STD_M = 0.2  # m: covers the envelope at 1.5 sigma

@@ -13,7 +13,7 @@ distance the paper's controller holds, so the filter's D is the baseline's dista
 State x = [v_b (3), D, b_a (3)]: body velocity (SNAME axes, m/s), axis distance (m), accelerometer
 bias (m/s²). With d = Rᵀ e_z = (−sθ, sφ cθ, cφ cθ) the down direction in body axes (from AHRS roll
 φ and pitch θ; yaw is not needed), c = R_bc e_z the optical axis and r the lever arm of the left
-camera in body axes (``rovlib.sim.camera.Mount``), f and ω the accelerometer and gyro readings:
+camera in body axes (``rovlib.rig.Mount``), f and ω the accelerometer and gyro readings:
 
     v̇_b = f + g d − b_a − ω × v_b                                 (f = v̇ + ω×v − Rᵀg_n + b_a)
     Ḋ   = −[d·(v_b + ω × r) + D d·(ω × c)] / (d·c)                (flat horizontal bottom)
@@ -73,11 +73,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
-from rovlib.sim.camera import Mount
-from rovlib.sim.sensors import InertialSample
-from rovlib.sim.thrusters import finite_array
-from rovlib.sim.vehicle import skew
+from rovlib.errors import (RovlibError, as_finite, finite_array, require_non_negative,
+                           require_positive)
+from rovlib.kinematics import skew
+from rovlib.measurements import InertialSample
+from rovlib.rig import Mount
 
 V, D, B = slice(0, 3), 3, slice(4, 7)  # state layout
 # The filter's own noise model, from datasheets, not the simulated sensor's: a filter tuned with the
@@ -114,7 +114,7 @@ class ScaleEstimate:
 class ScaleFilter:
     """EKF for the axis distance D (the monocular scale) and the body velocity; module docstring.
 
-    Feed every :class:`~rovlib.sim.sensors.InertialSample` to :meth:`propagate` (or a frame's worth
+    Feed every :class:`~rovlib.measurements.InertialSample` to :meth:`propagate` (or a frame's worth
     to :meth:`step`), then call :meth:`update` once per frame with the front end's v_unit, or
     with None when the frame gave no visual measurement (the filter then only predicts).
 
@@ -138,7 +138,7 @@ class ScaleFilter:
                  converged_ratio: float = 0.05, min_motion_snr: float = 3.0,
                  gravity: float = STANDARD_GRAVITY):
         if not isinstance(mount, Mount):
-            raise RovlibError("mount must be a rovlib.sim.camera.Mount, got "
+            raise RovlibError("mount must be a rovlib.rig.Mount, got "
                               f"{type(mount).__name__}")
         self.R_bc = mount.rotation
         self.lever = mount.position

@@ -33,7 +33,7 @@ un-enhanced left image):
   depths enter it), the previous frame's for ``current``; a filter that already returns the
   interval's scale can override it to return ``distance_m``.
 * ``observe(sample)``: takes objects with ``.roll`` and ``.pitch`` (rad), e.g.
-  ``rovlib.sim.sensors.ImuSample``; a subclass may extend it to keep inertial samples.
+  ``rovlib.measurements.ImuSample``; a subclass may extend it to keep inertial samples.
 
 This is not a SLAM system: no map, no keyframes, no loop closure, no bundle adjustment — one frame
 pair at a time, as the paper's stereo method, with the stereo depth replaced by the flat-bottom model.
@@ -54,7 +54,7 @@ from rovlib.errors import RovlibError, as_finite
 from rovlib.geometry import mount_rotation
 from rovlib.images import check_image
 from rovlib.pipeline import DESCRIPTOR, PipelineConfig, VisionPipeline, _Frame, stage_clock
-from rovlib.sim.vehicle import rotation_matrix
+from rovlib.kinematics import rotation_matrix
 
 # A point whose ray meets the unit-distance bottom farther than this (near the horizon under a steep
 # tilt) has an ill-known depth: its relative error grows with it. Left out.
@@ -67,7 +67,7 @@ class MonoOdometry(VisionPipeline):
 
     Without a scale source (this class alone) every estimate is invalid with the reason "no scale
     source"; subclasses supply ``_scale`` (module docstring). ``tilt_rad`` is the mount's forward
-    tilt (``rovlib.sim.camera.Mount``).
+    tilt (``rovlib.rig.Mount``).
     """
 
     def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR,

@@ -1,18 +1,19 @@
 """A downward stereo rig on the vehicle: what each distorted camera sees of the seabed, with truth.
 
-Frames (DESIGN.md). World = NED (x north, y east, z down). Body = SNAME/Fossen (x forward, y
-starboard, z down); the vehicle pose eta = (x, y, z, phi, theta, psi) gives R_nb = R_zyx(phi, theta,
-psi) (Fossen 2011, eq. 2.18) and the body origin's position. Camera = OpenCV (x right, y down, z along
-the optical axis). The mount gives R_bc = ``rovlib.geometry.mount_rotation(tilt)`` (at zero tilt
-camera x = body y, camera y = -body x, camera z = body z; a positive tilt pitches the optical axis
-forward) and r_bc, the left camera's optical centre in the body frame (the lever arm). The right camera
+Frames (docs/design.md, § Frames). World = NED (x north, y east, z down). Body = SNAME/Fossen
+(x forward, y starboard, z down); the vehicle pose eta = (x, y, z, phi, theta, psi) gives
+R_nb = R_zyx(phi, theta, psi) (Fossen 2011, eq. 2.18; ``rovlib.kinematics``) and the body origin's
+position. Camera = OpenCV (x right, y down, z along the optical axis). The mount
+(``rovlib.rig.Mount``) gives R_bc = ``rovlib.geometry.mount_rotation(tilt)`` (at zero tilt camera
+x = body y, camera y = -body x, camera z = body z; a positive tilt pitches the optical axis forward)
+and r_bc, the left camera's optical centre in the body frame (the lever arm). The right camera
 follows from the calibration, x_r = R x_l + T: R_b,right = R_bc R^T, r_b,right = r_bc - R_bc R^T T.
 World pose of a camera: R_wc = R_nb R_bc, p_wc = p_nb + R_nb r_bc.
 
 Camera twist. For a body twist nu = (u, v, w, p, q, r) = (v_b, w_b), the camera's velocity in its own
 frame is v_c = R_bc^T (v_b + w_b x r_bc), w_c = R_bc^T w_b (rigid-body transport; it does not depend
 on eta, because nu is already body-fixed). This is the twist of the paper's eqs. (10)-(13) (camera
-velocity, with the errata of DESIGN.md) that the vision pipeline estimates.
+velocity, with the errata of docs/design.md, § Errata) that the vision pipeline estimates.
 
 Geometry of rendering. Each pixel centre (u, v) of the distorted image is traced back through the
 Brown-Conrady lens (``cv2.undistortPoints``, as ``rovlib.sim.chessboard`` does; cached per camera) to
@@ -47,7 +48,7 @@ image's mean is ``target_level`` of full scale (auto exposure, shared by both ca
 synchronised rig). The backscatter term ignores the lamps' geometry (its B_inf stands for the veil
 they produce at this standoff), and noise is signal-independent: both are stated simplifications.
 
-Laser scalers (optional, ``Lasers``). Two laser pointers parallel to the left optical axis start at the
+Laser scalers (optional, ``rovlib.rig.Lasers``). Two laser pointers parallel to the left optical axis start at the
 left optical centre +-separation/2 along the left camera's x axis (the usual two-dot scaler of
 inspection ROVs, the paper's "SLAM lasers" rig). Each beam is ray-cast to the bottom like the optical
 axis; its spot is a Gaussian of 1/e^2 radius ``spot_radius_m`` (sigma = radius / 2) on the bottom's
@@ -77,11 +78,12 @@ import numpy as np
 
 from rovlib import config
 from rovlib.calibration import StereoCalibration
-from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
-from rovlib.geometry import mount_rotation
+from rovlib.errors import (RovlibError, as_finite, finite_vector, require_non_negative,
+                           require_positive)
+from rovlib.kinematics import rotation_matrix, skew
+from rovlib.rig import Lasers, Mount
 from rovlib.sim.chessboard import pixel_rays
 from rovlib.sim.scene import TEXTURE_MARGIN, Seabed
-from rovlib.sim.vehicle import rotation_matrix
 
 BLOCK = 8              # pixels per side of the coarse grid (radiometry, first ray-bottom hits)
 MAX_RANGE_M = 50.0     # rays meeting the bottom farther than this see open water
@@ -90,43 +92,6 @@ BISECT_STEPS = 10      # regula-falsi steps after the linear search
 REFINE_STEPS = 2       # full-resolution fixed-point steps
 MAX_TEXELS_PER_PIXEL = 1.5  # beyond this, sample a coarser level of the texture pyramid
 _MIN_DZ = 1e-6
-
-
-def _vector(name: str, value, length: int) -> np.ndarray:
-    try:
-        vector = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise RovlibError(f"{name} must be {length} numbers, got {value!r}") from None
-    if vector.size != length or not np.all(np.isfinite(vector)):
-        raise RovlibError(f"{name} must be {length} finite numbers, got {value!r}")
-    return vector
-
-
-
-@dataclass(frozen=True)
-class Mount:
-    """How the left camera sits on the vehicle: tilt about body y (forward-positive, rad) and the
-    position of its optical centre in the body frame (metres, x forward, y starboard, z down)."""
-
-    tilt_rad: float = 0.0
-    left_position_m: tuple[float, float, float] = (0.0, -0.05, 0.0)
-
-    def __post_init__(self) -> None:
-        tilt = as_finite("mount tilt_rad", self.tilt_rad)
-        if abs(tilt) >= math.pi / 2:
-            raise RovlibError(f"mount tilt_rad must be within (-pi/2, pi/2), got {self.tilt_rad!r}")
-        object.__setattr__(self, "tilt_rad", tilt)
-        object.__setattr__(self, "left_position_m",
-                           tuple(_vector("mount left_position_m", self.left_position_m, 3)))
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """R_bc: body <- left camera."""
-        return mount_rotation(self.tilt_rad)
-
-    @property
-    def position(self) -> np.ndarray:
-        return np.array(self.left_position_m, float)
 
 
 @dataclass(frozen=True)
@@ -140,8 +105,8 @@ class Lamp:
     beam_exponent: float = 2.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_m", tuple(_vector("lamp position_m", self.position_m, 3)))
-        direction = _vector("lamp direction", self.direction, 3)
+        object.__setattr__(self, "position_m", tuple(finite_vector("lamp position_m", self.position_m, 3)))
+        direction = finite_vector("lamp direction", self.direction, 3)
         norm = float(np.linalg.norm(direction))
         if norm < 1e-9:
             raise RovlibError("lamp direction must not be the zero vector")
@@ -204,32 +169,6 @@ TURBID = Optics(attenuation_per_m=1.6, backscatter=0.45, ambient=0.05, lamps=_RO
 
 
 @dataclass(frozen=True)
-class Lasers:
-    """Two parallel laser pointers on the left camera (module docstring, "Laser scalers").
-
-    Assumed values: 10 cm apart (the common spacing of ROV laser scalers), spots of 4 mm 1/e^2
-    radius (a few-mW green pointer after a metre of water), ``power`` the spot's peak radiance in
-    units of full scale before attenuation (10: the core saturates to beyond 1 m in the pool and
-    turbid presets; a few-mW pointer outshines lamps and daylight by far).
-    """
-
-    separation_m: float = 0.10
-    spot_radius_m: float = 0.004
-    power: float = 10.0
-
-    def __post_init__(self) -> None:
-        require_positive("lasers separation_m", self.separation_m)
-        require_positive("lasers spot_radius_m", self.spot_radius_m)
-        require_positive("lasers power", self.power)
-
-    @property
-    def origins(self) -> np.ndarray:
-        """2 x 3: the beams' origins in the left camera frame, (-s/2, 0, 0) then (+s/2, 0, 0)."""
-        half = 0.5 * self.separation_m
-        return np.array([[-half, 0.0, 0.0], [half, 0.0, 0.0]])
-
-
-@dataclass(frozen=True)
 class CameraTwist:
     """A camera's own velocity in its own frame (OpenCV axes): v (m/s) and omega (rad/s)."""
 
@@ -273,7 +212,7 @@ def camera_twist(nu, mount: Mount = Mount()) -> CameraTwist:
 
     v_c = R_bc^T (v_b + w_b x r_bc), w_c = R_bc^T w_b. Independent of eta (nu is body-fixed).
     """
-    nu = _vector("nu", nu, 6)
+    nu = finite_vector("nu", nu, 6)
     R_bc = mount.rotation
     omega_b = nu[3:]
     return CameraTwist(v=R_bc.T @ (nu[:3] + np.cross(omega_b, mount.position)),
@@ -306,7 +245,7 @@ def simulated_calibration(baseline: float = 0.10, image_size: tuple[int, int] = 
     D2 = k * np.array([[-0.11, 0.05, -0.0004, 0.0003, 0.0]])
     R = cv2.Rodrigues(np.radians([0.3, -0.4, 0.2]) * m)[0]
     T = np.array([[-baseline], [0.010 * baseline * m], [0.015 * baseline * m]])
-    E = _skew(T.ravel()) @ R
+    E = skew(T.ravel()) @ R
     F = np.linalg.inv(K2).T @ E @ np.linalg.inv(K1)
     F = F / F[2, 2]
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, (width, height), R, T,
@@ -397,7 +336,7 @@ class StereoCamera:
 
     def poses(self, eta) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """((R_wl, p_wl), (R_wr, p_wr)): world <- camera rotation and optical centre of each."""
-        eta = _vector("eta", eta, 6)
+        eta = finite_vector("eta", eta, 6)
         R_nb = rotation_matrix(*eta[3:])
         return tuple((R_nb @ R_bc, eta[:3] + R_nb @ r_bc) for R_bc, r_bc in self._body_poses)
 
@@ -414,7 +353,7 @@ class StereoCamera:
         ``rng`` if given, else the rig's own Generator. Stage times (s) are added to ``timings``.
         """
         clock = _Clock(timings)
-        eta = _vector("eta", eta, 6)
+        eta = finite_vector("eta", eta, 6)
         rng = self.rng if rng is None else rng
         if not isinstance(rng, np.random.Generator):
             raise RovlibError(f"rng must be a numpy Generator, got {type(rng).__name__}")
@@ -872,10 +811,6 @@ def _image_size(size, name: str = "image_size") -> tuple[int, int]:
                 or int(value) != value or value < 2:
             raise RovlibError(f"{name} must be two whole numbers of pixels >= 2, got {size!r}")
     return int(width), int(height)
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
 def _fmt(eta: np.ndarray) -> str:

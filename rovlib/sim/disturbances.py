@@ -30,8 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rovlib.errors import RovlibError, require_non_negative, require_positive
-from rovlib.sim.thrusters import finite_array
+from rovlib.errors import RovlibError, finite_array, require_non_negative, require_positive
 
 
 def _rng(seed) -> np.random.Generator:

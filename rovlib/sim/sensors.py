@@ -6,7 +6,8 @@ from an ADXL330 accelerometer (§3), and whose built-in pressure sensor read dep
 "less than 20 millimetres" (§3). Each sensor here runs at its own rate: :meth:`read` is called with
 the simulation time and the true state (η, ν) as often as one likes, takes a new sample only when
 one is due (every 1/rate seconds on a fixed grid from the first call; a sample is taken at the first
-call at or after each due time) and returns the latest sample with the time it was taken.
+call at or after each due time) and returns the latest sample with the time it was taken (one of
+the sample types of ``rovlib.measurements``, which a real vehicle's adapter delivers too).
 
 Measurement models (additive Gaussian noise from a seeded ``numpy.random.Generator``, constant
 bias):
@@ -48,13 +49,13 @@ sits at CO. Defaults (per axis):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
-from rovlib.sim.thrusters import finite_array
-from rovlib.sim.vehicle import rotation_matrix
+from rovlib.errors import (RovlibError, as_finite, finite_array, require_non_negative,
+                           require_positive)
+from rovlib.kinematics import rotation_matrix
+from rovlib.measurements import CompassSample, DepthSample, ImuSample, InertialSample
 
 TWO_PI = 2.0 * math.pi
 GRAVITY = 9.81  # m/s², g_n = (0, 0, g) in NED
@@ -75,35 +76,6 @@ def wrap_2pi(angle: float) -> float:
     if wrapped < 0.0:
         wrapped += TWO_PI
     return 0.0 if wrapped >= TWO_PI else wrapped
-
-
-@dataclass(frozen=True)
-class CompassSample:
-    time: float  # s, when the sample was taken
-    heading: float  # rad, in [0, 2π)
-
-
-@dataclass(frozen=True)
-class ImuSample:
-    time: float  # s
-    roll: float  # rad
-    pitch: float  # rad
-    yaw_rate: float  # rad/s, body r
-
-
-@dataclass(frozen=True, eq=False)
-class InertialSample:
-    time: float  # s
-    specific_force: np.ndarray  # m/s², body axes (3,): accelerometer, f = v̇ + ω×v − Rᵀg_n
-    angular_rate: np.ndarray  # rad/s, body axes (3,): gyro (p, q, r)
-    roll: float  # rad, from the AHRS
-    pitch: float  # rad, from the AHRS
-
-
-@dataclass(frozen=True)
-class DepthSample:
-    time: float  # s
-    depth: float  # m, positive down
 
 
 class PeriodicSensor:
@@ -267,5 +239,4 @@ class DepthSensor(PeriodicSensor):
                                                + self.noise_std * self._rng.standard_normal()))
 
 
-__all__ = ["Compass", "CompassSample", "DepthSample", "DepthSensor", "GRAVITY", "Imu", "ImuSample",
-           "InertialSample", "InertialUnit", "PeriodicSensor", "wrap_2pi"]
+__all__ = ["Compass", "DepthSensor", "GRAVITY", "Imu", "InertialUnit", "PeriodicSensor", "wrap_2pi"]

@@ -9,15 +9,15 @@ Conventions (Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*
   y starboard, z down, origin CO at the centre of buoyancy unless the parameters say otherwise.
 * τ = [X, Y, Z, K, M, N]: body-frame forces (N) and moments about CO (N m).
 
-Kinematics (Fossen Ch. 2, Euler angles; the paper's eqs. 17–20):
+Kinematics (Fossen Ch. 2, Euler angles; the paper's eqs. 17–20; ``rovlib.kinematics``):
 
     η̇ = J(η) ν,   J = diag(R_zyx(Θ), T_zyx(Θ)),
 
     R_zyx = R_z(ψ) R_y(θ) R_x(φ),
     T_zyx = [[1, sφ tθ, cφ tθ], [0, cφ, -sφ], [0, sφ/cθ, cφ/cθ]].
 
-The (3,3) element of T is cφ/cθ; the paper's eq. (20) prints cθ/cφ (see DESIGN.md errata). T is
-singular at θ = ±90°, where this module raises RovlibError instead of returning inf.
+The (3,3) element of T is cφ/cθ; the paper's eq. (20) prints cθ/cφ (docs/design.md, § Errata). T
+is singular at θ = ±90°, where the vehicle raises RovlibError instead of returning inf.
 
 Kinetics (Fossen Chs. 3, 4, 6 and 7; the current enters through the relative velocity as in
 Fossen's treatment of irrotational ocean currents, Ch. 8):
@@ -43,7 +43,8 @@ with M = M_RB + M_A symmetric positive definite (checked),
 
 Numerically ν̇ = M⁻¹ (τ - C_RB(ν)ν - C_A(ν_r)ν_r - D(ν_r)ν_r - g(η) + M_A ν̇_c), integrated with a
 fixed-step classical Runge–Kutta (RK4), default dt = 0.01 s, with the thrusters' propeller lag in
-the same state vector (``rovlib.sim.thrusters``), tether drag and current from
+the same state vector (``rovlib.sim.thrusters``; the thrust law and layouts are
+``rovlib.allocation``'s), tether drag and current from
 ``rovlib.sim.disturbances``.
 
 Parameter sets (frozen dataclasses, swappable):
@@ -70,59 +71,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rovlib.errors import RovlibError, as_finite, require_positive
+from rovlib.allocation import BLUEROV2_HEAVY_THRUSTERS, VIDEORAY_PRO3_THRUSTERS, ThrusterLayout
+from rovlib.errors import RovlibError, as_finite, finite_array, require_positive
+from rovlib.kinematics import attitude_transform, rotation_matrix, skew
 from rovlib.sim.disturbances import TetherDrag, WaterCurrent
-from rovlib.sim.thrusters import (BLUEROV2_HEAVY_THRUSTERS, VIDEORAY_PRO3_THRUSTERS,
-                                  ThrusterLayout, finite_array)
+from rovlib.sim.thrusters import PropellerLag
 
 DEFAULT_DT = 0.01
-_COS_THETA_MIN = 1e-6  # |cos θ| below this: Euler-angle kinematics singular
 
 
 # ---------------------------------------------------------------------------------------------
-# Kinematics
+# Coriolis and centripetal terms
 # ---------------------------------------------------------------------------------------------
-
-def skew(a) -> np.ndarray:
-    """S(a) with S(a) b = a × b."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R_zyx(Θ): body to NED (Fossen Ch. 2; the paper's J_1, eq. 18)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array([
-        [cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
-        [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
-        [-st, ct * sf, ct * cf],
-    ])
-
-
-def attitude_transform(phi: float, theta: float) -> np.ndarray:
-    """T_zyx(Θ): body rates to Euler-angle rates (Fossen Ch. 2; the paper's eq. 20, corrected:
-    element (3,3) is cφ/cθ). Raises RovlibError near θ = ±90°."""
-    ct = math.cos(theta)
-    if abs(ct) < _COS_THETA_MIN:
-        raise RovlibError(f"pitch theta = {theta!r} rad is at +-90 deg, where the Euler-angle "
-                          "kinematics T(theta) are singular")
-    cf, sf, tt = math.cos(phi), math.sin(phi), math.tan(theta)
-    return np.array([
-        [1.0, sf * tt, cf * tt],
-        [0.0, cf, -sf],
-        [0.0, sf / ct, cf / ct],
-    ])
-
-
-def kinematics_J(eta) -> np.ndarray:
-    """J(η) = diag(R_zyx, T_zyx) (6 x 6), η̇ = J(η) ν."""
-    eta = finite_array("eta", eta, (6,))
-    J = np.zeros((6, 6))
-    J[:3, :3] = rotation_matrix(*eta[3:])
-    J[3:, 3:] = attitude_transform(eta[3], eta[4])
-    return J
-
 
 def coriolis_from_mass(M: np.ndarray, nu: np.ndarray, linear_scale: float = 1.0) -> np.ndarray:
     """C(ν) of a symmetric 6 x 6 mass matrix M (Sagatun–Fossen, Fossen Ch. 3); skew-symmetric.
@@ -382,6 +342,7 @@ class Vehicle:
         self.params = params
         self.dt = require_positive("dt", dt)
         self.layout = params.thrusters
+        self._lag = PropellerLag(self.layout)
         M = params.M
         self.M = M
         self.M_inv = np.linalg.inv(M)
@@ -532,7 +493,7 @@ class Vehicle:
             if tether is not None:
                 tau = tau + tether.tau(eta, nu, R, vc)
             eta_dot, nu_dot = self._dynamics(eta, nu, tau, vc, None, R)
-            n_dot = np.zeros_like(n) if commands is None else layout.n_dot(n, commands)
+            n_dot = np.zeros_like(n) if commands is None else self._lag.n_dot(n, commands)
             return eta_dot, nu_dot, n_dot
 
         eta, nu, n = self._eta, self._nu, self._n
@@ -673,6 +634,5 @@ def characterise(params: VehicleParams = VIDEORAY_PRO3, *, dt: float = DEFAULT_D
 KNOT = 1852.0 / 3600.0  # m/s
 
 __all__ = ["BLUEROV2", "DEFAULT_DT", "KNOT", "PARAMETER_SETS", "StepResponse", "Trajectory",
-           "VIDEORAY_PRO3", "Vehicle", "VehicleCharacteristics", "VehicleParams",
-           "attitude_transform", "characterise", "coriolis_from_mass", "kinematics_J",
-           "rotation_matrix", "skew"]
+           "VIDEORAY_PRO3", "Vehicle", "VehicleCharacteristics", "VehicleParams", "characterise",
+           "coriolis_from_mass"]

@@ -1,0 +1,116 @@
+"""The code meant for a real vehicle does not depend on the simulator.
+
+The estimators (vision pipeline, comparison methods, filters), the controllers and what they share
+with the simulator (kinematics, thruster allocation, the rig, the sensors' sample types, the vehicle
+interface) must not import ``rovlib.sim`` — not at the top, not lazily inside a function, not
+through another rovlib module. Checked on the source (``ast``), so an import inside a function that
+no test happens to call is caught too, and once more by importing them in a fresh interpreter.
+"""
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "rovlib"
+
+REAL_VEHICLE_MODULES = sorted(
+    [f"rovlib.{name}" for name in ("motion", "stereo", "tracking", "pipeline", "filters", "fuzzy",
+                                   "control", "odometry", "features", "enhance", "calibration",
+                                   # what they share with the simulator
+                                   "kinematics", "allocation", "rig", "measurements", "vehicles",
+                                   "errors", "geometry", "config", "images")]
+    + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
+       if path.stem != "__init__"])
+
+
+def module_path(module: str) -> Path:
+    path = ROOT.joinpath(*module.split("."))
+    return path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+
+
+def imported_modules(module: str) -> set[str]:
+    """Every module ``module`` imports anywhere in its source (top level or inside functions),
+    relative imports resolved, ``from package import name`` counted as ``package.name`` too, and
+    ``importlib.import_module("...")`` / ``__import__("...")`` with a literal name."""
+    path = module_path(module)
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - node.level + 1]
+                source = ".".join(base + ([node.module] if node.module else []))
+            else:
+                source = node.module
+            found.add(source)
+            found.update(f"{source}.{alias.name}" for alias in node.names)
+        elif isinstance(node, ast.Call) and node.args and \
+                isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+            name = getattr(node.func, "attr", getattr(node.func, "id", ""))
+            if name in ("import_module", "__import__"):
+                found.add(node.args[0].value)
+    return found
+
+
+def is_simulator(module: str) -> bool:
+    return module == "rovlib.sim" or module.startswith("rovlib.sim.")
+
+
+def rovlib_module(name: str) -> str | None:
+    """``name`` if it is a module of this package (not a function imported from one)."""
+    if not (name == "rovlib" or name.startswith("rovlib.")):
+        return None
+    return name if module_path(name).exists() else None
+
+
+@pytest.mark.parametrize("module", REAL_VEHICLE_MODULES)
+def test_does_not_import_the_simulator(module):
+    direct = sorted(m for m in imported_modules(module) if is_simulator(m))
+    assert not direct, f"{module} imports {', '.join(direct)}"
+    # nor through another rovlib module: follow the package's own imports
+    seen, todo, via = {module}, [module], {}
+    while todo:
+        current = todo.pop()
+        for name in imported_modules(current):
+            if is_simulator(name):
+                chain = [name, current]
+                while chain[-1] != module:
+                    chain.append(via[chain[-1]])
+                pytest.fail(f"{module} reaches the simulator: {' <- '.join(chain)}")
+            target = rovlib_module(name)
+            if target is not None and target not in seen:
+                seen.add(target)
+                via[target] = current
+                todo.append(target)
+
+
+def test_the_check_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
+    fake = tmp_path / "rovlib" / "baselines"
+    fake.mkdir(parents=True)
+    (fake / "lazy.py").write_text("def f():\n    from rovlib.sim import vehicle\n")
+    (fake / "relative.py").write_text("from ..sim.camera import Mount\n")
+    (fake / "dynamic.py").write_text("import importlib\nimportlib.import_module('rovlib.sim.x')\n")
+    (fake / "package.py").write_text("from rovlib import sim\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    for name in ("lazy", "relative", "dynamic", "package"):
+        assert any(is_simulator(m) for m in imported_modules(f"rovlib.baselines.{name}")), name
+
+
+def test_importing_them_loads_no_simulator_module():
+    code = ("import importlib, sys\n"
+            f"for name in {REAL_VEHICLE_MODULES!r}:\n"
+            "    importlib.import_module(name)\n"
+            "print(' '.join(sorted(m for m in sys.modules if m == 'rovlib.sim' "
+            "or m.startswith('rovlib.sim.'))))\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "", f"loaded: {result.stdout.strip()}"
