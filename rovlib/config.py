@@ -1,7 +1,7 @@
 """The paper's constants and rovlib's defaults, in one place.
 
 Numbers quoted from Hożyń & Żak (2021) carry the section they come from. Where the paper is silent or
-misprinted (see DESIGN.md), the value is rovlib's reconstruction and says so.
+misprinted (docs/design.md, § Errata), the value is rovlib's reconstruction and says so.
 """
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ IMAGE_HEIGHT_PX = 576
 
 # §2.3.5 prints f = 47.5 mm but no sensor size. Only the focal length in pixels, f / pixel size,
 # enters the overlap curves (Figs 5–8) and eq. (7); the paper's stated conclusions pin it near
-# 864 px (notebook 03_rig_geometry). We realise that as f = 4.75 mm (the printed value with the
-# decimal point moved) on 5.5 µm square pixels: a 4.22 x 3.17 mm sensor, about 1/3.6".
+# 864 px (notebook 03_rig_geometry; docs/design.md, § Camera). We realise that as f = 4.75 mm
+# (the printed value with the decimal point moved) on 5.5 µm square pixels: a 4.22 x 3.17 mm
+# sensor, about 1/3.6".
 FOCAL_LENGTH_M = 4.75e-3
 PIXEL_SIZE_M = 5.5e-6
 PRINTED_FOCAL_LENGTH_M = 47.5e-3

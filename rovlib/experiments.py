@@ -14,7 +14,7 @@ ranking between conditions and methods is comparable, not the magnitudes. Two re
 printed tables: Table 2's and Table 5's heading values are printed "58,823" — read here as 58.823
 (a decimal comma, as in the authors' Polish typesetting; as thousands they would be two orders
 above every other entry) — and Table 5's stereo distance entry 1283.5 is out of line with Table 4
-(120–130) and is likely 128.35 (DESIGN.md); it is kept as printed and flagged.
+(120–130) and is likely 128.35 (docs/design.md, § Tables); it is kept as printed and flagged.
 """
 
 from __future__ import annotations

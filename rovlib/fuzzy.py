@@ -271,7 +271,7 @@ def reference_output(e, de, simulation=None):
     simulation that has once taken arrays.
 
     Silences skfuzzy 0.5.0's DeprecationWarning about ``np.maximum``'s positional ``out`` on
-    NumPy ≥ 2.4 (see DESIGN.md).
+    NumPy ≥ 2.4 (docs/design.md, § Dependencies).
     """
     from skfuzzy import control as ctrl
 

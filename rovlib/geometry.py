@@ -11,13 +11,14 @@ flying at distance h over a flat bottom:
 Both cameras may be pitched forward by the mount angle alpha (Figs 7–8).
 
 Model. A pinhole camera (principal point at the image centre, square pixels, focal length
-f_px = f / pixel size in pixels) above a flat bottom, vehicle level. Frames follow DESIGN.md: body =
-x forward, y starboard, z down; camera = OpenCV (x right, y down, z optical axis). With alpha = 0 the
-optical axis points straight down, image x points to starboard (the baseline direction) and image y
-points aft, so forward motion moves the scene along the image's 576-pixel side. A positive alpha
-turns the optical axis forward about the body y axis. The bottom seen by a camera is the quadrilateral
-where the rays through the four image corners meet the bottom; the part seen by both views is the
-intersection of two such quadrilaterals, one shifted by the baseline (across) or by v / rate (along).
+f_px = f / pixel size in pixels) above a flat bottom, vehicle level. Frames as in docs/design.md,
+§ Frames: body = x forward, y starboard, z down; camera = OpenCV (x right, y down, z optical axis).
+With alpha = 0 the optical axis points straight down, image x points to starboard (the baseline
+direction) and image y points aft, so forward motion moves the scene along the image's 576-pixel
+side. A positive alpha turns the optical axis forward about the body y axis. The bottom seen by a
+camera is the quadrilateral where the rays through the four image corners meet the bottom; the part
+seen by both views is the intersection of two such quadrilaterals, one shifted by the baseline
+(across) or by v / rate (along).
 
 Overlap is measured as the share of a view's footprint area that the other view sees too
 (``measure="ground"``, the default: it reproduces the paper's Fig. 8, see notebook 03_rig_geometry,

@@ -2,8 +2,8 @@
 (paper §2.4, eqs. 8–20).
 
 A point P = (X, Y, Z) fixed in the world, seen by a camera moving with twist (v, ω) in its own
-frame, moves relative to the camera as Ṗ = −ω × P − v (eq. 9), that is (eq. 10, corrected — see
-DESIGN.md; the paper prints the first row garbled)
+frame, moves relative to the camera as Ṗ = −ω × P − v (eq. 9), that is (eq. 10, corrected — the
+paper prints the first row garbled; docs/design.md, § Errata)
 
     Ẋ = rY − qZ − u,    Ẏ = pZ − rX − v,    Ż = qX − pY − w.
 
@@ -14,7 +14,7 @@ with the point's interaction matrix (Chaumette & Hutchinson, "Visual servo contr
     L = [[−1/Z,   0,   x/Z,   xy,     −(1 + x²),  y],
          [  0,  −1/Z,  y/Z,   1 + y², −xy,       −x]].
 
-The paper's eq. (13) prints the (1,5) element as −(1 + x)²; it is −(1 + x²) (DESIGN.md errata).
+The paper's eq. (13) prints the (1,5) element as −(1 + x)²; it is −(1 + x²) (docs/design.md, § Errata).
 Stacking the matrices of all tracked points (eq. 15) gives an over-determined linear system for
 (u, v, w, p, q, r); the paper solves it by least squares (eq. 16). Tracked points include wrong
 matches, so here the solution is robust: a RANSAC over minimal three-point sets (six equations)

@@ -101,10 +101,29 @@ def test_synthetic_rig_is_recovered():
     assert rotation_angle_deg(c.R @ rig.R.T) < 0.2
 
 
+def test_tangential_distortion_is_2y_squared():
+    """The paper's eq. (4) prints y_t = k3 (r^2 + 2 y_u) + 2 k4 x_u y_u; Brown's model, and OpenCV
+    (which the paper uses), has 2 y_u^2 (docs/design.md, § Errata): only the square keeps the
+    term homogeneous in r^2, as the x row's 2 x_u^2 is."""
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(-0.4, 0.4, (50, 2))
+    p1, p2 = 0.02, -0.015  # the paper's k3, k4; no radial terms
+    projected, _ = cv2.projectPoints(np.column_stack([xy, np.ones(50)]), np.zeros(3), np.zeros(3),
+                                     np.eye(3), np.array([0.0, 0.0, p1, p2, 0.0]))
+    x, y = xy.T
+    r2 = x**2 + y**2
+    brown = np.column_stack([x + 2 * p1 * x * y + p2 * (r2 + 2 * x**2),
+                             y + p1 * (r2 + 2 * y**2) + 2 * p2 * x * y])
+    np.testing.assert_allclose(projected.reshape(-1, 2), brown, atol=1e-12)
+    printed_y = y + p1 * (r2 + 2 * y) + 2 * p2 * x * y
+    assert np.max(np.abs(printed_y - brown[:, 1])) > 1e-3
+
+
 def run_cli(*args):
     command = str(Path(sys.executable).with_name("rovlib"))
-    return subprocess.run([command, "calibrate", *args], capture_output=True, text=True,
-                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    # this checkout's rovlib, also when the console script belongs to another (editable) install
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "PYTHONPATH": str(DATA.parents[1])}
+    return subprocess.run([command, "calibrate", *args], capture_output=True, text=True, env=env)
 
 
 def copy_images(folder, names):

@@ -75,8 +75,8 @@ def test_geometry_table_untilted_row_matches_closed_form(capsys):
 
 
 def test_console_script_runs():
-    result = subprocess.run([rovlib_command(), "geometry", "--distance", "1.5", "--speed", "0.2"],
-                            capture_output=True, text=True, check=True)
+    result = run_entry_point([rovlib_command()], "geometry", "--distance", "1.5", "--speed", "0.2")
+    assert result.returncode == 0, result.stderr
     assert "max_baseline_mm" in result.stdout
 
 
@@ -87,8 +87,7 @@ def test_console_script_runs():
     (["geometry", "--distance", "0.2:0.6", "--speed", "0.5", "--tilts", "85"], "horizon"),
 ])
 def test_user_mistakes_print_one_line_and_exit_2(args, named):
-    result = subprocess.run([rovlib_command(), *args], capture_output=True, text=True,
-                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    result = run_entry_point([rovlib_command()], *args)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rovlib: error:") and named in lines[0]

@@ -41,6 +41,22 @@ def floor_points():
     return np.column_stack([xy * Z[:, None], Z])
 
 
+def test_point_velocity_is_eq_9_written_out_as_corrected_eq_10(floor_points):
+    # eq. (10) corrected (docs/design.md, § Errata): X' = rY - qZ - u, Y' = pZ - rX - v,
+    # Z' = qX - pY - w, the components of eq. (9), P' = -w x P - v; against the exact motion
+    twist = np.array([0.03, -0.15, 0.02, 0.08, -0.05, 0.12])
+    u, v, w, p, q, r = twist
+    X, Y, Z = floor_points.T
+    corrected = np.column_stack([r * Y - q * Z - u, p * Z - r * X - v, q * X - p * Y - w])
+    h = 1e-6
+    numeric = (move(floor_points, twist, h) - move(floor_points, twist, -h)) / (2 * h)
+    np.testing.assert_allclose(corrected, numeric, atol=1e-7)
+    np.testing.assert_allclose(corrected, -np.cross(twist[3:], floor_points) - twist[:3],
+                               atol=1e-15)
+    printed_first_row = Y * r * Z - q - u  # "X' = YrZ - q - u" as printed
+    assert not np.allclose(printed_first_row, numeric[:, 0], atol=1e-3)
+
+
 def test_interaction_matrix_is_the_derivative_of_the_projection(floor_points):
     twist = np.array([0.03, -0.15, 0.02, 0.08, -0.05, 0.12])
     L = motion.interaction_matrix(*project(floor_points).T, floor_points[:, 2])

@@ -243,8 +243,8 @@ def test_image_motion_matches_the_twist(calibration, floor, optics):
     predicted = in_second[:, :2] / in_second[:, 2:3]
     assert np.median(np.linalg.norm(predicted - x1, axis=1) * f) < 0.1
 
-    # (b) First-order prediction from the camera twist: point interaction matrix (eq. 13 with the
-    # erratum of DESIGN.md), Z from the known floor.
+    # (b) First-order prediction from the camera twist: point interaction matrix (eq. 13 with its
+    # erratum corrected: docs/design.md, § Errata), Z from the known floor.
     twist = camera_twist(nu, mount)
     v, w = twist.v, twist.omega
     x, y = x0[:, 0], x0[:, 1]

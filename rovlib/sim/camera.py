@@ -105,7 +105,8 @@ class Lamp:
     beam_exponent: float = 2.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_m", tuple(finite_vector("lamp position_m", self.position_m, 3)))
+        object.__setattr__(self, "position_m",
+                           tuple(finite_vector("lamp position_m", self.position_m, 3)))
         direction = finite_vector("lamp direction", self.direction, 3)
         norm = float(np.linalg.norm(direction))
         if norm < 1e-9:
