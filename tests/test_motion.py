@@ -7,8 +7,9 @@ import pytest
 
 from rovlib import motion
 from rovlib.errors import RovlibError
-from rovlib.sim.camera import Mount, camera_twist
-from rovlib.sim.vehicle import kinematics_J
+from rovlib.kinematics import kinematics_J
+from rovlib.rig import Mount
+from rovlib.sim.camera import camera_twist
 
 
 def project(P):
@@ -38,6 +39,22 @@ def floor_points():
     xy = rng.uniform(-0.4, 0.4, (200, 2))
     Z = 0.45 + 0.05 * xy[:, 0] + 0.02 * rng.standard_normal(200)  # a gently sloping rough floor
     return np.column_stack([xy * Z[:, None], Z])
+
+
+def test_point_velocity_is_eq_9_written_out_as_corrected_eq_10(floor_points):
+    # eq. (10) corrected (docs/design.md, § Errata): X' = rY - qZ - u, Y' = pZ - rX - v,
+    # Z' = qX - pY - w, the components of eq. (9), P' = -w x P - v; against the exact motion
+    twist = np.array([0.03, -0.15, 0.02, 0.08, -0.05, 0.12])
+    u, v, w, p, q, r = twist
+    X, Y, Z = floor_points.T
+    corrected = np.column_stack([r * Y - q * Z - u, p * Z - r * X - v, q * X - p * Y - w])
+    h = 1e-6
+    numeric = (move(floor_points, twist, h) - move(floor_points, twist, -h)) / (2 * h)
+    np.testing.assert_allclose(corrected, numeric, atol=1e-7)
+    np.testing.assert_allclose(corrected, -np.cross(twist[3:], floor_points) - twist[:3],
+                               atol=1e-15)
+    printed_first_row = Y * r * Z - q - u  # "X' = YrZ - q - u" as printed
+    assert not np.allclose(printed_first_row, numeric[:, 0], atol=1e-3)
 
 
 def test_interaction_matrix_is_the_derivative_of_the_projection(floor_points):

@@ -16,8 +16,9 @@ import pytest
 
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
-from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lamp, Mount, Optics, StereoCamera,
-                               camera_twist, simulated_calibration)
+from rovlib.rig import Mount
+from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lamp, Optics, StereoCamera, camera_twist,
+                               simulated_calibration)
 from rovlib.sim.scene import Box, Marker, Rock, Seabed, euvp_texture, uniform_texture
 
 DEPTH = 3.0  # pool floor, metres below the surface
@@ -242,8 +243,8 @@ def test_image_motion_matches_the_twist(calibration, floor, optics):
     predicted = in_second[:, :2] / in_second[:, 2:3]
     assert np.median(np.linalg.norm(predicted - x1, axis=1) * f) < 0.1
 
-    # (b) First-order prediction from the camera twist: point interaction matrix (eq. 13 with the
-    # erratum of DESIGN.md), Z from the known floor.
+    # (b) First-order prediction from the camera twist: point interaction matrix (eq. 13 with its
+    # erratum corrected: docs/design.md, § Errata), Z from the known floor.
     twist = camera_twist(nu, mount)
     v, w = twist.v, twist.omega
     x, y = x0[:, 0], x0[:, 1]
