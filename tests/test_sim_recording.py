@@ -106,8 +106,8 @@ def test_truth_twist_predicts_the_image_motion_between_recorded_frames(recorded)
         points = rays * (h / (rays @ n_c))[:, None]
         v = np.array([truth[c][k] for c in "uvw"])
         omega = np.array([truth[c][k] for c in "pqr"])
-        R_rel = cv2.Rodrigues(omega * 0.2)[0]
-        moved = (points - v * 0.2) @ R_rel  # P_{k+1} = R_relᵀ (P_k - v dt), row-vector form
+        R_rel, displacement = held(np.concatenate([v, omega]), 0.2)
+        moved = (points - displacement) @ R_rel  # P_{k+1} = R_relᵀ (P_k - d), row-vector form
         predicted = cv2.projectPoints(moved, np.zeros(3), np.zeros(3), K, D)[0].reshape(-1, 2)
         motion = np.linalg.norm(end - start, axis=1)
         error = np.linalg.norm(predicted - end, axis=1)
@@ -152,3 +152,29 @@ def test_cli_lists_scenarios_and_refuses_bad_input(tmp_path, capsys):
         assert err.startswith("rovlib: error: ") and message in err and "\n" not in err
     assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]
+
+
+def test_interval_twist_held_constant_carries_camera_k_to_camera_k_plus_1():
+    """The truth twist, integrated numerically as a constant body twist over Δt, must land on the
+    next frame's pose; the 0 -> 90 deg heading step turns at up to 52 deg/s, where the mean
+    velocity in camera k's axes (R_kᵀ Δp / Δt) would miss by ~6 mm per frame."""
+    frames = list(recording.fly(scenarios.scenario("combined", 0.2), 31.0, render=False))
+    turning = [(a, b) for a, b in zip(frames, frames[1:]) if a.t >= 30.0]
+    assert max(abs(recording.interval_twist(a, b)[5]) for a, b in turning) > 0.8  # rad/s
+    for a, b in turning:
+        R_rel, displacement = held(recording.interval_twist(a, b), b.t - a.t)
+        assert np.abs(a.left_position + a.left_rotation @ displacement
+                      - b.left_position).max() < 1e-6  # m
+        assert np.abs(a.left_rotation @ R_rel - b.left_rotation).max() < 1e-9
+
+
+def held(twist, dt, steps=2000):
+    """(R_rel, displacement) of a camera holding ``twist`` (its own axes) for ``dt``, by
+    numerical integration (midpoint rule: each step moves along the half-turned axes)."""
+    h = dt / steps
+    half_turn = cv2.Rodrigues(np.asarray(twist[3:], float) * h / 2)[0]
+    R, p = np.eye(3), np.zeros(3)
+    for _ in range(steps):
+        p = p + R @ half_turn @ np.asarray(twist[:3], float) * h
+        R = R @ half_turn @ half_turn
+    return R, p

@@ -8,13 +8,17 @@
 velocity over that interval, in its own frame (OpenCV axes: x right, y down, z forward along the
 optical axis): u, v, w (m/s) and p, q, r (rad/s), and ``distance_m``, the distance from the bottom
 along the left optical axis at frame k. The velocity is the mean over the interval, from the
-camera's poses at k and k+1:
+camera's poses at k and k+1 (R world <- camera, p the optical centre): the twist that carries camera
+k to camera k+1 in Δt if it is held constant, the logarithm of their relative pose in SE(3),
 
-    v = R_kᵀ (p_{k+1} − p_k) / Δt,    ω = log(R_kᵀ R_{k+1}) / Δt,
+    ω = log(R_kᵀ R_{k+1}) / Δt,    v = V(ω Δt)⁻¹ R_kᵀ (p_{k+1} − p_k) / Δt,
 
-the twist that carries camera k to camera k+1 in Δt if it is held constant (R world <- camera, p the
-optical centre). It is what a frame-to-frame estimate such as the paper's eq. (16) measures. Further
-columns give the vehicle's state and the setpoints at frame k.
+with V(θ) = I + (1 − cos|θ|)/|θ|² [θ]× + (|θ| − sin|θ|)/|θ|³ [θ]×² (a rotating camera's displacement
+curves; Barfoot, "State Estimation for Robotics", 2017, §7.1.3). It is what a frame-to-frame
+estimate such as the paper's eq. (16) with the mean Jacobian measures. Without V⁻¹, R_kᵀ Δp / Δt
+(the mean velocity in camera k's axes) differs from it by ½ ω × v Δt: 3 mm/s in a 13°/s turn at
+0.15 m/s, 30 mm/s in the 52°/s heading steps. Further columns give the vehicle's state and the
+setpoints at frame k.
 
 The vehicle is flown by the simulator's reference autopilot on the true state
 (``rovlib.sim.autopilot``), updated once per frame like the paper's 200 ms loop, with the physics
@@ -158,9 +162,20 @@ def interval_twist(first: Frame, second: Frame) -> np.ndarray:
     frame at ``first`` (see the module docstring)."""
     dt = second.t - first.t
     R_rel = first.left_rotation.T @ second.left_rotation
-    v = first.left_rotation.T @ (second.left_position - first.left_position) / dt
-    omega = cv2.Rodrigues(R_rel)[0].ravel() / dt
-    return np.concatenate([v, omega])
+    theta = cv2.Rodrigues(R_rel)[0].ravel()
+    displacement = first.left_rotation.T @ (second.left_position - first.left_position)
+    return np.concatenate([np.linalg.solve(_left_jacobian(theta), displacement), theta]) / dt
+
+
+def _left_jacobian(theta: np.ndarray) -> np.ndarray:
+    """V(θ) of the module docstring: exp of the twist (v, ω) Δt moves the origin by V(ω Δt) v Δt."""
+    angle = float(np.linalg.norm(theta))
+    W = np.array([[0.0, -theta[2], theta[1]], [theta[2], 0.0, -theta[0]],
+                  [-theta[1], theta[0], 0.0]])
+    if angle < 1e-6:  # series: I + W/2 + W²/6
+        return np.eye(3) + W / 2 + W @ W / 6
+    return (np.eye(3) + (1 - np.cos(angle)) / angle ** 2 * W
+            + (angle - np.sin(angle)) / angle ** 3 * W @ W)
 
 
 def truth_rows(frames: list[Frame]) -> list[dict]:
