@@ -1,61 +1,171 @@
-"""The vision pipeline and rovlib odometry: velocity and distance against the simulator's ground
-truth, and thousands of bad frames that must neither crash it nor leak NaN."""
+"""The vision pipeline and rovlib odometry: all six velocities and the distance against the
+simulator's ground truth over flights that turn, pitch, roll and change their distance; where the
+block-matching score matters; and thousands of bad frames that must neither crash it nor leak NaN."""
 
 import csv
+import dataclasses
 
 import cv2
 import numpy as np
 import pytest
 
 from rovlib import odometry, pipeline
+from rovlib.baselines.stereo_vo import StereoOdometry
 from rovlib.calibration import StereoCalibration, pair_files
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.sim import recording, scenarios
 from rovlib.sim.camera import simulated_calibration
 
+# Rendered windows of flights (scenario, speed m/s, start s, frames), rendered once per module:
+WINDOWS = {
+    # combined's step at 30 s: heading 0 -> 90 deg (yaw up to 0.92 rad/s), surge 0 -> 0.2 m/s and
+    # distance 0.40 -> 0.59 m at once; the vehicle pitches (p up to 0.24 rad/s) and rolls (q up
+    # to 0.1 rad/s) as it accelerates
+    "turn": ("combined", 0.2, 29.6, 22),
+    # survey's step at 30 s: heading +10 -> 0 deg (0.24 rad/s), distance 0.40 -> 0.51 m at 0.15 m/s
+    "survey": ("survey", 0.15, 29.6, 20),
+}
+COMPONENTS = ("u", "v", "w", "p", "q", "r")
+# Tolerances (median, p90) of |estimate - truth| per component, mm/s for u, v, w, mrad/s for
+# p, q, r, um for the distance: about 2.5 x what each configuration achieved on the window
+# (printed by the test; see the comments, measured median/p90). The paper's configuration
+# linearises at the first frame (jacobian "current"), which costs it most in the fast turn.
+TOLERANCES = {
+    ("fast", "turn"): {  # measured u 1.0/4.8 v 1.3/4.6 w 0.16/1.4 p 2.2/9.1 q 2.5/8.8 r 0.5/4.6
+        "u": (2.5, 12), "v": (3.5, 12), "w": (0.5, 3.5), "p": (5.5, 23), "q": (6, 22),
+        "r": (1.2, 12), "distance": (45, 110)},  # d 18/44 um
+    ("fast", "survey"): {  # u 0.7/4.5 v 0.9/2.5 w 0.28/0.7 p 2.2/5.8 q 1.7/10 r 0.26/0.6
+        "u": (2, 11), "v": (2.5, 6), "w": (0.7, 1.8), "p": (5.5, 15), "q": (4, 25),
+        "r": (0.7, 1.5), "distance": (25, 55)},  # d 10/22 um
+    ("paper", "turn"): {  # u 8.6/38 v 1.9/29 w 3.6/23 p 7.1/27 q 14/43 r 6.4/45
+        "u": (22, 95), "v": (5, 75), "w": (9, 60), "p": (18, 70), "q": (35, 110),
+        "r": (16, 110), "distance": (25, 80)},  # d 10/32 um
+    ("paper", "survey"): {  # u 2.4/4.9 v 4.3/9.2 w 0.8/1.4 p 6.8/16 q 3.6/10 r 1.0/3.2
+        "u": (6, 12), "v": (11, 23), "w": (2, 3.5), "p": (17, 41), "q": (9, 25),
+        "r": (2.5, 8), "distance": (16, 42)},  # d 6/17 um
+    ("stereo-vo", "turn"): {  # u 9.0/28 v 10/21 w 1.9/6.0 p 21/51 q 14/29 r 1.3/3.4
+        "u": (22, 70), "v": (26, 55), "w": (5, 15), "p": (50, 125), "q": (35, 72),
+        "r": (3.5, 8.5), "distance": (25, 80)},  # d 10/32 um
+}
+MAKERS = {"fast": lambda c: pipeline.VisionPipeline(c, pipeline.FAST),
+          "paper": lambda c: pipeline.VisionPipeline(c, pipeline.PAPER),
+          "stereo-vo": StereoOdometry}
+
 
 @pytest.fixture(scope="module")
-def survey(tmp_path_factory):
-    out = tmp_path_factory.mktemp("survey") / "run"
-    recording.simulate(scenarios.scenario("survey", 0.15), out, duration=4.0, progress=False)
+def camera():
+    return recording.build_camera()
+
+
+@pytest.fixture(scope="module")
+def windows(camera):
+    return {name: recording.fly_window(scenarios.scenario(s, speed), start, n, camera=camera)
+            for name, (s, speed, start, n) in WINDOWS.items()}
+
+
+@pytest.fixture(scope="module")
+def survey(windows, camera, tmp_path_factory):
+    """The survey window written as a recording folder (PNGs, calib.yaml, truth.csv)."""
+    out = tmp_path_factory.mktemp("survey")
+    for side in ("left", "right"):
+        (out / side).mkdir()
+    for k, frame in enumerate(windows["survey"]):
+        for side, image in zip(("left", "right"), frame.images):
+            assert cv2.imwrite(str(out / side / f"{k:04d}.png"), image)
+    camera.calibration.save(out / "calib.yaml")
+    recording.write_truth(recording.truth_rows(windows["survey"]), out / "truth.csv")
     return out
 
 
-def errors(rows, truth, column):
-    est = np.array([r[column] for r in rows if r["valid"]])
-    true = np.array([truth[column][i] for i, r in enumerate(rows) if r["valid"]])
-    return np.abs(est - true)
+def scale(column):
+    return 1e6 if column == "distance" else 1e3  # m -> um; m/s -> mm/s, rad/s -> mrad/s
 
 
-def test_velocity_and_distance_against_ground_truth(survey):
+def check_against_truth(column, error, true, tolerance, label):
+    """|error| within (median, p90) tolerances (mm/s, mrad/s, um), and the true signal far
+    outside them: zeroing the column, or a constant in place of the distance, would fail."""
+    e = np.abs(error) * scale(column)
+    median, p90 = np.median(e), np.percentile(e, 90)
+    signal = np.ptp(true) if column == "distance" else np.median(np.abs(true))
+    print(f"{label} {column}: median {median:.2f} p90 {p90:.2f} (tolerance {tolerance}); "
+          f"true {'range' if column == 'distance' else 'median'} {signal * scale(column):.1f}")
+    assert median <= tolerance[0] and p90 <= tolerance[1], (label, column, median, p90)
+
+
+@pytest.mark.parametrize("config, window", list(TOLERANCES),
+                         ids=[f"{c}-{w}" for c, w in TOLERANCES])
+def test_six_velocities_and_distance_against_ground_truth(windows, camera, config, window):
+    frames = windows[window]
+    tolerance = TOLERANCES[config, window]
+    truth = np.array([recording.interval_twist(a, b) for a, b in zip(frames, frames[1:])])
+    distance = np.array([f.distance_m for f in frames])
+    # the window holds what it is for: the distance moves by several cm, the camera turns
+    assert np.ptp(distance) > 0.1 and np.abs(truth[:, 5]).max() > 0.2
+    p = MAKERS[config](camera.calibration)
+    estimates = [p.process(*f.images) for f in frames]
+    assert all(e.valid for e in estimates[1:]) and all(e.distance_valid for e in estimates)
+    twist = np.array([e.twist for e in estimates[1:]])
+    for i, column in enumerate(COMPONENTS):
+        check_against_truth(column, twist[:, i] - truth[:, i], truth[:, i], tolerance[column],
+                            f"{config}/{window}")
+    check_against_truth("distance", np.array([e.distance_m for e in estimates]) - distance,
+                        distance, tolerance["distance"], f"{config}/{window}")
+
+
+def test_odometry_rows_against_the_recorded_truth(survey):
+    """rovlib odometry over PNG files: each row k holds the twist k -> k+1 and frame k's distance,
+    as truth.csv does."""
     calibration = StereoCalibration.load(survey / "calib.yaml")
     rows = odometry.run(pair_files(str(survey / "left/*.png"), str(survey / "right/*.png")),
                         calibration)
     truth = recording.read_truth(survey / "truth.csv")
-    assert len(rows) == len(truth["t"]) == 20
-    assert np.allclose([r["t"] for r in rows], truth["t"])
+    assert len(rows) == len(truth["t"]) == 19
+    assert np.allclose([r["t"] for r in rows], truth["t"] - truth["t"][0])
     assert all(r["valid"] and r["distance_valid"] for r in rows)
-    for column in ("u", "v"):  # m/s: the issue's targets, 5 mm/s median, 90 % within 20 mm/s
-        e = errors(rows, truth, column)
-        assert np.median(e) <= 0.005 and np.mean(e <= 0.020) >= 0.9, (column, e)
-    d = errors(rows, truth, "distance_m")
-    assert np.median(d) <= 0.003 and np.mean(d <= 0.010) >= 0.9
+    tolerance = TOLERANCES["fast", "survey"]
+    for column in (*COMPONENTS, "distance_m"):
+        name = column.removesuffix("_m")
+        check_against_truth(name, np.array([r[column] for r in rows]) - truth[column],
+                            truth[column], tolerance[name], "odometry")
     surge = np.array([r["surge_m_s"] for r in rows])
     assert np.allclose(surge, -np.array([r["v"] for r in rows]))  # untilted: surge = -v_camera
     assert all(np.isfinite(list(r[c] for c in odometry.COLUMNS)).all() for r in rows)
 
 
-def test_the_three_block_matching_methods_all_run(survey):
-    import dataclasses
-
-    calibration = StereoCalibration.load(survey / "calib.yaml")
-    pairs = pair_files(str(survey / "left/*.png"), str(survey / "right/*.png"))[:4]
-    truth = recording.read_truth(survey / "truth.csv")
+def test_the_block_matching_score_decides_the_stereo_matches_where_it_is_used(windows, camera):
+    """``--match``: under ``paper`` (and the descriptor front end) the score picks every
+    feature's counterpart along the row; the three scores keep different matches and each
+    measures the distance to truth. Under ``fast`` the right-image points are tracked by LK,
+    and the score only seeds the tracks (first frame, after a loss): with equal exposures the
+    three give the same matches, but with the right camera 25 % brighter sqdiff (not
+    gain-invariant) finds no seed, and the pipeline measures nothing."""
+    frames = windows["survey"][6:16]
+    distance = np.array([f.distance_m for f in frames])
+    assert np.ptp(distance) > 0.05
+    counts = {}
     for method in ("ccoeff", "ccorr", "sqdiff"):
-        settings = dataclasses.replace(pipeline.FAST, match_method=method)
-        rows = odometry.run(pairs, calibration, settings=settings)
-        assert np.median(errors(rows, truth, "distance_m")) < 0.01, method
+        settings = dataclasses.replace(pipeline.PAPER, match_method=method)
+        p = pipeline.VisionPipeline(camera.calibration, settings)
+        estimates = [p.process(*f.images) for f in frames]
+        counts[method] = [e.n_stereo for e in estimates]
+        check_against_truth("distance", np.array([e.distance_m for e in estimates]) - distance,
+                            distance, (16, 42), f"paper/{method}")  # measured 6-8/11-19 um
+    assert counts["ccoeff"] != counts["ccorr"] and counts["ccoeff"] != counts["sqdiff"]
+    assert counts["ccorr"] != counts["sqdiff"]
+    for method in ("ccoeff", "ccorr", "sqdiff"):
+        p = pipeline.VisionPipeline(camera.calibration,
+                                    dataclasses.replace(pipeline.FAST, match_method=method))
+        estimates = [p.process(f.images[0], cv2.convertScaleAbs(f.images[1], alpha=1.25))
+                     for f in frames]
+        valid = [e.valid for e in estimates[1:]]
+        if method == "sqdiff":
+            assert not any(valid[:4]) and max(e.n_stereo for e in estimates[:5]) < 20
+        else:
+            assert all(valid)
+            error = np.abs([e.distance_m - f.distance_m for e, f in zip(estimates, frames)])
+            print(f"fast/{method}, right camera brighter: distance median {np.median(error) * 1e6:.0f} um")
+            assert np.median(error) < 2.5e-4, method  # measured 90-100 um: LK across exposures
 
 
 @pytest.fixture(scope="module")
