@@ -10,6 +10,16 @@ from rovlib.cli import main
 from rovlib.sim import scenarios
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
+# |distance_raw - truth| (median, p90) in mm per method, over the whole 36 s run and over the 4 s
+# after the step: ~2.5 x the measured ones (printed by the test; measured in the comments). IMU +
+# mono's error is as large as the step itself: its scale filter is still converging (see
+# test_imu_mono_scale_converges_on_a_moving_camera); here it is checked for its size only.
+DISTANCE_TOLERANCE_MM = {
+    "stereo": {"run": (0.02, 0.045), "step": (0.015, 0.03)},  # 0.007/0.017, 0.006/0.011
+    "laser": {"run": (2, 4), "step": (2, 4)},  # 0.73/1.6, 0.70/1.6
+    "stereo-vo": {"run": (0.015, 0.04), "step": (0.015, 0.035)},  # 0.006/0.015, 0.006/0.013
+    "imu": {"run": (56, 130), "step": (120, 140)},  # 23/53, 48/55
+}
 
 
 @pytest.fixture(scope="module")
@@ -24,9 +34,19 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
     assert log.summary["non_finite_commands"] == 0
     assert log["vision_valid"][1:].mean() > 0.85
     valid = log["distance_valid"] == 1
-    # against the renderer's true optical-axis distance (independent of every method)
-    error = np.abs(log["distance_raw_m"][valid] - log["distance_m"][valid])
-    assert np.median(error) < (0.05 if method == "imu" else 0.005)
+    # against the renderer's true optical-axis distance (independent of every method), over the
+    # whole run and over the 4 s after the 0.4 -> 0.2 m step at 30 s, where the distance is
+    # moving: a method that held 0.4 m would be ~0.1 m off there
+    true = log["distance_m"]
+    error = np.abs(log["distance_raw_m"] - true)
+    moving = valid & (log["t"] >= 30) & (log["t"] <= 34)
+    assert np.ptp(true[moving]) > 0.1
+    for span, kept in (("run", valid), ("step", moving)):
+        e = error[kept] * 1e3
+        print(f"{method} {span}: distance error median {np.median(e):.3f} mm, p90 "
+              f"{np.percentile(e, 90):.3f} mm over {kept.sum()} frames")
+        median, p90 = DISTANCE_TOLERANCE_MM[method][span]
+        assert np.median(e) <= median and np.percentile(e, 90) <= p90, (method, span)
     # the 0.4 -> 0.2 m step at 30 s is followed by all (the distance controller closes on vision)
     late = log["t"] > 33
     assert log["distance_m"][late].max() < 0.37
@@ -76,13 +96,10 @@ def test_side_by_side_tables_and_table6(tmp_path, capsys):
     assert "SLAM lasers" in text and "SLAM IMU" in text
     lines = out.read_text().splitlines()
     assert len(lines) == 1 + 4 * 4
-    rows = [r for r in experiments.run_table(4, duration=1.0, method="laser")]
-    assert [r["paper_iae"] for r in rows] == [187.9, 189.8, 77.1, 88.5]
-    logs = {(4, "laser", "x"): loop.run(scenarios.scenario("constant-distance"), 1.0,
-                                        loop.LoopSettings(method="laser"))}
-    times = experiments.loop_times(logs, ["laser"])
-    assert times["laser"]["paper_ms"] == 153.0 and times["laser"]["mean_ms"] > 0
-    assert "153" in experiments.table6_markdown(times)
+    log = loop.run(scenarios.scenario("constant-distance"), 1.0, loop.LoopSettings(method="laser"))
+    times = experiments.loop_times({(4, "laser", "x"): log}, ["laser"])
+    assert times["laser"]["mean_ms"] == pytest.approx(np.mean(log["loop_ms"][1:]))
+    assert f"| {times['laser']['mean_ms']:.1f} |" in experiments.table6_markdown(times)
     assert main(["experiment", "--table", "4", "--method", "slam", "--out",
                  str(tmp_path / "x.csv")]) == 2
     assert "unknown method 'slam'" in capsys.readouterr().err

@@ -210,8 +210,12 @@ def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
         assert {"detect", "filters", "control"} <= set(r["stages"])
         for stage in r["stages"].values():
             assert set(stage) >= {"median", "p95", "p99", "max"}
-        # errors against the simulator's truth: the loop measures, not guesses
-        assert r["surge_error_m_s"]["median"] < 0.02 and r["distance_error_m"]["median"] < 0.01
+        # errors against the simulator's truth, ~2.5 x the achieved medians (paper 2.7 mm/s and
+        # 6.5 um, fast 0.28 mm/s and 7.7 um): the surge accelerates 0.03 -> 0.2 m/s and the
+        # distance drifts by 3 mm over these frames, so a held value would be far outside
+        surge_limit = {"paper": 0.007, "fast": 0.001}[name]
+        assert r["surge_error_m_s"]["median"] < surge_limit, r["surge_error_m_s"]
+        assert r["distance_error_m"]["median"] < 2e-5, r["distance_error_m"]
     assert result["ratio_median"] > 0
     assert main(["bench", "--frames", "2"]) == 2
 

@@ -26,10 +26,12 @@ def test_keyframe_vo_measures_the_camera_velocity(survey):
     estimates = [vo.process(read_gray(l), read_gray(r)) for l, r in pairs]
     assert not estimates[0].valid and all(e.valid for e in estimates[1:])
     twist = np.array([e.twist for e in estimates[1:]])
-    for i, column in enumerate("uvw"):
-        error = np.abs(twist[:, i] - truth[column])
-        assert np.median(error) < 0.015, (column, np.median(error))  # m/s
     assert np.all(np.isfinite(twist))
+    # mm/s, (median, p90): ~2.5 x the achieved 4.7/11, 7.3/24 and 0.9/2.2 (surge is -v, 0-0.2 m/s)
+    for i, column, (median, p90) in ((0, "u", (12, 28)), (1, "v", (18, 60)), (2, "w", (2.2, 5.5))):
+        error = np.abs(twist[:, i] - truth[column]) * 1e3
+        print(f"{column}: median {np.median(error):.2f}, p90 {np.percentile(error, 90):.2f} mm/s")
+        assert np.median(error) <= median and np.percentile(error, 90) <= p90, column
 
 
 def test_blank_frames_restart_the_keyframe_without_nan():
@@ -44,9 +46,9 @@ def test_blank_frames_restart_the_keyframe_without_nan():
         assert estimate.valid or np.all(estimate.twist == 0)
 
 
-def test_experiments_accept_the_stereo_vo_method_with_its_paper_column():
+def test_experiments_accept_the_stereo_vo_method():
     rows = experiments.run_table(4, duration=2.0, method="stereo-vo")
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4
-    assert [r["paper_iae"] for r in rows] == [191.6, 199.7, 90.2, 90.3]  # the SLAM stereo column
+    assert all(np.isfinite(r["iae"]) and r["loop_ms_mean"] > 0 for r in rows)
     with pytest.raises(Exception, match="unknown method"):
         loop.run(scenarios.scenario("combined"), 1.0, loop.LoopSettings(method="mono"))
