@@ -157,7 +157,13 @@ def _build_parser() -> argparse.ArgumentParser:
                           help="frames per second (default %(default)s)")
     odometry.add_argument("--out", required=True, metavar="CSV", help="estimates to write (.csv)")
     odometry.add_argument("--match", choices=("ccoeff", "ccorr", "sqdiff"), default="ccoeff",
-                          help="block-matching score (default %(default)s, the paper's choice)")
+                          help="block-matching score along the rectified row (default "
+                               "%(default)s, the paper's choice). With --config paper it picks "
+                               "every feature's stereo match; with fast the right-image points "
+                               "are tracked by LK and the score only seeds them (first frame, "
+                               "after a loss), so the three give nearly the same output, except "
+                               "that sqdiff, not gain-invariant, finds no seed when the cameras' "
+                               "exposures differ")
     odometry.add_argument("--config", choices=("fast", "paper"), default="fast",
                           help="fast: rovlib's pipeline (KLT tracking); paper: ORB in every "
                                "frame, whole-row search, Jacobian at the first frame "
