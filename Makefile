@@ -2,6 +2,7 @@
 #   make reproduce   create .venv if needed, install the pinned environment, run every notebook
 #                    at full size and regenerate figures/
 #   make test        the same set-up, then pytest over tests/ and nbval over notebooks/ (reduced work)
+#   make check-figures  after make reproduce: do the redrawn figures/ equal the committed ones?
 #   make lab         JupyterLab on the same environment
 
 PYTHON ?= python3
@@ -10,7 +11,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PIP    := $(BIN)/python -m pip --disable-pip-version-check --quiet
 
-.PHONY: test reproduce lab lock clean
+.PHONY: test reproduce check-figures lab lock clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -28,11 +29,16 @@ test: $(STAMP)
 
 reproduce: $(STAMP)
 	@mkdir -p build/executed
+	@touch build/reproduce.started
 	for notebook in notebooks/*.ipynb; do \
 	  $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
 	    --ExecutePreprocessor.timeout=3600 "$$notebook" || exit 1; \
 	done
 	@echo "figures regenerated in figures/; executed notebooks in build/executed/"
+
+# Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/figures_check.py).
+check-figures: $(STAMP)
+	$(BIN)/python -m rovlib.figures_check --redrawn-since build/reproduce.started
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=notebooks
