@@ -32,3 +32,39 @@ def setup(seed: int = 0) -> Session:
     use_style()
     np.set_printoptions(precision=4, suppress=True)
     return Session(full=not quick_mode(), rng=np.random.default_rng(seed))
+
+
+def stated(claims: dict, enforce: bool = True) -> list[str]:
+    """Each number a notebook's prose states beside the one measured in this run; with ``enforce``
+    (``session.full``) any that disagree raise one AssertionError naming them all.
+
+    ``claims`` maps a description to ``(measured, stated, tolerance)`` (within ``tolerance`` of
+    ``stated``), ``(measured, (low, high))`` (inside the closed range) or ``(measured, stated)``
+    (equal). Prints one line per claim and returns the descriptions of those that disagree.
+    """
+    wrong = []
+    print(f"{'stated in the text':58s} {'stated':>14s} {'measured':>12s}")
+    for claim, spec in claims.items():
+        measured, expected, *tolerance = spec
+        if tolerance:
+            ok, shown = abs(measured - expected) <= tolerance[0], f"{_fmt(expected)} ± {_fmt(tolerance[0])}"
+        elif isinstance(expected, tuple) and len(expected) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in expected):
+            ok, shown = expected[0] <= measured <= expected[1], f"{_fmt(expected[0])} to {_fmt(expected[1])}"
+        else:
+            ok, shown = measured == expected, _fmt(expected)
+        ok = bool(ok)
+        if not ok:
+            wrong.append(claim)
+        print(f"{claim:58s} {shown:>14s} {_fmt(measured):>12s}  {'ok' if ok else 'DIFFERS'}")
+    if not enforce:
+        print("(a reduced run: the stated numbers are those of the full run and are not checked)")
+    elif wrong:
+        raise AssertionError("the text states numbers this run does not give: " + "; ".join(wrong))
+    return wrong
+
+
+def _fmt(value) -> str:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return str(value)
+    return f"{value:.4g}"
