@@ -680,14 +680,41 @@ def iae(log, quantity: str) -> float:
     ``heading`` in degree-seconds (the error wrapped to ±180°), ``surge`` in metres
     ((m/s)·s), ``distance`` in metre-seconds.
     """
+    setpoint, value = _setpoint_and_value(log, quantity)
+    error = setpoint - value
+    if quantity == "heading":
+        error = _wrap_deg(error)
+    t = np.asarray(log["t"], float)
+    return float(np.sum(np.abs(error[:-1]) * np.diff(t)))
+
+
+def step_overshoot(log, quantity: str) -> float:
+    """The largest overshoot of the true value past a new setpoint, over every step of
+    ``quantity``'s setpoint in the log (degrees, m/s or m; headings wrapped to ±180°): how far
+    the value goes beyond the setpoint in the direction of the step, until the next step. 0 if
+    it never passes it or the setpoint never steps."""
+    setpoint, value = _setpoint_and_value(log, quantity)
+    jump = np.diff(setpoint)
+    if quantity == "heading":
+        jump = _wrap_deg(jump)
+    steps = np.flatnonzero(np.abs(jump) > 1e-9) + 1
+    worst = 0.0
+    for start, end, direction in zip(steps, [*steps[1:], len(setpoint)], np.sign(jump[steps - 1])):
+        past = value[start:end] - setpoint[start]
+        if quantity == "heading":
+            past = _wrap_deg(past)
+        worst = max(worst, float(np.nanmax(past * direction, initial=0.0)))
+    return worst
+
+
+def _setpoint_and_value(log, quantity: str) -> tuple[np.ndarray, np.ndarray]:
     columns = {"heading": ("heading_setpoint_deg", "heading_deg"),
                "surge": ("surge_setpoint_m_s", "surge_m_s"),
                "distance": ("distance_setpoint_m", "distance_m")}
     if quantity not in columns:
         raise RovlibError(f"unknown quantity {quantity!r}; known: {', '.join(columns)}")
-    setpoint, value = (np.asarray(log[c], float) for c in columns[quantity])
-    error = setpoint - value
-    if quantity == "heading":
-        error = (error + 180.0) % 360.0 - 180.0
-    t = np.asarray(log["t"], float)
-    return float(np.sum(np.abs(error[:-1]) * np.diff(t)))
+    return tuple(np.asarray(log[c], float) for c in columns[quantity])
+
+
+def _wrap_deg(degrees: np.ndarray) -> np.ndarray:
+    return (degrees + 180.0) % 360.0 - 180.0

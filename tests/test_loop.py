@@ -24,6 +24,22 @@ def test_capacity_is_what_the_thrusters_can_push():
     assert limits["yaw"][1] == pytest.approx(2 * lever * port.k_reverse * port.n_max ** 2)
 
 
+def test_step_overshoot_past_each_new_setpoint():
+    t = np.arange(8) * 0.2
+    log = {"t": t, "distance_setpoint_m": np.array([0.4, 0.4, 0.2, 0.2, 0.2, 0.6, 0.6, 0.6]),
+           "distance_m": np.array([0.4, 0.4, 0.3, 0.19, 0.2, 0.3, 0.62, 0.61])}
+    assert loop.step_overshoot(log, "distance") == pytest.approx(0.02)  # 0.01 below 0.2, 0.02 above 0.6
+    log["distance_m"] = np.array([0.4, 0.5, 0.3, 0.21, 0.2, 0.3, 0.5, 0.6])  # no step passed (0.5 is before one)
+    assert loop.step_overshoot(log, "distance") == 0.0
+    heading = {"t": t, "heading_setpoint_deg": np.array([270, 270, 0, 0, 0, 0, 0, 0.0]),  # +90 through 360
+               "heading_deg": np.array([270, 270, 300, 355, 3, 1, 359, 0.0])}
+    assert loop.step_overshoot(heading, "heading") == pytest.approx(3.0)
+    assert loop.step_overshoot({"t": t, "surge_setpoint_m_s": np.full(8, 0.2), "surge_m_s": np.full(8, 0.3)},
+                               "surge") == 0.0  # no step: nothing to overshoot
+    with pytest.raises(RovlibError, match="unknown quantity"):
+        loop.step_overshoot(log, "roll")
+
+
 def test_normalised_mix_saturates_and_never_passes_nan():
     full = control.normalised_mix(LAYOUT, 1.0, 0.0, 0.0)
     assert np.allclose(full, [1, 1, 0])
