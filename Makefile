@@ -3,14 +3,17 @@
 #                    at full size and regenerate figures/
 #   make test        the same set-up, then pytest over tests/ and nbval over notebooks/ (reduced work)
 #   make lab         JupyterLab on the same environment
+#   make mutation    the same set-up plus the `mutation` extra, then mutation testing of the sampled
+#                    mutants (mutation/run.py; about an hour, one process; not part of make test)
 
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+MUTATION_STAMP := $(VENV)/.mutation-stamp
 PIP    := $(BIN)/python -m pip --disable-pip-version-check --quiet
 
-.PHONY: test reproduce lab lock clean
+.PHONY: test reproduce lab mutation lock clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -37,10 +40,19 @@ reproduce: $(STAMP)
 lab: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=notebooks
 
+$(MUTATION_STAMP): $(STAMP)
+	$(PIP) install -c requirements.lock --no-build-isolation -e '.[notebooks,test,mutation]'
+	@touch $@
+
+# The fixed sample of mutation/sample.txt against each module's tests (README, "Test strength").
+# MUTATION_ARGS passes options on, e.g. make mutation MUTATION_ARGS='--modules filters --label after'
+mutation: $(MUTATION_STAMP)
+	$(BIN)/python mutation/run.py run $(MUTATION_ARGS)
+
 # After changing dependencies in pyproject.toml: rebuild .venv from it, then record what was tested.
 lock: | $(BIN)/python
 	$(PIP) install --upgrade pip setuptools wheel
-	$(PIP) install -e '.[notebooks,test]'
+	$(PIP) install -e '.[notebooks,test,mutation]'
 	{ echo "# Exact versions tested with Python 3.11 on Linux x86_64 (pip freeze --all of .venv, rovlib excluded)."; \
 	  echo "# The Makefile installs with this as a constraints file. Regenerate with: make lock"; \
 	  $(BIN)/python -m pip freeze --all --exclude-editable | grep -iv '^rovlib'; } > requirements.lock

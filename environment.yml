@@ -1,8 +1,9 @@
 # Conda users: the same environment as requirements.lock, from conda-forge.
 #   conda env create -f environment.yml && conda activate rovlib
 # OpenCV comes from PyPI (the opencv-contrib-python-headless wheel the pip environment uses), so
-# both environments run the same OpenCV build. tests/test_environment.py keeps this file in step
-# with pyproject.toml and requirements.lock.
+# both environments run the same OpenCV build; so does Cosmic Ray (the `mutation` extra, for
+# `python mutation/run.py run`), at the exact version whose mutants mutation/sample.txt names.
+# tests/test_environment.py keeps this file in step with pyproject.toml and requirements.lock.
 name: rovlib
 channels:
   - conda-forge
@@ -27,4 +28,5 @@ dependencies:
   - pillow=13.0.0
   - pip:
       - opencv-contrib-python-headless==5.1.0.95
+      - cosmic-ray==8.7.0
       - -e .

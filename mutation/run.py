@@ -32,13 +32,16 @@ import subprocess
 import sys
 import time
 import tomllib
+from importlib.metadata import version
 from pathlib import Path
+
+from attrs import asdict
 
 from cosmic_ray.commands import init as cr_init
 from cosmic_ray.mutating import mutate_and_test, mutate_code
 from cosmic_ray.plugins import get_operator
 from cosmic_ray.work_db import WorkDB, use_db
-from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
+from cosmic_ray.work_item import MutationSpec, TestOutcome, WorkerOutcome, WorkItem, WorkResult
 
 TOP = Path(__file__).resolve().parents[1]
 HERE = TOP / "mutation"
@@ -75,13 +78,44 @@ def describe(source: str, spec) -> tuple[int, str, str]:
     return line, "", "(no textual change)"
 
 
+def changed_part(before: str, after: str, context: int = 20) -> tuple[str, str]:
+    """The two lines cut to where they differ, with ``context`` characters either side."""
+    start = next((i for i, (a, b) in enumerate(zip(before, after)) if a != b),
+                 min(len(before), len(after)))
+    end = 0
+    while end < min(len(before), len(after)) - start and before[-1 - end] == after[-1 - end]:
+        end += 1
+    lo = max(0, start - context)
+
+    def cut(s):
+        hi = min(len(s), len(s) - end + context)
+        return ("..." if lo else "") + s[lo:hi] + ("..." if hi < len(s) else "")
+    return cut(before), cut(after)
+
+
 def session(name: str, path: str):
-    """A fresh Cosmic Ray session holding every mutant of one module; returns its work items."""
+    """A fresh Cosmic Ray session holding every mutant of one module; returns its work items.
+    Cosmic Ray's enumeration of a module is kept in build/mutation/<name>.items.json, keyed by the
+    module's SHA-256 and Cosmic Ray's version, so an unchanged module is not parsed again."""
     BUILD.mkdir(parents=True, exist_ok=True)
     db_path = BUILD / f"{name}.sqlite"
+    cache = BUILD / f"{name}.items.json"
+    key = f"{sha256(TOP / path)} cosmic-ray {version('cosmic-ray')}"
+    db_path.unlink(missing_ok=True)
     with use_db(str(db_path), WorkDB.Mode.create) as db:
-        cr_init([Path(path)], db, {})
+        stored = json.loads(cache.read_text()) if cache.exists() else {}
+        if stored.get("key") == key:
+            db.add_work_items(WorkItem(job_id=w["job_id"],
+                                       mutations=[MutationSpec(**m) for m in w["mutations"]])
+                              for w in stored["items"])
+        else:
+            cr_init([Path(path)], db, {})
         items = list(db.work_items)
+    if stored.get("key") != key:
+        cache.write_text(json.dumps({"key": key, "items": [
+            {"job_id": w.job_id, "mutations": [
+                {**asdict(m), "module_path": m.module_path.as_posix()} for m in w.mutations]}
+            for w in items]}))
     return db_path, items
 
 
@@ -156,6 +190,16 @@ def baseline(command, env):
     return seconds
 
 
+def syntax_error(source: str, spec, path: str) -> str:
+    """Why the mutated module is not valid Python, or ''."""
+    mutated = mutate_code(source, get_operator(spec.operator_name)(), spec.occurrence)
+    try:
+        compile(mutated if mutated is not None else source, path, "exec")
+    except SyntaxError as error:
+        return f"mutant does not compile: {error}"
+    return ""
+
+
 def classify(result: WorkResult) -> str:
     if result.worker_outcome != WorkerOutcome.NORMAL:
         return "incompetent"
@@ -198,14 +242,20 @@ def run_module(name, module_cfg, sampled, cfg, args, env):
         records = []
         for index, (mutant, item) in enumerate(wanted, 1):
             start = time.monotonic()
-            result = mutate_and_test(item.mutations, shlex.join(command), timeout)
+            problem = syntax_error(source, item.mutations[0], path)
+            if problem:  # e.g. a keyword-only `*` taken for a product: no test can say anything
+                result = WorkResult(worker_outcome=WorkerOutcome.NORMAL, output=problem,
+                                    test_outcome=TestOutcome.INCOMPETENT)
+            else:
+                result = mutate_and_test(item.mutations, shlex.join(command), timeout)
             seconds = time.monotonic() - start
             db.set_result(item.job_id, result)
             outcome = classify(result)
             records.append({**mutant, "outcome": outcome, "seconds": round(seconds, 1)})
+            before, after = changed_part(mutant["original"], mutant["mutated"])
             print(f"   [{index:2d}/{len(wanted)}] {outcome:11s} {seconds:6.1f} s  "
-                  f"{mutant['id'].split(':', 1)[1]}  line {mutant['line']}: "
-                  f"{mutant['original'][:60]}  ->  {mutant['mutated'][:60]}", flush=True)
+                  f"{mutant['id'].split(':', 1)[1]}  line {mutant['line']}: {before}  ->  {after}",
+                  flush=True)
     if (TOP / path).read_text() != source:
         sys.exit(f"{path} was not restored after mutation")
     counts = {k: sum(r["outcome"] == k for r in records)

@@ -12,12 +12,17 @@ from packaging.utils import canonicalize_name
 from packaging.version import Version
 
 TOP = Path(__file__).resolve().parents[1]
-PIP_ONLY = {"opencv-contrib-python-headless"}  # installed from PyPI in the conda environment too
+# installed from PyPI in the conda environment too: the one OpenCV wheel; Cosmic Ray at the exact
+# version whose mutants mutation/sample.txt names
+PIP_ONLY = {"opencv-contrib-python-headless", "cosmic-ray"}
+NOT_IN_MAKE_TEST = {"mutation"}  # extras that `make test` does not install (`make mutation` does)
 
 
-def declared():
+def declared(skip=()):
     project = tomllib.loads((TOP / "pyproject.toml").read_text())["project"]
-    groups = [project["dependencies"], *project["optional-dependencies"].values()]
+    groups = [project["dependencies"],
+              *(group for extra, group in project["optional-dependencies"].items()
+                if extra not in skip)]
     return [Requirement(text) for group in groups for text in group]
 
 
@@ -71,9 +76,16 @@ def test_environment_yml_matches_pyproject_and_lock():
 
 def test_running_environment_is_the_lock():
     pins = locked()
+    required = {canonicalize_name(r.name) for r in declared(skip=NOT_IN_MAKE_TEST)}
     for requirement in declared():
         name = canonicalize_name(requirement.name)
-        assert metadata.version(name) == pins[name], f"{name} in .venv differs from the lock"
+        try:
+            installed = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            if name in required:
+                raise
+            continue  # an extra that this .venv was not given
+        assert installed == pins[name], f"{name} in .venv differs from the lock"
 
 
 def test_one_opencv_wheel_only():
