@@ -181,6 +181,16 @@ def read_sample():
 
 # --- run ----------------------------------------------------------------------------------------
 
+def previous_results(name: str) -> dict:
+    """--resume: the results an interrupted run left in the module's session, by mutant id."""
+    db_path = BUILD / f"{name}.sqlite"
+    if not db_path.exists():
+        return {}
+    with use_db(str(db_path), WorkDB.Mode.open) as db:
+        return {mutant_id(item.mutations[0]): result for item, result in db.completed_work_items
+                if result.worker_outcome != WorkerOutcome.SKIPPED}
+
+
 def baseline(command, env):
     start = time.monotonic()
     proc = subprocess.run(command, cwd=TOP, env=env, capture_output=True, text=True)
@@ -219,6 +229,7 @@ def run_module(name, module_cfg, sampled, cfg, args, env):
     if changed and not args.allow_changed_source:
         sys.exit(f"{path} differs from the source the sample was drawn from (sha256 in "
                  "mutation/sample.txt): run on that source, or pass --allow-changed-source")
+    earlier = previous_results(name) if args.resume else {}
     db_path, items = session(name, path)
     by_id = {mutant_id(w.mutations[0]): w for w in items}
     wanted, moved = [], []
@@ -243,7 +254,9 @@ def run_module(name, module_cfg, sampled, cfg, args, env):
         for index, (mutant, item) in enumerate(wanted, 1):
             start = time.monotonic()
             problem = syntax_error(source, item.mutations[0], path)
-            if problem:  # e.g. a keyword-only `*` taken for a product: no test can say anything
+            if mutant["id"] in earlier and not changed:
+                result = earlier[mutant["id"]]
+            elif problem:  # e.g. a keyword-only `*` taken for a product: no test can say anything
                 result = WorkResult(worker_outcome=WorkerOutcome.NORMAL, output=problem,
                                     test_outcome=TestOutcome.INCOMPETENT)
             else:
@@ -251,9 +264,12 @@ def run_module(name, module_cfg, sampled, cfg, args, env):
             seconds = time.monotonic() - start
             db.set_result(item.job_id, result)
             outcome = classify(result)
-            records.append({**mutant, "outcome": outcome, "seconds": round(seconds, 1)})
+            reused = mutant["id"] in earlier and not changed
+            records.append({**mutant, "outcome": outcome,
+                            "seconds": None if reused else round(seconds, 1)})
             before, after = changed_part(mutant["original"], mutant["mutated"])
-            print(f"   [{index:2d}/{len(wanted)}] {outcome:11s} {seconds:6.1f} s  "
+            print(f"   [{index:2d}/{len(wanted)}] {outcome:11s} "
+                  f"{'earlier' if reused else f'{seconds:6.1f} s'}  "
                   f"{mutant['id'].split(':', 1)[1]}  line {mutant['line']}: {before}  ->  {after}",
                   flush=True)
     if (TOP / path).read_text() != source:
@@ -349,6 +365,8 @@ def main(argv=None):
     run.add_argument("--modules", help="comma-separated subset of config.toml's modules")
     run.add_argument("--label", default="latest", help="name of the JSON summary in build/mutation")
     run.add_argument("--out", help="write the JSON summary here instead")
+    run.add_argument("--resume", action="store_true",
+                     help="keep the results an interrupted run left in build/mutation")
     run.add_argument("--allow-changed-source", action="store_true",
                      help="run on changed modules, leaving out mutants whose line changed")
     run.set_defaults(func=cmd_run)
