@@ -3,6 +3,7 @@
     python mutation/run.py run [--modules motion,fuzzy] [--label before] [--out FILE]
     python mutation/run.py sample      # draw mutation/sample.txt anew (changes what is measured)
     python mutation/run.py show ID     # the diff of one mutant, without touching the source
+    python mutation/run.py confirm build/mutation/before.json   # survivors vs the left-out tests
 
 ``run`` enumerates every mutant of each module with Cosmic Ray (a session per module in
 build/mutation/<module>.sqlite), marks all but the sampled ones as skipped, checks that the module's
@@ -348,6 +349,46 @@ def cmd_run(args):
     print(f"summary: {out}")
 
 
+def cmd_confirm(args):
+    """The survivors of a run against the tests config.toml left out for time (``confirm``): a
+    survivor those kill is covered by the suite, just not by the module's per-mutant tests."""
+    cfg = load_config()
+    summary_path = Path(args.summary)
+    summary = json.loads(summary_path.read_text())
+    env = dict(os.environ, TQDM_DISABLE="1", ROVLIB_QUICK="1", PYTHONDONTWRITEBYTECODE="1",
+               ROVLIB_FIGURES=str(BUILD / "figures"))
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    for name, module in summary["modules"].items():
+        module_cfg = cfg["modules"][name]
+        survivors = [m for m in module["mutants"] if m["outcome"] == "survived"]
+        if not survivors or not module_cfg.get("confirm"):
+            continue
+        path = TOP / module_cfg["path"]
+        original = path.read_bytes()
+        if sha256(path) != read_sample()[name]["sha256"]:
+            sys.exit(f"{path} differs from the source the sample was drawn from")
+        command = test_command({"tests": module_cfg["confirm"]})
+        base = baseline(command, env)
+        timeout = max(cfg["timeout_floor_s"], cfg["timeout_factor"] * base)
+        print(f"\n== {name}: {len(survivors)} survivors against {' '.join(module_cfg['confirm'])} "
+              f"(unmutated {base:.0f} s)", flush=True)
+        try:
+            for mutant in survivors:
+                spec_path, operator, occurrence = mutant["id"].rsplit(":", 2)
+                spec = MutationSpec(spec_path, operator, int(occurrence), (0, 0), (0, 1))
+                start = time.monotonic()
+                outcome = classify(mutate_and_test([spec], shlex.join(command), timeout))
+                mutant["left_out_tests"] = outcome
+                print(f"   {outcome:11s} {time.monotonic() - start:6.1f} s  {mutant['id']}  "
+                      f"line {mutant['line']}", flush=True)
+        finally:
+            if path.read_bytes() != original:
+                path.write_bytes(original)
+        module["confirm_tests"] = module_cfg["confirm"]
+    summary_path.write_text(json.dumps(summary, indent=1) + "\n")
+    print(f"updated {summary_path}")
+
+
 def cmd_show(args):
     path, operator, occurrence = args.id.rsplit(":", 2)
     source = (TOP / path).read_text()
@@ -371,6 +412,9 @@ def main(argv=None):
                      help="run on changed modules, leaving out mutants whose line changed")
     run.set_defaults(func=cmd_run)
     sub.add_parser("sample", help="draw mutation/sample.txt anew").set_defaults(func=cmd_sample)
+    confirm = sub.add_parser("confirm", help="a run's survivors against the left-out tests")
+    confirm.add_argument("summary", help="the run's JSON summary (updated in place)")
+    confirm.set_defaults(func=cmd_confirm)
     show = sub.add_parser("show", help="print one mutant's diff")
     show.add_argument("id", help="path:operator:occurrence, as in sample.txt")
     show.set_defaults(func=cmd_show)
