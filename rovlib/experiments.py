@@ -303,6 +303,36 @@ def _half_width(values: np.ndarray) -> float:
     return float(stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / math.sqrt(len(values)))
 
 
+def ratios(rows: list[dict], key: str = "iae") -> dict[str, float]:
+    """The ratios between rows of Tables 2-5 that a ranking rests on, by name, from one column's
+    table rows (``run_table``, ``aggregate``; ``key="paper_iae"`` for the paper's numbers):
+    ``"T2 variable/constant at 0.1 m/s"`` (and 0.2; likewise T3, T4), ``"T2 variable, 0.2/0.1
+    m/s"`` (and constant; likewise T3, T4), and ``"T5 heading/variable at 0.2 m/s"`` (surge,
+    distance: each combined row over the variable row of its own table at 0.2 m/s). Ratios whose
+    rows are missing are left out."""
+    value = {(r["table"], r["condition"]): float(r[key]) for r in rows}
+    kind = {}  # (table, "variable" | "constant", speed) -> value
+    for table in (2, 3, 4):
+        for spec in TABLES[table]:
+            if (table, spec.condition) in value:
+                kind[(table, spec.scenario.split("-")[0], spec.speed)] = value[(table, spec.condition)]
+    out = {}
+    for table in (2, 3, 4):
+        for speed in (0.1, 0.2):
+            if (table, "variable", speed) in kind and (table, "constant", speed) in kind:
+                out[f"T{table} variable/constant at {speed:g} m/s"] = (
+                    kind[(table, "variable", speed)] / kind[(table, "constant", speed)])
+        for k in ("variable", "constant"):
+            if (table, k, 0.1) in kind and (table, k, 0.2) in kind:
+                out[f"T{table} {k}, 0.2/0.1 m/s"] = kind[(table, k, 0.2)] / kind[(table, k, 0.1)]
+    own_table = {"heading": 2, "surge": 3, "distance": 4}
+    for spec in TABLES[5]:
+        variable = (own_table[spec.quantity], "variable", 0.2)
+        if (5, spec.condition) in value and variable in kind:
+            out[f"T5 {spec.quantity}/variable at 0.2 m/s"] = value[(5, spec.condition)] / kind[variable]
+    return out
+
+
 def paired_difference(flights: list[dict], first: str, second: str, table: int,
                       condition: str) -> dict:
     """IAE of column ``first`` minus ``second`` on one paper row, seed by seed (the same seed is

@@ -40,6 +40,24 @@ def test_step_overshoot_past_each_new_setpoint():
         loop.step_overshoot(log, "roll")
 
 
+def test_ratios_between_table_rows():
+    rows = [{"table": t, "condition": r.condition, "iae": float(i + 1), "paper_iae": r.paper[0]}
+            for t in (2, 3, 4, 5) for i, r in enumerate(experiments.TABLES[t])]
+    ours = experiments.ratios(rows)
+    # Tables 2-4 list variable 0.1, variable 0.2, constant 0.1, constant 0.2 (IAE 1, 2, 3, 4 here)
+    assert ours["T2 variable/constant at 0.1 m/s"] == pytest.approx(1 / 3)
+    assert ours["T4 variable/constant at 0.2 m/s"] == pytest.approx(2 / 4)
+    assert ours["T3 variable, 0.2/0.1 m/s"] == 2.0 and ours["T3 constant, 0.2/0.1 m/s"] == pytest.approx(4 / 3)
+    assert ours["T5 surge/variable at 0.2 m/s"] == 2 / 2 and ours["T5 distance/variable at 0.2 m/s"] == 3 / 2
+    assert len(ours) == 3 * 4 + 3
+    paper = experiments.ratios(rows, "paper_iae")
+    assert paper["T2 variable/constant at 0.1 m/s"] == pytest.approx(58.823 / 28.432)
+    assert paper["T5 distance/variable at 0.2 m/s"] == pytest.approx(1283.5 / 130.3)
+    partial = experiments.ratios([r for r in rows if r["table"] == 3])
+    assert set(partial) == {"T3 variable/constant at 0.1 m/s", "T3 variable/constant at 0.2 m/s",
+                            "T3 variable, 0.2/0.1 m/s", "T3 constant, 0.2/0.1 m/s"}
+
+
 def test_normalised_mix_saturates_and_never_passes_nan():
     full = control.normalised_mix(LAYOUT, 1.0, 0.0, 0.0)
     assert np.allclose(full, [1, 1, 0])
