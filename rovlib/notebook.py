@@ -34,13 +34,14 @@ def setup(seed: int = 0) -> Session:
     return Session(full=not quick_mode(), rng=np.random.default_rng(seed))
 
 
-def stated(claims: dict, enforce: bool = True) -> list[str]:
+def stated(claims: dict, enforce: bool = True) -> None:
     """Each number a notebook's prose states beside the one measured in this run; with ``enforce``
     (``session.full``) any that disagree raise one AssertionError naming them all.
 
     ``claims`` maps a description to ``(measured, stated, tolerance)`` (within ``tolerance`` of
     ``stated``), ``(measured, (low, high))`` (inside the closed range) or ``(measured, stated)``
-    (equal). Prints one line per claim and returns the descriptions of those that disagree.
+    (equal). Prints one line per claim, marking those that disagree (returns nothing, so that a
+    notebook cell ending with it shows only the table).
     """
     wrong = []
     print(f"{'stated in the text':58s} {'stated':>14s} {'measured':>12s}")
@@ -61,7 +62,6 @@ def stated(claims: dict, enforce: bool = True) -> list[str]:
         print("(a reduced run: the stated numbers are those of the full run and are not checked)")
     elif wrong:
         raise AssertionError("the text states numbers this run does not give: " + "; ".join(wrong))
-    return wrong
 
 
 def _fmt(value) -> str:

@@ -15,7 +15,7 @@ def test_quick_mode_follows_the_environment(monkeypatch):
 def test_stated_checks_tolerances_ranges_and_equality(capsys):
     claims = {"gain": (0.384, 0.38, 0.005), "count": (450, (400, 500)), "exception": ("harris", "harris"),
               "methods": (8, 8)}
-    assert notebook.stated(claims) == []
+    notebook.stated(claims)
     out = capsys.readouterr().out
     assert "0.38 ± 0.005" in out and "400 to 500" in out and out.count(" ok") == 4
 
@@ -24,6 +24,7 @@ def test_stated_names_every_wrong_claim_and_enforces_only_when_asked(capsys):
     claims = {"gain": (0.40, 0.38, 0.005), "count": (501, (400, 500)), "fine": (3, 3), "name": ("fast", "harris")}
     with pytest.raises(AssertionError, match="gain; count; name"):
         notebook.stated(claims)
-    assert notebook.stated(claims, enforce=False) == ["gain", "count", "name"]
+    notebook.stated(claims, enforce=False)  # a reduced run: printed, not raised
     out = capsys.readouterr().out
     assert out.count("DIFFERS") == 6 and "not checked" in out
+    assert [line.split()[0] for line in out.splitlines() if line.endswith("DIFFERS")] == ["gain", "count", "name"] * 2
