@@ -8,12 +8,22 @@ from rovlib import filters
 from rovlib.errors import RovlibError
 
 
-def textbook(spec, dt, measurements):
+# The paper's matrices as printed (§2.5, eqs. 21-25), read in mm (docs/design.md, § Methods), so
+# that the filters are checked against the paper and not against the module's own constants.
+PAPER = {"surge": dict(H=[0, 1, 0], Q=0.1, R=25.0), "distance": dict(H=[1, 0, 0], Q=1.0, R=125.0)}
+
+
+def paper_transition(dt):
+    """Eq. (21): constant acceleration."""
+    return np.array([[1, dt, dt ** 2 / 2], [0, 1, dt], [0, 0, 1]], float)
+
+
+def textbook(quantity, dt, measurements):
     """x⁻ = A x, P⁻ = A P Aᵀ + Q; K = P⁻Hᵀ(H P⁻ Hᵀ + R)⁻¹; x = x⁻ + K(z − H x⁻); P = (I − K H) P⁻."""
-    A = filters.transition(dt)
-    H = np.zeros((1, 3))
-    H[0, spec.measured] = 1
-    Q, R = spec.q_mm * 1e-6 * np.eye(3), spec.r_mm * 1e-6
+    A = paper_transition(dt)
+    H = np.array([PAPER[quantity]["H"]], float)
+    measured = int(np.argmax(H))
+    Q, R = PAPER[quantity]["Q"] * 1e-6 * np.eye(3), PAPER[quantity]["R"] * 1e-6
     x = P = None
     out = []
     for z in measurements:
@@ -22,29 +32,37 @@ def textbook(spec, dt, measurements):
                 out.append(0.0)
                 continue
             x = np.zeros(3)
-            x[spec.measured] = z
+            x[measured] = z
             P = np.eye(3) * 1e-2
-            P[spec.measured, spec.measured] = R
-            out.append(x[spec.measured])
+            P[measured, measured] = R
+            out.append(x[measured])
             continue
         x, P = A @ x, A @ P @ A.T + Q
         if z is not None:
             K = P @ H.T / (H @ P @ H.T + R)
             x = x + (K * (z - H @ x)).ravel()
             P = (np.eye(3) - K @ H) @ P
-        out.append(x[spec.measured])
+        out.append(x[measured])
     return np.array(out)
 
 
-@pytest.mark.parametrize("spec", [filters.SURGE, filters.DISTANCE])
-def test_matches_the_textbook_filter_with_gaps(spec):
+def test_transition_moves_a_constant_acceleration_state_exactly():
+    # x(t + dt) = x + v dt + a dt^2 / 2, v(t + dt) = v + a dt: eq. (21) against kinematics
+    for dt in (0.05, 0.2, 1.3):
+        x, v, a = 0.41, -0.12, 0.03
+        assert np.allclose(filters.transition(dt) @ [x, v, a], [x + v * dt + a * dt * dt / 2, v + a * dt, a],
+                           rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("quantity, spec", [("surge", filters.SURGE), ("distance", filters.DISTANCE)])
+def test_matches_the_textbook_filter_with_gaps(quantity, spec):
     rng = np.random.default_rng(1)
     z = list(0.3 + 0.02 * rng.standard_normal(60))
     for k in (0, 1, 17, 18, 19, 40):
         z[k] = None  # no valid frame: predict only
     f = filters.PaperFilter(spec, 0.2)
     ours = np.array([f.step(v) for v in z])
-    assert np.allclose(ours, textbook(spec, 0.2, z), atol=1e-12)
+    assert np.allclose(ours, textbook(quantity, 0.2, z), atol=1e-12)
 
 
 def test_surge_filter_reduces_noise_and_tracks_a_constant_speed():

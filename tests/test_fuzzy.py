@@ -38,6 +38,9 @@ def sim():
 
 def test_module_table_is_the_printed_table():
     assert [list(row) for row in fuzzy.TABLE_1] == TABLE
+    assert [[fuzzy.TERMS[i] for i in row] for row in fuzzy.RULE_INDEX] == TABLE
+    with pytest.raises(ValueError):  # the rule base the controllers share cannot be edited in place
+        fuzzy.RULE_INDEX[0, 0] = 4
     assert list(fuzzy.TERMS) == TERMS
     assert fuzzy.PEAKS == tuple(PEAK[t] for t in TERMS)
 

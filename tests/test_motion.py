@@ -113,10 +113,27 @@ def test_degenerate_input_is_flagged_never_nan():
     nan = motion.solve_velocity(bad, bad, [0.4, -1.0, 0.0], 0.2, [0.4, 0.4, 0.4])
     for e in (estimate, two, nan):
         assert np.all(np.isfinite(e.twist)) and np.all(e.twist == 0)
+    # nearly collinear: finite but huge condition number (above MAX_CONDITION), still refused
+    near = s + np.array([[0, 0], [0, 1e-7], [0, -1e-7], [0, 0]])
+    almost = motion.solve_velocity(near, near + 0.01, np.full(4, 0.4), 0.2, np.full(4, 0.4))
+    # refused before RANSAC, naming the points (not a consensus set) as the cause
+    assert not almost.valid and almost.reason.startswith("ill-conditioned points"), almost.reason
+    assert motion.MAX_CONDITION < almost.condition < np.inf
     with pytest.raises(RovlibError, match="dt"):
         motion.solve_velocity(s, s, np.ones(4), 0.0, np.ones(4))
+    for first, second, depths in ((5, 4, 4), (4, 5, 4), (4, 4, 5)):
+        with pytest.raises(RovlibError, match="point counts differ"):
+            motion.solve_velocity(np.zeros((first, 2)), np.zeros((second, 2)), np.ones(depths), 0.2)
     with pytest.raises(RovlibError, match="Z_second"):
         motion.solve_velocity(s, s, np.ones(4), 0.2)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0])
+def test_body_twist_defaults_to_a_camera_at_the_body_origin(tilt_deg):
+    mount = Mount(tilt_rad=np.radians(tilt_deg), left_position_m=(0.0, 0.0, 0.0))
+    nu = np.array([0.15, 0.02, -0.03, 0.05, -0.04, 0.2])
+    c = camera_twist(nu, mount)
+    assert np.allclose(motion.body_twist(np.concatenate([c.v, c.omega]), mount.tilt_rad), nu, atol=1e-12)
 
 
 @pytest.mark.parametrize("tilt_deg", [0.0, 30.0])

@@ -241,3 +241,56 @@ def test_cli_writes_the_contract_and_refuses_bad_input(survey, tmp_path, capsys)
         assert main(bad) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("rovlib: error:") and message in err
+
+
+# --- the pipeline's own geometry, each against a truth written out here --------------------------
+
+def left_camera_plane(camera, distance_m, rng, n=200):
+    """Points of a flat bottom ``distance_m`` along the left optical axis, in the rectified frame
+    the pipeline triangulates in (a point P of the real left camera is R1 P there)."""
+    p = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    x, y = rng.uniform(-0.15, 0.15, n), rng.uniform(-0.12, 0.12, n)
+    real = np.column_stack([x, y, np.full(n, distance_m)])
+    return p, real @ p.R1.T
+
+
+def test_distance_is_the_bottom_plane_along_the_optical_axis_despite_wrong_disparities(camera):
+    rng = np.random.default_rng(5)
+    p, rect = left_camera_plane(camera, 0.45, rng)
+    wrong = rng.choice(len(rect), 80, replace=False)  # 40 % wrong disparities: far nearer or farther
+    rect[wrong] *= rng.choice([0.3, 0.5, 1.8, 2.6], len(wrong))[:, None]
+    distance, altitude, ok = p._distance(rect)
+    assert ok and abs(distance - 0.45) < 1e-9 and abs(altitude - 0.45) < 1e-9
+    # invalid is reported as 0, never a plausible distance: too few points, or a plane seen
+    # edge-on (a wall along the optical axis: no bottom to measure along it)
+    assert p._distance(rect[:pipeline.MIN_PLANE_POINTS - 1]) == (0.0, 0.0, False)
+    wall = np.column_stack([np.full(200, 0.1), rng.uniform(-0.1, 0.1, 200), rng.uniform(0.3, 0.6, 200)])
+    assert p._distance(wall @ p.R1.T) == (0.0, 0.0, False)
+
+
+def test_disparity_plane_is_fitted_through_the_inliers(camera):
+    # 1/Z is affine in the image for a flat bottom, so disparity = a x + b y + c exactly
+    rng = np.random.default_rng(6)
+    rect = rng.uniform([0, 0], [767, 575], (150, 2))
+    truth = np.array([0.02, -0.05, 180.0])
+    disparity = rect @ truth[:2] + truth[2] + 0.05 * rng.standard_normal(150)
+    # 10 % mismatches along the row; two rounds of 3-MAD rejection hold up to about that (at 15 %
+    # the first fit's bias survives: 1.2 px at the centre, measured), enough for LK's first guess
+    disparity[:15] += rng.uniform(15, 40, 15)
+    p = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    fitted = p._plane(rect, disparity)
+    centre = np.array([383.5, 287.5, 1.0])
+    assert abs(centre @ fitted - centre @ truth) < 0.1 and np.abs(fitted[:2] - truth[:2]).max() < 2e-4
+
+
+def test_the_stereo_search_narrows_to_the_last_bottom(windows, camera):
+    # DESCRIPTOR narrows the row search to the depths of the previous frame (adaptive_range)
+    frames = windows["survey"][:2]
+    p = pipeline.VisionPipeline(camera.calibration, pipeline.DESCRIPTOR)
+    for frame in frames:
+        p.process(*frame.images)
+    lo, hi = p._search_range()
+    true_disparity = p.baseline * p.f / frames[-1].distance_m
+    configured = p.disparity_range
+    assert lo <= true_disparity <= hi
+    assert hi - lo < 0.5 * (configured[1] - configured[0]), ((lo, hi), configured)

@@ -5,10 +5,11 @@ recovered from, never NaN."""
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
-from rovlib import pipeline
+from rovlib import pipeline, tracking
 from rovlib.baselines.stereo_vo import StereoOdometry
 from rovlib.errors import RovlibError
 from rovlib.sim import recording, scenarios
@@ -92,11 +93,15 @@ def test_bad_frames_are_invalid_with_a_reason_and_recovered_from(camera):
         assert np.isfinite(e.altitude_m) and all(np.isfinite(list(e.timings_ms.values())))
         if not e.valid:
             assert np.all(e.twist == 0) and e.reason
+        if not e.distance_valid:
+            assert e.distance_m == 0.0 and e.altitude_m == 0.0  # never a plausible-looking number
     for k in bad:
         # the bad frame and the one after it (its previous frame was the bad one) say nothing
         assert not estimates[k].valid and not estimates[k + 1].valid, (k, estimates[k].reason)
         assert estimates[k + 2].valid, (k, estimates[k + 2].reason)  # recovered
     assert "image is 10x10" in estimates[11].reason
+    for k in (3, 15):  # black frames and the jump lose the tracks, and say so
+        assert "tracking lost" in estimates[k].reason, estimates[k].reason
     good = [k for k in range(1, len(frames)) if estimates[k].valid]
     assert len(good) >= len(frames) - 1 - 2 * len(bad)
     error = np.array([abs(estimates[k].twist[1] - truth[k - 1][1]) for k in good])
@@ -114,3 +119,59 @@ def test_configurations_and_the_descriptor_baseline(camera):
     assert StereoOdometry(camera.calibration).settings is pipeline.DESCRIPTOR
     with pytest.raises(RovlibError, match="descriptor tracker"):
         StereoOdometry(camera.calibration, pipeline.FAST)
+
+
+# --- the tracker's primitives, each against a truth computed here -------------------------------
+
+def texture(shape=(288, 384), seed=4):
+    rng = np.random.default_rng(seed)
+    noise = rng.uniform(0, 255, shape).astype(np.float32)
+    return cv2.normalize(cv2.GaussianBlur(noise, (0, 0), 2.0), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+def test_detect_keeps_the_strongest_fast_corner_of_each_free_cell(camera):
+    image = recording.fly_window(scenarios.scenario("survey", 0.15), 0.0, 1, camera=camera)[0].images[0]
+    cell, wanted, border = 24.0, 120, 8
+    occupied = np.array([[100.0, 100.0], [300.5, 250.0]])
+    points, _ = tracking.detect(image, occupied, cell, wanted, threshold=20, border=border)
+    # the same selection written out: cv2's FAST, one best corner per cell by a dict, held cells out
+    keypoints = cv2.FastFeatureDetector_create(20, True).detect(image)
+    height, width = image.shape
+    best = {}
+    for k in keypoints:
+        x, y = k.pt
+        if not (border <= x < width - border and border <= y < height - border):
+            continue
+        key = (int(y // cell), int(x // cell))
+        if key not in best or k.response > best[key][0]:
+            best[key] = (k.response, (x, y))
+    for x, y in occupied:
+        best.pop((int(y // cell), int(x // cell)), None)
+    expected = [xy for _, xy in sorted(best.values(), key=lambda v: -v[0])][:wanted]
+    assert len(points) == min(wanted, len(best)) > 60
+    assert {tuple(np.round(p, 2)) for p in points} == {tuple(np.round(p, 2)) for p in expected}
+    cells = {(int(y // cell), int(x // cell)) for x, y in points}
+    assert len(cells) == len(points)  # one a cell
+
+
+def test_detect_threshold_follows_the_corner_count():
+    image = texture((576, 768))
+    found = len(cv2.FastFeatureDetector_create(20, True).detect(image))
+    assert tracking.detect(image, np.empty((0, 2)), 24.0, 0, threshold=20)[1] == 20  # nothing asked
+    few, many = found // 4 + 50, found // 25  # found < 4 x wanted: lower it; > 20 x wanted: raise it
+    assert tracking.detect(image, np.empty((0, 2)), 24.0, few, threshold=20)[1] == 14
+    assert tracking.detect(image, np.empty((0, 2)), 24.0, many, threshold=20)[1] == 27
+    assert tracking.detect(image, np.empty((0, 2)), 24.0, found // 10, threshold=20)[1] == 20
+
+
+def test_lk_drops_points_that_land_within_half_a_window_of_the_border():
+    first = texture()
+    second = np.roll(first, 6, axis=0)  # the scene moves 6 px down
+    height, width = first.shape
+    window = 21  # margin 10.5 px
+    start = np.array([[150.0, 100.0], [150.0, height - 1 - 10.5 - 6 - 2.0],  # land inside
+                      [150.0, height - 1 - 10.5 - 6 + 0.5],  # lands 0.5 px past the margin
+                      [width - 1 - 10.5 + 0.5, 150.0]], np.float32)  # already past it (x)
+    moved, ok = tracking.lk(first, second, start, None, window, 2)
+    assert np.allclose(moved[:2], start[:2] + [0, 6], atol=0.05)
+    assert ok.tolist() == [True, True, False, False]

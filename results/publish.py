@@ -1,0 +1,116 @@
+"""Write the campaign part of results/README.md from a flights file (``rovlib experiment --flights``).
+
+    python results/publish.py results/flights.csv [--readme results/README.md]
+
+Replaces what lies between ``<!-- campaign:begin -->`` and ``<!-- campaign:end -->`` in the README
+with: the seeds flown per column and table, Tables 2–5 side by side (mean ± 95 % half-width, the
+paper's value in brackets), the paired differences of the comparisons the text relies on, and
+Table 6 from the same flights. Every number is computed here from the flights file; nothing is
+typed. The flights must all come from one code version (the ``code`` column), which is printed
+in the page. The README is rewritten through a temporary file, so a failed run leaves it as it
+was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from rovlib import experiments
+
+BEGIN, END = "<!-- campaign:begin -->", "<!-- campaign:end -->"
+# (first, second, why the text compares them)
+COMPARISONS = (
+    ("stereo-descriptor", "laser", "the paper's method against SLAM lasers' analogue, same front end"),
+    ("stereo-descriptor", "stereo-vo", "against SLAM stereo's analogue, same front end"),
+    ("stereo-descriptor", "imu", "against SLAM IMU's analogue, same front end"),
+    ("stereo-fast", "stereo-paper", "rovlib's KLT front end against the paper's configuration"),
+    ("stereo-descriptor", "stereo-paper", "the descriptor front end against the paper's configuration"),
+    ("stereo-fast", "laser", "rovlib's default against SLAM lasers' analogue"),
+)
+
+
+def seeds_markdown(flights: list[dict]) -> str:
+    columns = list(dict.fromkeys(f["column"] for f in flights))
+    lines = ["| column | " + " | ".join(f"Table {t}" for t in experiments.TABLES) + " |",
+             "|---|" + "---|" * len(experiments.TABLES)]
+    for c in columns:
+        cells = []
+        for rows in experiments.TABLES.values():
+            per_row = []
+            for r in rows:
+                per_row.append(sorted(int(f["seed"]) for f in flights if f["column"] == c
+                                      and f["scenario"] == r.scenario
+                                      and float(f["speed_m_s"]) == r.speed))
+            fewest = min(per_row, key=len)
+            cells.append(", ".join(map(str, fewest)) + ("" if all(p == fewest for p in per_row)
+                                                        else " (some rows more)"))
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def verdict_counts(differences: list[dict]) -> tuple[int, int, int]:
+    lower = sum(d["significant"] and d["difference"] < 0 for d in differences)
+    higher = sum(d["significant"] and d["difference"] > 0 for d in differences)
+    return lower, higher, len(differences) - lower - higher
+
+
+def campaign_markdown(flights: list[dict]) -> str:
+    codes = sorted({f["code"] for f in flights})
+    if len(codes) != 1:
+        raise SystemExit(f"the flights come from {len(codes)} code versions ({', '.join(codes)}); "
+                         "publish one campaign at a time")
+    rows = experiments.aggregate(flights)
+    parts = [f"{len(flights)} flights, code version `{codes[0]}` (`rovlib.experiments.code_version`).",
+             "", "Seeds flown per column and table (a cell averages exactly these):", "",
+             seeds_markdown(flights), "", experiments.side_by_side(rows), "",
+             "### Paired differences (same seed = same world; negative: the first column has the "
+             "lower IAE)", "",
+             "A difference counts only where its 95 % interval (Student's t over the paired seeds) "
+             "excludes zero.", ""]
+    for first, second, why in COMPARISONS:
+        differences = experiments.compare_columns(flights, first, second)
+        if not differences:
+            continue
+        lower, higher, within = verdict_counts(differences)
+        parts += [f"#### {first} − {second} ({why}): {first} lower beyond the spread in {lower} of "
+                  f"{len(differences)} rows, higher in {higher}, within the spread in {within}", "",
+                  experiments.comparison_markdown(differences), ""]
+    parts += ["### Table 6, the loop's own time per column (same flights)", "",
+              "Mean over every loop of every flight, the median of the flights' medians and the worst "
+              "flight's p99 (vision + filters + controllers; rendering excluded). The machine was "
+              "shared, so compare ratios between columns, not values.", "",
+              experiments.table6_markdown(experiments.loop_times(flights))]
+    return "\n".join(parts)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("flights")
+    parser.add_argument("--readme", default=str(Path(__file__).with_name("README.md")))
+    args = parser.parse_args(argv)
+    with open(args.flights, newline="") as f:
+        flights = [row for row in csv.DictReader(f)]
+    if not flights:
+        raise SystemExit(f"{args.flights} holds no flights")
+    readme = Path(args.readme)
+    text = readme.read_text()
+    if text.count(BEGIN) != 1 or text.count(END) != 1:
+        raise SystemExit(f"{readme} needs one {BEGIN} and one {END} line")
+    head, rest = text.split(BEGIN)
+    _, tail = rest.split(END)
+    new = f"{head}{BEGIN}\n{campaign_markdown(flights)}\n{END}{tail}"
+    handle, temporary = tempfile.mkstemp(dir=readme.parent, suffix=".md.partial")
+    with os.fdopen(handle, "w") as out:
+        out.write(new)
+    os.replace(temporary, readme)
+    print(f"wrote {readme} from {len(flights)} flights")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
