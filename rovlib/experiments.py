@@ -510,22 +510,48 @@ def table6_markdown(times: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def plot_runs(logs: dict, rows: list[dict]):
-    """Figs 15–20 style: one panel per paper row (rows of panels) and method (columns), drawn by
-    ``rovlib.runlog.plot_log`` (setpoint, true, raw and filtered). ``logs``: {(table, method,
-    condition): Log}; ``rows``: what ``run_table`` returned."""
+def plot_runs(logs: dict, rows: list[dict], per_row: int = 3):
+    """Figs 15–20 style: one panel per paper row and method, drawn by ``rovlib.runlog.plot_log``
+    (setpoint, true, raw and filtered); a single paper row is wrapped ``per_row`` panels a line.
+    The vertical axis spans the setpoint and the true value: a measurement that leaves it (the
+    IMU method's diverging distance) is said on the panel instead of squashing the others.
+    ``logs``: {(table, method, condition): Log}; ``rows``: what ``run_table`` returned."""
     import matplotlib.pyplot as plt
 
-    from rovlib.runlog import plot_log
+    from rovlib.runlog import PLOTTED, plot_log
 
     conditions = list(dict.fromkeys((r["table"], r["condition"]) for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    fig, axes = plt.subplots(len(conditions), len(methods), squeeze=False,
-                             figsize=(4.5 * len(methods) + 1, 2.6 * len(conditions)))
+    if len(conditions) == 1:
+        cells = {(conditions[0], m): divmod(i, per_row) for i, m in enumerate(methods)}
+        shape = (-(-len(methods) // per_row), min(per_row, len(methods)))
+    else:
+        cells = {(c, m): (i, j) for i, c in enumerate(conditions) for j, m in enumerate(methods)}
+        shape = (len(conditions), len(methods))
+    fig, axes = plt.subplots(*shape, squeeze=False, figsize=(5.2 * shape[1], 2.9 * shape[0]))
+    for ax in axes.ravel()[len(cells):]:
+        ax.set_visible(False)
     for row in rows:
-        ax = axes[conditions.index((row["table"], row["condition"])), methods.index(row["method"])]
-        plot_log(logs[(row["table"], row["method"], row["condition"])], row["quantity"], ax)
-        ax.set_title(f"{_label(row['method'])}: {row['condition']}",
-                     fontsize=8)
+        condition = (row["table"], row["condition"])
+        ax = axes[cells[(condition, row["method"])]]
+        log = logs[(row["table"], row["method"], row["condition"])]
+        plot_log(log, row["quantity"], ax)
+        setpoint_name, measured, _ = PLOTTED[row["quantity"]]
+        if row["quantity"] != "heading":
+            kept = np.concatenate([np.asarray(log[setpoint_name], float)] +
+                                  [np.asarray(log[n], float) for n, kind in measured
+                                   if kind == "true" and n in log])
+            kept = kept[np.isfinite(kept)]
+            lo, hi = kept.min(), kept.max()
+            pad = 0.15 * (hi - lo) + 1e-3
+            ax.set_ylim(lo - pad, hi + pad)
+            shown = np.concatenate([np.asarray(log[n], float) for n, _ in measured if n in log])
+            shown = shown[np.isfinite(shown)]
+            if shown.size and (shown.min() < lo - pad or shown.max() > hi + pad):
+                ax.text(0.02, 0.04, f"measured leaves the axes: {shown.min():.3g} to "
+                        f"{shown.max():.3g}", transform=ax.transAxes, fontsize=7, color="C3")
+        title = _label(row["method"]) if len(conditions) == 1 else \
+            f"{_label(row['method'])}: {row['condition']}"
+        ax.set_title(title, fontsize=8)
     fig.tight_layout()
     return fig
