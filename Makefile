@@ -4,6 +4,9 @@
 #   make test        the same set-up, then pytest over tests/ and nbval over notebooks/ (reduced work)
 #   make check-figures  after make reproduce: do the redrawn figures/ equal the committed ones?
 #   make lab         JupyterLab on the same environment
+#   make peers       .venv-peers: the ORB-SLAM3 peer's own environment (GPL-3.0, peers/orbslam3/);
+#                    make test and make reproduce build it too, and go on without it if it cannot be
+#                    built (no network, another platform): the peer's tests then skip, saying why
 #   make mutation    the same set-up plus the `mutation` extra, then mutation testing of the sampled
 #                    mutants (mutation/run.py; about an hour, one process; not part of make test)
 
@@ -13,8 +16,11 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 MUTATION_STAMP := $(VENV)/.mutation-stamp
 PIP    := $(BIN)/python -m pip --disable-pip-version-check --quiet
+PEERS_VENV  := .venv-peers
+PEERS_LOCK  := peers/orbslam3/requirements.lock
+PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test reproduce check-figures lab mutation lock clean
+.PHONY: test reproduce check-figures lab mutation lock clean peers
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -26,11 +32,23 @@ $(STAMP): pyproject.toml requirements.lock | $(BIN)/python
 	$(PIP) install -c requirements.lock --no-build-isolation -e '.[notebooks,test]'
 	@touch $@
 
-test: $(STAMP)
+# The peer's environment, reinstalled only when its lock changes. A failed build leaves no stamp
+# (so the next make tries again), prints one line and does not stop make test / make reproduce.
+$(PEERS_STAMP): $(PEERS_LOCK)
+	@{ $(PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' \
+	   && { [ -x $(PEERS_VENV)/bin/python ] || $(PYTHON) -m venv $(PEERS_VENV); } \
+	   && $(PEERS_VENV)/bin/python -m pip --disable-pip-version-check --quiet install -r $(PEERS_LOCK) \
+	   && $(PEERS_VENV)/bin/python -c 'import pyorbslam3, cv2, numpy' \
+	   && touch $@; } >$(PEERS_VENV).log 2>&1 \
+	|| echo "ORB-SLAM3 peer not installed (needs Python 3.11 on Linux x86_64 and PyPI; see $(PEERS_VENV).log): its tests will skip"
+
+peers: $(PEERS_STAMP)
+
+test: $(STAMP) $(PEERS_STAMP)
 	ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures \
 	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider
 
-reproduce: $(STAMP)
+reproduce: $(STAMP) $(PEERS_STAMP)
 	@mkdir -p build/executed
 	@touch build/reproduce.started
 	for notebook in notebooks/*.ipynb; do \
@@ -65,4 +83,4 @@ lock: | $(BIN)/python
 	@touch $(STAMP)
 
 clean:
-	rm -rf $(VENV) build
+	rm -rf $(VENV) $(PEERS_VENV) $(PEERS_VENV).log build
