@@ -1,0 +1,413 @@
+"""The real ORB-SLAM3 as an external peer: rovlib's side of the pipe (MIT; the peer is GPL-3.0).
+
+ORB-SLAM3 (Campos et al., IEEE T-RO 37(6), 2021) is GPL-3.0-only. rovlib never imports it: the
+code that does lives in ``peers/orbslam3/`` under its own licence and runs in its own environment
+(``.venv-peers``, ``make peers``) as a separate process, and this module talks to it through a pipe.
+rovlib works without it; ``peer_python`` says why it cannot run when it cannot.
+
+**The protocol** (also in ``peers/orbslam3/README.md``). The client writes requests to the peer's
+stdin, each one line of JSON, and reads one line of JSON per request from its stdout:
+
+- ``{"op": "init", "mode": "stereo", "vocabulary": PATH, "settings": PATH, "axis": [x, y, z]}``
+  loads the vocabulary and settings (tens of seconds); the reply has ``load_s``. ``mode`` is
+  ``stereo`` (implemented), ``monocular`` or ``imu_monocular`` (in the protocol, refused for now:
+  the peer replies ``ok: false`` with the reason).
+- ``{"op": "track", "t": SECONDS, "width": W, "height": H, "images": 2}`` followed by W·H bytes of
+  the left image and W·H of the right (grey uint8, row-major; a monocular mode sends one image and
+  may add ``"imu": [[t, gx, gy, gz, ax, ay, az], ...]``, the samples since the last frame). The
+  reply: ``t``, ``state`` (ORB-SLAM3's tracking state: ``OK``, ``NOT_INITIALIZED``,
+  ``RECENTLY_LOST``, ``LOST``, ...), ``pose_cw`` (16 numbers, the 4x4 world-to-camera pose of the
+  camera ORB-SLAM3 sees, row-major, or null), ``n_tracked`` (map points tracked in this frame),
+  ``median_depth_m`` (median depth of those points along ``axis``, in that camera's frame, or
+  null), ``track_ms`` (wall time of the track call in the peer) and ``cpu_s`` (the peer process's
+  CPU time so far, all its threads).
+- ``{"op": "shutdown"}`` stops ORB-SLAM3's threads; the peer replies and exits. End of input does
+  the same.
+
+A reply with ``ok: false`` carries ``error``. ORB-SLAM3's own log (it prints to stdout) goes to
+the peer's stderr, which the client writes to a log file (``log_path``).
+
+**What is fed.** The client rectifies each pair with rovlib's own calibration maps
+(``rovlib.calibration.Rectifier``) and gives ORB-SLAM3 the rectified pair as two distortion-free
+PinHole cameras (``Camera.type: Rectified`` is reported to crash). ORB-SLAM3's poses are then those
+of the *rectified* left camera; its twist is rotated back into the real left camera by R1ᵀ (R1
+turns the left camera into the rectified one, § Frames of docs/design.md), and the depth of map
+points is taken along the real left optical axis, R1 e_z in rectified coordinates.
+
+**What comes back** is a ``rovlib.pipeline.Estimate`` per frame, like the vision pipeline's: the
+left camera's mean twist since the previous frame in its own frame (u, v, w, p, q, r; the SE(3)
+logarithm of the relative pose over Δt, the convention of ``truth.csv``, ``rovlib.sim.recording``)
+and the distance from the bottom (the median depth of the tracked map points along the left
+optical axis: on a flat bottom the axis distance). A frame is invalid, with finite zeros and a
+reason, when ORB-SLAM3 is not tracking (``state``), when the previous frame had no pose, when the
+peer replies with an error, or when the peer process has exited, crashed or not answered within
+``timeout_s`` (it is then killed, and every later frame is invalid with the same reason): never
+an exception into the loop, never NaN.
+
+**Settings** (``write_settings``) are ORB-SLAM3 1.0 settings from any rovlib calibration. Loop
+closing is off (``loopClosing: 0``): the simulated seabed repeats every 1.584 m
+(``rovlib.sim.scene.euvp_texture``) and ORB-SLAM3 finds false loops on it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rovlib import config
+from rovlib.calibration import StereoCalibration
+from rovlib.errors import RovlibError, require_positive
+from rovlib.pipeline import Estimate
+
+ROOT = Path(__file__).resolve().parents[1]
+PEER_DIR = ROOT / "peers" / "orbslam3"
+SERVER = PEER_DIR / "server.py"
+VOCABULARY_BUILDER = PEER_DIR / "vocabulary.py"
+TRACKING_STATES = ("OK",)  # states whose pose is a tracked one (RECENTLY_LOST is a prediction)
+
+ORB_EXTRACTOR = {"nFeatures": 1200, "scaleFactor": 1.2, "nLevels": 8, "iniThFAST": 20,
+                 "minThFAST": 7}
+VIEWER = {"KeyFrameSize": 0.05, "KeyFrameLineWidth": 1.0, "GraphLineWidth": 0.9,
+          "PointSize": 2.0, "CameraSize": 0.08, "CameraLineWidth": 3.0, "ViewpointX": 0.0,
+          "ViewpointY": -0.7, "ViewpointZ": -1.8, "ViewpointF": 500.0, "imageViewScale": 1.0}
+THRESHOLD_DEPTH_BASELINES = 40.0  # Stereo.ThDepth: points nearer than 40 b (4 m) are "close"
+
+
+def peer_python() -> tuple[Path | None, str]:
+    """(the peer's interpreter, "") or (None, why there is none): ``ROVLIB_PEER_PYTHON``, else
+    ``.venv-peers/bin/python`` at the top of the repository (``make peers``)."""
+    override = os.environ.get("ROVLIB_PEER_PYTHON")
+    python = Path(override) if override else ROOT / ".venv-peers" / "bin" / "python"
+    if not python.exists():
+        return None, (f"no ORB-SLAM3 peer interpreter at {python} (run make peers; it needs "
+                      f"Python 3.11 on Linux x86_64 and PyPI)")
+    if not override and not (ROOT / ".venv-peers" / ".installed-stamp").exists():
+        return None, "the ORB-SLAM3 peer environment .venv-peers is incomplete (run make peers)"
+    return python, ""
+
+
+def _require_peer() -> Path:
+    python, why = peer_python()
+    if python is None:
+        raise RovlibError(why)
+    return python
+
+
+def vocabulary(images, out_dir: str | os.PathLike, k: int = 10, levels: int = 5, seed: int = 0,
+               timeout_s: float = 900.0) -> Path:
+    """The peer's DBoW2 vocabulary built from ``images`` (files), cached in ``out_dir`` under a
+    hash of the images and parameters (``peers/orbslam3/vocabulary.py``); built only when absent."""
+    python = _require_peer()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", dir=out_dir, delete=False) as listing:
+        listing.write("\n".join(str(p) for p in images))
+    try:
+        done = subprocess.run(
+            [str(python), str(VOCABULARY_BUILDER), "--list", listing.name, "--out-dir",
+             str(out_dir), "--k", str(k), "--levels", str(levels), "--seed", str(seed)],
+            capture_output=True, text=True, timeout=timeout_s)
+    finally:
+        os.unlink(listing.name)
+    if done.returncode != 0:
+        raise RovlibError(f"the vocabulary builder failed: {done.stderr.strip()[-500:]}")
+    if done.stderr.strip():
+        print(done.stderr.strip(), file=sys.stderr)
+    return Path(done.stdout.strip().splitlines()[-1])
+
+
+def rectified_rig(calibration: StereoCalibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K1, K2, T) of the rectified pair: P1's and P2's intrinsics and x_r = x_l + T, T = (P2[0,3] /
+    P2[0,0], 0, 0) (rotation I)."""
+    P1, P2 = calibration.P1, calibration.P2
+    return P1[:, :3].copy(), P2[:, :3].copy(), np.array([P2[0, 3] / P2[0, 0], 0.0, 0.0])
+
+
+def settings_text(calibration: StereoCalibration, rate_hz: float = config.FRAME_RATE_HZ,
+                  rectified: bool = True, loop_closing: bool = False) -> str:
+    """ORB-SLAM3 1.0 settings for ``calibration`` (see the module docstring).
+
+    ``rectified``: the cameras of the rectified pair without distortion (what this client feeds);
+    otherwise the raw cameras with their distortion (k1, k2, p1, p2, k3) and the rig's [R|T], which
+    ORB-SLAM3 rectifies itself (its poses are then those of its rectified left camera, R1 away from
+    the real one). ``Stereo.T_c1_c2`` is camera 2's pose in camera 1, the inverse of rovlib's
+    x_r = R x_l + T. Integers where ORB-SLAM3 reads integers (it exits otherwise)."""
+    width, height = (int(v) for v in calibration.image_size)
+    if rectified:
+        K1, K2, T = rectified_rig(calibration)
+        R, D1, D2 = np.eye(3), None, None
+    else:
+        K1, K2, R, T = calibration.K1, calibration.K2, calibration.R, calibration.T.ravel()
+        D1, D2 = calibration.D1.ravel(), calibration.D2.ravel()
+    T_c1_c2 = np.linalg.inv(np.block([[R, T.reshape(3, 1)], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    lines = ["%YAML:1.0", "", 'File.version: "1.0"', "", 'Camera.type: "PinHole"']
+    for name, K, D in (("Camera1", K1, D1), ("Camera2", K2, D2)):
+        lines += [f"{name}.fx: {K[0, 0]:.9f}", f"{name}.fy: {K[1, 1]:.9f}",
+                  f"{name}.cx: {K[0, 2]:.9f}", f"{name}.cy: {K[1, 2]:.9f}"]
+        if D is not None:
+            D = np.concatenate([D, np.zeros(max(0, 5 - len(D)))])
+            lines += [f"{name}.{key}: {value:.9f}"
+                      for key, value in zip(("k1", "k2", "p1", "p2", "k3"), D[:5])]
+    data = ", ".join(f"{v:.12g}" for v in T_c1_c2.ravel())
+    lines += ["", f"Camera.width: {width}", f"Camera.height: {height}",
+              f"Camera.fps: {max(1, int(round(require_positive('rate_hz', rate_hz))))}",
+              "Camera.RGB: 0", "",
+              "Stereo.ThDepth: " + f"{THRESHOLD_DEPTH_BASELINES:.1f}",
+              "Stereo.T_c1_c2: !!opencv-matrix", "  rows: 4", "  cols: 4", "  dt: f",
+              f"  data: [{data}]", ""]
+    lines += [f"ORBextractor.{key}: {_yaml_number(value)}" for key, value in ORB_EXTRACTOR.items()]
+    lines += [""] + [f"Viewer.{key}: {_yaml_number(value)}" for key, value in VIEWER.items()]
+    lines += ["", "# the simulated seabed repeats every 1.584 m: ORB-SLAM3 closes false loops on it",
+              f"loopClosing: {int(bool(loop_closing))}", ""]
+    return "\n".join(lines)
+
+
+def _yaml_number(value) -> str:
+    return str(value) if isinstance(value, int) else f"{float(value):.6f}"
+
+
+def write_settings(calibration: StereoCalibration, path: str | os.PathLike, **options) -> Path:
+    path = Path(path)
+    path.write_text(settings_text(calibration, **options))
+    return path
+
+
+def twist_between(pose_cw_first: np.ndarray, pose_cw_second: np.ndarray, dt: float) -> np.ndarray:
+    """(u, v, w, p, q, r) of the camera from the first pose to the second, in its own frame at
+    the first: ω = log(R_kᵀ R_{k+1}) / Δt, v = V(ω Δt)⁻¹ R_kᵀ (p_{k+1} − p_k) / Δt, with R, p the
+    camera's orientation and centre in the world (poses given world-to-camera)."""
+    R0, R1 = pose_cw_first[:3, :3].T, pose_cw_second[:3, :3].T
+    p0, p1 = -R0 @ pose_cw_first[:3, 3], -R1 @ pose_cw_second[:3, 3]
+    theta = cv2.Rodrigues(R0.T @ R1)[0].ravel()
+    angle = float(np.linalg.norm(theta))
+    W = np.array([[0.0, -theta[2], theta[1]], [theta[2], 0.0, -theta[0]],
+                  [-theta[1], theta[0], 0.0]])
+    if angle < 1e-6:
+        V = np.eye(3) + W / 2 + W @ W / 6
+    else:
+        V = (np.eye(3) + (1 - np.cos(angle)) / angle ** 2 * W
+             + (angle - np.sin(angle)) / angle ** 3 * W @ W)
+    return np.concatenate([np.linalg.solve(V, R0.T @ (p1 - p0)), theta]) / dt
+
+
+@dataclass
+class PeerFrame:
+    """What the peer said about one frame (``reply`` is its JSON, or None when it said nothing)."""
+
+    t: float
+    state: str
+    reply: dict | None
+    wall_ms: float  # the client's wall time for the round trip (rectification excluded)
+    cpu_ms: float  # the peer's CPU time (all threads) spent since the previous frame
+
+
+class PeerError(Exception):
+    """The peer process failed (exited, crashed, timed out, protocol broken)."""
+
+
+class OrbSlam3Stereo:
+    """ORB-SLAM3 stereo as a rovlib vision method: ``process(left, right)`` per pair in time
+    order gives an ``Estimate`` (see the module docstring); ``close()`` or a ``with`` block ends
+    the peer process.
+
+    ``vocabulary``: a DBoW2 text file (``vocabulary()``); ``workdir``: where the settings and the
+    peer's log go (a temporary folder if None).
+    """
+
+    def __init__(self, calibration: StereoCalibration, vocabulary: str | os.PathLike,
+                 rate_hz: float = config.FRAME_RATE_HZ, workdir: str | os.PathLike | None = None,
+                 timeout_s: float = 10.0, init_timeout_s: float = 300.0):
+        self.calibration = calibration
+        self.rate_hz = require_positive("rate_hz", rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.timeout_s = require_positive("timeout_s", timeout_s)
+        self.rectifier = calibration.rectifier()
+        self.R1 = np.asarray(calibration.R1, float)
+        self.workdir = Path(workdir or tempfile.mkdtemp(prefix="rovlib-orbslam3-")).resolve()
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.settings_path = write_settings(calibration, self.workdir / "orbslam3_stereo.yaml",
+                                            rate_hz=self.rate_hz)
+        self.log_path = self.workdir / "peer.log"
+        self.failure = ""  # why the peer is gone, once it is
+        self.frames: list[PeerFrame] = []
+        self.load_s = float("nan")
+        self._index = 0
+        self._last_pose = None
+        self._last_cpu_s = 0.0
+        self._log = open(self.log_path, "ab")
+        self._process = subprocess.Popen(
+            [str(_require_peer()), "-u", str(SERVER)], stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, stderr=self._log, cwd=str(self.workdir))
+        axis = self.R1 @ np.array([0.0, 0.0, 1.0])  # the real left optical axis, rectified coords
+        reply = self._request({"op": "init", "mode": "stereo", "vocabulary": str(Path(vocabulary).resolve()),
+                               "settings": str(self.settings_path.resolve()), "axis": axis.tolist()},
+                              timeout_s=init_timeout_s)
+        if reply is None or not reply.get("ok"):
+            why = self.failure or (reply or {}).get("error", "no reply")
+            self.close()
+            raise RovlibError(f"ORB-SLAM3 peer did not start: {why} (log: {self.log_path})")
+        self.load_s = float(reply["load_s"])
+        self._last_cpu_s = float(reply["cpu_s"])
+
+    # -- the pipe -----------------------------------------------------------------------------
+
+    def _request(self, header: dict, payload: bytes = b"", timeout_s: float | None = None):
+        """Send one request and wait for its reply line; None (and ``failure`` set, the process
+        killed) when the peer is gone or silent for ``timeout_s``."""
+        if self.failure:
+            return None
+        process = self._process
+        if process.poll() is not None:
+            self._fail(f"peer exited with status {process.returncode}")
+            return None
+        try:
+            process.stdin.write(json.dumps(header).encode() + b"\n" + payload)
+            process.stdin.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            self._fail(f"peer exited with status {process.wait(timeout=5)} (broken pipe)")
+            return None
+        line = self._readline(timeout_s or self.timeout_s)
+        if line is None:
+            return None
+        try:
+            return json.loads(line)
+        except json.JSONDecodeError:
+            self._fail(f"peer broke the protocol: {line[:80]!r}")
+            return None
+
+    def _readline(self, timeout_s: float):
+        box = []
+        reader = threading.Thread(target=lambda: box.append(self._process.stdout.readline()),
+                                  daemon=True)
+        reader.start()
+        reader.join(timeout_s)
+        if reader.is_alive():
+            self._fail(f"peer did not answer within {timeout_s:g} s")
+            return None
+        line = box[0] if box else b""
+        if not line:
+            status = self._process.wait(timeout=5)
+            self._fail(f"peer exited with status {status}" + (" (killed by signal "
+                       f"{-status})" if status < 0 else ""))
+            return None
+        return line
+
+    def _fail(self, why: str) -> None:
+        self.failure = why
+        self._kill()
+
+    def _kill(self) -> None:
+        process = self._process
+        if process.poll() is None:
+            process.kill()
+            try:
+                process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+
+    # -- frames -------------------------------------------------------------------------------
+
+    def process(self, left: np.ndarray, right: np.ndarray, t: float | None = None) -> Estimate:
+        """The estimate of this pair against the previous one (see the module docstring)."""
+        t = self._index * self.dt if t is None else float(t)
+        self._index += 1
+        start = time.perf_counter()
+        rect_left, rect_right = self.rectifier.rectify(_grey(left), _grey(right))
+        rectified_at = time.perf_counter()
+        height, width = rect_left.shape
+        reply = self._request({"op": "track", "t": t, "width": width, "height": height,
+                               "images": 2},
+                              np.ascontiguousarray(rect_left).tobytes()
+                              + np.ascontiguousarray(rect_right).tobytes())
+        done = time.perf_counter()
+        timings = {"rectify": (rectified_at - start) * 1e3, "peer": (done - rectified_at) * 1e3}
+        cpu_ms = float("nan")
+        if reply is not None and "cpu_s" in reply:
+            cpu_ms = (float(reply["cpu_s"]) - self._last_cpu_s) * 1e3
+            self._last_cpu_s = float(reply["cpu_s"])
+        state = "PEER_FAILED" if reply is None else reply.get("state", "ERROR")
+        self.frames.append(PeerFrame(t, state, reply, timings["peer"], cpu_ms))
+        timings["total"] = (done - start) * 1e3
+        if reply is None:
+            self._last_pose = None
+            return _invalid(f"ORB-SLAM3 peer failed: {self.failure}", timings)
+        if not reply.get("ok"):
+            self._last_pose = None
+            return _invalid(f"ORB-SLAM3 peer error: {reply.get('error', '?')}", timings)
+        n_tracked = int(reply.get("n_tracked", 0))
+        pose = reply.get("pose_cw")
+        tracked = state in TRACKING_STATES and pose is not None
+        pose = np.array(pose, float).reshape(4, 4) if tracked else None
+        if pose is not None and not np.all(np.isfinite(pose)):
+            pose, tracked = None, False
+        depth = reply.get("median_depth_m")
+        distance_valid = tracked and depth is not None and np.isfinite(depth) and depth > 0
+        distance = float(depth) if distance_valid else 0.0
+        previous, self._last_pose = self._last_pose, pose
+        if not tracked:
+            reason = f"ORB-SLAM3 {state.lower().replace('_', ' ')}"
+            return _invalid(reason, timings, n_tracked)
+        if previous is None:
+            return Estimate(np.zeros(6), False, "ORB-SLAM3: no pose at the previous frame", 0, 0,
+                            n_tracked, n_tracked, distance, distance, distance_valid, timings)
+        rectified = twist_between(previous, pose, self.dt)
+        twist = np.concatenate([self.R1.T @ rectified[:3], self.R1.T @ rectified[3:]])
+        if not np.all(np.isfinite(twist)):
+            return _invalid("ORB-SLAM3: non-finite twist", timings, n_tracked)
+        return Estimate(twist, True, "ok", 0, 0, n_tracked, n_tracked, distance, distance,
+                        distance_valid, timings)
+
+    def reset(self) -> None:
+        """Forget the previous frame (ORB-SLAM3 keeps its map)."""
+        self._last_pose = None
+
+    def lost_frames(self) -> int:
+        return sum(1 for frame in self.frames if frame.state not in TRACKING_STATES)
+
+    def close(self) -> None:
+        """Shut the peer down (killed if it does not within 10 s); idempotent."""
+        if getattr(self, "_process", None) is None:
+            return
+        if not self.failure and self._process.poll() is None:
+            self._request({"op": "shutdown"}, timeout_s=10.0)
+        try:
+            self._process.stdin.close()
+        except OSError:
+            pass
+        try:
+            self._process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self._kill()
+        self._process.stdout.close()
+        self._log.close()
+        self._process = None
+
+    def __enter__(self) -> "OrbSlam3Stereo":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+def _invalid(reason: str, timings: dict, n_tracked: int = 0) -> Estimate:
+    return Estimate(np.zeros(6), False, reason, 0, 0, n_tracked, 0, 0.0, 0.0, False, timings)
