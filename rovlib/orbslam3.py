@@ -31,7 +31,7 @@ the peer's stderr, which the client writes to a log file (``log_path``).
 (``rovlib.calibration.Rectifier``) and gives ORB-SLAM3 the rectified pair as two distortion-free
 PinHole cameras (``Camera.type: Rectified`` is reported to crash). ORB-SLAM3's poses are then those
 of the *rectified* left camera; its twist is rotated back into the real left camera by R1ᵀ (R1
-turns the left camera into the rectified one, § Frames of docs/design.md), and the depth of map
+turns the left camera into the rectified one: docs/design.md, § Frames), and the depth of map
 points is taken along the real left optical axis, R1 e_z in rectified coordinates.
 
 **What comes back** is a ``rovlib.pipeline.Estimate`` per frame, like the vision pipeline's: the
@@ -263,21 +263,38 @@ class OrbSlam3Stereo:
 
     def _request(self, header: dict, payload: bytes = b"", timeout_s: float | None = None):
         """Send one request and wait for its reply line; None (and ``failure`` set, the process
-        killed) when the peer is gone or silent for ``timeout_s``."""
+        killed) when the peer is gone or silent for ``timeout_s``. Writing and reading both run in
+        a helper thread: a stopped peer blocks the write of a frame (larger than the pipe's
+        buffer) as well as the read, and the timeout covers both."""
         if self.failure:
             return None
         process = self._process
         if process.poll() is not None:
             self._fail(f"peer exited with status {process.returncode}")
             return None
-        try:
-            process.stdin.write(json.dumps(header).encode() + b"\n" + payload)
-            process.stdin.flush()
-        except (BrokenPipeError, OSError, ValueError):
-            self._fail(f"peer exited with status {process.wait(timeout=5)} (broken pipe)")
+        timeout_s = timeout_s or self.timeout_s
+        box = {}
+
+        def exchange():
+            try:
+                process.stdin.write(json.dumps(header).encode() + b"\n" + payload)
+                process.stdin.flush()
+                box["line"] = process.stdout.readline()
+            except (OSError, ValueError) as error:  # broken pipe: the peer is gone
+                box["error"] = error
+
+        worker = threading.Thread(target=exchange, daemon=True)
+        worker.start()
+        worker.join(timeout_s)
+        if worker.is_alive():
+            self._fail(f"peer did not answer within {timeout_s:g} s")  # the kill frees the thread
+            worker.join(5)
             return None
-        line = self._readline(timeout_s or self.timeout_s)
-        if line is None:
+        line = box.get("line", b"")
+        if not line:
+            status = self._wait_status()
+            self._fail(f"peer exited with status {status}" + (
+                f" (killed by signal {-status})" if status is not None and status < 0 else ""))
             return None
         try:
             return json.loads(line)
@@ -285,22 +302,11 @@ class OrbSlam3Stereo:
             self._fail(f"peer broke the protocol: {line[:80]!r}")
             return None
 
-    def _readline(self, timeout_s: float):
-        box = []
-        reader = threading.Thread(target=lambda: box.append(self._process.stdout.readline()),
-                                  daemon=True)
-        reader.start()
-        reader.join(timeout_s)
-        if reader.is_alive():
-            self._fail(f"peer did not answer within {timeout_s:g} s")
+    def _wait_status(self):
+        try:
+            return self._process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
             return None
-        line = box[0] if box else b""
-        if not line:
-            status = self._process.wait(timeout=5)
-            self._fail(f"peer exited with status {status}" + (" (killed by signal "
-                       f"{-status})" if status < 0 else ""))
-            return None
-        return line
 
     def _fail(self, why: str) -> None:
         self.failure = why

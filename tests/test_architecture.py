@@ -23,7 +23,9 @@ REAL_VEHICLE_MODULES = sorted(
                                    "control", "odometry", "features", "enhance", "calibration",
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
-                                   "errors", "geometry", "config", "images")]
+                                   "errors", "geometry", "config", "images",
+                                   # the ORB-SLAM3 peer's client (issue 15)
+                                   "orbslam3")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])
 
@@ -114,3 +116,14 @@ def test_importing_them_loads_no_simulator_module():
                             cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "", f"loaded: {result.stdout.strip()}"
+
+
+def test_no_rovlib_module_imports_the_gpl_peer():
+    """ORB-SLAM3 is GPL-3.0: only peers/orbslam3/ imports pyorbslam3, run as another process."""
+    offenders = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+        if any(name == "pyorbslam3" or name.startswith(("pyorbslam3.", "peers"))
+               for name in imported_modules(module)):
+            offenders.append(module)
+    assert not offenders, f"imports the GPL peer: {offenders}"

@@ -1,0 +1,393 @@
+"""The real ORB-SLAM3 as an external peer (issue 15): vocabulary, settings, the pipe, the estimates.
+
+The vocabulary and settings tests check the files against the rules of ORB-SLAM3's own readers
+(Thirdparty/DBoW2 ``TemplatedVocabulary::loadFromTextFile`` and ``transform``, FORB.cpp;
+src/Settings.cc), transliterated here independently of the writer. The end-to-end tests fly a
+short rendered survey through ORB-SLAM3 stereo and score it against truth.csv; they need the
+peer's environment (``make peers``) and skip, saying why, without it.
+"""
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from rovlib import orbslam3
+from rovlib.calibration import StereoCalibration
+from rovlib.images import read_gray
+from rovlib.sim.camera import simulated_calibration
+from rovlib.sim.recording import Frame, interval_twist, read_truth, simulate
+from rovlib.sim.scenarios import scenario
+from rovlib.sim.vocabulary_frames import SEEDS, training_images
+
+ROOT = Path(__file__).resolve().parents[1]
+PEER_PYTHON, NO_PEER = orbslam3.peer_python()
+needs_peer = pytest.mark.skipif(PEER_PYTHON is None, reason=NO_PEER or "peer available")
+
+
+def load_builder():
+    """peers/orbslam3/vocabulary.py (numpy + OpenCV only: it runs in either environment)."""
+    if "peer_vocabulary" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("peer_vocabulary",
+                                                      orbslam3.VOCABULARY_BUILDER)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["peer_vocabulary"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["peer_vocabulary"]
+
+
+def dbow2_load(text: str) -> dict:
+    """What loadFromTextFile + transform make of ``text``, transliterated: ``std::getline`` until
+    eof (so a final newline yields one more, empty, line), a node per line, ``m_nodes.reserve`` of
+    (k^(L+1) - 1)/(k - 1) whose overflow reallocates and leaves ``m_words`` dangling, a node a leaf
+    for ``transform`` when it has no children and a word when flagged so."""
+    header, *lines = text.split("\n")
+    k, L, scoring, weighting = (int(v) for v in header.split())
+    assert 0 <= k <= 20 and 1 <= L <= 10 and 0 <= scoring <= 5 and 0 <= weighting <= 3
+    capacity = int((k ** (L + 1) - 1) / (k - 1))
+    parents, flagged, children = [None], [False], {0: []}
+    for nid, line in enumerate(lines, start=1):
+        fields = line.split()
+        assert len(fields) == 35, f"node {nid}: {len(fields)} fields (stringstream would read " \
+                                  f"garbage for the missing ones)"
+        pid = int(fields[0])
+        assert 0 <= pid < nid, f"node {nid}: parent {pid} is not a node yet"
+        assert all(0 <= int(v) <= 255 for v in fields[2:34])
+        float(fields[34])
+        parents.append(pid)
+        flagged.append(int(fields[1]) > 0)
+        children.setdefault(pid, []).append(nid)
+        children[nid] = []
+    assert len(parents) <= capacity, "m_nodes outgrew its reserve: word pointers dangle"
+    for nid in range(1, len(parents)):
+        leaf_for_transform = not children[nid]
+        assert leaf_for_transform == flagged[nid], f"node {nid}: leaf flag {flagged[nid]} but " \
+                                                   f"{len(children[nid])} children"
+    assert children[0], "transform reads the root's first child"
+    return {"k": k, "L": L, "nodes": len(parents), "words": sum(flagged)}
+
+
+# --- vocabulary --------------------------------------------------------------------------------
+
+def test_majority_centre_is_dbow2s_meanvalue():
+    builder = load_builder()
+    a = np.zeros(32, np.uint8)
+    b = np.zeros(32, np.uint8)
+    a[0], b[0], b[31] = 0b1000_0001, 0b0000_0011, 0b1000_0000
+    bits = np.unpackbits(np.stack([a, b]), axis=1)
+    # two members: N2 = 2/2 + 0 = 1, a bit set in either is set (FORB::meanValue)
+    assert builder.majority(bits).tolist() == (a | b).tolist()
+    c = np.zeros(32, np.uint8)
+    bits3 = np.unpackbits(np.stack([a, b, c]), axis=1)
+    # three: N2 = 1 + 1 = 2, only the bit both a and b have
+    assert builder.majority(bits3).tolist() == (a & b).tolist()
+
+
+def test_hamming_distance_is_the_popcount_of_xor():
+    builder = load_builder()
+    rng = np.random.default_rng(3)
+    a = rng.integers(0, 256, (5, 32), dtype=np.uint8)
+    b = rng.integers(0, 256, (4, 32), dtype=np.uint8)
+    expected = np.array([[np.unpackbits(x ^ y).sum() for y in b] for x in a])
+    assert np.array_equal(builder.hamming(builder._words(a), builder._words(b)), expected)
+
+
+def small_vocabulary(k=3, levels=3, seed=0):
+    builder = load_builder()
+    rng = np.random.default_rng(seed)
+    centres = rng.integers(0, 256, (6, 32), dtype=np.uint8)
+    documents = []
+    for _ in range(8):  # descriptors scattered around a few centres, a few flipped bits each
+        picks = centres[rng.integers(0, len(centres), 60)]
+        flips = np.packbits(rng.random((60, 256)) < 0.05, axis=1)
+        documents.append(picks ^ flips)
+    params = builder.Params(k=k, levels=levels, seed=seed)
+    return builder, documents, builder.build(documents, params)
+
+
+def test_vocabulary_text_loads_by_dbow2s_rules_and_is_deterministic():
+    builder, documents, vocabulary = small_vocabulary()
+    text = builder.to_text(vocabulary)
+    assert text.split("\n")[0] == "3 3 0 0"  # k L scoring (L1_NORM) weighting (TF_IDF)
+    assert not text.endswith("\n")
+    loaded = dbow2_load(text)
+    assert loaded["nodes"] == len(vocabulary.parent) and loaded["words"] > 9
+    assert builder.check_text(text)["nodes"] == loaded["nodes"]
+    assert builder.to_text(small_vocabulary()[2]) == text  # seeded: the same bytes again
+    assert builder.to_text(small_vocabulary(seed=1)[2]) != text
+
+
+def test_word_weights_are_dbow2s_idf():
+    builder, documents, vocabulary = small_vocabulary()
+    words = [set(builder.transform(vocabulary, d).tolist()) for d in documents]
+    leaves = np.flatnonzero(vocabulary.is_leaf)
+    for leaf in leaves[:20]:
+        n_i = sum(leaf in w for w in words)
+        expected = np.log(len(documents) / n_i) if n_i else 0.0
+        assert vocabulary.weight[leaf] == pytest.approx(expected)
+    assert np.all(vocabulary.weight[~vocabulary.is_leaf] == 0)
+
+
+def test_transform_descends_to_the_nearest_child_first_on_a_tie():
+    builder, documents, vocabulary = small_vocabulary()
+    children = {}
+    for nid in range(1, len(vocabulary.parent)):
+        children.setdefault(int(vocabulary.parent[nid]), []).append(nid)
+    for descriptor in documents[0][:25]:  # DBoW2's loop, written out
+        node = 0
+        while children.get(node):
+            distances = [int(np.unpackbits(descriptor ^ vocabulary.descriptors[c]).sum())
+                         for c in children[node]]
+            node = children[node][int(np.argmin(distances))]
+        assert builder.transform(vocabulary, descriptor[None])[0] == node
+
+
+@pytest.mark.parametrize("breakage, message", [
+    (lambda t: t + "\n", "newline"),
+    (lambda t: t.replace("3 3 0 0", "3 1 0 0", 1), "exceed"),
+    (lambda t: t.replace("3 3 0 0", "30 3 0 0", 1), "ranges"),
+    (lambda t: "\n".join(t.split("\n")[:1] + ["7 " + t.split("\n")[1].split(" ", 1)[1]]
+                         + t.split("\n")[2:]), "earlier node"),
+])
+def test_check_text_refuses_what_the_loader_would_break_on(breakage, message):
+    builder, _, vocabulary = small_vocabulary()
+    broken = breakage(builder.to_text(vocabulary))
+    with pytest.raises(ValueError, match=message):
+        builder.check_text(broken)
+    with pytest.raises(AssertionError):
+        dbow2_load(broken)
+
+
+def test_a_leaf_flag_on_an_inner_node_is_refused():
+    builder, _, vocabulary = small_vocabulary()
+    lines = builder.to_text(vocabulary).split("\n")
+    first = lines[1].split(" ")  # node 1 has children (60+ descriptors per centre)
+    assert first[1] == "0"
+    lines[1] = " ".join([first[0], "1"] + first[2:])
+    with pytest.raises(ValueError, match="flagged a leaf"):
+        builder.check_text("\n".join(lines))
+
+
+# --- settings ----------------------------------------------------------------------------------
+
+REQUIRED = {  # src/Settings.cc: key -> what readParameter<> insists on
+    "Camera.type": "string", "Camera1.fx": "real", "Camera1.fy": "real", "Camera1.cx": "real",
+    "Camera1.cy": "real", "Camera2.fx": "real", "Camera2.fy": "real", "Camera2.cx": "real",
+    "Camera2.cy": "real", "Stereo.T_c1_c2": "mat", "Stereo.ThDepth": "real",
+    "Camera.height": "int", "Camera.width": "int", "Camera.fps": "int", "Camera.RGB": "int",
+    "ORBextractor.nFeatures": "int", "ORBextractor.scaleFactor": "real",
+    "ORBextractor.nLevels": "int", "ORBextractor.iniThFAST": "int",
+    "ORBextractor.minThFAST": "int",
+    **{f"Viewer.{key}": "real" for key in ("KeyFrameSize", "KeyFrameLineWidth", "GraphLineWidth",
+                                            "PointSize", "CameraSize", "CameraLineWidth",
+                                            "ViewpointX", "ViewpointY", "ViewpointZ",
+                                            "ViewpointF")},
+}
+
+
+def read_settings(text: str):
+    return cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+
+
+@pytest.mark.parametrize("rectified", [True, False])
+def test_settings_have_every_key_orbslam3_requires_with_its_type(rectified):
+    storage = read_settings(orbslam3.settings_text(simulated_calibration(), rectified=rectified))
+    assert storage.getNode("File.version").string() == "1.0"
+    assert storage.getNode("Camera.type").string() == "PinHole"
+    for key, kind in REQUIRED.items():
+        node = storage.getNode(key)
+        assert not node.empty(), key
+        if kind == "int":
+            assert node.isInt(), key
+        elif kind == "real":
+            assert node.isReal() or node.isInt(), key
+        elif kind == "string":
+            assert node.isString(), key
+        else:
+            assert node.mat().shape == (4, 4), key
+    assert storage.getNode("loopClosing").real() == 0  # the seabed repeats: no false loops
+    assert storage.getNode("Camera.width").real() == 768
+    assert storage.getNode("Camera.fps").real() == 5
+    has_distortion = not storage.getNode("Camera1.k1").empty()
+    assert has_distortion == (not rectified)
+
+
+def test_raw_settings_give_camera2_in_camera1_the_inverse_of_rovlibs_R_T():
+    c = simulated_calibration()
+    storage = read_settings(orbslam3.settings_text(c, rectified=False))
+    T_c1_c2 = storage.getNode("Stereo.T_c1_c2").mat()
+    R, T = c.R, c.T.ravel()
+    expected = np.eye(4)
+    expected[:3, :3], expected[:3, 3] = R.T, -R.T @ T  # x_l = R^T x_r - R^T T
+    assert np.allclose(T_c1_c2, expected, atol=1e-6)
+    assert T_c1_c2[0, 3] == pytest.approx(0.1, rel=0.01)  # the right camera 0.1 m to the right
+    for name, K, D in (("Camera1", c.K1, c.D1), ("Camera2", c.K2, c.D2)):
+        assert storage.getNode(f"{name}.fx").real() == pytest.approx(K[0, 0])
+        assert storage.getNode(f"{name}.cy").real() == pytest.approx(K[1, 2])
+        assert storage.getNode(f"{name}.k1").real() == pytest.approx(D.ravel()[0])
+        assert storage.getNode(f"{name}.k3").real() == pytest.approx(D.ravel()[4])
+
+
+def test_rectified_settings_are_the_rectified_pair_a_baseline_apart():
+    c = simulated_calibration()
+    storage = read_settings(orbslam3.settings_text(c))
+    T_c1_c2 = storage.getNode("Stereo.T_c1_c2").mat()
+    baseline = -c.P2[0, 3] / c.P2[0, 0]
+    assert np.allclose(T_c1_c2, [[1, 0, 0, baseline], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+                       atol=1e-7)
+    assert storage.getNode("Camera1.fx").real() == pytest.approx(c.P1[0, 0])
+    assert storage.getNode("Camera2.cx").real() == pytest.approx(c.P2[0, 2])
+
+
+def test_settings_from_a_calibration_file(tmp_path):
+    path = tmp_path / "rig.yaml"
+    simulated_calibration(baseline=0.3).save(path)
+    text = orbslam3.settings_text(StereoCalibration.load(path), rate_hz=10)
+    storage = read_settings(text)
+    assert storage.getNode("Stereo.T_c1_c2").mat()[0, 3] == pytest.approx(0.3, rel=1e-3)
+    assert storage.getNode("Camera.fps").real() == 10
+
+
+# --- the twist from two poses ------------------------------------------------------------------
+
+def test_twist_between_poses_is_truth_csvs_convention():
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        R0 = cv2.Rodrigues(rng.normal(0, 1, 3))[0]
+        R1 = R0 @ cv2.Rodrigues(rng.normal(0, 0.1, 3))[0]
+        p0, p1 = rng.normal(0, 1, 3), rng.normal(0, 1, 3)
+        first = Frame(0.0, None, None, None, R0, p0, 0.4)
+        second = Frame(0.2, None, None, None, R1, p1, 0.4)
+        pose_cw = [np.block([[R.T, (-R.T @ p).reshape(3, 1)], [np.zeros((1, 3)), 1]])
+                   for R, p in ((R0, p0), (R1, p1))]
+        assert np.allclose(orbslam3.twist_between(*pose_cw, 0.2), interval_twist(first, second))
+
+
+def test_no_peer_interpreter_is_reported_not_raised(monkeypatch, tmp_path):
+    monkeypatch.setenv("ROVLIB_PEER_PYTHON", str(tmp_path / "missing" / "python"))
+    python, why = orbslam3.peer_python()
+    assert python is None and "make peers" in why
+
+
+# --- end to end, through the peer process ------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def vocabulary():
+    folder = ROOT / "build" / "peers"
+    start = time.perf_counter()
+    path = orbslam3.vocabulary(training_images(folder), folder)
+    print(f"vocabulary {path.name} ready in {time.perf_counter() - start:.1f} s "
+          f"(rendered frames from seeds {SEEDS})")
+    return path
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    return simulate(scenario("survey", speed=0.15), tmp_path_factory.mktemp("peer") / "survey",
+                    duration=15.0, progress=False)
+
+
+def pairs(folder: Path):
+    return [(read_gray(l), read_gray(r)) for l, r in
+            zip(sorted((folder / "left").glob("*.png")), sorted((folder / "right").glob("*.png")))]
+
+
+@needs_peer
+def test_the_cached_vocabulary_loads_by_dbow2s_rules(vocabulary):
+    text = vocabulary.read_text()
+    loaded = dbow2_load(text)
+    assert (loaded["k"], loaded["L"]) == (10, 5)
+    assert 30_000 < loaded["nodes"] <= 111_111
+    assert vocabulary.name.startswith("orbvoc-")
+
+
+@needs_peer
+def test_orbslam3_stereo_measures_the_survey_against_truth(vocabulary, recording):
+    calibration = StereoCalibration.load(recording / "calib.yaml")
+    truth = read_truth(recording / "truth.csv")
+    frames = pairs(recording)
+    with orbslam3.OrbSlam3Stereo(calibration, vocabulary, rate_hz=5) as peer:
+        estimates = [peer.process(left, right) for left, right in frames]
+        lost = peer.lost_frames()
+        cpu = np.nanmedian([f.cpu_ms for f in peer.frames])
+        wall = np.median([f.wall_ms for f in peer.frames])
+    assert not estimates[0].valid and "previous frame" in estimates[0].reason
+    for e in estimates:  # invalid frames carry finite zeros, valid ones finite numbers
+        assert np.all(np.isfinite(e.twist)) and np.isfinite(e.distance_m)
+    # estimate k is the interval k-1 -> k, truth row k-1
+    twist = np.array([e.twist for e in estimates[1:]])
+    valid = np.array([e.valid for e in estimates[1:]])
+    assert valid.mean() >= 0.9, [e.reason for e in estimates if not e.valid]
+    assert lost <= 0.1 * len(frames)
+    true = np.column_stack([truth[c] for c in "uvwpqr"])
+    error = np.abs(twist - true)[valid]
+    median, p90 = np.median(error, axis=0), np.percentile(error, 90, axis=0)
+    # measured (15 s survey at 0.15 m/s, 76 frames, machine under load): median u 2.2, v (surge)
+    # 2.5, w 0.6 mm/s, p 5.6, q 5.1, r 1.3 mrad/s; p90 v 9 mm/s. Tolerances about 3x those.
+    assert median[1] < 0.008 and p90[1] < 0.027, (median, p90)
+    assert median[0] < 0.007 and median[2] < 0.002 and median[5] < 0.004, median
+    assert median[3] < 0.017 and median[4] < 0.016, median
+    distance = np.array([e.distance_m for e in estimates])
+    distance_valid = np.array([e.distance_valid for e in estimates])
+    assert distance_valid.mean() >= 0.9
+    n = len(truth["distance_m"])  # one row per interval: the last frame has none
+    distance_error = np.abs(distance[:n] - truth["distance_m"])[distance_valid[:n]]
+    # measured 0.17 mm median, 0.44 mm p90 (flat pool floor, 0.40-0.45 m)
+    assert np.median(distance_error) < 0.0006 and np.percentile(distance_error, 90) < 0.0015
+    print(f"ORB-SLAM3 stereo: surge error median {median[1] * 1e3:.1f} mm/s, p90 "
+          f"{p90[1] * 1e3:.1f}; distance median {np.median(distance_error) * 1e3:.2f} mm; "
+          f"{wall:.0f} ms wall, {cpu:.0f} ms CPU per frame")
+
+
+@needs_peer
+@pytest.mark.parametrize("fault", ["kill", "hang"])
+def test_a_peer_killed_or_hung_mid_run_gives_invalid_estimates_with_a_reason(
+        vocabulary, recording, fault):
+    calibration = StereoCalibration.load(recording / "calib.yaml")
+    frames = pairs(recording)[:8]
+    with orbslam3.OrbSlam3Stereo(calibration, vocabulary, timeout_s=3.0) as peer:
+        before = [peer.process(left, right) for left, right in frames[:4]]
+        assert before[-1].valid
+        process = peer._process
+        os.kill(process.pid, signal.SIGKILL if fault == "kill" else signal.SIGSTOP)
+        start = time.perf_counter()
+        after = [peer.process(left, right) for left, right in frames[4:]]
+        elapsed = time.perf_counter() - start
+    assert process.poll() is not None  # gone, not left behind
+    assert elapsed < 3.0 + 10.0
+    for e in after:
+        assert not e.valid and not e.distance_valid
+        assert np.all(e.twist == 0) and e.distance_m == 0
+        assert "ORB-SLAM3 peer failed" in e.reason
+    expected = "exited" if fault == "kill" else "did not answer"
+    assert expected in after[0].reason and expected in after[-1].reason
+    assert peer.lost_frames() == len(after)
+
+
+@needs_peer
+def test_the_protocol_keeps_the_monocular_modes_and_refuses_them_for_now(tmp_path):
+    process = subprocess.Popen([str(PEER_PYTHON), str(orbslam3.SERVER)], stdin=subprocess.PIPE,
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        replies = []
+        for request in ({"op": "init", "mode": "monocular", "vocabulary": "-", "settings": "-"},
+                        {"op": "init", "mode": "sonar"}, {"op": "dance"}, {"op": "shutdown"}):
+            process.stdin.write(json.dumps(request).encode() + b"\n")
+            process.stdin.flush()
+            replies.append(json.loads(process.stdout.readline()))
+        assert process.wait(timeout=20) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert not replies[0]["ok"] and "not implemented" in replies[0]["error"]
+    assert not replies[1]["ok"] and "unknown mode" in replies[1]["error"]
+    assert not replies[2]["ok"] and "unknown op" in replies[2]["error"]
+    assert replies[3]["ok"]
