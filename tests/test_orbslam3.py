@@ -391,3 +391,18 @@ def test_the_protocol_keeps_the_monocular_modes_and_refuses_them_for_now(tmp_pat
     assert not replies[1]["ok"] and "unknown mode" in replies[1]["error"]
     assert not replies[2]["ok"] and "unknown op" in replies[2]["error"]
     assert replies[3]["ok"]
+
+
+@needs_peer
+def test_the_peer_benchmark_reports_every_method_side_by_side(tmp_path, vocabulary):
+    out = tmp_path / "peer.json"
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "peer.py"), "--frames", "6",
+                    "--json", str(out)], check=True, capture_output=True, timeout=600,
+                   env={**os.environ, "PYTHONPATH": str(ROOT)})
+    result = json.loads(out.read_text())
+    assert set(result) == {"rovlib fast", "rovlib paper", "orbslam3 stereo"}
+    for r in result.values():
+        assert set(r["error_median"]) == {"u", "v", "w", "p", "q", "r", "distance"}
+        assert 0 <= r["valid_share"] <= 1 and r["wall_ms"]["runs"] == 5
+        assert r["cpu_ms_median"] > 0
+    assert result["orbslam3 stereo"]["failure"] == ""
