@@ -93,8 +93,7 @@ def run(frames: int = 60, scenario: str = "survey", start_s: float | None = None
         result[name] = {
             "valid_share": len(valid) / len(truth),
             "distance_valid_share": len(errors["distance"]) / len(truth),
-            "error_median": {c: _stat(v, 50) for c, v in errors.items()},
-            "error_p90": {c: _stat(v, 90) for c, v in errors.items()},
+            **_percentiles(errors),
             "wall_ms": timing.summary_ms([e.timings_ms["total"] for e in found[1:]]),
             "cpu_ms_median": float(np.nanmedian(methods[name].cpu_ms[1:])),
             "frames": len(flight), "scenario": scenario, "start_s": start_s}
@@ -103,8 +102,11 @@ def run(frames: int = 60, scenario: str = "survey", start_s: float | None = None
     return result
 
 
-def _stat(errors, percentile):
-    return float(np.percentile(errors, percentile)) if errors else None
+def _percentiles(errors: dict) -> dict:
+    """{"error_median": {name: median}, "error_p90": {name: p90}}; None for an empty list."""
+    return {key: {name: float(np.percentile(values, q)) if values else None
+                  for name, values in errors.items()}
+            for key, q in (("error_median", 50), ("error_p90", 90))}
 
 
 def main(argv: list[str] | None = None) -> int:
