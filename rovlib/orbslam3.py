@@ -19,8 +19,10 @@ stdin, each one line of JSON, and reads one line of JSON per request from its st
   ``RECENTLY_LOST``, ``LOST``, ...), ``pose_cw`` (16 numbers, the 4x4 world-to-camera pose of the
   camera ORB-SLAM3 sees, row-major, or null), ``n_tracked`` (map points tracked in this frame),
   ``median_depth_m`` (median depth of those points along ``axis``, in that camera's frame, or
-  null), ``track_ms`` (wall time of the track call in the peer) and ``cpu_s`` (the peer process's
-  CPU time so far, all its threads).
+  null), ``map_changed`` (a loop closure, map merge or global bundle adjustment since the last
+  reply, after which the previous pose is no longer in the same world frame), ``track_ms`` (wall
+  time of the track call in the peer) and ``cpu_s`` (the peer process's CPU time so far, all its
+  threads).
 - ``{"op": "shutdown"}`` stops ORB-SLAM3's threads; the peer replies and exits. End of input does
   the same.
 
@@ -39,8 +41,9 @@ left camera's mean twist since the previous frame in its own frame (u, v, w, p, 
 logarithm of the relative pose over Δt, the convention of ``truth.csv``, ``rovlib.sim.recording``)
 and the distance from the bottom (the median depth of the tracked map points along the left
 optical axis: on a flat bottom the axis distance). A frame is invalid, with finite zeros and a
-reason, when ORB-SLAM3 is not tracking (``state``), when the previous frame had no pose, when the
-peer replies with an error, or when the peer process has exited, crashed or not answered within
+reason, when ORB-SLAM3 is not tracking (``state``), when the previous frame had no pose (a new map
+after a loss has a new world frame, so a loss always costs the next interval too), when the map
+changed under the previous pose (``map_changed``), when the peer replies with an error, or when the peer process has exited, crashed or not answered within
 ``timeout_s`` (it is then killed, and every later frame is invalid with the same reason): never
 an exception into the loop, never NaN.
 
@@ -363,9 +366,11 @@ class OrbSlam3Stereo:
         if not tracked:
             reason = f"ORB-SLAM3 {state.lower().replace('_', ' ')}"
             return _invalid(reason, timings, n_tracked)
-        if previous is None:
-            return Estimate(np.zeros(6), False, "ORB-SLAM3: no pose at the previous frame", 0, 0,
-                            n_tracked, n_tracked, distance, distance, distance_valid, timings)
+        if previous is None or reply.get("map_changed"):
+            why = "no pose at the previous frame" if previous is None else \
+                "the map changed since the previous frame"
+            return Estimate(np.zeros(6), False, f"ORB-SLAM3: {why}", 0, 0, n_tracked, n_tracked,
+                            distance, distance, distance_valid, timings)
         rectified = twist_between(previous, pose, self.dt)
         twist = np.concatenate([self.R1.T @ rectified[:3], self.R1.T @ rectified[3:]])
         if not np.all(np.isfinite(twist)):

@@ -406,3 +406,28 @@ def test_the_peer_benchmark_reports_every_method_side_by_side(tmp_path, vocabula
         assert 0 <= r["valid_share"] <= 1 and r["wall_ms"]["runs"] == 5
         assert r["cpu_ms_median"] > 0
     assert result["orbslam3 stereo"]["failure"] == ""
+
+
+@needs_peer
+def test_featureless_frames_before_and_after_tracking_are_invalid_with_orbslam3s_state(
+        vocabulary, recording):
+    calibration = StereoCalibration.load(recording / "calib.yaml")
+    frames = pairs(recording)[:10]
+    blank = np.full_like(frames[0][0], 128)
+    with orbslam3.OrbSlam3Stereo(calibration, vocabulary) as peer:
+        before = [peer.process(blank, blank) for _ in range(2)]
+        tracked = [peer.process(left, right) for left, right in frames[:5]]
+        lost = [peer.process(blank, blank) for _ in range(3)]
+        again = [peer.process(left, right) for left, right in frames[5:]]
+        states = [frame.state for frame in peer.frames]
+    assert states[:2] == ["NOT_INITIALIZED"] * 2
+    assert all("ORB-SLAM3 not initialized" == e.reason for e in before)
+    assert [e.valid for e in tracked] == [False, True, True, True, True]
+    assert all(not e.valid and e.reason.startswith("ORB-SLAM3 ") for e in lost)
+    assert all(s != "OK" for s in states[7:10]), states
+    for e in before + lost:
+        assert np.all(e.twist == 0) and e.distance_m == 0 and not e.distance_valid
+    # tracking resumes (a new map or relocalisation); the first interval after the loss is never
+    # differenced across the gap
+    assert not again[0].valid
+    assert any(e.valid for e in again[1:]), [e.reason for e in again]

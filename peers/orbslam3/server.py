@@ -14,8 +14,10 @@ Replies carry ``ok`` (false with ``error`` when the request failed; the process 
 ORB-SLAM3 itself exits) and, for ``track``: ``t``, ``state`` (ORB-SLAM3's tracking state by name),
 ``pose_cw`` (the camera's 4x4 world-to-camera pose, row-major, or null when ORB-SLAM3 has none),
 ``n_tracked`` (map points tracked in this frame), ``median_depth_m`` (the median, over those map
-points, of their depth along ``axis`` in the camera frame; null without points), ``track_ms`` (wall
-time of the track call) and ``cpu_s`` (this process's CPU time so far, all threads).
+points, of their depth along ``axis`` in the camera frame; null without points), ``map_changed``
+(a loop closure, map merge or global bundle adjustment since the last reply: the world frame may
+have moved), ``track_ms`` (wall time of the track call) and ``cpu_s`` (this process's CPU time so
+far, all threads).
 
 ORB-SLAM3 writes its log to stdout (C++ ``std::cout``). So that it cannot corrupt the protocol,
 the protocol gets a private copy of the original stdout and file descriptor 1 is pointed at
@@ -93,6 +95,7 @@ class Peer:
         return {"ok": True, "t": t, "state": result.state.name,
                 "pose_cw": None if pose is None else np.asarray(pose, float).ravel().tolist(),
                 "n_tracked": int(result.num_tracked_points), "median_depth_m": depth,
+                "map_changed": bool(self.slam.map_changed()),
                 "track_ms": track_ms, "cpu_s": time.process_time()}
 
     def shutdown(self) -> dict:
