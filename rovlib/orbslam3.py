@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -224,7 +225,7 @@ class OrbSlam3Stereo:
     the peer process.
 
     ``vocabulary``: a DBoW2 text file (``vocabulary()``); ``workdir``: where the settings and the
-    peer's log go (a temporary folder if None).
+    peer's log go (if None, a temporary folder, removed on close unless the peer failed).
     """
 
     def __init__(self, calibration: StereoCalibration, vocabulary: str | os.PathLike,
@@ -236,6 +237,7 @@ class OrbSlam3Stereo:
         self.timeout_s = require_positive("timeout_s", timeout_s)
         self.rectifier = calibration.rectifier()
         self.R1 = np.asarray(calibration.R1, float)
+        self._own_workdir = workdir is None  # removed on a clean close, kept after a failure
         self.workdir = Path(workdir or tempfile.mkdtemp(prefix="rovlib-orbslam3-")).resolve()
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.settings_path = write_settings(calibration, self.workdir / "orbslam3_stereo.yaml",
@@ -402,6 +404,8 @@ class OrbSlam3Stereo:
         self._process.stdout.close()
         self._log.close()
         self._process = None
+        if self._own_workdir and not self.failure:
+            shutil.rmtree(self.workdir, ignore_errors=True)
 
     def __enter__(self) -> "OrbSlam3Stereo":
         return self

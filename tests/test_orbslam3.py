@@ -350,10 +350,10 @@ def test_orbslam3_stereo_measures_the_survey_against_truth(vocabulary, recording
 @needs_peer
 @pytest.mark.parametrize("fault", ["kill", "hang"])
 def test_a_peer_killed_or_hung_mid_run_gives_invalid_estimates_with_a_reason(
-        vocabulary, recording, fault):
+        vocabulary, recording, fault, tmp_path):
     calibration = StereoCalibration.load(recording / "calib.yaml")
     frames = pairs(recording)[:8]
-    with orbslam3.OrbSlam3Stereo(calibration, vocabulary, timeout_s=3.0) as peer:
+    with orbslam3.OrbSlam3Stereo(calibration, vocabulary, timeout_s=3.0, workdir=tmp_path) as peer:
         before = [peer.process(left, right) for left, right in frames[:4]]
         assert before[-1].valid
         process = peer._process
@@ -370,6 +370,7 @@ def test_a_peer_killed_or_hung_mid_run_gives_invalid_estimates_with_a_reason(
     expected = "exited" if fault == "kill" else "did not answer"
     assert expected in after[0].reason and expected in after[-1].reason
     assert peer.lost_frames() == len(after)
+    assert "Vocabulary loaded" in peer.log_path.read_text()  # ORB-SLAM3's own log, kept
 
 
 @needs_peer
