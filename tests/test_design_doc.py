@@ -12,7 +12,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "design.md"
-SKIP_DIRS = {".git", ".venv", "build", "__pycache__", ".ipynb_checkpoints", ".pytest_cache"}
+SKIP_DIRS = {".git", ".venv", ".venv-peers", "build", "__pycache__", ".ipynb_checkpoints",
+             ".pytest_cache"}
 SUFFIXES = {".py", ".md", ".ipynb", ".toml", ".yml", ".yaml", ".txt", ".cfg", ".lock", ".csv"}
 CITATION = re.compile(r"docs/design\.md,?\s*§\s*([^§.,;:()`'\"\\\n]+)")
 PRIVATE_NOTE = "DESIGN" + ".md"  # spelt apart so that this file does not cite it
