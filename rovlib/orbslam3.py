@@ -121,6 +121,8 @@ def vocabulary(images, out_dir: str | os.PathLike, k: int = 10, levels: int = 5,
             [str(python), str(VOCABULARY_BUILDER), "--list", listing.name, "--out-dir",
              str(out_dir), "--k", str(k), "--levels", str(levels), "--seed", str(seed)],
             capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise RovlibError(f"the vocabulary builder took more than {timeout_s:g} s") from None
     finally:
         os.unlink(listing.name)
     if done.returncode != 0:
@@ -254,11 +256,13 @@ class OrbSlam3Stereo:
             [str(_require_peer()), "-u", str(SERVER)], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=self._log, cwd=str(self.workdir))
         axis = self.R1 @ np.array([0.0, 0.0, 1.0])  # the real left optical axis, rectified coords
-        reply = self._request({"op": "init", "mode": "stereo", "vocabulary": str(Path(vocabulary).resolve()),
-                               "settings": str(self.settings_path.resolve()), "axis": axis.tolist()},
+        reply = self._request({"op": "init", "mode": "stereo",
+                               "vocabulary": str(Path(vocabulary).resolve()),
+                               "settings": str(self.settings_path), "axis": axis.tolist()},
                               timeout_s=init_timeout_s)
         if reply is None or not reply.get("ok"):
             why = self.failure or (reply or {}).get("error", "no reply")
+            self.failure = f"did not start: {why}"  # keeps the work folder and its log
             self.close()
             raise RovlibError(f"ORB-SLAM3 peer did not start: {why} (log: {self.log_path})")
         self.load_s = float(reply["load_s"])

@@ -22,6 +22,7 @@ import pytest
 
 from rovlib import orbslam3
 from rovlib.calibration import StereoCalibration
+from rovlib.errors import RovlibError
 from rovlib.images import read_gray
 from rovlib.sim.camera import simulated_calibration
 from rovlib.sim.recording import Frame, interval_twist, read_truth, simulate
@@ -432,3 +433,12 @@ def test_featureless_frames_before_and_after_tracking_are_invalid_with_orbslam3s
     # differenced across the gap
     assert not again[0].valid
     assert any(e.valid for e in again[1:]), [e.reason for e in again]
+
+
+@needs_peer
+def test_a_peer_that_cannot_start_says_why_and_keeps_its_log(tmp_path):
+    with pytest.raises(RovlibError, match="did not start.*Vocabulary file not found"):
+        orbslam3.OrbSlam3Stereo(simulated_calibration(), tmp_path / "missing.txt",
+                                workdir=tmp_path / "work")
+    assert (tmp_path / "work" / "peer.log").is_file()
+    assert (tmp_path / "work" / "orbslam3_stereo.yaml").is_file()
