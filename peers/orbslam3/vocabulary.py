@@ -141,9 +141,9 @@ def _kmedians(descriptors: np.ndarray, k: int, rng: np.random.Generator):
             break
         labels = new
         keep = [c for c in range(len(centres)) if np.any(labels == c)]
-        centres = np.stack([majority(bits[labels == c]) for c in keep])
-        if len(keep) < k:
-            labels = None  # relabel against the surviving centres
+        if len(keep) < len(centres):
+            labels = None  # a centre lost its members: relabel against the surviving ones
+        centres = np.stack([majority(bits[new == c]) for c in keep])
     labels = np.argmin(hamming(words, _words(centres)), axis=1)
     used = np.unique(labels)
     remap = np.full(len(centres), -1)

@@ -61,6 +61,7 @@ def rendered_images(folder: str | os.PathLike, seeds=SEEDS, duration_s: float = 
     if not target.is_dir():
         folder.mkdir(parents=True, exist_ok=True)
         partial = Path(tempfile.mkdtemp(prefix=".rendered.", dir=folder))
+        partial.chmod(0o755)
         try:
             step = max(1, round(every_s * config.FRAME_RATE_HZ))  # flown at the loop's rate
             for seed in seeds:
