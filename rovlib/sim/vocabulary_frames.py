@@ -11,7 +11,8 @@ EUVP photographs differently, which is as close to "unseen floor" as a simulator
 photographs gets.
 
 Rendered frames are cached in ``folder/rendered-<key>/`` with ``key`` a hash of the simulator's
-source and the parameters, so they are rendered once per simulator version.
+source and the parameters, so they are rendered once per simulator version (an older version's
+folder is removed when a new one is rendered).
 """
 
 from __future__ import annotations
@@ -72,6 +73,9 @@ def rendered_images(folder: str | os.PathLike, seeds=SEEDS, duration_s: float = 
                         left, _, _ = camera.render(frame.eta)
                         cv2.imwrite(str(partial / f"seed{seed}_{k // step:03d}.png"), left)
             os.replace(partial, target)
+            for stale in folder.glob("rendered-*"):  # frames of an older simulator
+                if stale != target:
+                    shutil.rmtree(stale, ignore_errors=True)
         except BaseException:
             shutil.rmtree(partial, ignore_errors=True)
             raise
