@@ -248,7 +248,7 @@ class OrbSlam3Stereo:
         self.failure = ""  # why the peer is gone, once it is
         self.frames: list[PeerFrame] = []
         self.load_s = float("nan")
-        self._index = 0
+        self._t = None  # the last frame's timestamp (s)
         self._last_pose = None
         self._last_cpu_s = 0.0
         self._log = open(self.log_path, "ab")
@@ -333,9 +333,15 @@ class OrbSlam3Stereo:
     # -- frames -------------------------------------------------------------------------------
 
     def process(self, left: np.ndarray, right: np.ndarray, t: float | None = None) -> Estimate:
-        """The estimate of this pair against the previous one (see the module docstring)."""
-        t = self._index * self.dt if t is None else float(t)
-        self._index += 1
+        """The estimate of this pair against the previous one (see the module docstring). ``t``
+        (s) defaults to the last frame's plus ``dt``; the twist is over ``dt``, which a caller may
+        set per frame as ``rovlib.loop`` does for the pipeline (the time actually elapsed)."""
+        # the frames' clock: the loop sets ``dt`` to the time actually elapsed (a missing frame
+        # makes it longer), and ORB-SLAM3 wants increasing timestamps
+        if t is None:
+            t = 0.0 if self._t is None else self._t + self.dt
+        t = float(t)
+        self._t = t
         start = time.perf_counter()
         rect_left, rect_right = self.rectifier.rectify(_grey(left), _grey(right))
         rectified_at = time.perf_counter()

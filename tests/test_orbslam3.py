@@ -442,3 +442,21 @@ def test_a_peer_that_cannot_start_says_why_and_keeps_its_log(tmp_path):
                                 workdir=tmp_path / "work")
     assert (tmp_path / "work" / "peer.log").is_file()
     assert (tmp_path / "work" / "orbslam3_stereo.yaml").is_file()
+
+
+@needs_peer
+def test_a_skipped_frame_is_one_longer_interval_as_the_loop_sets_dt(vocabulary, recording):
+    calibration = StereoCalibration.load(recording / "calib.yaml")
+    truth = read_truth(recording / "truth.csv")
+    frames = pairs(recording)[:12]
+    with orbslam3.OrbSlam3Stereo(calibration, vocabulary) as peer:
+        estimates = []
+        for k in (0, 1, 2, 3, 4, 6, 7, 8, 10, 11):  # frames 5 and 9 never arrive
+            peer.dt = 0.2 if k in (0, 1, 2, 3, 4, 7, 8, 11) else 0.4
+            estimates.append((k, peer.process(*frames[k])))
+        stamps = [frame.t for frame in peer.frames]
+    assert stamps == pytest.approx([0, 0.2, 0.4, 0.6, 0.8, 1.2, 1.4, 1.6, 2.0, 2.2])
+    surge_after_gap = [e.twist[1] for k, e in estimates if k in (6, 10)]
+    true = [(truth["v"][k - 2] + truth["v"][k - 1]) / 2 for k in (6, 10)]  # mean over 0.4 s
+    assert all(e.valid for _, e in estimates[1:])
+    assert np.allclose(surge_after_gap, true, atol=0.01)
