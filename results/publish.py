@@ -1,11 +1,12 @@
 """Write the campaign part of results/README.md from a flights file (``rovlib experiment --flights``).
 
-    python results/publish.py results/flights.csv [--readme results/README.md]
+    python results/publish.py results/flights.csv [--readme results/README.md] [--tables results/tables.csv]
 
 Replaces what lies between ``<!-- campaign:begin -->`` and ``<!-- campaign:end -->`` in the README
 with: the seeds flown per column and table, Tables 2–5 side by side (mean ± 95 % half-width, the
 paper's value in brackets), the paired differences of the comparisons the text relies on, and
-Table 6 from the same flights. Every number is computed here from the flights file; nothing is
+Table 6 from the same flights; and writes the table rows (``experiments.aggregate``, the columns of
+``rovlib experiment --out``) to ``--tables``. Every number is computed here from the flights file; nothing is
 typed. The flights must all come from one code version (the ``code`` column), which is printed
 in the page. The README is rewritten through a temporary file, so a failed run leaves it as it
 was.
@@ -20,7 +21,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from rovlib import experiments
+from rovlib import experiments, tables
 
 BEGIN, END = "<!-- campaign:begin -->", "<!-- campaign:end -->"
 # (first, second, why the text compares them)
@@ -46,6 +47,10 @@ def seeds_markdown(flights: list[dict]) -> str:
                 per_row.append(sorted(int(f["seed"]) for f in flights if f["column"] == c
                                       and f["scenario"] == r.scenario
                                       and float(f["speed_m_s"]) == r.speed))
+            per_row = [p for p in per_row if p]
+            if not per_row:
+                cells.append("–")
+                continue
             fewest = min(per_row, key=len)
             cells.append(", ".join(map(str, fewest)) + ("" if all(p == fewest for p in per_row)
                                                         else " (some rows more)"))
@@ -92,6 +97,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("flights")
     parser.add_argument("--readme", default=str(Path(__file__).with_name("README.md")))
+    parser.add_argument("--tables", default=str(Path(__file__).with_name("tables.csv")))
     args = parser.parse_args(argv)
     with open(args.flights, newline="") as f:
         flights = [row for row in csv.DictReader(f)]
@@ -108,7 +114,8 @@ def main(argv=None) -> int:
     with os.fdopen(handle, "w") as out:
         out.write(new)
     os.replace(temporary, readme)
-    print(f"wrote {readme} from {len(flights)} flights")
+    tables.write_csv(experiments.aggregate(flights), args.tables, experiments.CSV_COLUMNS)
+    print(f"wrote {readme} and {args.tables} from {len(flights)} flights")
     return 0
 
 

@@ -1,0 +1,66 @@
+"""results/publish.py: the campaign section of results/README.md and results/tables.csv written from a
+flights file, every number computed from it, and nothing touched when the input is wrong."""
+
+import csv
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from rovlib import experiments
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def publish():
+    spec = importlib.util.spec_from_file_location("publish", ROOT / "results" / "publish.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def flights_file(path, iae, code="abc"):
+    row = experiments.TABLES[3][0]  # u = 0.1 m/s, variable course: IAE of surge
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, experiments.FLIGHT_COLUMNS)
+        writer.writeheader()
+        for column, values in iae.items():
+            for seed, value in enumerate(values):
+                writer.writerow({"scenario": row.scenario, "speed_m_s": row.speed, "column": column,
+                                 "seed": seed, "duration_s": "", "code": code, "iae_heading": 1.0,
+                                 "iae_surge": value, "iae_distance": 1.0, "loop_ms_mean": 10.0,
+                                 "loop_ms_median": 9.0, "loop_ms_p99": 20.0, "loops": 751,
+                                 "vision_valid_fraction": 1.0, "bottom_contacts": 0})
+    return path
+
+
+def test_publishes_means_intervals_and_paired_verdicts(publish, tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("head\n<!-- campaign:begin -->\nold\n<!-- campaign:end -->\ntail\n")
+    flights = flights_file(tmp_path / "flights.csv", {"stereo-descriptor": [1.0, 1.1, 1.2],
+                                                       "laser": [2.0, 2.1, 2.2]})
+    assert publish.main([str(flights), "--readme", str(readme), "--tables", str(tmp_path / "t.csv")]) == 0
+    text = readme.read_text()
+    assert text.startswith("head\n") and text.endswith("tail\n") and "old" not in text
+    assert "6 flights, code version `abc`" in text
+    assert "| stereo-descriptor | – | 0, 1, 2 | – | – |" in text and "| laser | – | 0, 1, 2 | – | – |" in text
+    assert "1.1 ± 0.25" in text  # mean of 1.0, 1.1, 1.2; t(0.975, 2) x 0.1 / sqrt(3) = 0.248
+    # paired: every seed differs by exactly -1.0, so the interval is zero wide and the verdict firm
+    assert "stereo-descriptor lower beyond the spread in 1 of 1 rows" in text
+    rows = list(csv.DictReader(open(tmp_path / "t.csv")))
+    assert {r["method"]: float(r["iae"]) for r in rows} == pytest.approx({"stereo-descriptor": 1.1, "laser": 2.1})
+
+
+def test_refuses_mixed_code_versions_and_leaves_the_readme(publish, tmp_path):
+    readme = tmp_path / "README.md"
+    original = "<!-- campaign:begin -->\nold\n<!-- campaign:end -->\n"
+    readme.write_text(original)
+    flights = flights_file(tmp_path / "flights.csv", {"laser": [2.0, 2.1]})
+    text = flights.read_text().splitlines()
+    text[-1] = text[-1].replace(",abc,", ",other,")
+    flights.write_text("\n".join(text) + "\n")
+    with pytest.raises(SystemExit, match="2 code versions"):
+        publish.main([str(flights), "--readme", str(readme), "--tables", str(tmp_path / "t.csv")])
+    assert readme.read_text() == original and not (tmp_path / "t.csv").exists()
+    assert list(tmp_path.glob("*.partial")) == []
