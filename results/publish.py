@@ -58,10 +58,13 @@ def seeds_markdown(flights: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def verdict_counts(differences: list[dict]) -> tuple[int, int, int]:
-    lower = sum(d["significant"] and d["difference"] < 0 for d in differences)
-    higher = sum(d["significant"] and d["difference"] > 0 for d in differences)
-    return lower, higher, len(differences) - lower - higher
+def verdict_counts(differences: list[dict]) -> tuple[int, int, int, int]:
+    """(lower, higher, within the spread) over the rows with at least two paired seeds, and the
+    number of rows with one seed (no interval, so no verdict)."""
+    paired = [d for d in differences if d["seeds"] > 1]
+    lower = sum(d["significant"] and d["difference"] < 0 for d in paired)
+    higher = sum(d["significant"] and d["difference"] > 0 for d in paired)
+    return lower, higher, len(paired) - lower - higher, len(differences) - len(paired)
 
 
 def campaign_markdown(flights: list[dict]) -> str:
@@ -81,9 +84,10 @@ def campaign_markdown(flights: list[dict]) -> str:
         differences = experiments.compare_columns(flights, first, second)
         if not differences:
             continue
-        lower, higher, within = verdict_counts(differences)
+        lower, higher, within, single = verdict_counts(differences)
         parts += [f"#### {first} − {second} ({why}): {first} lower beyond the spread in {lower} of "
-                  f"{len(differences)} rows, higher in {higher}, within the spread in {within}", "",
+                  f"{lower + higher + within} rows with paired seeds, higher in {higher}, within the "
+                  f"spread in {within}" + (f"; {single} rows with one seed" if single else ""), "",
                   experiments.comparison_markdown(differences), ""]
     parts += ["### Table 6, the loop's own time per column (same flights)", "",
               "Mean over every loop of every flight, the median of the flights' medians and the worst "

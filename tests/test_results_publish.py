@@ -47,7 +47,7 @@ def test_publishes_means_intervals_and_paired_verdicts(publish, tmp_path):
     assert "| stereo-descriptor | – | 0, 1, 2 | – | – |" in text and "| laser | – | 0, 1, 2 | – | – |" in text
     assert "1.1 ± 0.25" in text  # mean of 1.0, 1.1, 1.2; t(0.975, 2) x 0.1 / sqrt(3) = 0.248
     # paired: every seed differs by exactly -1.0, so the interval is zero wide and the verdict firm
-    assert "stereo-descriptor lower beyond the spread in 1 of 1 rows" in text
+    assert "stereo-descriptor lower beyond the spread in 1 of 1 rows with paired seeds" in text
     rows = list(csv.DictReader(open(tmp_path / "t.csv")))
     assert {r["method"]: float(r["iae"]) for r in rows} == pytest.approx({"stereo-descriptor": 1.1, "laser": 2.1})
 
