@@ -199,8 +199,12 @@ def _build_parser() -> argparse.ArgumentParser:
                                  "paper's method on the comparison methods' ORB front end), "
                                  "stereo-fast (rovlib's KLT front end; alias stereo), laser "
                                  "(mono + two laser dots, the paper's \"SLAM lasers\"), "
-                                 "stereo-vo (keyframe PnP, \"SLAM stereo\"), imu (mono + IMU "
-                                 "scale filter, \"SLAM IMU\"), or all; default stereo-fast")
+                                 "stereo-vo (keyframe PnP, rovlib's analogue of \"SLAM "
+                                 "stereo\"), imu (mono + IMU scale filter, \"SLAM IMU\"), "
+                                 "orbslam3-stereo (the real ORB-SLAM3 stereo, \"SLAM stereo\" "
+                                 "itself, an external peer process: needs make peers), or all "
+                                 "(the six rovlib columns, no peer; all,orbslam3-stereo adds "
+                                 "it); default stereo-fast")
     experiment.add_argument("--flights", metavar="CSV",
                             help="one row per finished flight, appended as each ends; flights "
                                  "already in it from the same code are not flown again "
@@ -226,7 +230,9 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--config", choices=("fast", "paper"), default="fast",
                       help="fast: rovlib's pipeline and the fuzzy lookup surface; paper: ORB "
                            "every frame, whole-row search, scikit-fuzzy live (default fast)")
-    live.add_argument("--method", default="stereo", help="vision method (default stereo)")
+    live.add_argument("--method", default="stereo",
+                      help="vision method: stereo, laser, stereo-vo, imu, or orbslam3-stereo "
+                           "(the real ORB-SLAM3, needs make peers) (default stereo)")
     live.add_argument("--speed", type=float, default=0.2, help="scenario speed, m/s (default 0.2)")
     live.add_argument("--seed", type=int, default=0)
     live.add_argument("--realtime", action="store_true",
@@ -555,6 +561,7 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     if not args.calib:
         raise RovlibError("--recording and --cameras need the rig's --calib file")
     calibration = StereoCalibration.load(args.calib)
+    settings = loop.with_peer_vocabulary(settings.check())  # before a camera is opened
     if args.recording:
         source = sources.RecordingSource(*args.recording)
     else:

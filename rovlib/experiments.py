@@ -3,8 +3,9 @@
 Each row of a table is a scenario (``rovlib.sim.scenarios``) flown in closed loop
 (``rovlib.loop``) with one of the paper's four measurement methods in the loop — its stereo
 vision, or the analogues of its "SLAM lasers", "SLAM stereo" and "SLAM IMU" set-ups
-(``rovlib.baselines``) — and the IAE of the controlled quantity against the truth; Table 6 is the
-mean time of the loop's own work (vision + filters + controllers, not rendering) per method. Runs are seeded and independent, so rows × seeds go through joblib:
+(``rovlib.baselines``), or the real ORB-SLAM3 stereo as an external peer process (column
+``orbslam3-stereo``, "SLAM stereo" itself, beside its analogue ``stereo-vo``) — and the IAE
+of the controlled quantity against the truth; Table 6 is the mean time of the loop's own work (vision + filters + controllers, not rendering) per method. Runs are seeded and independent, so rows × seeds go through joblib:
 ``n_jobs`` processes here, or a cluster through any joblib backend (``joblib.parallel_config
 (backend="dask")``) without changing this code.
 
@@ -105,6 +106,10 @@ class Column:
 
 
 CONFIGS = {"paper": pipeline.PAPER, "descriptor": pipeline.DESCRIPTOR, "fast": pipeline.FAST}
+# front ends that are not rovlib's pipeline: the real ORB-SLAM3, an external GPL-3.0 peer process
+# (``rovlib.orbslam3``, ``make peers``) with its own ORB extractor, the project's own vocabulary
+# and loop closing off
+PEER_FRONT_ENDS = ("orbslam3",)
 # Every column says its front end. The three comparison methods need every frame's ORB
 # descriptors (keyframe and monocular matching), so they run on the descriptor front end;
 # ``stereo-descriptor`` is the paper's method on that same front end, the fair comparison with
@@ -122,7 +127,13 @@ COLUMNS = {c.name: c for c in (
     Column("stereo-vo", "stereo-vo", "descriptor", "stereo-vo",
            "keyframe stereo VO: PnP + RANSAC, pose differencing"),
     Column("imu", "imu", "descriptor", "imu", "mono ORB scaled by a visual-inertial filter"),
+    Column("orbslam3-stereo", "orbslam3-stereo", "orbslam3", "stereo-vo",
+           "the real ORB-SLAM3 1.0 stereo (external GPL-3.0 peer process, the project's own "
+           "vocabulary, loop closing off): velocity from consecutive poses, distance the median "
+           "depth of the tracked map points"),
 )}
+# the columns that need no peer process: what ``all`` means, flown anywhere rovlib installs
+ROVLIB_COLUMNS = tuple(name for name, c in COLUMNS.items() if c.config not in PEER_FRONT_ENDS)
 ALIASES = {"stereo": "stereo-fast"}  # the loop's own name for its default
 
 
@@ -139,7 +150,8 @@ def column_settings(name: str, settings: loop.LoopSettings = loop.LoopSettings()
                     ) -> loop.LoopSettings:
     """``settings`` with the method and the pipeline configuration of column ``name``."""
     c = column(name)
-    return dataclasses.replace(settings, method=c.method, pipeline=CONFIGS[c.config])
+    return dataclasses.replace(settings, method=c.method,
+                               pipeline=CONFIGS.get(c.config, settings.pipeline))
 
 
 @dataclass(frozen=True)
@@ -160,7 +172,9 @@ class Flight:
 FLIGHT_COLUMNS = ("scenario", "speed_m_s", "column", "seed", "duration_s", "code",
                   "iae_heading", "iae_surge", "iae_distance", "loop_ms_mean", "loop_ms_median",
                   "loop_ms_p99", "loops",
-                  "vision_valid_fraction", "bottom_contacts")
+                  "vision_valid_fraction", "bottom_contacts", "peer_cpu_ms_mean")
+# columns a flights file written by older code may lack (read as NaN)
+OPTIONAL_FLIGHT_COLUMNS = ("peer_cpu_ms_mean",)
 
 
 def code_version() -> str:
@@ -181,6 +195,7 @@ def _fly(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log]
 
 
 def _flight_row(flight: Flight, log: loop.Log, code: str) -> dict:
+    peer_cpu = np.asarray(log["ms_peer_cpu"][1:], float)
     return {"scenario": flight.scenario, "speed_m_s": flight.speed, "column": flight.column,
             "seed": flight.seed, "duration_s": "" if flight.duration is None else flight.duration,
             "code": code, **{f"iae_{q}": loop.iae(log, q) for q in UNITS},
@@ -188,7 +203,9 @@ def _flight_row(flight: Flight, log: loop.Log, code: str) -> dict:
             "loop_ms_median": float(np.median(log["loop_ms"][1:])),
             "loop_ms_p99": float(np.percentile(log["loop_ms"][1:], 99)), "loops": len(log),
             "vision_valid_fraction": log.summary["vision_valid_fraction"],
-            "bottom_contacts": log.summary.get("bottom_contacts", 0)}
+            "bottom_contacts": log.summary.get("bottom_contacts", 0),
+            "peer_cpu_ms_mean": float(np.nanmean(peer_cpu)) if np.isfinite(peer_cpu).any()
+            else math.nan}
 
 
 def _read_flights(path: Path, code: str) -> dict[tuple, dict]:
@@ -205,7 +222,8 @@ def _read_flights(path: Path, code: str) -> dict[tuple, dict]:
                 flight = Flight(row["scenario"], float(row["speed_m_s"]), row["column"],
                                 int(row["seed"]), float(row["duration_s"])
                                 if row["duration_s"] else None)
-                values = {k: float(row[k]) for k in FLIGHT_COLUMNS[6:]}
+                values = {k: float(row[k] if k not in OPTIONAL_FLIGHT_COLUMNS
+                                   else row.get(k) or "nan") for k in FLIGHT_COLUMNS[6:]}
             except (KeyError, ValueError):
                 continue
             done[flight.key(code)] = {**row, **values}
@@ -283,18 +301,28 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
     todo = [f for f in wanted if f.key(code) not in done
             or (logs is not None and f.seed == 0 and f not in cached_logs)]
     flown = {}
+    if any(COLUMNS[f.column].config in PEER_FRONT_ENDS for f in todo):
+        # once, here: a missing peer is one line naming make peers before any flight, and the
+        # parallel flights do not race to build the vocabulary
+        resolved = loop.with_peer_vocabulary(dataclasses.replace(settings,
+                                                                 method="orbslam3-stereo"))
+        settings = dataclasses.replace(settings, vocabulary=resolved.vocabulary)
     if todo:
         tasks = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
             delayed(_fly)(f, settings) for f in todo)
         appending = None if path is None else open(path, "a", newline="")
         try:
+            header = FLIGHT_COLUMNS
             if appending is not None and appending.tell() == 0:
                 csv.writer(appending).writerow(FLIGHT_COLUMNS)
+            elif appending is not None:  # a file begun by older code keeps its own columns
+                with open(path, newline="") as existing:
+                    header = tuple(next(csv.reader(existing), FLIGHT_COLUMNS))
             for flight, log in tqdm(tasks, total=len(todo), desc="flights", disable=not progress):
                 row = _flight_row(flight, log, code)
                 flown[flight.key(code)] = row
                 if appending is not None:
-                    csv.DictWriter(appending, FLIGHT_COLUMNS).writerow(
+                    csv.DictWriter(appending, header, extrasaction="ignore").writerow(
                         {k: tables_module._cell(v) for k, v in row.items()})
                     appending.flush()
                 if flight.seed == 0:
@@ -444,16 +472,24 @@ def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: floa
 
 
 def parse_methods(text: str) -> list[str]:
-    """``"all"`` or column names of ``COLUMNS`` (also ``"a,b"``) -> the list of column names."""
-    if text == "all":
-        return list(COLUMNS)
-    names = [n.strip() for n in str(text).split(",") if n.strip()]
-    return [column(name).name for name in names or [text]]
+    """Column names of ``COLUMNS``, comma-separated, -> the list of column names. ``all`` is
+    rovlib's own columns (``ROVLIB_COLUMNS``: no peer process needed, so ``all`` means the same
+    with or without ``make peers``); ``all,orbslam3-stereo`` adds the real ORB-SLAM3."""
+    names = [n.strip() for n in str(text).split(",") if n.strip()] or [str(text)]
+    out = []
+    for name in names:
+        out += list(ROVLIB_COLUMNS) if name == "all" else [column(name).name]
+    return list(dict.fromkeys(out))
 
 
 def _label(name: str) -> str:
+    """The column with its front end, and for a SLAM column whether it is the real system or
+    rovlib's analogue of it."""
     c = column(name)
-    return f"{c.name} ({c.config} front end; paper: {PAPER_NAMES[c.paper]})"
+    if c.config in PEER_FRONT_ENDS:
+        return f"{c.name} (the real ORB-SLAM3; paper: {PAPER_NAMES[c.paper]})"
+    analogue = ", rovlib's analogue" if c.paper != "stereo" else ""
+    return f"{c.name} ({c.config} front end{analogue}; paper: {PAPER_NAMES[c.paper]})"
 
 
 def side_by_side(rows: list[dict]) -> str:
@@ -491,7 +527,12 @@ def loop_times(flights: list[dict], methods=None) -> dict[str, dict]:
         if runs:
             loops = np.array([float(f["loops"]) - 1 for f in runs])
             means = np.array([float(f["loop_ms_mean"]) for f in runs])
+            cpu = np.array([float(f.get("peer_cpu_ms_mean", math.nan)) for f in runs])
+            kept = np.isfinite(cpu)
             out[method] = {"mean_ms": float(np.sum(means * loops) / np.sum(loops)),
+                           "peer_cpu_ms": float(np.sum(cpu[kept] * loops[kept])
+                                                / np.sum(loops[kept])) if kept.any()
+                           else math.nan,
                            "median_ms": float(np.median([float(f["loop_ms_median"])
                                                          for f in runs])),
                            "p99_ms": float(max(float(f["loop_ms_p99"]) for f in runs)),
@@ -501,12 +542,17 @@ def loop_times(flights: list[dict], methods=None) -> dict[str, dict]:
 
 
 def table6_markdown(times: dict[str, dict]) -> str:
-    """Table 6 beside the paper's (its i7-6700HQ laptop; ours: this machine)."""
-    lines = ["| method | mean loop [ms] | median | worst p99 | paper (i7-6700HQ) [ms] |",
-             "|---|---|---|---|---|"]
+    """Table 6 beside the paper's (its i7-6700HQ laptop; ours: this machine). A peer column's
+    loop waits for the peer, so its loop time is the peer's wall time plus the rest of the loop;
+    ``peer CPU`` is the peer process's CPU per frame over all its threads (ORB-SLAM3's local
+    mapping runs beside tracking), "–" for rovlib's in-process columns."""
+    lines = ["| method | mean loop [ms] | median | worst p99 | peer CPU per frame [ms] | "
+             "paper (i7-6700HQ) [ms] |", "|---|---|---|---|---|---|"]
     for method, t in times.items():
+        cpu = t.get("peer_cpu_ms", math.nan)
         lines.append(f"| {_label(method)} | {t['mean_ms']:.1f} | "
-                     f"{t['median_ms']:.1f} | {t['p99_ms']:.1f} | {t['paper_ms']:g} |")
+                     f"{t['median_ms']:.1f} | {t['p99_ms']:.1f} | "
+                     f"{'–' if not np.isfinite(cpu) else f'{cpu:.1f}'} | {t['paper_ms']:g} |")
     return "\n".join(lines)
 
 

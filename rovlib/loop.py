@@ -31,6 +31,12 @@ Degradation and safety, in order:
 4. nothing non-finite reaches a thruster (``rovlib.control.normalised_mix``; asserted every loop).
 
 The run log (``rovlib.runlog``) is written as the loop runs, one flushed row per loop.
+
+A peer method (``PEER_METHODS``: the real ORB-SLAM3 stereo, ``rovlib.orbslam3``) runs in its own
+process; the loop waits for its reply, so that wait is in the loop's vision time (``ms_vision``,
+``ms_peer``; the peer's CPU per frame is ``ms_peer_cpu``). A peer that dies or hangs gives
+invalid estimates (the degradation above, never NaN), and the process is ended with the run,
+however the run ends (an error, ``KeyboardInterrupt``).
 """
 
 from __future__ import annotations
@@ -57,17 +63,23 @@ from rovlib.sim.vehicle import PARAMETER_SETS
 from rovlib.vehicles import DryRunVehicle, Readings, VehicleInterface
 
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
+# methods run by an external peer process (issue 15): the real ORB-SLAM3 stereo, the paper's
+# "SLAM stereo" itself (``rovlib.orbslam3``; needs ``make peers``), beside the analogue stereo-vo
+PEER_METHODS = ("orbslam3-stereo",)
 SAFE_MODES = ("hold-depth", "stop")
 INTEGRAL_LIMIT = 0.5  # the integral term's share of the surge command, at most
 FUZZY_ENGINES = ("lookup", "skfuzzy")
 STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
                                                               "ms_control")
+# a peer method's round trip through the pipe (wall, inside ms_vision) and the peer's CPU time for
+# the frame over all its threads; NaN for the in-process methods
+PEER_COLUMNS = ("ms_peer", "ms_peer_cpu")
 LOG_COLUMNS = ("t", "wall_s", "heading_setpoint_deg", "surge_setpoint_m_s",
                "distance_setpoint_m", "heading_deg", "surge_m_s", "distance_m", "compass_deg",
                "depth_sensor_m", "surge_raw_m_s", "surge_filtered_m_s", "distance_raw_m",
                "distance_filtered_m", "vision_valid", "distance_valid", "frame_ok", "safe",
                "overrun", "yaw_command", "surge_command", "heave_command", "n_features",
-               "n_tracked", "loop_ms") + STAGE_COLUMNS + ("status",)
+               "n_tracked", "loop_ms") + STAGE_COLUMNS + PEER_COLUMNS + ("status",)
 
 
 @dataclass(frozen=True)
@@ -78,7 +90,7 @@ class LoopSettings:
 
     period_s: float = 0.2
     measurement: str = "stereo"  # or "truth"
-    method: str = "stereo"  # a VISION_METHODS name
+    method: str = "stereo"  # a VISION_METHODS or PEER_METHODS name
     vehicle: str = "videoray"
     rig: recording.Rig = recording.Rig()
     pipeline: pipeline.PipelineConfig = pipeline.FAST
@@ -90,13 +102,14 @@ class LoopSettings:
     max_speed_m_s: float = 1.5  # above the top speed of inspection-class ROVs (Pro III: 1.3 m/s)
     surge_integral: float = 0.0  # k_i (command per m): integral action on surge, beyond the paper
     imu_filter: dict = field(default_factory=dict)  # ScaleFilter overrides for the IMU method
+    vocabulary: str | None = None  # ORB-SLAM3's DBoW2 file for a peer method (run resolves it)
 
     def check(self) -> "LoopSettings":
         require_positive("period", self.period_s)
         require_non_negative("vision timeout", self.vision_timeout_s)
         require_non_negative("surge integral gain", self.surge_integral)
         for name, value, known in (("measurement", self.measurement, ("stereo", "truth")),
-                                   ("method", self.method, VISION_METHODS),
+                                   ("method", self.method, VISION_METHODS + PEER_METHODS),
                                    ("vehicle", self.vehicle, tuple(PARAMETER_SETS)),
                                    ("fuzzy engine", self.fuzzy, FUZZY_ENGINES),
                                    ("safe mode", self.safe_mode, SAFE_MODES)):
@@ -171,6 +184,18 @@ class Pilot:
         self._last_images = None
         self._processed_t = None
         self._integral = 0.0  # ∫ surge error dt, for the optional integral action
+
+    def close(self) -> None:
+        """End the vision method's resources (a peer method's process); idempotent."""
+        close = getattr(self.vision, "close", None)
+        if close is not None:
+            close()
+
+    def report(self) -> dict:
+        """What the vision method says of itself for the run's summary (a peer's failure, lost
+        frames, times), or {}."""
+        report = getattr(self.vision, "report", None)
+        return report() if report is not None else {}
 
     def _surge_integral(self, setpoint: float, measured: float | None, command: float) -> float:
         """The fuzzy PD's surge command plus k_i ∫e dt (``surge_integral``; 0, the paper's PD,
@@ -316,6 +341,16 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
     ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm)."""
     rate = 1.0 / settings.period_s
     mount = mount or Mount(tilt_rad=settings.rig.tilt_rad)
+    if settings.method == "orbslam3-stereo":
+        # the real ORB-SLAM3 in its own process; the vocabulary is a file (``run`` and
+        # ``experiments.campaign`` build the project's own, ``with_peer_vocabulary``)
+        from rovlib import orbslam3
+
+        if not settings.vocabulary:
+            raise RovlibError("orbslam3-stereo needs ORB-SLAM3's vocabulary file "
+                              "(LoopSettings.vocabulary; rovlib.loop.with_peer_vocabulary "
+                              "builds the project's own)")
+        return orbslam3.OrbSlam3Stereo(calibration, settings.vocabulary, rate)
     if settings.method == "stereo":
         return pipeline.VisionPipeline(calibration, settings.pipeline, rate)
     # keyframe and monocular matching need every frame's descriptors: a tracking config (the
@@ -335,7 +370,20 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
         from rovlib.baselines.imu_mono import ImuMonoOdometry
 
         return ImuMonoOdometry(calibration, config, rate, mount=mount, **settings.imu_filter)
-    raise RovlibError(f"unknown method {settings.method!r}; available: {', '.join(VISION_METHODS)}")
+    raise RovlibError(f"unknown method {settings.method!r}; available: "
+                      f"{', '.join(VISION_METHODS + PEER_METHODS)}")
+
+
+def with_peer_vocabulary(settings: LoopSettings) -> LoopSettings:
+    """``settings`` with ORB-SLAM3's vocabulary resolved when its method needs one and has none:
+    the project's own, built from ``rovlib.sim.vocabulary_frames`` and cached under
+    ``build/peers/``. Without the peer's environment: a ``RovlibError`` naming ``make peers``."""
+    if settings.method not in PEER_METHODS or settings.measurement != "stereo" or \
+            settings.vocabulary:
+        return settings
+    from rovlib.sim.vocabulary_frames import peer_vocabulary
+
+    return dataclasses.replace(settings, vocabulary=str(peer_vocabulary()))
 
 
 @dataclass
@@ -380,14 +428,14 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     truth_of = getattr(vehicle, "truth", None)
     log = Log()
     writer = None
-    if log_path:
-        from rovlib import runlog
-
-        writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata or {})
     steps = int(math.floor(duration / period + 1e-9)) + 1
     overruns = missed_ticks = 0
-    start = time.monotonic()
-    try:
+    try:  # the pilot's resources (a peer process) end with the run, however it ends
+        if log_path:
+            from rovlib import runlog
+
+            writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata or {})
+        start = time.monotonic()
         for k in tqdm(range(steps), desc=name, disable=not progress):
             t = k * period
             if realtime:
@@ -422,11 +470,13 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     finally:
         if writer is not None:
             writer.close()
+        pilot.close()
     vehicle.stop()
     log.summary = summarise(log, period, overruns=overruns, missed_ticks=missed_ticks,
                             source_stats=_stats(source),
                             nan_readings=getattr(vehicle, "nan_readings", 0),
                             bottom_contacts=getattr(vehicle, "bottom_contacts", 0))
+    log.summary.update(pilot.report())
     return log
 
 
@@ -458,6 +508,8 @@ def _row(t, wall, wanted, truth, readings, decision: Decision, overrun: bool) ->
         row[f"ms_{stage}"] = decision.timings_ms.get(stage, nan)
     for stage in ("ms_vision", "ms_filters", "ms_control"):
         row[stage] = decision.timings_ms[stage]
+    row["ms_peer"] = decision.timings_ms.get("peer", nan)
+    row["ms_peer_cpu"] = decision.timings_ms.get("peer_cpu", nan)
     return row
 
 
@@ -472,7 +524,7 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     replaces the scenario's profile (e.g. a setpoint change mid-run).
     """
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
-    settings = settings.check()
+    settings = with_peer_vocabulary(settings.check())
     rig = settings.rig
     if settings.method == "laser" and settings.measurement == "stereo":
         rig = dataclasses.replace(rig, lasers=True)  # the laser pointers are on this vehicle
@@ -535,6 +587,12 @@ def describe_summary(summary: dict) -> str:
                  f"NaN sensor readings {s['nan_sensor_readings']}; "
                  f"non-finite commands {s['non_finite_commands']}"
                  + (f"; frames: {frames}" if frames else ""))
+    if "peer_failure" in s:
+        lines.append(f"ORB-SLAM3 peer: {s['peer_frames']} frames, {s['peer_lost_frames']} not "
+                     f"tracked; loaded in {s['peer_load_s']:.1f} s; per frame median "
+                     f"{s['peer_wall_ms_median']:.0f} ms wall, {s['peer_cpu_ms_median']:.0f} ms "
+                     f"CPU; " + (f"failed: {s['peer_failure']}" if s["peer_failure"]
+                                 else "no failure"))
     return "\n".join(lines)
 
 

@@ -47,6 +47,11 @@ changed under the previous pose (``map_changed``), when the peer replies with an
 ``timeout_s`` (it is then killed, and every later frame is invalid with the same reason): never
 an exception into the loop, never NaN.
 
+Its ``timings_ms`` carry ``rectify`` (rovlib's rectification), ``peer`` (the round trip through
+the pipe: the time the caller waits for ORB-SLAM3), ``total`` and ``peer_cpu`` (the peer
+process's CPU time for this frame over all its threads, ORB-SLAM3's local mapping included; NaN
+when the peer is gone).
+
 **Settings** (``write_settings``) are ORB-SLAM3 1.0 settings from any rovlib calibration. Loop
 closing is off (``loopClosing: 0``): the simulated seabed repeats every 1.584 m
 (``rovlib.sim.scene.euvp_texture``) and ORB-SLAM3 finds false loops on it.
@@ -233,6 +238,7 @@ class OrbSlam3Stereo:
     def __init__(self, calibration: StereoCalibration, vocabulary: str | os.PathLike,
                  rate_hz: float = config.FRAME_RATE_HZ, workdir: str | os.PathLike | None = None,
                  timeout_s: float = 10.0, init_timeout_s: float = 300.0):
+        python = _require_peer()  # before any folder or file is made
         self.calibration = calibration
         self.rate_hz = require_positive("rate_hz", rate_hz)
         self.dt = 1.0 / self.rate_hz
@@ -253,7 +259,7 @@ class OrbSlam3Stereo:
         self._last_cpu_s = 0.0
         self._log = open(self.log_path, "ab")
         self._process = subprocess.Popen(
-            [str(_require_peer()), "-u", str(SERVER)], stdin=subprocess.PIPE,
+            [str(python), "-u", str(SERVER)], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=self._log, cwd=str(self.workdir))
         axis = self.R1 @ np.array([0.0, 0.0, 1.0])  # the real left optical axis, rectified coords
         reply = self._request({"op": "init", "mode": "stereo",
@@ -359,6 +365,7 @@ class OrbSlam3Stereo:
         state = "PEER_FAILED" if reply is None else reply.get("state", "ERROR")
         self.frames.append(PeerFrame(t, state, reply, timings["peer"], cpu_ms))
         timings["total"] = (done - start) * 1e3
+        timings["peer_cpu"] = cpu_ms  # the peer's CPU (all its threads) for this frame; NaN if gone
         if reply is None:
             self._last_pose = None
             return _invalid(f"ORB-SLAM3 peer failed: {self.failure}", timings)
@@ -396,6 +403,16 @@ class OrbSlam3Stereo:
 
     def lost_frames(self) -> int:
         return sum(1 for frame in self.frames if frame.state not in TRACKING_STATES)
+
+    def report(self) -> dict:
+        """What a run log's summary says of the peer: its failure ("" if none), the frames it did
+        not track, its load time (s), and its wall and CPU time per frame (medians, ms)."""
+        cpu = [f.cpu_ms for f in self.frames if np.isfinite(f.cpu_ms)]
+        return {"peer_failure": self.failure, "peer_frames": len(self.frames),
+                "peer_lost_frames": self.lost_frames(), "peer_load_s": self.load_s,
+                "peer_wall_ms_median": float(np.median([f.wall_ms for f in self.frames]))
+                if self.frames else float("nan"),
+                "peer_cpu_ms_median": float(np.median(cpu)) if cpu else float("nan")}
 
     def close(self) -> None:
         """Shut the peer down (killed if it does not within 10 s); idempotent."""

@@ -100,9 +100,11 @@ def test_side_by_side_tables_and_table6(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "SLAM lasers" in text and "SLAM IMU" in text and "descriptor front end" in text
     lines = out.read_text().splitlines()
-    assert len(lines) == 1 + 4 * len(experiments.COLUMNS)
+    # "all" is rovlib's own columns: the real ORB-SLAM3 is asked for by name (needs make peers)
+    assert len(lines) == 1 + 4 * len(experiments.ROVLIB_COLUMNS)
+    assert "orbslam3" not in text
     flights = (tmp_path / "all_flights.csv").read_text().splitlines()
-    assert len(flights) == 1 + 4 * len(experiments.COLUMNS)  # Table 4: four flights a column
+    assert len(flights) == 1 + 4 * len(experiments.ROVLIB_COLUMNS)  # Table 4: four a column
     rows, flights = experiments.campaign((4,), ("laser",), 1, 1.0)
     times = experiments.loop_times(flights, ["laser"])
     # Table 6's mean is over every loop of every flight (the first loop, without a previous
@@ -120,9 +122,13 @@ def test_each_column_flies_its_own_front_end():
     for name, c in experiments.COLUMNS.items():
         settings = experiments.column_settings(name)
         assert settings.method == c.method
-        assert settings.pipeline == experiments.CONFIGS[c.config]
+        if c.config in experiments.PEER_FRONT_ENDS:  # ORB-SLAM3's own front end, not rovlib's
+            assert c.method in loop.PEER_METHODS
+        else:
+            assert settings.pipeline == experiments.CONFIGS[c.config]
     # the comparison methods and stereo-descriptor share one front end: the fair comparison
-    shared = {c.config for c in experiments.COLUMNS.values() if c.method != "stereo"}
+    shared = {c.config for c in experiments.COLUMNS.values() if c.method != "stereo"
+              and c.config not in experiments.PEER_FRONT_ENDS}
     assert shared == {experiments.COLUMNS["stereo-descriptor"].config}
     assert experiments.column("stereo").name == "stereo-fast"
 

@@ -460,3 +460,159 @@ def test_a_skipped_frame_is_one_longer_interval_as_the_loop_sets_dt(vocabulary, 
     true = [(truth["v"][k - 2] + truth["v"][k - 1]) / 2 for k in (6, 10)]  # mean over 0.4 s
     assert all(e.valid for _, e in estimates[1:])
     assert np.allclose(surge_after_gap, true, atol=0.01)
+
+
+# --- in the closed loop: the column orbslam3-stereo (issue 15, phase 2) -------------------------
+
+def peer_settings(vocabulary, **changes):
+    import dataclasses
+
+    from rovlib import experiments
+
+    return dataclasses.replace(experiments.column_settings("orbslam3-stereo"),
+                               vocabulary=str(vocabulary), **changes)
+
+
+class PeerWatch:
+    """``on_loop`` that keeps the peer's process (and runs ``action(t, process)`` each loop)."""
+
+    def __init__(self, action=None):
+        self.processes, self.action = [], action
+
+    def __call__(self, row, frame, pilot):
+        process = pilot.vision._process
+        if process is not None and process not in self.processes:
+            self.processes.append(process)
+        if self.action is not None:
+            self.action(row["t"], process)
+
+
+def assert_no_peer_left(watch):
+    assert watch.processes, "the peer never ran"
+    for process in watch.processes:
+        assert process.poll() is not None, f"peer {process.pid} left running"
+    children = subprocess.run(["ps", "-o", "pid=,args=", "--ppid", str(os.getpid())],
+                              capture_output=True, text=True).stdout
+    assert str(orbslam3.SERVER) not in children, children
+
+
+@needs_peer
+def test_orbslam3_stereo_in_the_closed_loop_measures_against_truth(vocabulary):
+    from rovlib import loop
+    from rovlib.sim import scenarios
+
+    watch = PeerWatch()
+    log = loop.run(scenarios.scenario("variable-surge", 0.2), 8.0, peer_settings(vocabulary),
+                   on_loop=watch)
+    assert_no_peer_left(watch)
+    s = log.summary
+    assert s["non_finite_commands"] == 0 and s["peer_failure"] == ""
+    assert s["vision_valid_fraction"] >= 0.9 and s["peer_lost_frames"] <= 2
+    assert all(np.isfinite(s[f"iae_{q}"]) for q in ("heading", "surge", "distance"))
+    valid = log["vision_valid"] == 1
+    surge = np.abs(log["surge_raw_m_s"] - log["surge_m_s"])[valid]  # against the vehicle's truth
+    distance_ok = log["distance_valid"] == 1
+    distance = np.abs(log["distance_raw_m"] - log["distance_m"])[distance_ok]
+    # measured (8 s, 41 loops, machine under load): surge median 5-7, p90 17-22 mm/s (the
+    # start, accelerating from rest, is the larger part); distance median 0.2, p90 0.5 mm
+    assert np.median(surge) < 0.018 and np.percentile(surge, 90) < 0.05, surge
+    assert np.median(distance) < 0.0006 and np.percentile(distance, 90) < 0.0015, distance
+    # the loop waits for the peer: its round trip is inside the vision time, and the peer's CPU
+    # for the frame is logged beside it
+    peer = log["ms_peer"][1:]
+    assert np.all(np.isfinite(peer)) and np.all(peer <= log["ms_vision"][1:] + 1e-6)
+    assert np.all(log["ms_vision"][1:] <= log["loop_ms"][1:] + 1e-6)
+    assert np.nanmedian(log["ms_peer_cpu"][1:]) > 0
+    print(f"orbslam3-stereo in the loop: surge error median {np.median(surge) * 1e3:.1f} mm/s, "
+          f"p90 {np.percentile(surge, 90) * 1e3:.1f}; distance median "
+          f"{np.median(distance) * 1e3:.2f} mm; loop median {np.median(log['loop_ms'][1:]):.0f} "
+          f"ms, peer CPU {np.nanmedian(log['ms_peer_cpu'][1:]):.0f} ms")
+
+
+@needs_peer
+@pytest.mark.parametrize("fault", ["kill", "hang"])
+def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(vocabulary, fault):
+    from rovlib import loop
+    from rovlib.sim import scenarios
+
+    def strike(t, process):
+        if abs(t - 1.0) < 1e-6:
+            os.kill(process.pid, signal.SIGKILL if fault == "kill" else signal.SIGSTOP)
+
+    watch = PeerWatch(strike)
+    log = loop.run(scenarios.scenario("variable-surge", 0.2), 6.0, peer_settings(vocabulary),
+                   on_loop=watch)
+    assert_no_peer_left(watch)
+    t, status = log["t"], log["status"]
+    commands = np.column_stack([log[c] for c in ("yaw_command", "surge_command",
+                                                 "heave_command")])
+    assert np.all(np.isfinite(commands)) and log.summary["non_finite_commands"] == 0
+    assert log["vision_valid"][(t > 0) & (t <= 1.0)].all()  # tracking until the fault
+    after = t > 1.0
+    assert not log["vision_valid"][after].any() and not log["distance_valid"][after].any()
+    reason = "exited" if fault == "kill" else "did not answer"
+    assert reason in log.summary["peer_failure"]
+    assert all("ORB-SLAM3 peer failed" in s for s in status[after])
+    # the existing degradation: hold for the vision timeout (2 s), then the safe state (surge 0,
+    # the depth held on the pressure sensor)
+    safe = log["safe"] == 1
+    assert not safe[t <= 3.0].any() and safe[t >= 3.4].all()
+    assert np.all(log["surge_command"][safe] == 0)
+    assert all(s.startswith("safe: no valid vision") for s in status[safe])
+
+
+@needs_peer
+@pytest.mark.parametrize("interruption", [KeyboardInterrupt, RuntimeError])
+def test_the_peer_ends_with_a_run_that_is_interrupted_or_fails(vocabulary, interruption):
+    from rovlib import loop
+    from rovlib.sim import scenarios
+
+    def stop(t, process):
+        if t >= 0.4:
+            raise interruption("stop")
+
+    watch = PeerWatch(stop)
+    with pytest.raises(interruption):
+        loop.run(scenarios.scenario("variable-surge", 0.2), 5.0, peer_settings(vocabulary),
+                 on_loop=watch)
+    assert_no_peer_left(watch)
+
+
+def test_without_the_peer_asking_for_it_is_one_line_naming_make_peers(monkeypatch, tmp_path,
+                                                                       capsys):
+    from rovlib.cli import main
+
+    monkeypatch.setenv("ROVLIB_PEER_PYTHON", str(tmp_path / "missing" / "python"))
+    for argv in (["experiment", "--table", "4", "--method", "orbslam3-stereo", "--duration", "1",
+                  "--out", str(tmp_path / "t4.csv")],
+                 ["live", "--scenario", "constant-surge", "--method", "orbslam3-stereo",
+                  "--duration", "1", "--log", str(tmp_path / "run.csv")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "make peers" in err, err
+        assert "Traceback" not in err
+    assert not (tmp_path / "t4_flights.csv").exists() or \
+        len((tmp_path / "t4_flights.csv").read_text().splitlines()) <= 1
+
+
+def test_the_real_orbslam3_and_its_analogue_are_two_labelled_columns():
+    from rovlib import experiments, loop
+
+    real, analogue = experiments.COLUMNS["orbslam3-stereo"], experiments.COLUMNS["stereo-vo"]
+    assert real.paper == analogue.paper == "stereo-vo"  # both the paper's "SLAM stereo"
+    assert real.method in loop.PEER_METHODS and real.config == "orbslam3"
+    assert "orbslam3-stereo" not in experiments.parse_methods("all")  # all: no peer needed
+    assert experiments.parse_methods("all,orbslam3-stereo")[-1] == "orbslam3-stereo"
+    assert "real ORB-SLAM3" in experiments._label("orbslam3-stereo")
+    assert "analogue" in experiments._label("stereo-vo")
+    assert "analogue" not in experiments._label("stereo-fast")
+    flights = [{"column": c, "loops": 11, "loop_ms_mean": ms, "loop_ms_median": ms,
+                "loop_ms_p99": ms, "peer_cpu_ms_mean": cpu}
+               for c, ms, cpu in (("stereo-vo", 50.0, float("nan")),
+                                  ("orbslam3-stereo", 90.0, 60.0),
+                                  ("orbslam3-stereo", 80.0, 50.0))]
+    times = experiments.loop_times(flights)
+    assert times["orbslam3-stereo"]["peer_cpu_ms"] == pytest.approx(55.0)
+    assert times["orbslam3-stereo"]["paper_ms"] == 191.0
+    table = experiments.table6_markdown(times)
+    assert "| 85.0 |" in table and "| 55.0 |" in table and "| – |" in table

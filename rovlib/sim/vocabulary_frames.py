@@ -85,3 +85,16 @@ def rendered_images(folder: str | os.PathLike, seeds=SEEDS, duration_s: float = 
 def training_images(folder: str | os.PathLike) -> list[Path]:
     """Real photographs, then rendered frames: the vocabulary's training set."""
     return real_images() + rendered_images(folder)
+
+
+def peer_vocabulary(folder: str | os.PathLike | None = None) -> Path:
+    """ORB-SLAM3's vocabulary from ``training_images``, built by the peer and cached in ``folder``
+    (default ``build/peers/`` of the repository: ``rovlib.orbslam3.vocabulary``). Without the
+    peer's environment a one-line ``RovlibError`` that names ``make peers``."""
+    from rovlib import orbslam3
+
+    python, why = orbslam3.peer_python()
+    if python is None:
+        raise RovlibError(f"the ORB-SLAM3 peer is not installed: {why}")
+    folder = Path(folder) if folder is not None else orbslam3.ROOT / "build" / "peers"
+    return orbslam3.vocabulary(training_images(folder), folder)
