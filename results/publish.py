@@ -104,7 +104,10 @@ def main(argv=None) -> int:
     parser.add_argument("--tables", default=str(Path(__file__).with_name("tables.csv")))
     args = parser.parse_args(argv)
     with open(args.flights, newline="") as f:
-        flights = [row for row in csv.DictReader(f)]
+        # an empty cell is a number the flight does not have (the peer's CPU time of rovlib's own
+        # columns; a file from code before a column existed): NaN, as the campaign reads it
+        flights = [{k: ("nan" if v == "" and k != "duration_s" else v) for k, v in row.items()}
+                   for row in csv.DictReader(f)]
     if not flights:
         raise SystemExit(f"{args.flights} holds no flights")
     readme = Path(args.readme)
