@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from rovlib.errors import RovlibError, finite_array
@@ -70,3 +71,25 @@ def kinematics_J(eta) -> np.ndarray:
 
 
 __all__ = ["COS_THETA_MIN", "attitude_transform", "kinematics_J", "rotation_matrix", "skew"]
+
+
+def interval_twist(R_first, p_first, R_second, p_second, dt: float) -> np.ndarray:
+    """The mean twist (u, v, w, p, q, r) that carries a frame from pose 1 to pose 2 in ``dt``, in
+    its own axes at pose 1: the SE(3) logarithm of the relative pose over Δt,
+    ω = log(R₁ᵀ R₂) / Δt and v = V(ω Δt)⁻¹ R₁ᵀ (p₂ − p₁) / Δt. ``R`` turns the frame's axes into
+    the world's and ``p`` is its origin in the world. The convention of ``truth.csv``
+    (``rovlib.sim.recording``) and of every twist scored against it."""
+    R_first = np.asarray(R_first, float)
+    theta = cv2.Rodrigues(R_first.T @ np.asarray(R_second, float))[0].ravel()
+    displacement = R_first.T @ (np.asarray(p_second, float) - np.asarray(p_first, float))
+    return np.concatenate([np.linalg.solve(left_jacobian(theta), displacement), theta]) / dt
+
+
+def left_jacobian(theta) -> np.ndarray:
+    """V(θ) of SO(3): the exponential of the twist (v, ω) Δt moves the origin by V(ω Δt) v Δt."""
+    angle = float(np.linalg.norm(theta))
+    W = skew(theta)
+    if angle < 1e-6:  # series: I + W/2 + W²/6
+        return np.eye(3) + W / 2 + W @ W / 6
+    return (np.eye(3) + (1 - np.cos(angle)) / angle ** 2 * W
+            + (angle - np.sin(angle)) / angle ** 3 * W @ W)

@@ -73,7 +73,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rovlib import config
+from rovlib import config, kinematics
 from rovlib.calibration import StereoCalibration
 from rovlib.errors import RovlibError, require_positive
 from rovlib.pipeline import Estimate
@@ -195,20 +195,11 @@ def write_settings(calibration: StereoCalibration, path: str | os.PathLike, **op
 
 def twist_between(pose_cw_first: np.ndarray, pose_cw_second: np.ndarray, dt: float) -> np.ndarray:
     """(u, v, w, p, q, r) of the camera from the first pose to the second, in its own frame at
-    the first: ω = log(R_kᵀ R_{k+1}) / Δt, v = V(ω Δt)⁻¹ R_kᵀ (p_{k+1} − p_k) / Δt, with R, p the
-    camera's orientation and centre in the world (poses given world-to-camera)."""
+    the first (``rovlib.kinematics.interval_twist``, the convention of ``truth.csv``); poses are
+    given world-to-camera, as ORB-SLAM3 gives them."""
     R0, R1 = pose_cw_first[:3, :3].T, pose_cw_second[:3, :3].T
-    p0, p1 = -R0 @ pose_cw_first[:3, 3], -R1 @ pose_cw_second[:3, 3]
-    theta = cv2.Rodrigues(R0.T @ R1)[0].ravel()
-    angle = float(np.linalg.norm(theta))
-    W = np.array([[0.0, -theta[2], theta[1]], [theta[2], 0.0, -theta[0]],
-                  [-theta[1], theta[0], 0.0]])
-    if angle < 1e-6:
-        V = np.eye(3) + W / 2 + W @ W / 6
-    else:
-        V = (np.eye(3) + (1 - np.cos(angle)) / angle ** 2 * W
-             + (angle - np.sin(angle)) / angle ** 3 * W @ W)
-    return np.concatenate([np.linalg.solve(V, R0.T @ (p1 - p0)), theta]) / dt
+    return kinematics.interval_twist(R0, -R0 @ pose_cw_first[:3, 3], R1, -R1 @ pose_cw_second[:3, 3],
+                                     dt)
 
 
 @dataclass

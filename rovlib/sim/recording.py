@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-from rovlib import config
+from rovlib import config, kinematics
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoCamera,
@@ -159,23 +159,10 @@ def fly(scenario: Scenario, duration: float | None = None, rate: float = config.
 
 def interval_twist(first: Frame, second: Frame) -> np.ndarray:
     """(u, v, w, p, q, r) of the left camera from frame ``first`` to ``second``, in its own
-    frame at ``first`` (see the module docstring)."""
-    dt = second.t - first.t
-    R_rel = first.left_rotation.T @ second.left_rotation
-    theta = cv2.Rodrigues(R_rel)[0].ravel()
-    displacement = first.left_rotation.T @ (second.left_position - first.left_position)
-    return np.concatenate([np.linalg.solve(_left_jacobian(theta), displacement), theta]) / dt
-
-
-def _left_jacobian(theta: np.ndarray) -> np.ndarray:
-    """V(θ) of the module docstring: exp of the twist (v, ω) Δt moves the origin by V(ω Δt) v Δt."""
-    angle = float(np.linalg.norm(theta))
-    W = np.array([[0.0, -theta[2], theta[1]], [theta[2], 0.0, -theta[0]],
-                  [-theta[1], theta[0], 0.0]])
-    if angle < 1e-6:  # series: I + W/2 + W²/6
-        return np.eye(3) + W / 2 + W @ W / 6
-    return (np.eye(3) + (1 - np.cos(angle)) / angle ** 2 * W
-            + (angle - np.sin(angle)) / angle ** 3 * W @ W)
+    frame at ``first`` (see the module docstring; ``rovlib.kinematics.interval_twist``)."""
+    return kinematics.interval_twist(first.left_rotation, first.left_position,
+                                     second.left_rotation, second.left_position,
+                                     second.t - first.t)
 
 
 def truth_rows(frames: list[Frame]) -> list[dict]:
