@@ -131,6 +131,12 @@ COLUMNS = {c.name: c for c in (
            "the real ORB-SLAM3 1.0 stereo (external GPL-3.0 peer process, the project's own "
            "vocabulary, loop closing off): velocity from consecutive poses, distance the median "
            "depth of the tracked map points"),
+    Column("orbslam3-mono-laser", "orbslam3-mono-laser", "orbslam3", "laser",
+           "the real ORB-SLAM3 1.0 monocular at 20 frames/s (the loop at 5 Hz), its scale from "
+           "the two laser dots (eq. 1), after an initialisation phase"),
+    Column("orbslam3-mono-imu", "orbslam3-mono-imu", "orbslam3", "imu",
+           "the real ORB-SLAM3 1.0 monocular-inertial at 20 frames/s (the loop at 5 Hz), fed the "
+           "100 Hz accelerometer and gyro, valid 15 s after its inertial initialisation"),
 )}
 # the columns that need no peer process: what ``all`` means, flown anywhere rovlib installs
 ROVLIB_COLUMNS = tuple(name for name, c in COLUMNS.items() if c.config not in PEER_FRONT_ENDS)

@@ -57,6 +57,7 @@ from rovlib.rig import Lasers, Mount
 # its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
 from rovlib.sim import recording
 from rovlib.sim.scenarios import Scenario, Setpoints
+from rovlib.sim.sensors import InertialUnit
 from rovlib.sim.simulated_vehicle import BOTTOM_CLEARANCE_M, SimulatedVehicle
 from rovlib.sim.vehicle import PARAMETER_SETS
 # the vehicle side; DryRunVehicle is kept importable from here, as are the two above
@@ -65,7 +66,10 @@ from rovlib.vehicles import DryRunVehicle, Readings, VehicleInterface
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
 # methods run by an external peer process (issue 15): the real ORB-SLAM3 stereo, the paper's
 # "SLAM stereo" itself (``rovlib.orbslam3``; needs ``make peers``), beside the analogue stereo-vo
-PEER_METHODS = ("orbslam3-stereo",)
+PEER_METHODS = ("orbslam3-stereo", "orbslam3-mono-laser", "orbslam3-mono-imu")
+# methods whose vehicle carries the two laser pointers, and those fed the accelerometer and gyro
+LASER_METHODS = ("laser", "orbslam3-mono-laser")
+INERTIAL_METHODS = ("imu", "orbslam3-mono-imu")
 SAFE_MODES = ("hold-depth", "stop")
 INTEGRAL_LIMIT = 0.5  # the integral term's share of the surge command, at most
 FUZZY_ENGINES = ("lookup", "skfuzzy")
@@ -103,6 +107,9 @@ class LoopSettings:
     surge_integral: float = 0.0  # k_i (command per m): integral action on surge, beyond the paper
     imu_filter: dict = field(default_factory=dict)  # ScaleFilter overrides for the IMU method
     vocabulary: str | None = None  # ORB-SLAM3's DBoW2 file for a peer method (run resolves it)
+    # the frames/s a peer method sees (a whole multiple of the loop's rate; None: the loop's for
+    # orbslam3-stereo, 20 for the monocular peers, ``rovlib.orbslam3_mono``)
+    peer_rate_hz: float | None = None
 
     def check(self) -> "LoopSettings":
         require_positive("period", self.period_s)
@@ -211,6 +218,16 @@ class Pilot:
                                            INTEGRAL_LIMIT / ki))
         return float(np.clip(command + ki * self._integral, -1.0, 1.0))
 
+    def observe(self, sample) -> None:
+        """A sensor sample for the vision method, if it takes them (the IMU methods)."""
+        observe = getattr(self.vision, "observe", None)
+        if observe is None:
+            return
+        try:
+            observe(sample)
+        except RovlibError:  # a NaN reading is a missing one: skipped and counted
+            self.rejected_samples += 1
+
     def _stuck(self, frame) -> str:
         """"left/right camera stuck" when an image repeats the last one byte for byte: a live
         camera's sensor noise never does, and a frozen image would give a confident wrong
@@ -238,12 +255,8 @@ class Pilot:
         timings = {}
         estimate, frame_status = None, missing
         if self.vision is not None:
-            observe = getattr(self.vision, "observe", None)
-            for sample in readings.samples if observe is not None else ():
-                try:
-                    observe(sample)
-                except RovlibError:  # a NaN reading is a missing one: skipped and counted
-                    self.rejected_samples += 1
+            for sample in readings.samples:
+                self.observe(sample)
             stuck = self._stuck(frame)
             if frame is not None and frame.synchronised and not stuck:
                 # after a missing frame the motion spans more than one period: the velocity is
@@ -251,7 +264,9 @@ class Pilot:
                 self.vision.dt = settings.period_s if self._processed_t is None else \
                     max(float(frame.t) - self._processed_t, 1e-3)
                 self._processed_t = float(frame.t)
-                estimate = self.vision.process(frame.left, frame.right)
+                estimate = self.vision.process(frame.left, frame.right, t=float(frame.t)) \
+                    if getattr(self.vision, "timestamps", False) else \
+                    self.vision.process(frame.left, frame.right)
                 timings.update(estimate.timings_ms)
                 frame_status = estimate.reason
             elif frame is not None:
@@ -326,9 +341,12 @@ class Pilot:
         if not np.all(np.isfinite(commands)):  # normalised_mix guarantees it; a bug otherwise
             raise RovlibError("non-finite thruster command")
         done = time.perf_counter()
-        timings.update(ms_vision=(vision_done - clock) * 1e3,
+        # a peer fed frames between loops did that work for this loop (``_apply``)
+        between = timings.get("between", 0.0)
+        timings.update(ms_vision=(vision_done - clock) * 1e3 + between,
                        ms_filters=(filters_done - vision_done) * 1e3,
-                       ms_control=(done - filters_done) * 1e3, loop=(done - clock) * 1e3)
+                       ms_control=(done - filters_done) * 1e3,
+                       loop=(done - clock) * 1e3 + between)
         return Decision(commands, yaw, surge_cmd, heave, surge_raw, surge, distance_raw,
                         distance, bool(valid), bool(distance_ok), bool(safe), status,
                         estimate.n_features if estimate else 0,
@@ -350,7 +368,25 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
             raise RovlibError("orbslam3-stereo needs ORB-SLAM3's vocabulary file "
                               "(LoopSettings.vocabulary; rovlib.loop.with_peer_vocabulary "
                               "builds the project's own)")
-        return orbslam3.OrbSlam3Stereo(calibration, settings.vocabulary, rate)
+        return orbslam3.OrbSlam3Stereo(calibration, settings.vocabulary, rate,
+                                       camera_rate_hz=settings.peer_rate_hz)
+    if settings.method in ("orbslam3-mono-laser", "orbslam3-mono-imu"):
+        from rovlib import orbslam3_mono
+
+        if not settings.vocabulary:
+            raise RovlibError(f"{settings.method} needs ORB-SLAM3's vocabulary file "
+                              "(LoopSettings.vocabulary; rovlib.loop.with_peer_vocabulary "
+                              "builds the project's own)")
+        camera_rate = settings.peer_rate_hz or orbslam3_mono.MONO_CAMERA_RATE_HZ
+        if settings.method == "orbslam3-mono-laser":
+            return orbslam3_mono.OrbSlam3MonoLaser(
+                calibration, settings.vocabulary, rate, camera_rate_hz=camera_rate,
+                tilt_rad=mount.tilt_rad, separation_m=Lasers().separation_m)
+        unit = InertialUnit()  # the simulated unit's noise model (rovlib.sim.sensors)
+        noise = orbslam3_mono.ImuNoise(unit.gyro_noise_density, unit.accel_noise_density,
+                                       unit.gyro_bias_walk, unit.accel_bias_walk, unit.rate_hz)
+        return orbslam3_mono.OrbSlam3MonoImu(calibration, settings.vocabulary, noise, rate,
+                                             camera_rate_hz=camera_rate, mount=mount)
     if settings.method == "stereo":
         return pipeline.VisionPipeline(calibration, settings.pipeline, rate)
     # keyframe and monocular matching need every frame's descriptors: a tracking config (the
@@ -412,12 +448,15 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
         duration: float, settings: LoopSettings = LoopSettings(), calibration=None, *,
         log_path=None, metadata: dict | None = None, realtime: bool = False,
         progress: bool = False, name: str = "loop", on_loop=None,
-        mount: Mount | None = None) -> Log:
+        mount: Mount | None = None, initialisation: Initialisation | None = None) -> Log:
     """Run the loop for ``duration`` s: ``source`` (None with ``measurement="truth"``) →
     ``Pilot`` → ``vehicle``; ``setpoints(t)`` may change at any time. Returns the ``Log`` with a
     ``summary``; with ``log_path`` the run log is also written as it goes (``rovlib.runlog``).
     ``on_loop(row, frame, pilot)``, if given, is called after every loop (live displays).
-    ``mount`` is the left camera's mount on the body (default: the source's camera's)."""
+    ``mount`` is the left camera's mount on the body (default: the source's camera's).
+    A method that must move to start (``needs_initialisation``: the monocular SLAM peers) first
+    flies ``initialisation`` (default: the method's ``initialisation``, else ``INITIALISATION``);
+    the summary says how long it took."""
     settings = settings.check()
     duration = require_positive("duration", duration)
     period = settings.period_s
@@ -430,7 +469,13 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     writer = None
     steps = int(math.floor(duration / period + 1e-9)) + 1
     overruns = missed_ticks = 0
+    started = {}
     try:  # the pilot's resources (a peer process) end with the run, however it ends
+        if getattr(pilot.vision, "needs_initialisation", False) and source is not None:
+            preferred = getattr(pilot.vision, "initialisation", None)
+            phase = initialisation or (Initialisation(**preferred) if preferred else
+                                       INITIALISATION)
+            started = _initialise(pilot, source, vehicle, phase, period)
         if log_path:
             from rovlib import runlog
 
@@ -457,7 +502,7 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                                   truth=None if truth is None else truth[1:], missing=missing)
             overrun = decision.timings_ms["loop"] > period * 1e3
             overruns += overrun
-            vehicle.apply(decision.commands, period)
+            _apply(vehicle, source, pilot, decision.commands, period, realtime)
             row = _row(t, wall, wanted, truth, readings, decision, overrun)
             log.add(**row)
             if writer is not None:
@@ -477,7 +522,83 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                             nan_readings=getattr(vehicle, "nan_readings", 0),
                             bottom_contacts=getattr(vehicle, "bottom_contacts", 0))
     log.summary.update(pilot.report())
+    log.summary.update(started)
     return log
+
+
+@dataclass(frozen=True)
+class Initialisation:
+    """The phase a monocular SLAM peer flies before the run: it initialises only while the camera
+    moves, and the loop's safe state (no surge without valid vision) would never move it. Open
+    loop at ``surge_command`` (about 0.1 m/s on the VideoRay), heading and depth held on the
+    compass and the pressure sensor, until the method gives a valid velocity and distance for
+    ``settle_s``, at most ``max_s``. The run's clock, setpoints and log start after it."""
+
+    surge_command: float = 0.02
+    settle_s: float = 1.0
+    max_s: float = 60.0
+    # the command swings by this fraction of itself over ``swing_period_s`` (a visual-inertial
+    # method needs accelerations to observe its scale; 0: a steady command)
+    swing: float = 1.0
+    swing_period_s: float = 4.0
+
+    def command(self, t: float) -> float:
+        return self.surge_command * (1.0 + self.swing * math.sin(2 * math.pi * t /
+                                                                 self.swing_period_s))
+
+
+INITIALISATION = Initialisation()
+
+
+def _apply(vehicle, source, pilot, commands, period: float, realtime: bool) -> None:
+    """The commands for one period; a peer that sees more frames than the loop
+    (``frames_per_loop``) is given the frames in between, with the inertial samples before
+    each, as the vehicle gets there (lockstep only: in real time the loop's frames alone)."""
+    vision = pilot.vision
+    count = getattr(vision, "frames_per_loop", 1)
+    if count <= 1 or source is None or realtime:
+        vehicle.apply(commands, period)
+        return
+    drain = getattr(vehicle, "inertial_samples", None)
+    for j in range(count):
+        vehicle.apply(commands, period / count)
+        if j == count - 1 or source.finished:
+            continue
+        for sample in drain() if drain is not None else ():
+            pilot.observe(sample)
+        frame = source.read()
+        if frame is not None and frame.synchronised:
+            vision.track_between(frame.left, frame.right, t=float(frame.t))
+
+
+def _initialise(pilot, source, vehicle, phase: Initialisation, period: float) -> dict:
+    """Fly ``phase`` (see ``Initialisation``); what it took, for the run's summary."""
+    heading = depth = None
+    settled = 0.0
+    steps = int(math.ceil(phase.max_s / period))
+    for k in range(steps):
+        readings = vehicle.readings()
+        heading = readings.heading_rad if heading is None else heading
+        depth = readings.depth_m if depth is None or not math.isfinite(depth) else depth
+        for sample in readings.samples:
+            pilot.observe(sample)
+        frame = None if source.finished else source.read()
+        if frame is not None and frame.synchronised:
+            pilot.vision.dt = period
+            estimate = pilot.vision.process(frame.left, frame.right, t=float(frame.t))
+            settled = settled + period if estimate.valid and estimate.distance_valid else 0.0
+        yaw = pilot.pd["heading"].command(math.degrees(heading),
+                                          math.degrees(readings.heading_rad))
+        heave = pilot.pd["depth"].command(depth, readings.depth_m) \
+            if math.isfinite(depth) else 0.0
+        commands = control.normalised_mix(pilot.layout, phase.command(k * period), yaw, heave)
+        _apply(vehicle, source, pilot, commands, period, realtime=False)
+        if settled >= phase.settle_s - 1e-9:  # the run's first frame comes one period on
+            break
+    for name in ("heading", "depth"):
+        pilot.pd[name].reset()
+    return {"initialisation_s": (k + 1) * period,
+            "initialised": bool(settled >= phase.settle_s - 1e-9)}
 
 
 def _stats(source) -> dict:
@@ -526,7 +647,7 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
     settings = with_peer_vocabulary(settings.check())
     rig = settings.rig
-    if settings.method == "laser" and settings.measurement == "stereo":
+    if settings.method in LASER_METHODS and settings.measurement == "stereo":
         rig = dataclasses.replace(rig, lasers=True)  # the laser pointers are on this vehicle
     camera = recording.build_camera(rig, settings.seed)
     vehicle = SimulatedVehicle(settings, camera, recording.start_pose(camera, scenario),

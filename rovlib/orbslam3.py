@@ -193,6 +193,15 @@ def write_settings(calibration: StereoCalibration, path: str | os.PathLike, **op
     return path
 
 
+def frames_per_loop(rate_hz: float, camera_rate_hz: float) -> int:
+    """Camera frames per loop: ``camera_rate_hz`` / ``rate_hz``, which must be a whole number."""
+    ratio = camera_rate_hz / rate_hz
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+        raise RovlibError(f"the peer's camera rate {camera_rate_hz:g} Hz must be a whole multiple "
+                          f"of the loop's {rate_hz:g} Hz")
+    return int(round(ratio))
+
+
 def twist_between(pose_cw_first: np.ndarray, pose_cw_second: np.ndarray, dt: float) -> np.ndarray:
     """(u, v, w, p, q, r) of the camera from the first pose to the second, in its own frame at
     the first (``rovlib.kinematics.interval_twist``, the convention of ``truth.csv``); poses are
@@ -224,36 +233,52 @@ class OrbSlam3Stereo:
 
     ``vocabulary``: a DBoW2 text file (``vocabulary()``); ``workdir``: where the settings and the
     peer's log go (if None, a temporary folder, removed on close unless the peer failed).
-    """
+    ``camera_rate_hz``: the rate of the frames the peer sees, an integer multiple of the loop's
+    ``rate_hz`` (default the same): the frames between two loops go to ``track_between`` and the
+    estimate of ``process`` spans the loop's interval (the monocular modes need it: at the
+    paper's 5 frames/s they do not initialise, ``rovlib.orbslam3_mono``).
+
+    Subclasses change the mode through four hooks: ``MODE`` and ``_settings`` (what ORB-SLAM3
+    runs), ``_images`` (what it is fed), ``_extra`` (the IMU samples) and ``_scale`` (the
+    metric scale of its map, and the distance from the bottom)."""
+
+    MODE = "stereo"
+    timestamps = True  # the loop passes each frame's own time to ``process`` (``rovlib.loop``)
 
     def __init__(self, calibration: StereoCalibration, vocabulary: str | os.PathLike,
                  rate_hz: float = config.FRAME_RATE_HZ, workdir: str | os.PathLike | None = None,
-                 timeout_s: float = 10.0, init_timeout_s: float = 300.0):
+                 timeout_s: float = 10.0, init_timeout_s: float = 300.0,
+                 camera_rate_hz: float | None = None):
         python = _require_peer()  # before any folder or file is made
         self.calibration = calibration
         self.rate_hz = require_positive("rate_hz", rate_hz)
         self.dt = 1.0 / self.rate_hz
+        self.camera_rate_hz = self.rate_hz if camera_rate_hz is None else \
+            require_positive("camera_rate_hz", camera_rate_hz)
+        self.frames_per_loop = frames_per_loop(self.rate_hz, self.camera_rate_hz)
         self.timeout_s = require_positive("timeout_s", timeout_s)
         self.rectifier = calibration.rectifier()
         self.R1 = np.asarray(calibration.R1, float)
         self._own_workdir = workdir is None  # removed on a clean close, kept after a failure
         self.workdir = Path(workdir or tempfile.mkdtemp(prefix="rovlib-orbslam3-")).resolve()
         self.workdir.mkdir(parents=True, exist_ok=True)
-        self.settings_path = write_settings(calibration, self.workdir / "orbslam3_stereo.yaml",
-                                            rate_hz=self.rate_hz)
+        self.settings_path = self.workdir / f"orbslam3_{self.MODE}.yaml"
+        self.settings_path.write_text(self._settings())
         self.log_path = self.workdir / "peer.log"
         self.failure = ""  # why the peer is gone, once it is
         self.frames: list[PeerFrame] = []
         self.load_s = float("nan")
         self._t = None  # the last frame's timestamp (s)
-        self._last_pose = None
+        self._last_pose = None  # at the last loop frame
+        self._broken = False  # a frame since the last loop frame was not tracked, or the map moved
+        self._between_ms = self._between_cpu_ms = 0.0  # frames tracked since the loop's last
         self._last_cpu_s = 0.0
         self._log = open(self.log_path, "ab")
         self._process = subprocess.Popen(
             [str(python), "-u", str(SERVER)], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=self._log, cwd=str(self.workdir))
         axis = self.R1 @ np.array([0.0, 0.0, 1.0])  # the real left optical axis, rectified coords
-        reply = self._request({"op": "init", "mode": "stereo",
+        reply = self._request({"op": "init", "mode": self.MODE,
                                "vocabulary": str(Path(vocabulary).resolve()),
                                "settings": str(self.settings_path), "axis": axis.tolist()},
                               timeout_s=init_timeout_s)
@@ -265,6 +290,24 @@ class OrbSlam3Stereo:
         self.load_s = float(reply["load_s"])
         self._last_cpu_s = float(reply["cpu_s"])
 
+    # -- the mode's hooks ----------------------------------------------------------------------
+
+    def _settings(self) -> str:
+        return settings_text(self.calibration, rate_hz=self.camera_rate_hz)
+
+    def _images(self, rect_left: np.ndarray, rect_right: np.ndarray) -> list[np.ndarray]:
+        return [rect_left, rect_right]
+
+    def _extra(self, t: float) -> dict:
+        """More of the track request (the IMU samples up to ``t``)."""
+        return {}
+
+    def _scale(self, rect_left: np.ndarray, reply: dict, tracked: bool):
+        """(metres per map unit or None when unknown, distance from the bottom (m), its validity,
+        why not): stereo maps are metric; the distance is the tracked points' median depth."""
+        depth = reply.get("median_depth_m")
+        ok = tracked and depth is not None and np.isfinite(depth) and depth > 0
+        return 1.0, float(depth) if ok else 0.0, bool(ok), "" if ok else "no tracked map points"
     # -- the pipe -----------------------------------------------------------------------------
 
     def _request(self, header: dict, payload: bytes = b"", timeout_s: float | None = None):
@@ -329,24 +372,19 @@ class OrbSlam3Stereo:
 
     # -- frames -------------------------------------------------------------------------------
 
-    def process(self, left: np.ndarray, right: np.ndarray, t: float | None = None) -> Estimate:
-        """The estimate of this pair against the previous one (see the module docstring). ``t``
-        (s) defaults to the last frame's plus ``dt``; the twist is over ``dt``, which a caller may
-        set per frame as ``rovlib.loop`` does for the pipeline (the time actually elapsed)."""
-        # the frames' clock: the loop sets ``dt`` to the time actually elapsed (a missing frame
-        # makes it longer), and ORB-SLAM3 wants increasing timestamps
-        if t is None:
-            t = 0.0 if self._t is None else self._t + self.dt
-        t = float(t)
-        self._t = t
+    def _track(self, left: np.ndarray, right: np.ndarray | None, t: float):
+        """Feed one frame to the peer: (reply or None, rectified left image, timings)."""
         start = time.perf_counter()
-        rect_left, rect_right = self.rectifier.rectify(_grey(left), _grey(right))
+        grey_left = _grey(left)
+        rect_left, rect_right = self.rectifier.rectify(grey_left, _grey(right)) \
+            if right is not None and self.MODE == "stereo" else \
+            (self.rectifier.rectify_left(grey_left), None)
         rectified_at = time.perf_counter()
+        images = self._images(rect_left, rect_right)
         height, width = rect_left.shape
         reply = self._request({"op": "track", "t": t, "width": width, "height": height,
-                               "images": 2},
-                              np.ascontiguousarray(rect_left).tobytes()
-                              + np.ascontiguousarray(rect_right).tobytes())
+                               "images": len(images), **self._extra(t)},
+                              b"".join(np.ascontiguousarray(image).tobytes() for image in images))
         done = time.perf_counter()
         timings = {"rectify": (rectified_at - start) * 1e3, "peer": (done - rectified_at) * 1e3}
         cpu_ms = float("nan")
@@ -357,32 +395,73 @@ class OrbSlam3Stereo:
         self.frames.append(PeerFrame(t, state, reply, timings["peer"], cpu_ms))
         timings["total"] = (done - start) * 1e3
         timings["peer_cpu"] = cpu_ms  # the peer's CPU (all its threads) for this frame; NaN if gone
+        self._t = t
+        return reply, rect_left, timings
+
+    def _next_time(self, t: float | None) -> float:
+        t = (0.0 if self._t is None else self._t + self.dt / self.frames_per_loop) \
+            if t is None else float(t)
+        if self._t is not None and t <= self._t:  # ORB-SLAM3 needs increasing timestamps
+            raise RovlibError(f"frame time {t:g} s is not after the previous frame's "
+                              f"{self._t:g} s")
+        return t
+
+    @staticmethod
+    def _pose(reply: dict | None):
+        """The tracked 4x4 world-to-camera pose of a reply, or None."""
+        if reply is None or not reply.get("ok") or reply.get("state") not in TRACKING_STATES:
+            return None
+        pose = reply.get("pose_cw")
+        if pose is None:
+            return None
+        pose = np.array(pose, float).reshape(4, 4)
+        return pose if np.all(np.isfinite(pose)) else None
+
+    def track_between(self, left: np.ndarray, right: np.ndarray | None = None,
+                      t: float | None = None) -> None:
+        """A frame between two loop frames (``camera_rate_hz`` above the loop's rate): tracked,
+        no estimate. A frame lost, or a map change, breaks the loop's interval."""
+        reply, _, timings = self._track(left, right, self._next_time(t))
+        self._between_ms += timings["total"]
+        self._between_cpu_ms += timings["peer_cpu"]
+        if self._pose(reply) is None or (reply or {}).get("map_changed"):
+            self._broken = True
+
+    def process(self, left: np.ndarray, right: np.ndarray | None = None,
+                t: float | None = None) -> Estimate:
+        """The estimate of this frame against the previous loop frame (see the module
+        docstring). ``t`` (s) defaults to the last frame's plus one camera period; the twist is
+        over ``dt``, which a caller may set per frame as ``rovlib.loop`` does for the pipeline
+        (the time actually elapsed)."""
+        reply, rect_left, timings = self._track(left, right, self._next_time(t))
+        # the frames between loops are the loop's work too (Table 6): their time is added
+        timings["between"] = self._between_ms
+        timings["peer"] += self._between_ms
+        timings["peer_cpu"] += self._between_cpu_ms
+        self._between_ms = self._between_cpu_ms = 0.0
+        broken, self._broken = self._broken, False
+        previous, pose = self._last_pose, self._pose(reply)
+        self._last_pose = pose
         if reply is None:
-            self._last_pose = None
             return _invalid(f"ORB-SLAM3 peer failed: {self.failure}", timings)
         if not reply.get("ok"):
-            self._last_pose = None
             return _invalid(f"ORB-SLAM3 peer error: {reply.get('error', '?')}", timings)
         n_tracked = int(reply.get("n_tracked", 0))
-        pose = reply.get("pose_cw")
-        tracked = state in TRACKING_STATES and pose is not None
-        pose = np.array(pose, float).reshape(4, 4) if tracked else None
-        if pose is not None and not np.all(np.isfinite(pose)):
-            pose, tracked = None, False
-        depth = reply.get("median_depth_m")
-        distance_valid = tracked and depth is not None and np.isfinite(depth) and depth > 0
-        distance = float(depth) if distance_valid else 0.0
-        previous, self._last_pose = self._last_pose, pose
-        if not tracked:
-            reason = f"ORB-SLAM3 {state.lower().replace('_', ' ')}"
-            return _invalid(reason, timings, n_tracked)
-        if previous is None or reply.get("map_changed"):
-            why = "no pose at the previous frame" if previous is None else \
-                "the map changed since the previous frame"
+        state = reply.get("state", "ERROR")
+        if pose is None:
+            return _invalid(f"ORB-SLAM3 {state.lower().replace('_', ' ')}", timings, n_tracked)
+        scale, distance, distance_valid, scale_reason = self._scale(rect_left, reply, True)
+        if not distance_valid:
+            distance = 0.0
+        why = "no pose at the previous frame" if previous is None else \
+            "the map changed since the previous frame" if reply.get("map_changed") else \
+            "tracking was lost between the loop's frames" if broken else \
+            scale_reason if scale is None else ""
+        if why:
             return Estimate(np.zeros(6), False, f"ORB-SLAM3: {why}", 0, 0, n_tracked, n_tracked,
                             distance, distance, distance_valid, timings)
         rectified = twist_between(previous, pose, self.dt)
-        twist = np.concatenate([self.R1.T @ rectified[:3], self.R1.T @ rectified[3:]])
+        twist = np.concatenate([scale * self.R1.T @ rectified[:3], self.R1.T @ rectified[3:]])
         if not np.all(np.isfinite(twist)):
             return _invalid("ORB-SLAM3: non-finite twist", timings, n_tracked)
         return Estimate(twist, True, "ok", 0, 0, n_tracked, n_tracked, distance, distance,
@@ -391,6 +470,7 @@ class OrbSlam3Stereo:
     def reset(self) -> None:
         """Forget the previous frame (ORB-SLAM3 keeps its map)."""
         self._last_pose = None
+        self._broken = False
 
     def lost_frames(self) -> int:
         return sum(1 for frame in self.frames if frame.state not in TRACKING_STATES)

@@ -25,7 +25,7 @@ REAL_VEHICLE_MODULES = sorted(
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
                                    "errors", "geometry", "config", "images",
                                    # the ORB-SLAM3 peer's client (issue 15)
-                                   "orbslam3")]
+                                   "orbslam3", "orbslam3_mono")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])
 

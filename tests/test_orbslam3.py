@@ -374,25 +374,54 @@ def test_a_peer_killed_or_hung_mid_run_gives_invalid_estimates_with_a_reason(
     assert "Vocabulary loaded" in peer.log_path.read_text()  # ORB-SLAM3's own log, kept
 
 
+def _exchange(process, request: dict, payload: bytes = b"") -> dict:
+    process.stdin.write(json.dumps(request).encode() + b"\n" + payload)
+    process.stdin.flush()
+    return json.loads(process.stdout.readline())
+
+
 @needs_peer
-def test_the_protocol_keeps_the_monocular_modes_and_refuses_them_for_now(tmp_path):
+@pytest.mark.parametrize("mode", ["monocular", "imu_monocular"])
+def test_the_protocol_checks_what_each_monocular_mode_is_fed(vocabulary, tmp_path, mode):
+    from rovlib.orbslam3_mono import ImuNoise, imu_settings_text
+
+    calibration = simulated_calibration()
+    text = orbslam3.settings_text(calibration)
+    if mode == "imu_monocular":
+        text += imu_settings_text(ImuNoise(1e-3, 1e-2, 1e-5, 1e-3, 100.0), np.eye(4))
+    settings = tmp_path / "settings.yaml"
+    settings.write_text(text)
+    width, height = (int(v) for v in calibration.image_size)
+    image = np.random.default_rng(0).integers(0, 255, (height, width), np.uint8).tobytes()
+    frame = {"op": "track", "t": 0.0, "width": width, "height": height}
     process = subprocess.Popen([str(PEER_PYTHON), str(orbslam3.SERVER)], stdin=subprocess.PIPE,
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
-        replies = []
-        for request in ({"op": "init", "mode": "monocular", "vocabulary": "-", "settings": "-"},
-                        {"op": "init", "mode": "sonar"}, {"op": "dance"}, {"op": "shutdown"}):
-            process.stdin.write(json.dumps(request).encode() + b"\n")
-            process.stdin.flush()
-            replies.append(json.loads(process.stdout.readline()))
-        assert process.wait(timeout=20) == 0
+        replies = [_exchange(process, {"op": "init", "mode": "sonar"}),
+                   _exchange(process, {"op": "dance"}),
+                   _exchange(process, {"op": "init", "mode": mode, "vocabulary": str(vocabulary),
+                                       "settings": str(settings)}),
+                   _exchange(process, {**frame, "images": 2}, image + image),
+                   _exchange(process, {**frame, "images": 1,
+                                       **({"imu": [[0.0] * 7]} if mode == "monocular" else {})},
+                             image),
+                   _exchange(process, {**frame, "images": 1,
+                                       **({"imu": [[0.0, 0, 0, 0, 0, 0, -9.81]]}
+                                          if mode == "imu_monocular" else {})}, image),
+                   _exchange(process, {"op": "shutdown"})]
+        assert process.wait(timeout=30) == 0
     finally:
         if process.poll() is None:
             process.kill()
-    assert not replies[0]["ok"] and "not implemented" in replies[0]["error"]
-    assert not replies[1]["ok"] and "unknown mode" in replies[1]["error"]
-    assert not replies[2]["ok"] and "unknown op" in replies[2]["error"]
-    assert replies[3]["ok"]
+    assert not replies[0]["ok"] and "unknown mode" in replies[0]["error"]
+    assert not replies[1]["ok"] and "unknown op" in replies[1]["error"]
+    assert replies[2]["ok"] and replies[2]["mode"] == mode
+    assert not replies[3]["ok"] and "takes 1 images" in replies[3]["error"]
+    assert not replies[4]["ok"] and ("takes no IMU" in replies[4]["error"] or
+                                     "needs the IMU samples" in replies[4]["error"])
+    assert replies[5]["ok"] and replies[5]["pose_cw"] is None  # one frame: nothing to track yet
+    assert replies[5]["state"] != "OK" and replies[5]["imu_initialized"] is False
+    assert replies[6]["ok"]
 
 
 @needs_peer

@@ -6,8 +6,9 @@ README.md in this folder documents. In short: every request is one line of JSON 
 followed, for ``track``, by the raw image bytes it announces; every reply is one line of JSON.
 
     {"op": "init", "mode": "stereo", "vocabulary": PATH, "settings": PATH, "axis": [0, 0, 1]}
-    {"op": "track", "t": SECONDS, "width": W, "height": H, "images": 2[, "imu": [[t, gx, ...]]]}
-        + W*H bytes of the left image, W*H of the right (grey uint8, row-major)
+    {"op": "track", "t": SECONDS, "width": W, "height": H, "images": 2 | 1[, "imu": [[t, gx, ...]]]}
+        + W*H bytes of the left image, W*H of the right (grey uint8, row-major); the monocular
+        modes send the left image only, and ``imu_monocular`` the IMU samples since the last frame
     {"op": "shutdown"}
 
 Replies carry ``ok`` (false with ``error`` when the request failed; the process stays up unless
@@ -16,7 +17,8 @@ ORB-SLAM3 itself exits) and, for ``track``: ``t``, ``state`` (ORB-SLAM3's tracki
 ``n_tracked`` (map points tracked in this frame), ``median_depth_m`` (the median, over those map
 points, of their depth along ``axis`` in the camera frame; null without points), ``map_changed``
 (a loop closure, map merge or global bundle adjustment since the last reply: the world frame may
-have moved), ``track_ms`` (wall time of the track call) and ``cpu_s`` (this process's CPU time so
+have moved), ``imu_initialized`` (ORB-SLAM3's inertial initialisation is done: from then on a
+monocular-inertial map has metric scale), ``track_ms`` (wall time of the track call) and ``cpu_s`` (this process's CPU time so
 far, all threads).
 
 ORB-SLAM3 writes its log to stdout (C++ ``std::cout``). So that it cannot corrupt the protocol,
@@ -68,9 +70,6 @@ class Peer:
         mode = request.get("mode", "stereo")
         if mode not in MODES:
             return {"ok": False, "error": f"unknown mode {mode!r}; known: {', '.join(MODES)}"}
-        if mode != "stereo":
-            return {"ok": False, "error": f"mode {mode!r} is in the protocol but not implemented "
-                                          f"yet (phase 1 runs stereo only)"}
         axis = np.asarray(request.get("axis", [0.0, 0.0, 1.0]), float)
         self.axis = axis / np.linalg.norm(axis)
         start = time.perf_counter()
@@ -83,7 +82,20 @@ class Peer:
     def track(self, request: dict, images: list[np.ndarray]) -> dict:
         start = time.perf_counter()
         t = float(request["t"])
-        result = self.slam.track_stereo(images[0], images[1], t)
+        imu = request.get("imu")
+        if self.mode == "imu_monocular":
+            if imu is None:
+                return {"ok": False, "error": "imu_monocular needs the IMU samples since the "
+                                              "previous frame with every frame"}
+            imu = np.asarray(imu, float).reshape(-1, 7)
+        elif imu:
+            return {"ok": False, "error": f"{self.mode} takes no IMU samples"}
+        if self.mode == "stereo":
+            result = self.slam.track_stereo(images[0], images[1], t)
+        elif self.mode == "monocular":
+            result = self.slam.track_monocular(images[0], t)
+        else:
+            result = self.slam.track_monocular(images[0], t, imu=imu)
         track_ms = (time.perf_counter() - start) * 1e3
         pose = result.pose_cw if result.pose_valid else None
         depth = None
@@ -96,6 +108,8 @@ class Peer:
                 "pose_cw": None if pose is None else np.asarray(pose, float).ravel().tolist(),
                 "n_tracked": int(result.num_tracked_points), "median_depth_m": depth,
                 "map_changed": bool(self.slam.map_changed()),
+                "imu_initialized": bool(self.slam.imu_initialized()),
+                "imu_init_s": float(self.slam.time_from_imu_init()) if self.slam.inertial else 0.0,
                 "track_ms": track_ms, "cpu_s": time.process_time()}
 
     def shutdown(self) -> dict:

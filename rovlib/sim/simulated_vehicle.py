@@ -43,7 +43,8 @@ class SimulatedVehicle:
         self.depth = DepthSensor(seed=settings.seed + 2)
         # the accelerometer and gyro only where a method uses them (IMU + mono): sampling every
         # physics step costs time the other methods should not pay
-        self.inertial = InertialUnit(seed=settings.seed + 3) if settings.method == "imu" else None
+        self.inertial = InertialUnit(seed=settings.seed + 3) \
+            if settings.method in ("imu", "orbslam3-mono-imu") else None
         self.faults = {k: {round(float(t), 6) for t in v} for k, v in (sensor_faults or {}).items()}
         unknown = set(self.faults) - {"compass", "depth", "imu"}
         if unknown:
@@ -75,6 +76,11 @@ class SimulatedVehicle:
         self.nan_readings += sum(not math.isfinite(v) for v in (heading, depth, roll))
         samples = (imu,) + (tuple(self.inertial.drain()) if self.inertial is not None else ())
         return Readings(t, heading, roll, pitch, depth, samples)
+
+    def inertial_samples(self) -> list:
+        """The accelerometer and gyro samples since the last ``readings`` or call (for a method
+        fed between two loops, ``rovlib.loop``), without reading the other sensors."""
+        return self.inertial.drain() if self.inertial is not None else []
 
     def truth(self) -> tuple[float, float, float]:
         """(true heading in degrees, surge m/s, distance from the bottom along the axis m)."""
