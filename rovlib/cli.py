@@ -221,7 +221,9 @@ def _build_parser() -> argparse.ArgumentParser:
                     "stereo frames -> vision -> Kalman filters -> fuzzy PD controllers -> "
                     "thrusters, one loop per period, and write one flushed CSV row per loop "
                     "(a killed run keeps every completed loop). Prints a summary: IAE, loop-time "
-                    "percentiles, overruns, faults.")
+                    "percentiles, overruns, faults. With --cameras or --recording the loop runs "
+                    "on them instead, with a vehicle that sends nothing, or a real one on "
+                    "MAVLink (--vehicle, commanded only with --arm).")
     live.add_argument("--scenario", required=True, help="scenario name (rovlib simulate --list)")
     live.add_argument("--duration", type=float, metavar="S", help="seconds (default: the "
                       "scenario's own length)")
@@ -263,6 +265,13 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="dry run on two cameras (device numbers or URLs; needs --calib), "
                            "paced by the wall clock; commands are logged, not sent")
     live.add_argument("--calib", metavar="YAML", help="rig calibration for --recording/--cameras")
+    live.add_argument("--vehicle", metavar="mavlink:CONNECTION",
+                      help="with --cameras or --recording: a real vehicle on MAVLink (ArduSub), "
+                           "e.g. mavlink:udpin:0.0.0.0:14550; without --arm a dry run (it reads "
+                           "the vehicle's sensors and sends only heartbeats)")
+    live.add_argument("--arm", action="store_true",
+                      help="with --vehicle: set MANUAL, arm, and send the loop's commands "
+                           "(MANUAL_CONTROL; ALT_HOLD in the safe state); disarm at the end")
     live.set_defaults(run=_run_live)
 
     bench = commands.add_parser(
@@ -535,6 +544,11 @@ def _run_live(args: argparse.Namespace) -> int:
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = scenarios.with_changes(scenario, args.set)
+    if args.arm and not args.vehicle:
+        raise RovlibError("--arm needs a --vehicle to arm")
+    if args.vehicle and not (args.recording or args.cameras):
+        raise RovlibError("--vehicle needs --cameras (or --recording): the simulator flies its "
+                          "own vehicle")
     if args.recording or args.cameras:
         log = _dry_run(args, scenario, settings, changes, log_path, faults)
     else:
@@ -552,7 +566,8 @@ def _run_live(args: argparse.Namespace) -> int:
 
 
 def _dry_run(args, scenario, settings, setpoints, log_path, faults):
-    """The loop on a recording or two cameras with a vehicle that sends nothing."""
+    """The loop on a recording or two cameras, with a vehicle that sends nothing or a vehicle
+    on MAVLink (``--vehicle``; it sends commands only with ``--arm``)."""
     from rovlib import loop, sources
     from rovlib.calibration import StereoCalibration
 
@@ -562,24 +577,36 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
         raise RovlibError("--recording and --cameras need the rig's --calib file")
     calibration = StereoCalibration.load(args.calib)
     settings = loop.with_peer_vocabulary(settings.check())  # before a camera is opened
-    if args.recording:
-        source = sources.RecordingSource(*args.recording)
-    else:
-        devices = [int(d) if d.isdigit() else d for d in args.cameras]
-        source = sources.ThreadedSource(sources.CameraSource(
-            *devices, image_size=tuple(int(v) for v in calibration.image_size)))
-    if faults:
-        source = sources.FaultySource(source, seed=args.seed, **faults)
-    duration = args.duration or scenario.duration_s
-    metadata = {"scenario": scenario.name, "source": " ".join(args.recording or args.cameras),
-                "dry_run": True, "period_s": settings.period_s, "method": settings.method}
+    vehicle = loop.DryRunVehicle(settings.vehicle)
+    if args.vehicle:  # before the cameras: no heartbeat, no run
+        from rovlib import mavlink
+
+        vehicle = mavlink.MavlinkVehicle(
+            mavlink.parse_vehicle(args.vehicle), arm=args.arm,
+            on_event=lambda text: print(f"vehicle: {text}", file=sys.stderr))
     try:
-        return loop.fly(source, loop.DryRunVehicle(settings.vehicle), setpoints, duration,
-                        settings, calibration, log_path=log_path, metadata=metadata,
-                        realtime=bool(args.cameras) or args.realtime,
-                        progress=sys.stderr.isatty(), name=scenario.name)
+        if args.recording:
+            source = sources.RecordingSource(*args.recording)
+        else:
+            devices = [int(d) if d.isdigit() else d for d in args.cameras]
+            source = sources.ThreadedSource(sources.CameraSource(
+                *devices, image_size=tuple(int(v) for v in calibration.image_size)))
+        if faults:
+            source = sources.FaultySource(source, seed=args.seed, **faults)
+        duration = args.duration or scenario.duration_s
+        metadata = {"scenario": scenario.name, "source": " ".join(args.recording or args.cameras),
+                    "vehicle": args.vehicle or "none", "dry_run": not args.arm,
+                    "period_s": settings.period_s, "method": settings.method}
+        try:
+            return loop.fly(source, vehicle, setpoints, duration, settings, calibration,
+                            log_path=log_path, metadata=metadata,
+                            realtime=bool(args.cameras or args.vehicle) or args.realtime,
+                            progress=sys.stderr.isatty(), name=scenario.name)
+        finally:
+            source.close()
     finally:
-        source.close()
+        if hasattr(vehicle, "close"):
+            vehicle.close()
 
 
 def _sensor_faults(items, period):

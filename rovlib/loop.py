@@ -435,6 +435,8 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
             from rovlib import runlog
 
             writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata or {})
+        if hasattr(vehicle, "start"):  # a real vehicle arms here, just before the first loop
+            vehicle.start()
         start = time.monotonic()
         for k in tqdm(range(steps), desc=name, disable=not progress):
             t = k * period
@@ -457,8 +459,14 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                                   truth=None if truth is None else truth[1:], missing=missing)
             overrun = decision.timings_ms["loop"] > period * 1e3
             overruns += overrun
-            vehicle.apply(decision.commands, period)
+            if hasattr(vehicle, "demand"):  # an autopilot that mixes its own thrusters
+                vehicle.demand(decision.surge, decision.yaw, decision.heave, decision.safe)
+            else:
+                vehicle.apply(decision.commands, period)
             row = _row(t, wall, wanted, truth, readings, decision, overrun)
+            said = getattr(vehicle, "status", "")
+            if said:  # the vehicle's own trouble (a lost link, ...) beside the loop's status
+                row["status"] = f"{row['status']}; vehicle: {said}"
             log.add(**row)
             if writer is not None:
                 writer.write(row)
@@ -477,6 +485,8 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                             nan_readings=getattr(vehicle, "nan_readings", 0),
                             bottom_contacts=getattr(vehicle, "bottom_contacts", 0))
     log.summary.update(pilot.report())
+    if hasattr(vehicle, "report"):
+        log.summary.update(vehicle.report())
     return log
 
 
@@ -593,6 +603,12 @@ def describe_summary(summary: dict) -> str:
                      f"{s['peer_wall_ms_median']:.0f} ms wall, {s['peer_cpu_ms_median']:.0f} ms "
                      f"CPU; " + (f"failed: {s['peer_failure']}" if s["peer_failure"]
                                  else "no failure"))
+    if "vehicle" in s:
+        lines.append(f"vehicle {s['vehicle']}: " + (
+            f"dry run, {s['vehicle_not_sent']} commands not sent" if s["vehicle_dry_run"] else
+            f"{s['vehicle_commands_sent']} MANUAL_CONTROL sent") +
+            f"; now {s['vehicle_mode']}, {'armed' if s['vehicle_armed'] else 'disarmed'}" +
+            "".join(f"\n  {event}" for event in s["vehicle_events"]))
     return "\n".join(lines)
 
 

@@ -3,7 +3,8 @@ its sensors say at one loop, and a vehicle that sends nothing.
 
 ``VehicleInterface`` is the shape the loop drives; the simulator's vehicle
 (``rovlib.sim.simulated_vehicle.SimulatedVehicle``), ``DryRunVehicle`` (a recording or cameras off
-the vehicle) and an adapter to a real vehicle all have it. Nothing here depends on the simulator.
+the vehicle) and an adapter to a real vehicle (``rovlib.mavlink.MavlinkVehicle``: ArduSub) all
+have it. Nothing here depends on the simulator.
 """
 
 from __future__ import annotations
@@ -38,6 +39,12 @@ class VehicleInterface(Protocol):
     ``apply(commands, period_s)`` sends normalised thruster commands in [-1, 1] (a real adapter
     writes them to the thrusters and returns at once; the simulator integrates one period);
     ``stop()`` sets every thruster to zero. A real adapter may also offer ``truth()`` -> None.
+
+    A vehicle whose autopilot mixes its own thrusters (``rovlib.mavlink``) offers
+    ``demand(surge, yaw, heave, safe)``, which ``rovlib.loop.fly`` calls with the loop's
+    normalised demands instead of ``apply``; and optionally ``start()`` (called just before the
+    first loop: arming), ``status`` ('' or a line the run log's status column carries after
+    ``"; vehicle: "``) and ``report()`` (a dict added to the run's summary).
     """
 
     layout: object

@@ -24,8 +24,9 @@ REAL_VEHICLE_MODULES = sorted(
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
                                    "errors", "geometry", "config", "images",
-                                   # the ORB-SLAM3 peer's client (issue 15)
-                                   "orbslam3")]
+                                   # the ORB-SLAM3 peer's client (issue 15), ArduSub over
+                                   # MAVLink (issue 18)
+                                   "orbslam3", "mavlink")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])
 
