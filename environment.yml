@@ -2,7 +2,8 @@
 #   conda env create -f environment.yml && conda activate rovlib
 # OpenCV comes from PyPI (the opencv-contrib-python-headless wheel the pip environment uses), so
 # both environments run the same OpenCV build; so does Cosmic Ray (the `mutation` extra, for
-# `python mutation/run.py run`), at the exact version whose mutants mutation/sample.txt names.
+# `python mutation/run.py run`), at the exact version whose mutants mutation/sample.txt names; and
+# pymavlink and evo, pinned as in requirements.lock.
 # tests/test_environment.py keeps this file in step with pyproject.toml and requirements.lock.
 name: rovlib
 channels:
@@ -29,4 +30,6 @@ dependencies:
   - pip:
       - opencv-contrib-python-headless==5.1.0.95
       - cosmic-ray==8.7.0
+      - pymavlink==2.4.50
+      - evo==1.38.1
       - -e .

@@ -91,29 +91,13 @@ class StereoCalibration:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> StereoCalibration:
-        """Read a calibration file written by ``save`` or by OpenCV with the same keys."""
-        path = Path(path)
-        if not path.is_file():
-            raise RovlibError(f"calibration file {path} does not exist")
-        try:
-            storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        except cv2.error:
-            raise RovlibError(f"calibration file {path} is not OpenCV FileStorage YAML") from None
-        try:
-            values = {}
-            for name in _MATRICES:
-                node = storage.getNode(name)
-                matrix = node.mat() if not node.empty() else None
-                if matrix is None:
-                    raise RovlibError(f"calibration file {path} has no matrix {name!r}")
-                values[name] = matrix
-            width, height = (storage.getNode(k).real() for k in ("image_width", "image_height"))
-            rms = storage.getNode("rms").real()
-        finally:
-            storage.release()
-        if not (width > 0 and height > 0):
-            raise RovlibError(f"calibration file {path} has no image_width/image_height")
-        return cls(image_size=(int(width), int(height)), rms=float(rms), **values)
+        """Read a calibration: rovlib's own file, a minimal OpenCV FileStorage file (K1 D1 K2 D2
+        R T and the image size), Kalibr's camchain.yaml, or a folder with a ROS camera_info
+        pair; each detected, the rest computed as ``rovlib calibrate`` does
+        (``rovlib.calibration_io``)."""
+        from rovlib import calibration_io
+
+        return calibration_io.load(path)
 
     def rectifier(self) -> Rectifier:
         """Undistort-and-rectify maps for both cameras, built once for the per-frame loop."""
@@ -318,12 +302,36 @@ def _fit(views: Views, used: list[int], pattern, square):
     # OpenCV 4.x and 5.x differ in whether the per-view rvecs/tvecs come back before the errors.
     rms, K1, D1, K2, D2, R, T, E, F = result[:9]
     per_view = result[-1]
-    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, size, R, T,
-                                                flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
-    calibration = StereoCalibration(size, K1, D1.reshape(1, -1), K2, D2.reshape(1, -1), R,
-                                    T.reshape(3, 1), E, F, R1, R2, P1, P2, Q, float(rms))
+    calibration = rectified(size, K1, D1, K2, D2, R, T, float(rms), E, F)
     per_pair = np.sqrt((np.asarray(per_view, float) ** 2).mean(axis=1))
     return calibration, float(rms_left), float(rms_right), per_pair
+
+
+def rectified(size: tuple[int, int], K1, D1, K2, D2, R, T, rms: float = math.nan, E=None,
+              F=None) -> StereoCalibration:
+    """The calibration of a rig given what it is (intrinsics, distortion, x_r = R x_l + T):
+    Bouguet's rectification by ``cv2.stereoRectify`` with zero disparity at infinity and only
+    valid pixels (alpha = 0), as ``rovlib calibrate`` rectifies; E and F from R and T unless
+    given (``cv2.stereoCalibrate``'s own)."""
+    K1, K2, R = (np.asarray(a, np.float64).reshape(3, 3) for a in (K1, K2, R))
+    D1, D2 = (np.asarray(d, np.float64).reshape(1, -1) for d in (D1, D2))
+    T = np.asarray(T, np.float64).reshape(3, 1)
+    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, tuple(size), R, T,
+                                                flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+    if E is None or F is None:
+        E, F = essential_and_fundamental(K1, K2, R, T)
+    return StereoCalibration(tuple(int(v) for v in size), K1, D1, K2, D2, R, T, E, F, R1, R2,
+                             P1, P2, Q, float(rms))
+
+
+def essential_and_fundamental(K1, K2, R, T) -> tuple[np.ndarray, np.ndarray]:
+    """E = [T]x R and F = K2^-T E K1^-1 scaled to F[2,2] = 1 (as ``cv2.stereoCalibrate``
+    returns them), so that x_r^T F x_l = 0 for corresponding pixels."""
+    t = np.asarray(T, float).ravel()
+    cross = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    E = cross @ np.asarray(R, float)
+    F = np.linalg.inv(np.asarray(K2, float)).T @ E @ np.linalg.inv(np.asarray(K1, float))
+    return E, F / F[2, 2] if F[2, 2] != 0 else F
 
 
 def rectify_points(calibration: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray):
@@ -368,5 +376,5 @@ def _points(px: np.ndarray) -> np.ndarray:
 
 def _ros_matrix(name: str, matrix: np.ndarray) -> str:
     matrix = np.atleast_2d(np.asarray(matrix, float))
-    data = ", ".join(f"{v:.10g}" for v in matrix.ravel())
+    data = ", ".join(repr(float(v)) for v in matrix.ravel())  # every digit: read back exactly
     return f"{name}:\n  rows: {matrix.shape[0]}\n  cols: {matrix.shape[1]}\n  data: [{data}]"
