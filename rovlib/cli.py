@@ -179,6 +179,10 @@ def _build_parser() -> argparse.ArgumentParser:
     odometry.add_argument("--tilt-deg", type=float, default=0.0,
                           help="camera tilt forward on the vehicle, degrees, for the surge "
                                "speed (default %(default)s)")
+    odometry.add_argument("--tum", metavar="TXT",
+                          help="also write the left camera's trajectory in TUM format "
+                               "(timestamp tx ty tz qx qy qz qw, relative to the first frame) "
+                               "for evo")
     odometry.set_defaults(run=_run_odometry)
 
     experiment = commands.add_parser(
@@ -257,6 +261,9 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="setpoint change mid-run: from T s on, NAME (heading_deg, surge, "
                            "distance) is VALUE (repeatable)")
     live.add_argument("--plot", metavar="PNG", help="also plot the run (Figs 15-20 style)")
+    live.add_argument("--tum", metavar="TXT",
+                      help="also write the run's dead-reckoned track (filtered surge along the "
+                           "compass, pressure depth) in TUM format for evo")
     live.add_argument("--recording", nargs=2, metavar=("LEFT", "RIGHT"),
                       help="dry run on a recording instead of the simulator: two image folders "
                            "or globs, or two video files (needs --calib); commands are logged, "
@@ -425,6 +432,7 @@ def _run_odometry(args: argparse.Namespace) -> int:
     from rovlib.calibration import StereoCalibration, pair_files
 
     out = tables.check_csv_path(args.out, "estimates file")
+    _check_tum(args.tum)
     calibration = StereoCalibration.load(args.calib)
     pairs = pair_files(args.left, args.right)
     if len(pairs) < 2:
@@ -435,6 +443,10 @@ def _run_odometry(args: argparse.Namespace) -> int:
                         progress=sys.stderr.isatty(), total=len(pairs),
                         on_skip=lambda message: print(message, file=sys.stderr))
     odometry.write(rows, out)
+    if args.tum:
+        from rovlib import trajectory
+
+        trajectory.write_tum(trajectory.odometry_poses(rows, args.rate), args.tum)
     valid = [r for r in rows if r["valid"]]
     times = np.array([r["loop_ms"] for r in rows if r["loop_ms"] > 0])
     print(f"{len(pairs)} stereo pairs, {len(rows)} intervals, {len(valid)} with a valid velocity "
@@ -443,7 +455,7 @@ def _run_odometry(args: argparse.Namespace) -> int:
     if len(times):
         print(f"pipeline per pair: median {np.median(times):.1f} ms, p95 "
               f"{np.percentile(times, 95):.1f} ms")
-    print(f"wrote {out}")
+    print(f"wrote {out}" + (f" and {args.tum}" if args.tum else ""))
     return 0
 
 
@@ -536,6 +548,7 @@ def _run_live(args: argparse.Namespace) -> int:
 
     scenario = scenarios.scenario(args.scenario, args.speed)
     log_path = runlog.check_log_path(args.log)
+    _check_tum(args.tum)
     settings = loop.LoopSettings(
         period_s=args.period, method=args.method, seed=args.seed,
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
@@ -558,6 +571,10 @@ def _run_live(args: argparse.Namespace) -> int:
                        setpoints=changes)
     print(loop.describe_summary(log.summary))
     print(f"wrote {log_path}")
+    if args.tum:
+        from rovlib import trajectory
+
+        print(f"wrote {trajectory.write_tum(trajectory.run_log_poses(runlog.read_log(log_path)), args.tum)}")
     if args.plot:
         figure = _plot_path(args.plot)
         runlog.save_run_plot(runlog.read_log(log_path), figure)
@@ -620,6 +637,14 @@ def _sensor_faults(items, period):
                 from None
         faults.setdefault(sensor, []).append(round(t / period) * period)
     return faults
+
+
+def _check_tum(path) -> None:
+    """Before a run: a TUM trajectory's folder must exist."""
+    from pathlib import Path
+
+    if path and not Path(path).resolve().parent.is_dir():
+        raise RovlibError(f"folder {Path(path).parent} for the TUM trajectory does not exist")
 
 
 def _plot_path(path):
