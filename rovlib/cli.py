@@ -179,6 +179,10 @@ def _build_parser() -> argparse.ArgumentParser:
     odometry.add_argument("--tilt-deg", type=float, default=0.0,
                           help="camera tilt forward on the vehicle, degrees, for the surge "
                                "speed (default %(default)s)")
+    odometry.add_argument("--tum", metavar="TXT",
+                          help="also write the left camera's trajectory in TUM format "
+                               "(timestamp tx ty tz qx qy qz qw, relative to the first frame) "
+                               "for evo")
     odometry.set_defaults(run=_run_odometry)
 
     experiment = commands.add_parser(
@@ -221,7 +225,9 @@ def _build_parser() -> argparse.ArgumentParser:
                     "stereo frames -> vision -> Kalman filters -> fuzzy PD controllers -> "
                     "thrusters, one loop per period, and write one flushed CSV row per loop "
                     "(a killed run keeps every completed loop). Prints a summary: IAE, loop-time "
-                    "percentiles, overruns, faults.")
+                    "percentiles, overruns, faults. With --cameras or --recording the loop runs "
+                    "on them instead, with a vehicle that sends nothing, or a real one on "
+                    "MAVLink (--vehicle, commanded only with --arm).")
     live.add_argument("--scenario", required=True, help="scenario name (rovlib simulate --list)")
     live.add_argument("--duration", type=float, metavar="S", help="seconds (default: the "
                       "scenario's own length)")
@@ -255,6 +261,9 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="setpoint change mid-run: from T s on, NAME (heading_deg, surge, "
                            "distance) is VALUE (repeatable)")
     live.add_argument("--plot", metavar="PNG", help="also plot the run (Figs 15-20 style)")
+    live.add_argument("--tum", metavar="TXT",
+                      help="also write the run's dead-reckoned track (filtered surge along the "
+                           "compass, pressure depth) in TUM format for evo")
     live.add_argument("--recording", nargs=2, metavar=("LEFT", "RIGHT"),
                       help="dry run on a recording instead of the simulator: two image folders "
                            "or globs, or two video files (needs --calib); commands are logged, "
@@ -263,6 +272,13 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="dry run on two cameras (device numbers or URLs; needs --calib), "
                            "paced by the wall clock; commands are logged, not sent")
     live.add_argument("--calib", metavar="YAML", help="rig calibration for --recording/--cameras")
+    live.add_argument("--vehicle", metavar="mavlink:CONNECTION",
+                      help="with --cameras or --recording: a real vehicle on MAVLink (ArduSub), "
+                           "e.g. mavlink:udpin:0.0.0.0:14550; without --arm a dry run (it reads "
+                           "the vehicle's sensors and sends only heartbeats)")
+    live.add_argument("--arm", action="store_true",
+                      help="with --vehicle: set MANUAL, arm, and send the loop's commands "
+                           "(MANUAL_CONTROL; ALT_HOLD in the safe state); disarm at the end")
     live.set_defaults(run=_run_live)
 
     bench = commands.add_parser(
@@ -416,6 +432,7 @@ def _run_odometry(args: argparse.Namespace) -> int:
     from rovlib.calibration import StereoCalibration, pair_files
 
     out = tables.check_csv_path(args.out, "estimates file")
+    _check_tum(args.tum)
     calibration = StereoCalibration.load(args.calib)
     pairs = pair_files(args.left, args.right)
     if len(pairs) < 2:
@@ -426,6 +443,10 @@ def _run_odometry(args: argparse.Namespace) -> int:
                         progress=sys.stderr.isatty(), total=len(pairs),
                         on_skip=lambda message: print(message, file=sys.stderr))
     odometry.write(rows, out)
+    if args.tum:
+        from rovlib import trajectory
+
+        trajectory.write_tum(trajectory.odometry_poses(rows, args.rate), args.tum)
     valid = [r for r in rows if r["valid"]]
     times = np.array([r["loop_ms"] for r in rows if r["loop_ms"] > 0])
     print(f"{len(pairs)} stereo pairs, {len(rows)} intervals, {len(valid)} with a valid velocity "
@@ -434,7 +455,7 @@ def _run_odometry(args: argparse.Namespace) -> int:
     if len(times):
         print(f"pipeline per pair: median {np.median(times):.1f} ms, p95 "
               f"{np.percentile(times, 95):.1f} ms")
-    print(f"wrote {out}")
+    print(f"wrote {out}" + (f" and {args.tum}" if args.tum else ""))
     return 0
 
 
@@ -527,6 +548,7 @@ def _run_live(args: argparse.Namespace) -> int:
 
     scenario = scenarios.scenario(args.scenario, args.speed)
     log_path = runlog.check_log_path(args.log)
+    _check_tum(args.tum)
     settings = loop.LoopSettings(
         period_s=args.period, method=args.method, seed=args.seed,
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
@@ -535,6 +557,11 @@ def _run_live(args: argparse.Namespace) -> int:
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = scenarios.with_changes(scenario, args.set)
+    if args.arm and not args.vehicle:
+        raise RovlibError("--arm needs a --vehicle to arm")
+    if args.vehicle and not (args.recording or args.cameras):
+        raise RovlibError("--vehicle needs --cameras (or --recording): the simulator flies its "
+                          "own vehicle")
     if args.recording or args.cameras:
         log = _dry_run(args, scenario, settings, changes, log_path, faults)
     else:
@@ -544,6 +571,10 @@ def _run_live(args: argparse.Namespace) -> int:
                        setpoints=changes)
     print(loop.describe_summary(log.summary))
     print(f"wrote {log_path}")
+    if args.tum:
+        from rovlib import trajectory
+
+        print(f"wrote {trajectory.write_tum(trajectory.run_log_poses(runlog.read_log(log_path)), args.tum)}")
     if args.plot:
         figure = _plot_path(args.plot)
         runlog.save_run_plot(runlog.read_log(log_path), figure)
@@ -552,7 +583,8 @@ def _run_live(args: argparse.Namespace) -> int:
 
 
 def _dry_run(args, scenario, settings, setpoints, log_path, faults):
-    """The loop on a recording or two cameras with a vehicle that sends nothing."""
+    """The loop on a recording or two cameras, with a vehicle that sends nothing or a vehicle
+    on MAVLink (``--vehicle``; it sends commands only with ``--arm``)."""
     from rovlib import loop, sources
     from rovlib.calibration import StereoCalibration
 
@@ -562,24 +594,36 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
         raise RovlibError("--recording and --cameras need the rig's --calib file")
     calibration = StereoCalibration.load(args.calib)
     settings = loop.with_peer_vocabulary(settings.check())  # before a camera is opened
-    if args.recording:
-        source = sources.RecordingSource(*args.recording)
-    else:
-        devices = [int(d) if d.isdigit() else d for d in args.cameras]
-        source = sources.ThreadedSource(sources.CameraSource(
-            *devices, image_size=tuple(int(v) for v in calibration.image_size)))
-    if faults:
-        source = sources.FaultySource(source, seed=args.seed, **faults)
-    duration = args.duration or scenario.duration_s
-    metadata = {"scenario": scenario.name, "source": " ".join(args.recording or args.cameras),
-                "dry_run": True, "period_s": settings.period_s, "method": settings.method}
+    vehicle = loop.DryRunVehicle(settings.vehicle)
+    if args.vehicle:  # before the cameras: no heartbeat, no run
+        from rovlib import mavlink
+
+        vehicle = mavlink.MavlinkVehicle(
+            mavlink.parse_vehicle(args.vehicle), arm=args.arm,
+            on_event=lambda text: print(f"vehicle: {text}", file=sys.stderr))
     try:
-        return loop.fly(source, loop.DryRunVehicle(settings.vehicle), setpoints, duration,
-                        settings, calibration, log_path=log_path, metadata=metadata,
-                        realtime=bool(args.cameras) or args.realtime,
-                        progress=sys.stderr.isatty(), name=scenario.name)
+        if args.recording:
+            source = sources.RecordingSource(*args.recording)
+        else:
+            devices = [int(d) if d.isdigit() else d for d in args.cameras]
+            source = sources.ThreadedSource(sources.CameraSource(
+                *devices, image_size=tuple(int(v) for v in calibration.image_size)))
+        if faults:
+            source = sources.FaultySource(source, seed=args.seed, **faults)
+        duration = args.duration or scenario.duration_s
+        metadata = {"scenario": scenario.name, "source": " ".join(args.recording or args.cameras),
+                    "vehicle": args.vehicle or "none", "dry_run": not args.arm,
+                    "period_s": settings.period_s, "method": settings.method}
+        try:
+            return loop.fly(source, vehicle, setpoints, duration, settings, calibration,
+                            log_path=log_path, metadata=metadata,
+                            realtime=bool(args.cameras or args.vehicle) or args.realtime,
+                            progress=sys.stderr.isatty(), name=scenario.name)
+        finally:
+            source.close()
     finally:
-        source.close()
+        if hasattr(vehicle, "close"):
+            vehicle.close()
 
 
 def _sensor_faults(items, period):
@@ -593,6 +637,14 @@ def _sensor_faults(items, period):
                 from None
         faults.setdefault(sensor, []).append(round(t / period) * period)
     return faults
+
+
+def _check_tum(path) -> None:
+    """Before a run: a TUM trajectory's folder must exist."""
+    from pathlib import Path
+
+    if path and not Path(path).resolve().parent.is_dir():
+        raise RovlibError(f"folder {Path(path).parent} for the TUM trajectory does not exist")
 
 
 def _plot_path(path):

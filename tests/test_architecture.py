@@ -21,11 +21,13 @@ PACKAGE = ROOT / "rovlib"
 REAL_VEHICLE_MODULES = sorted(
     [f"rovlib.{name}" for name in ("motion", "stereo", "tracking", "pipeline", "filters", "fuzzy",
                                    "control", "odometry", "features", "enhance", "calibration",
+                                   "calibration_io",
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
                                    "errors", "geometry", "config", "images",
-                                   # the ORB-SLAM3 peer's client (issue 15)
-                                   "orbslam3", "orbslam3_mono")]
+                                   # the ORB-SLAM3 peer's clients (issue 15), ArduSub over
+                                   # MAVLink (issue 18)
+                                   "orbslam3", "orbslam3_mono", "mavlink")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])
 
