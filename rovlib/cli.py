@@ -237,8 +237,9 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="fast: rovlib's pipeline and the fuzzy lookup surface; paper: ORB "
                            "every frame, whole-row search, scikit-fuzzy live (default fast)")
     live.add_argument("--method", default="stereo",
-                      help="vision method: stereo, laser, stereo-vo, imu, or orbslam3-stereo "
-                           "(the real ORB-SLAM3, needs make peers) (default stereo)")
+                      help="vision method: stereo, laser, stereo-vo, imu, or the real "
+                           "ORB-SLAM3 (needs make peers): orbslam3-stereo, orbslam3-mono-laser, "
+                           "orbslam3-mono-imu (default stereo)")
     live.add_argument("--speed", type=float, default=0.2, help="scenario speed, m/s (default 0.2)")
     live.add_argument("--seed", type=int, default=0)
     live.add_argument("--realtime", action="store_true",

@@ -447,6 +447,24 @@ def compare_columns(flights: list[dict], first: str, second: str,
             if {(first, r.scenario, r.speed), (second, r.scenario, r.speed)} <= flown]
 
 
+def one_seed_ranking(rows: list[dict], first: str, second: str, tie: float) -> dict[str, int]:
+    """Over the rows (``aggregate``) both columns have: how often ``first``'s IAE is lower than
+    ``second``'s, higher, or within ``tie`` of the larger (for one seed, where no interval can
+    decide, and a column whose own run-to-run spread is known, such as ORB-SLAM3's)."""
+    iae = {(r["table"], r["condition"], r["method"]): r["iae"] for r in rows}
+    counts = {"lower": 0, "higher": 0, "within": 0, "rows": 0}
+    for (table, condition, method), ours in iae.items():
+        if method != first or (table, condition, second) not in iae:
+            continue
+        theirs = iae[(table, condition, second)]
+        counts["rows"] += 1
+        if abs(ours - theirs) <= tie * max(abs(ours), abs(theirs)):
+            counts["within"] += 1
+        else:
+            counts["lower" if ours < theirs else "higher"] += 1
+    return counts
+
+
 def comparison_markdown(differences: list[dict]) -> str:
     """Markdown: per row, the paired IAE difference with its 95 % interval and the verdict."""
     lines = ["| table | condition | first − second | 95 % interval | seeds | verdict |",
@@ -550,9 +568,10 @@ def loop_times(flights: list[dict], methods=None) -> dict[str, dict]:
 def table6_markdown(times: dict[str, dict]) -> str:
     """Table 6 beside the paper's (its i7-6700HQ laptop; ours: this machine). A peer column's
     loop waits for the peer, so its loop time is the peer's wall time plus the rest of the loop;
-    ``peer CPU`` is the peer process's CPU per frame over all its threads (ORB-SLAM3's local
-    mapping runs beside tracking), "–" for rovlib's in-process columns."""
-    lines = ["| method | mean loop [ms] | median | worst p99 | peer CPU per frame [ms] | "
+    ``peer CPU`` is the peer process's CPU per loop over all its threads (ORB-SLAM3's local
+    mapping runs beside tracking; a monocular peer tracks four frames a loop), "–" for rovlib's
+    in-process columns."""
+    lines = ["| method | mean loop [ms] | median | worst p99 | peer CPU per loop [ms] | "
              "paper (i7-6700HQ) [ms] |", "|---|---|---|---|---|---|"]
     for method, t in times.items():
         cpu = t.get("peer_cpu_ms", math.nan)

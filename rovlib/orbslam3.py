@@ -9,9 +9,8 @@ rovlib works without it; ``peer_python`` says why it cannot run when it cannot.
 stdin, each one line of JSON, and reads one line of JSON per request from its stdout:
 
 - ``{"op": "init", "mode": "stereo", "vocabulary": PATH, "settings": PATH, "axis": [x, y, z]}``
-  loads the vocabulary and settings (tens of seconds); the reply has ``load_s``. ``mode`` is
-  ``stereo`` (implemented), ``monocular`` or ``imu_monocular`` (in the protocol, refused for now:
-  the peer replies ``ok: false`` with the reason).
+  loads the vocabulary and settings (about a second); the reply has ``load_s``. ``mode`` is
+  ``stereo`` (this module), ``monocular`` or ``imu_monocular`` (``rovlib.orbslam3_mono``).
 - ``{"op": "track", "t": SECONDS, "width": W, "height": H, "images": 2}`` followed by W·H bytes of
   the left image and W·H of the right (grey uint8, row-major; a monocular mode sends one image and
   may add ``"imu": [[t, gx, gy, gz, ax, ay, az], ...]``, the samples since the last frame). The

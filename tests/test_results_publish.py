@@ -64,3 +64,18 @@ def test_refuses_mixed_code_versions_and_leaves_the_readme(publish, tmp_path):
         publish.main([str(flights), "--readme", str(readme), "--tables", str(tmp_path / "t.csv")])
     assert readme.read_text() == original and not (tmp_path / "t.csv").exists()
     assert list(tmp_path.glob("*.partial")) == []
+
+
+def test_one_seed_ranking_counts_lower_higher_and_ties_by_hand():
+    rows = [{"table": 3, "condition": c, "method": m, "iae": v} for c, m, v in (
+        ("a", "stereo-paper", 1.00), ("a", "orbslam3-stereo", 1.20),   # lower by 17 %
+        ("b", "stereo-paper", 2.00), ("b", "orbslam3-stereo", 1.90),   # within 8 % (5 %)
+        ("c", "stereo-paper", 3.00), ("c", "orbslam3-stereo", 2.50),   # higher by 17 %
+        ("d", "stereo-paper", 1.00))]                                   # the peer did not fly it
+    assert experiments.one_seed_ranking(rows, "stereo-paper", "orbslam3-stereo", 0.08) == \
+        {"lower": 1, "higher": 1, "within": 1, "rows": 3}
+    # 0.08 of the larger: 1.00 against 1.086 is a tie (0.086 <= 0.0869), against 1.09 not
+    for theirs, verdict in ((1.086, "within"), (1.09, "lower")):
+        pair = [{"table": 2, "condition": "x", "method": "p", "iae": 1.0},
+                {"table": 2, "condition": "x", "method": "q", "iae": theirs}]
+        assert experiments.one_seed_ranking(pair, "p", "q", 0.08)[verdict] == 1
