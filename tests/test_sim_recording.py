@@ -10,6 +10,7 @@ from rovlib.calibration import StereoCalibration
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
+from rovlib.sim.sensors import InertialUnit
 from rovlib.sim import recording, scenarios
 from rovlib.kinematics import rotation_matrix
 
@@ -74,6 +75,44 @@ def test_recording_has_the_documented_layout(recorded):
     calibration = StereoCalibration.load(recorded / "calib.yaml")
     assert calibration.image_size == (768, 576)
     assert cv2.imread(str(left[0]), cv2.IMREAD_UNCHANGED).shape == (576, 768)
+
+
+def test_imu_csv_integrates_to_the_recorded_heading_and_speed(recorded):
+    """The 100 Hz gyro and accelerometer of imu.csv against truth.csv's own state: the yaw rate
+    integrated over the recording gives the heading change (the gyro's turn-on bias, ~0.1°/s at
+    most, and its noise allow ±0.1° over 2 s), the forward specific force (flat, level flight:
+    u̇ − r v) integrated gives the surge change, and gravity reads about −g on body z."""
+    imu = recording.read_imu(recorded / "imu.csv")
+    truth = recording.read_truth(recorded / "truth.csv")
+    t, gyro, accel = imu[:, 0], imu[:, 1:4], imu[:, 4:7]
+    assert np.allclose(np.diff(t), 0.01, atol=1e-9) and 0 < t[0] <= 0.01 + 1e-9
+    assert t[-1] <= truth["t"][-1] + 0.2 + 1e-9
+    span = (t > truth["t"][0]) & (t <= truth["t"][-1])
+    turned = np.degrees(np.sum(gyro[span, 2]) * 0.01)
+    heading = np.unwrap(np.radians(truth["heading_deg"]))
+    assert abs(turned - np.degrees(heading[-1] - heading[0])) < 0.2, turned
+    assert abs(np.median(accel[:, 2]) + 9.81) < 0.05
+    sped = np.sum(accel[span, 0]) * 0.01
+    assert abs(sped - (truth["surge_m_s"][-1] - truth["surge_m_s"][0])) < 0.03, sped
+
+
+def test_the_inertial_stream_follows_a_heading_step():
+    """Over the first heading step of variable-heading (no rendering), the integrated gyro gives
+    the heading the vehicle turned through, once the unit's own turn-on bias (its true value,
+    kept for tests) is taken out: measured 1.9° apart before, 0.02° after."""
+    unit = InertialUnit(seed=3)
+    frames, samples = [], []
+    for frame in recording.fly(scenarios.scenario("variable-heading", 0.2), 40.0, render=False,
+                               inertial=unit):
+        frames.append(frame)
+        samples += unit.drain()
+    t = np.array([x.time for x in samples])
+    r = np.array([x.angular_rate[2] for x in samples])
+    heading = np.unwrap([f.eta[5] for f in frames])
+    assert np.degrees(abs(heading[-1] - heading[0])) > 30  # a real turn
+    kept = t <= frames[-1].t + 1e-9
+    turned = np.sum(r[kept]) * 0.01 - unit.gyro_bias[2] * 0.01 * kept.sum()
+    assert abs(np.degrees(turned - (heading[-1] - heading[0]))) < 0.3
 
 
 def test_truth_twist_predicts_the_image_motion_between_recorded_frames(recorded):

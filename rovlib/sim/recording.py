@@ -2,7 +2,7 @@
 
 ``simulate`` writes a folder that the vision pipeline reads like a real recording:
 
-    left/0000.png ...    right/0000.png ...    calib.yaml    truth.csv
+    left/0000.png ...    right/0000.png ...    calib.yaml    truth.csv    imu.csv
 
 ``truth.csv`` has one row per frame interval k -> k+1, with t = k / rate and the left camera's own
 velocity over that interval, in its own frame (OpenCV axes: x right, y down, z forward along the
@@ -18,7 +18,9 @@ curves; Barfoot, "State Estimation for Robotics", 2017, §7.1.3). It is what a f
 estimate such as the paper's eq. (16) with the mean Jacobian measures. Without V⁻¹, R_kᵀ Δp / Δt
 (the mean velocity in camera k's axes) differs from it by ½ ω × v Δt: 3 mm/s in a 13°/s turn at
 0.15 m/s, 30 mm/s in the 52°/s heading steps. Further columns give the vehicle's state and the
-setpoints at frame k.
+setpoints at frame k. ``imu.csv`` is the accelerometer and gyro of the vehicle's inertial unit
+(``rovlib.sim.sensors.InertialUnit``, 100 Hz, body axes, specific force; ``write_imu``), the stream
+ORB-SLAM3's monocular-inertial mode is fed.
 
 The vehicle is flown by the simulator's reference autopilot on the true state
 (``rovlib.sim.autopilot``), updated once per frame like the paper's 200 ms loop, with the physics
@@ -49,11 +51,13 @@ from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoC
 from rovlib.sim.disturbances import TetherDrag
 from rovlib.sim.scenarios import POOL_DEPTH_M, Scenario
 from rovlib.sim.scene import Seabed, euvp_texture
+from rovlib.sim.sensors import InertialUnit
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 
 PHYSICS_DT_S = 0.01
 WATER = {"clear": CLEAR_WATER, "pool": POOL, "turbid": TURBID}
 TRUTH_COLUMNS = ("t", "u", "v", "w", "p", "q", "r", "distance_m")
+IMU_COLUMNS = ("t", "gx", "gy", "gz", "ax", "ay", "az")
 EXTRA_COLUMNS = ("x_m", "y_m", "depth_m", "roll_deg", "pitch_deg", "heading_deg", "surge_m_s",
                  "heading_setpoint_deg", "surge_setpoint_m_s", "distance_setpoint_m")
 
@@ -117,10 +121,12 @@ def start_pose(camera: StereoCamera, scenario: Scenario) -> np.ndarray:
 
 def fly(scenario: Scenario, duration: float | None = None, rate: float = config.FRAME_RATE_HZ,
         rig: Rig = Rig(), seed: int = 0, render: bool = True, params: str = "videoray",
-        camera: StereoCamera | None = None) -> Iterator[Frame]:
+        camera: StereoCamera | None = None, inertial: InertialUnit | None = None
+        ) -> Iterator[Frame]:
     """Frames of the vehicle flying ``scenario`` under the reference autopilot, one per 1/rate s.
 
-    With ``render`` the stereo pair of each frame comes along (``Frame.images``).
+    With ``render`` the stereo pair of each frame comes along (``Frame.images``). ``inertial``,
+    if given, is sampled at every physics step (``drain`` it for the samples since a frame).
     """
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
     rate = require_positive("rate", rate)
@@ -154,7 +160,11 @@ def fly(scenario: Scenario, duration: float | None = None, rate: float = config.
                                               rate_of_distance, period)
         commands = vehicle.layout.mix(surge=surge, yaw=yaw, heave=heave)
         for _ in range(substeps):
+            before = vehicle.nu
             vehicle.step(commands, kind="commands")
+            if inertial is not None:  # ν̇ over the step, for the specific force
+                inertial.read(vehicle.t, vehicle.eta, vehicle.nu,
+                              (vehicle.nu - before) / PHYSICS_DT_S)
 
 
 def interval_twist(first: Frame, second: Frame) -> np.ndarray:
@@ -203,16 +213,20 @@ def simulate(scenario: Scenario, out: str | os.PathLike, duration: float | None 
         (temporary / "left").mkdir()
         (temporary / "right").mkdir()
         camera.calibration.save(temporary / "calib.yaml")
-        frames = []
+        frames, samples = [], []
         total = int(math.floor(duration * rate + 1e-9)) + 1
-        for k, frame in enumerate(tqdm(fly(scenario, duration, rate, rig, seed, camera=camera),
+        unit = InertialUnit(seed=seed + 3)  # as the loop's vehicle seeds it
+        for k, frame in enumerate(tqdm(fly(scenario, duration, rate, rig, seed, camera=camera,
+                                           inertial=unit),
                                        total=total, desc=scenario.name, disable=not progress)):
+            samples += unit.drain()
             for side, image in zip(("left", "right"), frame.images):
                 if not cv2.imwrite(str(temporary / side / f"{k:04d}.png"), image):
                     raise RovlibError(f"could not write {temporary / side / f'{k:04d}.png'}")
             frame.images = None  # the pixels are on disk; keep only the truth in memory
             frames.append(frame)
         write_truth(truth_rows(frames), temporary / "truth.csv")
+        write_imu([x for x in samples if x.time <= frames[-1].t + 1e-9], temporary / "imu.csv")
         if out.exists():
             out.rmdir()  # empty, checked above
         os.replace(temporary, out)
@@ -229,6 +243,29 @@ def write_truth(rows: list[dict], path: Path) -> None:
         writer.writeheader()
         for row in rows:
             writer.writerow({k: f"{v:.9g}" for k, v in row.items()})
+
+
+def write_imu(samples, path: Path) -> None:
+    """imu.csv: one row per accelerometer and gyro sample, ``IMU_COLUMNS``: time (s, the frames'
+    clock), gyro (rad/s) and specific force (m/s²) in body axes (x forward, y starboard, z down;
+    ``rovlib.measurements.InertialSample``), at the unit's rate (100 Hz)."""
+    with open(path, "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(IMU_COLUMNS)
+        for x in samples:
+            writer.writerow([f"{v:.9g}" for v in (x.time, *x.angular_rate, *x.specific_force)])
+
+
+def read_imu(path: str | os.PathLike) -> np.ndarray:
+    """imu.csv as an N x 7 array, rows (t, gx, gy, gz, ax, ay, az): what ORB-SLAM3's
+    monocular-inertial mode takes (``rovlib.orbslam3_mono``)."""
+    with open(path, newline="") as file:
+        reader = csv.reader(file)
+        header = tuple(next(reader, ()))
+        if header != IMU_COLUMNS:
+            raise RovlibError(f"{path} is no imu.csv: its header is {','.join(header)!r}, not "
+                              f"{','.join(IMU_COLUMNS)!r}")
+        return np.array([[float(v) for v in row] for row in reader], float).reshape(-1, 7)
 
 
 def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
