@@ -542,11 +542,15 @@ class Initialisation:
     moves, and the loop's safe state (no surge without valid vision) would never move it. Open
     loop at ``surge_command`` (about 0.1 m/s on the VideoRay), heading and depth held on the
     compass and the pressure sensor, until the method gives a valid velocity and distance for
-    ``settle_s``, at most ``max_s``. The run's clock, setpoints and log start after it."""
+    ``settle_s`` (at most ``max_s``); then surge 0 until the method itself measures the vehicle at
+    rest (|surge| < ``rest_m_s`` for ``settle_s``; at most ``rest_max_s``), so that the run starts
+    from rest as every other method's does. The run's clock, setpoints and log start after it."""
 
     surge_command: float = 0.02
     settle_s: float = 1.0
     max_s: float = 60.0
+    rest_m_s: float = 0.005
+    rest_max_s: float = 20.0
     # the command swings by this fraction of itself over ``swing_period_s`` (a visual-inertial
     # method needs accelerations to observe its scale; 0: a steady command)
     swing: float = 1.0
@@ -582,11 +586,12 @@ def _apply(vehicle, source, pilot, commands, period: float, realtime: bool) -> N
 
 
 def _initialise(pilot, source, vehicle, phase: Initialisation, period: float) -> dict:
-    """Fly ``phase`` (see ``Initialisation``); what it took, for the run's summary."""
+    """Fly ``phase`` (see ``Initialisation``): move until the method is valid, then come to rest;
+    what it took, for the run's summary."""
     heading = depth = None
-    settled = 0.0
-    steps = int(math.ceil(phase.max_s / period))
-    for k in range(steps):
+    settled = resting = 0.0
+    moving, k, stopped_at = True, 0, None
+    for k in range(int(math.ceil((phase.max_s + phase.rest_max_s) / period))):
         readings = vehicle.readings()
         heading = readings.heading_rad if heading is None else heading
         depth = readings.depth_m if depth is None or not math.isfinite(depth) else depth
@@ -596,19 +601,32 @@ def _initialise(pilot, source, vehicle, phase: Initialisation, period: float) ->
         if frame is not None and frame.synchronised:
             pilot.vision.dt = period
             estimate = pilot.vision.process(frame.left, frame.right, t=float(frame.t))
-            settled = settled + period if estimate.valid and estimate.distance_valid else 0.0
+            ok = estimate.valid and estimate.distance_valid
+            settled = settled + period if ok else 0.0
+            # at rest by the method's own measurement (the world's truth is not the loop's)
+            surge = float(motion.body_twist(estimate.twist, pilot.settings.rig.tilt_rad)[0])
+            resting = resting + period if ok and abs(surge) < phase.rest_m_s else 0.0
+        if moving and settled >= phase.settle_s - 1e-9:
+            moving, stopped_at = False, k  # initialised: now come to rest, as the run starts
+        if not moving and (resting >= phase.settle_s - 1e-9
+                           or (k - stopped_at) * period >= phase.rest_max_s):
+            break
+        if moving and k * period >= phase.max_s:
+            break
         yaw = pilot.pd["heading"].command(math.degrees(heading),
                                           math.degrees(readings.heading_rad))
         heave = pilot.pd["depth"].command(depth, readings.depth_m) \
             if math.isfinite(depth) else 0.0
-        commands = control.normalised_mix(pilot.layout, phase.command(k * period), yaw, heave)
+        surge_command = phase.command(k * period) if moving else 0.0
+        commands = control.normalised_mix(pilot.layout, surge_command, yaw, heave)
         _apply(vehicle, source, pilot, commands, period, realtime=False)
-        if settled >= phase.settle_s - 1e-9:  # the run's first frame comes one period on
-            break
     for name in ("heading", "depth"):
         pilot.pd[name].reset()
-    return {"initialisation_s": (k + 1) * period,
-            "initialised": bool(settled >= phase.settle_s - 1e-9)}
+    # the frame of the loop that ended the phase was the method's; the run's first comes next
+    _apply(vehicle, source, pilot, control.normalised_mix(pilot.layout, 0.0, 0.0, 0.0), period,
+           realtime=False)
+    return {"initialisation_s": (k + 1) * period, "initialised": not moving,
+            "initialisation_rest": not moving and resting >= phase.settle_s - 1e-9}
 
 
 def _stats(source) -> dict:

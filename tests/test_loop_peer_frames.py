@@ -57,7 +57,9 @@ class StandIn:
     def process(self, left, right, t):
         self.loop_frames.append((t, len(self.samples)))
         moved = self.vehicle.pose()[0] - self.start_x > 0.05
-        return Estimate(np.array([0.0, 0.1, 0.0, 0.0, 0.0, 0.0]) if moved else np.zeros(6),
+        # the camera's twist (camera y is the vehicle's forward axis), as a method measures it
+        surge = self.vehicle.vehicle.nu[0]
+        return Estimate(np.array([0.0, surge, 0.0, 0.0, 0.0, 0.0]) if moved else np.zeros(6),
                         moved, "ok" if moved else "not initialised", 0, 0, 0, 0,
                         0.4 if moved else 0.0, 0.4 if moved else 0.0, moved, {})
 
@@ -98,10 +100,13 @@ def test_the_frames_between_loops_come_at_the_cameras_rate_with_every_inertial_s
 def test_the_initialisation_phase_moves_the_vehicle_until_the_method_is_valid(monkeypatch):
     log, method, vehicle = fly_stand_in(monkeypatch)
     summary = log.summary
-    assert summary["initialised"] is True
-    # valid once the vehicle had moved 5 cm, and for settle_s (1 s) more; moving ~0.1 m/s
+    assert summary["initialised"] is True and summary["initialisation_rest"] is True
+    # valid once the vehicle had moved 5 cm, and for settle_s (1 s) more; then brought to rest
     assert 1.0 < summary["initialisation_s"] < loop.INITIALISATION.max_s
-    assert log["t"][0] == 0.0 and log["surge_m_s"][0] > 0.02
+    moved = vehicle.pose()[0] - method.start_x
+    assert moved > 0.05
+    # the run starts from rest, as the other methods' runs do (the true surge, not the method's)
+    assert log["t"][0] == 0.0 and abs(log["surge_m_s"][0]) < 0.01
     assert log["vision_valid"].all()
 
 
