@@ -147,6 +147,13 @@ def _build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--water", choices=("clear", "pool", "turbid"), default="pool",
                           help="underwater optics preset (default %(default)s)")
     simulate.add_argument("--seed", type=int, default=0, help="seed of texture, noise, tether")
+    simulate.add_argument("--condition", default="pool", metavar="NAME",
+                          help="simulated condition of the operating envelope, e.g. relief, "
+                               "turbid, lamps, blur-10ms, wrong-focal, skew-10ms, sand, tiles; "
+                               "join several with + (see --list; default %(default)s)")
+    simulate.add_argument("--distance", type=float, metavar="M",
+                          help="distance from the bottom held by the envelope scenarios, m "
+                               "(default 0.45)")
     simulate.set_defaults(run=_run_simulate)
 
     odometry = commands.add_parser(
@@ -235,6 +242,9 @@ def _build_parser() -> argparse.ArgumentParser:
                            "(the real ORB-SLAM3, needs make peers) (default stereo)")
     live.add_argument("--speed", type=float, default=0.2, help="scenario speed, m/s (default 0.2)")
     live.add_argument("--seed", type=int, default=0)
+    live.add_argument("--condition", default="pool", metavar="NAME",
+                      help="simulated condition (rovlib simulate --list), e.g. relief, blur-10ms "
+                           "(default %(default)s)")
     live.add_argument("--realtime", action="store_true",
                       help="pace loops by the wall clock (default: lockstep with the simulator)")
     live.add_argument("--surge-integral", type=float, default=0.0, metavar="KI",
@@ -390,22 +400,31 @@ def _run_detectors(args: argparse.Namespace) -> int:
 def _run_simulate(args: argparse.Namespace) -> int:
     from rovlib.sim import recording, scenarios
 
+    from rovlib.sim import conditions
+
     if args.list:
         for s in scenarios.all_scenarios(args.speed):
             print(s.describe())
+        for name in scenarios.ENVELOPE_NAMES:
+            print(scenarios.scenario(name, args.speed, args.distance).describe())
+        print("conditions (--condition, join several with +):")
+        for line in conditions.describe():
+            print(f"  {line}")
         return 0
     for option in ("scenario", "out"):
         if not getattr(args, option):
             raise RovlibError(f"--{option} is required (or --list)")
-    scenario = scenarios.scenario(args.scenario, args.speed)
+    scenario = scenarios.scenario(args.scenario, args.speed, args.distance)
+    condition = conditions.condition(args.condition)  # a bad name fails before anything runs
     out = recording.check_output_folder(args.out)
     rig = recording.Rig(baseline_m=args.baseline, tilt_rad=math.radians(args.tilt_deg),
-                        water=args.water)
+                        water=args.water, condition=condition.name)
     recording.simulate(scenario, out, args.duration, args.rate, rig, args.seed,
                        progress=sys.stderr.isatty())
     truth = recording.read_truth(out / "truth.csv")
     print(f"{scenario.describe()}")
-    print(f"wrote {len(truth['t']) + 1} stereo pairs, calib.yaml and truth.csv to {out}")
+    suffix = f" (condition {condition.name})" if condition.name != "pool" else ""
+    print(f"wrote {len(truth['t']) + 1} stereo pairs, calib.yaml and truth.csv to {out}{suffix}")
     return 0
 
 
@@ -525,10 +544,14 @@ def _run_live(args: argparse.Namespace) -> int:
     from rovlib import loop, pipeline, runlog
     from rovlib.sim import scenarios
 
+    from rovlib.sim import conditions, recording
+
     scenario = scenarios.scenario(args.scenario, args.speed)
+    condition = conditions.condition(args.condition).name
     log_path = runlog.check_log_path(args.log)
     settings = loop.LoopSettings(
         period_s=args.period, method=args.method, seed=args.seed,
+        rig=recording.Rig(condition=condition),
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
         vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral)

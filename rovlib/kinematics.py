@@ -70,7 +70,8 @@ def kinematics_J(eta) -> np.ndarray:
     return J
 
 
-__all__ = ["COS_THETA_MIN", "attitude_transform", "kinematics_J", "rotation_matrix", "skew"]
+__all__ = ["COS_THETA_MIN", "advance", "attitude_transform", "euler_angles", "kinematics_J",
+           "rotation_matrix", "skew"]
 
 
 def interval_twist(R_first, p_first, R_second, p_second, dt: float) -> np.ndarray:
@@ -93,3 +94,31 @@ def left_jacobian(theta) -> np.ndarray:
         return np.eye(3) + W / 2 + W @ W / 6
     return (np.eye(3) + (1 - np.cos(angle)) / angle ** 2 * W
             + (angle - np.sin(angle)) / angle ** 3 * W @ W)
+
+
+def euler_angles(R) -> np.ndarray:
+    """(φ, θ, ψ) of a rotation R = R_zyx(φ, θ, ψ), θ within ±90°."""
+    R = np.asarray(R, float)
+    return np.array([math.atan2(R[2, 1], R[2, 2]), -math.asin(max(-1.0, min(1.0, R[2, 0]))),
+                     math.atan2(R[1, 0], R[0, 0])])
+
+
+def advance(eta, nu, dt: float) -> np.ndarray:
+    """The pose η after ``dt`` seconds (negative: before) under the body twist ν held constant:
+    a screw motion, R(t) = R₀ Exp(ω t), p(t) = p₀ + R₀ V(ω t) v t (``left_jacobian``).
+
+    Exact for a constant twist; for a vehicle that accelerates by a (m/s², rad/s²) it is off by
+    about a t²/2: over 20 ms in the simulated VideoRay's hardest heading step (about 2 rad/s²),
+    0.02° of yaw and well under 0.1 mm (``tests/test_sim_conditions.py``). The
+    simulator's camera uses it for the instants within a frame: the exposure interval (motion
+    blur) and a late right trigger. ψ stays continuous with η's (no wrap to ±180°).
+    """
+    eta = finite_array("eta", eta, (6,))
+    nu = finite_array("nu", nu, (6,))
+    R0 = rotation_matrix(*eta[3:])
+    theta = nu[3:] * dt
+    R = R0 @ cv2.Rodrigues(theta.reshape(3, 1))[0]
+    angles = euler_angles(R)
+    angles[2] = eta[5] + (angles[2] - eta[5] + math.pi) % (2 * math.pi) - math.pi
+    angles[0] = eta[3] + (angles[0] - eta[3] + math.pi) % (2 * math.pi) - math.pi
+    return np.concatenate([eta[:3] + R0 @ left_jacobian(theta) @ (nu[:3] * dt), angles])

@@ -55,7 +55,7 @@ from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.rig import Lasers, Mount
 # the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
 # its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
-from rovlib.sim import recording
+from rovlib.sim import conditions, recording
 from rovlib.sim.scenarios import Scenario, Setpoints
 from rovlib.sim.simulated_vehicle import BOTTOM_CLEARANCE_M, SimulatedVehicle
 from rovlib.sim.vehicle import PARAMETER_SETS
@@ -423,7 +423,8 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     period = settings.period_s
     camera = getattr(source, "camera", None)
     pilot = Pilot(settings, calibration if calibration is not None else
-                  getattr(camera, "calibration", None), vehicle.layout,
+                  getattr(camera, "reported_calibration", getattr(camera, "calibration", None)),
+                  vehicle.layout,
                   mount=mount or getattr(camera, "mount", None))
     truth_of = getattr(vehicle, "truth", None)
     log = Log()
@@ -535,15 +536,20 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     if settings.measurement == "stereo":
         from rovlib import sources
 
-        source = sources.SimulatedSource(camera, vehicle.pose, clock=lambda: vehicle.t)
+        source = sources.SimulatedSource(camera, vehicle.pose, clock=lambda: vehicle.t,
+                                         twist=vehicle.twist if camera.timed else None)
         if frame_faults:
             source = sources.FaultySource(source, seed=settings.seed, **frame_faults)
     metadata = {"scenario": scenario.name, "speed_m_s": scenario.speed, "duration_s": duration,
                 "period_s": settings.period_s, "method": settings.method,
                 "measurement": settings.measurement, "vehicle": settings.vehicle,
                 "seed": settings.seed, "fuzzy": settings.fuzzy}
+    condition = conditions.condition(rig.condition).name
+    if condition != "pool":  # (the default's log stays as it was)
+        metadata["condition"] = condition
+    # the calibration the method is given: a calibration condition's, else the true one
     return fly(source, vehicle, setpoints or scenario.setpoints, duration, settings,
-               camera.calibration, log_path=log_path, metadata=metadata, realtime=realtime,
+               camera.reported_calibration, log_path=log_path, metadata=metadata, realtime=realtime,
                progress=progress, name=scenario.name, on_loop=on_loop, mount=camera.mount)
 
 

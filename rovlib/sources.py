@@ -141,17 +141,28 @@ class SimulatedSource(StereoSource):
     vehicle pose eta the loop's simulator gives at each read; ``truth`` is the RenderTruth.
 
     Time is ``clock()`` if given, else index × ``period_s``. Both views are rendered at the same
-    instant (stamps equal). A render that fails (camera above the surface...) raises: that is a
-    broken simulation, not a lost frame.
+    instant (stamps equal), unless the camera's condition makes the right one late
+    (``StereoCamera.trigger_skew_s``): then the right stamp is that much later, and the pair is
+    still delivered as synchronised (the rig believes it is triggered; the method gets the skewed
+    pair). A camera with an exposure time or a trigger skew needs ``twist()``, the vehicle's body
+    twist ν, too. A render that fails (camera above the surface...) raises: that is a broken
+    simulation, not a lost frame.
     """
 
     def __init__(self, camera, pose: Callable[[], np.ndarray], period_s: float = 0.2,
-                 clock: Callable[[], float] | None = None):
+                 clock: Callable[[], float] | None = None,
+                 twist: Callable[[], np.ndarray] | None = None):
         super().__init__()
         if not callable(pose):
             raise RovlibError(f"pose must be a callable giving the vehicle pose, got "
                               f"{type(pose).__name__}")
-        self.camera, self.pose, self.clock = camera, pose, clock
+        if twist is not None and not callable(twist):
+            raise RovlibError(f"twist must be a callable giving the body twist, got "
+                              f"{type(twist).__name__}")
+        if twist is None and getattr(camera, "timed", False):
+            raise RovlibError("this camera has an exposure time or a trigger skew: give "
+                              "SimulatedSource the vehicle's body twist too (twist=...)")
+        self.camera, self.pose, self.clock, self.twist = camera, pose, clock, twist
         self.period_s = require_positive("period_s", period_s)
         self._index = 0
 
@@ -159,8 +170,12 @@ class SimulatedSource(StereoSource):
         index = self._index
         self._index += 1
         t = float(self.clock()) if self.clock is not None else index * self.period_s
-        left, right, truth = self.camera.render(self.pose())
-        return StereoFrame(index, t, left, right, t, t, True, "ok", truth)
+        if self.twist is None:
+            left, right, truth = self.camera.render(self.pose())
+        else:
+            left, right, truth = self.camera.render(self.pose(), nu=self.twist())
+        right_t = t + getattr(self.camera, "trigger_skew_s", 0.0)
+        return StereoFrame(index, t, left, right, t, right_t, True, "ok", truth)
 
 
 class RecordingSource(StereoSource):

@@ -10,7 +10,7 @@ from rovlib.calibration import StereoCalibration
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
-from rovlib.sim import recording, scenarios
+from rovlib.sim import conditions, recording, scenarios
 from rovlib.kinematics import rotation_matrix
 
 
@@ -138,7 +138,10 @@ def test_an_interrupted_recording_leaves_nothing_behind(tmp_path, monkeypatch):
 def test_cli_lists_scenarios_and_refuses_bad_input(tmp_path, capsys):
     assert main(["simulate", "--list"]) == 0
     listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
-    assert listed == list(scenarios.NAMES)
+    # the paper's scenarios and the envelope's, then the conditions (rovlib.sim.conditions)
+    names = list(scenarios.NAMES + scenarios.ENVELOPE_NAMES)
+    assert listed[:len(names)] == names and listed[len(names)] == "conditions"
+    assert listed[len(names) + 1:] == list(conditions.NAMES)
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "keep.txt").write_text("mine")
     for args, message in ((["--scenario", "zigzag", "--out", str(tmp_path / "a")], "known:"),

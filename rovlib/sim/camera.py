@@ -80,9 +80,9 @@ from rovlib import config
 from rovlib.calibration import StereoCalibration
 from rovlib.errors import (RovlibError, as_finite, finite_vector, require_non_negative,
                            require_positive)
-from rovlib.kinematics import rotation_matrix, skew
+from rovlib.kinematics import advance, rotation_matrix, skew
 from rovlib.rig import Lasers, Mount
-from rovlib.sim.chessboard import pixel_rays
+from rovlib.sim.chessboard import cached_pixel_rays
 from rovlib.sim.scene import TEXTURE_MARGIN, Seabed
 
 BLOCK = 8              # pixels per side of the coarse grid (radiometry, first ray-bottom hits)
@@ -91,6 +91,7 @@ MARCH_STEPS = 16       # linear-search steps through the bottom's slab (relief, 
 BISECT_STEPS = 10      # regula-falsi steps after the linear search
 REFINE_STEPS = 2       # full-resolution fixed-point steps
 MAX_TEXELS_PER_PIXEL = 1.5  # beyond this, sample a coarser level of the texture pyramid
+MAX_BLUR_SAMPLES = 64  # motion blur: sub-exposure samples per image, at most (about 1 per pixel)
 _MIN_DZ = 1e-6
 
 
@@ -131,6 +132,7 @@ class Optics:
     auto_exposure: bool = False
     target_level: float = 0.45           # auto exposure: left-image mean, fraction of full scale
     name: str = "custom"
+    vignetting: float = 0.0              # n of the cos^n(off-axis angle) fall-off (4: natural)
 
     def __post_init__(self) -> None:
         require_non_negative("attenuation_per_m", self.attenuation_per_m)
@@ -150,6 +152,7 @@ class Optics:
         require_positive("gain", self.gain)
         if not 0 < as_finite("target_level", self.target_level) < 1:
             raise RovlibError(f"target_level must be within (0, 1), got {self.target_level!r}")
+        require_non_negative("vignetting", self.vignetting)
 
 
 #: Geometry tests: the image is the albedo (x 255), nothing else.
@@ -191,7 +194,8 @@ class RenderTruth:
     optical centre to the bottom along its optical axis. With lasers: ``laser_points`` (2 x 3, world)
     where the beams (``Lasers.origins`` order) meet the bottom, NaN rows for a beam that misses;
     ``laser_left_px`` and ``laser_right_px`` (2 x 2) their projections into the distorted images,
-    NaN where a spot is out of view. None without lasers.
+    NaN where a spot is out of view. None without lasers. ``exposure_s`` and ``trigger_skew_s``
+    are the rig's (``StereoCamera``); with a skew, the right pose is the one at the later instant.
     """
 
     eta: np.ndarray
@@ -206,6 +210,8 @@ class RenderTruth:
     laser_points: np.ndarray | None = None
     laser_left_px: np.ndarray | None = None
     laser_right_px: np.ndarray | None = None
+    exposure_s: float = 0.0
+    trigger_skew_s: float = 0.0
 
 
 def camera_twist(nu, mount: Mount = Mount()) -> CameraTwist:
@@ -259,8 +265,10 @@ class _Lens:
 
     def __init__(self, K: np.ndarray, D: np.ndarray, size: tuple[int, int]):
         width, height = size
-        rays = pixel_rays(K, D, size, supersample=1)
+        rays = cached_pixel_rays(K, D, size, supersample=1)  # shared with chessboard renders
         self.size = size
+        self.K, self.D = K, D
+        self._grid = None
         self.x = np.ascontiguousarray(rays[:, 0].reshape(height, width), np.float32)
         self.y = np.ascontiguousarray(rays[:, 1].reshape(height, width), np.float32)
         self.xy = np.ascontiguousarray(np.dstack([self.x, self.y]))
@@ -274,6 +282,16 @@ class _Lens:
         border[[0, -1], :] = True
         border[:, [0, -1]] = True
         self.border = np.stack([self.x[border], self.y[border]], axis=1).astype(np.float64)
+
+    @property
+    def grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel coordinates (u, v) of every pixel centre, float32 (for motion blur's remaps)."""
+        if self._grid is None:
+            width, height = self.size
+            u, v = np.meshgrid(np.arange(width, dtype=np.float32),
+                               np.arange(height, dtype=np.float32))
+            self._grid = (u, v)
+        return self._grid
 
 
 @dataclass
@@ -296,12 +314,36 @@ class StereoCamera:
     ``render(eta)`` returns (left, right, truth): uint8 grey images of the calibration's size as
     the distorted cameras see them, and a ``RenderTruth``. Noise comes from ``seed`` (or the
     Generator passed to ``render``): two rigs built alike render alike.
+
+    Timing within a frame (both 0 by default: an instantaneous, synchronised pair).
+    ``exposure_s``: the shutter stays open that long, centred on the frame's instant, and the
+    image is the mean over the exposure (motion blur; ``_motion_blur``). ``trigger_skew_s``: the
+    right camera fires that much later than the left (``RenderTruth.right_*`` are its pose then).
+    Either needs the body twist ``nu`` in ``render``: poses within the frame are η carried by ν
+    held constant (``rovlib.kinematics.advance``).
+
+    ``calibration`` is the rig's true geometry, the one rendered through. ``reported_calibration``
+    is the one its user is given (the file beside a recording, the closed loop's); by default the
+    same object. A simulated calibration error renders with the truth and reports another file.
     """
 
     def __init__(self, calibration: StereoCalibration, seabed: Seabed, mount: Mount = Mount(),
                  optics: Optics = POOL, seed: int | np.random.Generator = 0,
-                 lasers: Lasers | None = None):
+                 lasers: Lasers | None = None, exposure_s: float = 0.0,
+                 trigger_skew_s: float = 0.0,
+                 reported_calibration: StereoCalibration | None = None):
         _check_calibration(calibration)
+        if reported_calibration is not None:
+            _check_calibration(reported_calibration)
+            if tuple(reported_calibration.image_size) != tuple(calibration.image_size):
+                raise RovlibError("the reported calibration must be of the same image size as "
+                                  "the true one")
+        self.exposure_s = require_non_negative("exposure_s", exposure_s)
+        self.trigger_skew_s = require_non_negative("trigger_skew_s", trigger_skew_s)
+        if self.exposure_s > 1.0 or self.trigger_skew_s > 1.0:
+            raise RovlibError("exposure_s and trigger_skew_s are fractions of a frame: at most 1 s")
+        self.reported_calibration = calibration if reported_calibration is None \
+            else reported_calibration
         if not isinstance(seabed, Seabed):
             raise RovlibError(f"seabed must be a Seabed, got {type(seabed).__name__}")
         if not isinstance(mount, Mount):
@@ -345,27 +387,48 @@ class StereoCamera:
         """The left camera's twist (``camera_twist`` with this rig's mount)."""
         return camera_twist(nu, self.mount)
 
-    def render(self, eta, rng: np.random.Generator | None = None, timings: dict | None = None):
+    @property
+    def timed(self) -> bool:
+        """Whether rendering needs the body twist (an exposure time or a trigger skew)."""
+        return self.exposure_s > 0 or self.trigger_skew_s > 0
+
+    def render(self, eta, rng: np.random.Generator | None = None, timings: dict | None = None,
+               nu=None):
         """Render the stereo pair at vehicle pose eta = (x, y, z, phi, theta, psi).
 
         Returns (left, right, truth). Pixels whose rays miss the bottom (horizon in view) show
         open water (B_inf) and have NaN depth. RovlibError if a camera is above the surface or
         inside the bottom, or if the left optical axis does not meet the bottom. Noise comes from
         ``rng`` if given, else the rig's own Generator. Stage times (s) are added to ``timings``.
+        ``nu``, the body twist at eta, is needed (and only used) with an exposure time or a
+        trigger skew (class docstring).
         """
         clock = _Clock(timings)
         eta = finite_vector("eta", eta, 6)
         rng = self.rng if rng is None else rng
         if not isinstance(rng, np.random.Generator):
             raise RovlibError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+        eta_right = eta
+        if self.timed:
+            if nu is None:
+                raise RovlibError("this rig has an exposure time or a trigger skew: render needs "
+                                  "the body twist nu = (u, v, w, p, q, r) too")
+            nu = finite_vector("nu", nu, 6)
+            if self.trigger_skew_s > 0:
+                eta_right = advance(eta, nu, self.trigger_skew_s)
         (R_wl, p_wl), (R_wr, p_wr) = self.poses(eta)
+        if eta_right is not eta:
+            R_wr, p_wr = self.poses(eta_right)[1]
         for side, position in (("left", p_wl), ("right", p_wr)):
             self._check_position(side, position, eta)
         distance = self._axis_distance(R_wl, p_wl, eta)
         clock.lap("truth")
         level = self._texture_level(distance)
-        views = [self._view("left", self._lenses[0], R_wl, p_wl, eta, clock, True, level),
-                 self._view("right", self._lenses[1], R_wr, p_wr, eta, clock, False, level)]
+        motion = (nu, self.exposure_s) if self.exposure_s > 0 else None
+        views = [self._view("left", self._lenses[0], R_wl, p_wl, eta, clock, True, level,
+                            motion and (0, eta, *motion)),
+                 self._view("right", self._lenses[1], R_wr, p_wr, eta_right, clock, False, level,
+                            motion and (1, eta_right, *motion))]
         optics = self.optics
         gain = optics.gain
         if optics.auto_exposure:
@@ -396,7 +459,9 @@ class StereoCamera:
             sigmas.append(sigma)
         truth = RenderTruth(eta=eta, left_rotation=R_wl, left_position=p_wl, right_rotation=R_wr,
                             right_position=p_wr, depth=views[0].depth, distance_m=distance,
-                            gain=float(gain), blur_px=(sigmas[0], sigmas[1]), **laser_truth)
+                            gain=float(gain), blur_px=(sigmas[0], sigmas[1]),
+                            exposure_s=self.exposure_s, trigger_skew_s=self.trigger_skew_s,
+                            **laser_truth)
         return images[0], images[1], truth
 
     def _draw_lasers(self, views, R_wl, p_wl, R_wr, p_wr) -> dict:
@@ -487,7 +552,7 @@ class StereoCamera:
         return float(t)
 
     def _view(self, side: str, lens: _Lens, R_wc, p_wc, eta, clock: _Clock,
-              need_depth: bool, level: int) -> _View:
+              need_depth: bool, level: int, motion=None) -> _View:
         seabed, optics = self.seabed, self.optics
         texture = seabed.texture
         padded, texel_m = texture.padded_u16(level)
@@ -559,6 +624,9 @@ class StereoCamera:
             albedo = cv2.remap(padded, map_col, map_row, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_WRAP)
         clock.lap("texture")
+        if motion is not None:
+            albedo = self._motion_blur(albedo, lens, p_wc, coarse_dir, t_coarse, *motion)
+            clock.lap("motion blur")
 
         signal, veil, mean_range = self._radiometry(p_wc, coarse_dir, t_coarse, lens, eta)
         linear = cv2.resize(signal, (width, height), interpolation=cv2.INTER_LINEAR)
@@ -577,6 +645,59 @@ class StereoCamera:
             depth = None
         clock.lap("radiometry")
         return _View(linear=linear, depth=depth, mean_range=mean_range)
+
+    def _motion_blur(self, albedo, lens: _Lens, p_wc, coarse_dir, t_coarse, index: int, eta,
+                     nu, exposure: float) -> np.ndarray:
+        """The albedo image averaged over the exposure [-T/2, T/2] around the frame's instant.
+
+        The bottom point seen at pixel p at the instant moves in the image by d(τ) at time τ:
+        the coarse grid's bottom points (this view's hits, t_coarse) are projected through the
+        lens (distortion included) at the poses η advanced by ν τ for τ = ±T/2 and at τ = 0;
+        d is interpolated to every pixel, linear in τ on each half of the exposure (so a turn's
+        curved path is followed to second order). The mean over K sub-exposure instants
+        (midpoint rule, K about the path length in pixels, at most ``MAX_BLUR_SAMPLES``) of the
+        albedo image at p - d(τ) is the image of a shutter open over T (to first order in the
+        flow's variation along the path). Only the albedo is blurred: the lamps and the water
+        move with the camera, so their smooth factors hardly change within 20 ms. Not modelled:
+        bottom newly uncovered within the exposure at the image border (the border is
+        replicated) and behind obstacle walls; laser spots (drawn after).
+        """
+        hit = np.isfinite(t_coarse)
+        t = np.where(hit, t_coarse, np.max(t_coarse[hit]) if hit.any() else 1.0)
+        points = (p_wc.reshape(3, 1, 1) + coarse_dir * t).reshape(3, -1).T
+        coarse_shape = t.shape
+
+        def pixels(tau: float) -> np.ndarray:
+            R_wc, p_c = self.poses(advance(eta, nu, tau))[index]
+            local = (points - p_c) @ R_wc  # R_wc^T (X - p) per row
+            local[:, 2] = np.maximum(local[:, 2], 1e-3)
+            projected = cv2.projectPoints(local.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                          lens.K, lens.D)[0]
+            return projected.reshape(*coarse_shape, 2)
+
+        here = pixels(0.0)
+        width, height = lens.size
+        later = cv2.resize((pixels(exposure / 2) - here).astype(np.float32), (width, height),
+                           interpolation=cv2.INTER_LINEAR)
+        earlier = cv2.resize((pixels(-exposure / 2) - here).astype(np.float32), (width, height),
+                             interpolation=cv2.INTER_LINEAR)
+        path = float(np.sqrt((later ** 2).sum(axis=2)).max()
+                     + np.sqrt((earlier ** 2).sum(axis=2)).max())
+        samples = int(min(MAX_BLUR_SAMPLES, max(1, math.ceil(path))))
+        if path < 0.05:
+            return albedo
+        u, v = lens.grid
+        total = np.zeros((height, width), np.float32)
+        for k in range(samples):
+            s = -1.0 + 2.0 * (k + 0.5) / samples  # tau / (T/2)
+            shift = later if s > 0 else earlier
+            a = abs(s)
+            map_u = cv2.scaleAdd(shift[:, :, 0], -a, u)
+            map_v = cv2.scaleAdd(shift[:, :, 1], -a, v)
+            sample = cv2.remap(albedo, map_u, map_v, cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REPLICATE)
+            cv2.accumulate(sample, total)
+        return total * np.float32(1.0 / samples)
 
     def _radiometry(self, p_wc, coarse_dir, t_coarse, lens: _Lens, eta):
         """E exp(-c r) and B_inf (1 - exp(-c r)) on the coarse grid (float32), mean range."""
@@ -602,8 +723,12 @@ class StereoCamera:
                 cos_incidence = np.maximum(-np.einsum("ihw,ihw->hw", normal, ray) / d, 0.0)
                 irradiance = irradiance + lamp.power * cos_beam ** lamp.beam_exponent \
                     * cos_incidence * np.exp(-c * d) / d**2
-        signal = np.where(hit, irradiance * transmission, 0.0).astype(np.float32)
-        veil = (optics.backscatter * (1.0 - transmission)).astype(np.float32)
+        signal = np.where(hit, irradiance * transmission, 0.0)
+        veil = optics.backscatter * (1.0 - transmission)
+        if optics.vignetting > 0:  # the lens passes cos^n of the light off its axis
+            falloff = lens.coarse_norm ** -optics.vignetting
+            signal, veil = signal * falloff, veil * falloff
+        signal, veil = signal.astype(np.float32), veil.astype(np.float32)
         mean_range = float(rng_m[hit].mean()) if hit.any() else MAX_RANGE_M
         return signal, veil, mean_range
 
@@ -717,7 +842,9 @@ def _obstacle_crops(seabed: Seabed, hits, shape):
     rows_idx, cols_idx = np.nonzero(hit)
     height, width = shape
     crops = []
-    for obstacle in seabed.obstacles:
+    if not x.size:
+        return crops
+    for obstacle in seabed.obstacles_near(x.min(), x.max(), y.min(), y.max()):
         x0, x1, y0, y1 = obstacle.bounds()
         inside = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
         if not inside.any():

@@ -78,15 +78,20 @@ def board_poses(count: int, rng: np.random.Generator, pattern=(9, 6), square=0.0
 
 
 def render_pair(rig: StereoRig, pose: tuple[np.ndarray, np.ndarray], pattern=(9, 6),
-                square=0.03, water: Water = Water(), rng: np.random.Generator | None = None):
-    """Left and right 8-bit grey images of the board at ``pose`` (board -> left camera)."""
+                square=0.03, water: Water = Water(), rng: np.random.Generator | None = None,
+                supersample: int = SUPERSAMPLE):
+    """Left and right 8-bit grey images of the board at ``pose`` (board -> left camera).
+
+    ``supersample`` x ``supersample`` samples per pixel (1: nine times faster, edges aliased
+    before the blur)."""
     rng = rng if rng is not None else np.random.default_rng(0)
     rotation, translation = pose
     right_rotation = rig.R @ rotation
     right_translation = rig.R @ translation + rig.T.ravel()
-    return (_render(rig.K1, rig.D1, rig.image_size, rotation, translation, pattern, square, water, rng),
+    return (_render(rig.K1, rig.D1, rig.image_size, rotation, translation, pattern, square, water,
+                    rng, supersample),
             _render(rig.K2, rig.D2, rig.image_size, right_rotation, right_translation, pattern,
-                    square, water, rng))
+                    square, water, rng, supersample))
 
 
 def true_corners(rig: StereoRig, pose, pattern=(9, 6), square=0.03):
@@ -121,20 +126,25 @@ def pixel_rays(K: np.ndarray, D: np.ndarray, size: tuple[int, int],
     return np.column_stack([ideal, np.ones(len(ideal))])
 
 
-def _rays(K: np.ndarray, D: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``pixel_rays`` with 3x3 supersampling, cached for the rig being rendered."""
-    key = (K.tobytes(), D.tobytes(), size)
+def cached_pixel_rays(K: np.ndarray, D: np.ndarray, size: tuple[int, int],
+          supersample: int = SUPERSAMPLE) -> np.ndarray:
+    """``pixel_rays`` (3x3 supersampling by default), cached for the rig being rendered."""
+    key = (K.tobytes(), D.tobytes(), size, supersample)
     if key not in _ray_cache:
         if len(_ray_cache) >= 2:  # a stereo rig's two cameras; older rigs are dropped
             _ray_cache.pop(next(iter(_ray_cache)))
-        _ray_cache[key] = pixel_rays(K, D, size)
+        _ray_cache[key] = pixel_rays(K, D, size, supersample)
     return _ray_cache[key]
 
 
-def _render(K, D, size, rotation, translation, pattern, square, water, rng):
+def _render(K, D, size, rotation, translation, pattern, square, water, rng,
+            supersample: int = SUPERSAMPLE):
+    if isinstance(supersample, bool) or int(supersample) != supersample or supersample < 1:
+        raise RovlibError(f"supersample must be a whole number >= 1, got {supersample!r}")
+    supersample = int(supersample)
     if water.contrast <= 0 or not 0 <= water.backscatter < 1:
         raise RovlibError("water contrast must be positive and backscatter within [0, 1)")
-    rays = _rays(K, D, size)
+    rays = cached_pixel_rays(K, D, size, supersample)
     # A ray (x, y, 1) meets the board plane at board coordinates H^-1 (x, y, 1).
     homography = np.column_stack([rotation[:, 0], rotation[:, 1], translation])
     board = rays @ np.linalg.inv(homography).T
@@ -148,7 +158,7 @@ def _render(K, D, size, rotation, translation, pattern, square, water, rng):
         & (t > -2 * square) & (t < (rows + 1) * square)
     reflectance = np.where(on_board & black, 0.05, np.where(margin, 0.95, 0.5))
     width, height = size
-    image = reflectance.reshape(height, SUPERSAMPLE, width, SUPERSAMPLE).mean(axis=(1, 3))
+    image = reflectance.reshape(height, supersample, width, supersample).mean(axis=(1, 3))
     image = water.contrast * image + water.backscatter
     if water.blur_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), water.blur_px)

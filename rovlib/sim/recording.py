@@ -60,13 +60,16 @@ EXTRA_COLUMNS = ("x_m", "y_m", "depth_m", "roll_deg", "pitch_deg", "heading_deg"
 
 @dataclass(frozen=True)
 class Rig:
-    """How the stereo rig is built: baseline (m), tilt (rad), water preset name, and whether the
-    left camera carries the two parallel laser pointers (``rovlib.sim.camera.Lasers()``)."""
+    """How the stereo rig is built: baseline (m), tilt (rad), water preset name, whether the
+    left camera carries the two parallel laser pointers (``rovlib.sim.camera.Lasers()``), and the
+    simulated condition (``rovlib.sim.conditions``: a name such as ``"relief"`` or
+    ``"relief+blur-10ms"``, or a ``Condition``; ``"pool"`` changes nothing)."""
 
     baseline_m: float = 0.10
     tilt_rad: float = 0.0
     water: str = "pool"
     lasers: bool = False
+    condition: object = "pool"
 
 
 @dataclass
@@ -84,13 +87,29 @@ class Frame:
 
 
 def build_camera(rig: Rig = Rig(), seed: int = 0, seabed: Seabed | None = None) -> StereoCamera:
-    """The simulated stereo camera over the pool floor (EUVP texture) for ``rig``."""
+    """The simulated stereo camera over the pool floor (EUVP texture) for ``rig``, with its
+    condition applied (``rovlib.sim.conditions``): the floor (unless ``seabed`` is given), the
+    optics, the calibration reported to the method (``StereoCamera.reported_calibration``; the
+    images are rendered with the true one), the exposure time and the trigger skew."""
+    from rovlib.sim.conditions import condition as named_condition
+
     if rig.water not in WATER:
         raise RovlibError(f"unknown water {rig.water!r}; known: {', '.join(WATER)}")
-    seabed = seabed or Seabed(depth=POOL_DEPTH_M, texture=euvp_texture(seed=seed))
+    condition = named_condition(rig.condition)
+    if seabed is None:
+        floor = {"texture": euvp_texture(seed=seed)}
+        if condition.floor is not None:
+            floor.update(condition.floor(seed))
+        seabed = Seabed(depth=POOL_DEPTH_M, **floor)
     calibration = simulated_calibration(baseline=rig.baseline_m)
-    return StereoCamera(calibration, seabed, Mount(tilt_rad=rig.tilt_rad), WATER[rig.water],
-                        seed=seed, lasers=Lasers() if rig.lasers else None)
+    optics = WATER[rig.water]
+    if condition.optics is not None:
+        optics = condition.optics(optics)
+    reported = None if condition.calibration is None else condition.calibration(calibration, seed)
+    return StereoCamera(calibration, seabed, Mount(tilt_rad=rig.tilt_rad), optics,
+                        seed=seed, lasers=Lasers() if rig.lasers else None,
+                        exposure_s=condition.exposure_s, trigger_skew_s=condition.trigger_skew_s,
+                        reported_calibration=reported)
 
 
 def axis_distance(camera: StereoCamera, eta: np.ndarray) -> float:
@@ -142,7 +161,7 @@ def fly(scenario: Scenario, duration: float | None = None, rate: float = config.
         (R, p), _ = camera.poses(eta)
         images = None
         if render:  # the renderer measures the distance as it traces the rays
-            left, right, truth = camera.render(eta)
+            left, right, truth = camera.render(eta, nu=nu)
             images, distance = (left, right), truth.distance_m
         else:
             distance = axis_distance(camera, eta)
@@ -197,12 +216,12 @@ def simulate(scenario: Scenario, out: str | os.PathLike, duration: float | None 
     """Fly ``scenario`` and write the recording folder ``out`` (see the module docstring)."""
     out = check_output_folder(out)
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
-    camera = build_camera(rig, seed)
+    camera = build_camera(rig, seed)  # before the folder: a bad condition leaves nothing behind
     temporary = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         (temporary / "left").mkdir()
         (temporary / "right").mkdir()
-        camera.calibration.save(temporary / "calib.yaml")
+        camera.reported_calibration.save(temporary / "calib.yaml")  # a condition's, if any
         frames = []
         total = int(math.floor(duration * rate + 1e-9)) + 1
         for k, frame in enumerate(tqdm(fly(scenario, duration, rate, rig, seed, camera=camera),
@@ -257,7 +276,7 @@ def fly_window(scenario: Scenario, start_s: float, frames: int,
     for k, frame in enumerate(fly(scenario, (first + frames - 1) / rate + 1e-9, rate,
                                   seed=seed, render=False, camera=camera)):
         if k >= first:
-            left, right, truth = camera.render(frame.eta)
+            left, right, truth = camera.render(frame.eta, nu=frame.nu)
             frame.images, frame.distance_m = (left, right), truth.distance_m
             window.append(frame)
     return window[:frames]

@@ -24,6 +24,13 @@ is dominated by the controller's response; they are assumptions and are listed i
 ``survey`` is rovlib's own, not the paper's: a steady inspection pass with small heading and
 distance changes, the test sequence for the velocity estimator (notebook 04).
 
+The operating envelope (issue 16), also rovlib's own: ``envelope`` holds one cell of the grid
+distance (``ENVELOPE_DISTANCES_M``: 0.2, 0.3, 0.45, 0.6 m) x speed (``ENVELOPE_SPEEDS``: 0.1, 0.2,
+0.3 m/s) for 30 s, heading 0°; ``envelope-yaw`` adds fast yaw, heading steps 0, 90, 0, -90, 0°
+every 6 s (the autopilot turns at up to about 50°/s). ``scenario("envelope", speed,
+distance=0.3)`` or ``envelope(0.3, speed)``; any simulated condition
+(``rovlib.sim.conditions``) can be flown in any cell.
+
 The pool: a flat bottom 2.0 m below the surface (the paper's pool depth is not given; any depth
 deeper than the vehicle's envelope behaves the same for a downward camera).
 """
@@ -147,15 +154,51 @@ _FACTORIES = {
     "survey": (None, ("heading", "surge", "distance"), _survey),
 }
 NAMES = tuple(_FACTORIES)
+ENVELOPE_NAMES = ("envelope", "envelope-yaw")
+ENVELOPE_DISTANCES_M = (0.2, 0.3, 0.45, 0.6)
+ENVELOPE_SPEEDS = (0.1, 0.2, 0.3)
+ENVELOPE_STEP_S = 6.0
 
 
-def scenario(name: str, speed: float = 0.2) -> Scenario:
-    """The scenario called ``name`` at forward ``speed`` (m/s; the paper ran 0.1 and 0.2)."""
-    if name not in _FACTORIES:
-        raise RovlibError(f"unknown scenario {name!r}; known: {', '.join(NAMES)}")
+def envelope(distance_m: float = 0.45, speed: float = 0.2, fast_yaw: bool = False,
+             duration_s: float = 30.0) -> Scenario:
+    """One cell of the operating envelope: distance ``distance_m`` held at forward ``speed``;
+    with ``fast_yaw`` the heading steps 0, 90, 0, -90, 0° every 6 s (module docstring)."""
+    distance_m = require_positive("distance", distance_m)
+    if not 0.1 <= distance_m <= 1.5:
+        raise RovlibError(f"distance {distance_m:g} m is outside the simulator's 0.1-1.5 m")
+    speed = _check_speed(speed)
+    duration_s = require_positive("duration", duration_s)
+    headings = (0, 90, 0, -90, 0) if fast_yaw else (0,)
+
+    def profile(t):
+        return headings[min(int(t // ENVELOPE_STEP_S), len(headings) - 1)], speed, distance_m
+    what = "heading steps 0/90/0/-90/0 deg every 6 s" if fast_yaw else "heading 0 deg"
+    return Scenario(ENVELOPE_NAMES[bool(fast_yaw)], None,
+                    ("heading", "surge", "distance"), speed, duration_s,
+                    f"distance {distance_m:g} m, surge at speed, {what}", profile)
+
+
+def _check_speed(speed) -> float:
     speed = require_positive("speed", speed)
     if speed > 1.0:
         raise RovlibError(f"speed {speed:g} m/s is beyond an inspection ROV's envelope (<= 1 m/s)")
+    return speed
+
+
+def scenario(name: str, speed: float = 0.2, distance: float | None = None) -> Scenario:
+    """The scenario called ``name`` at forward ``speed`` (m/s; the paper ran 0.1 and 0.2).
+
+    ``distance`` (m) is for the envelope scenarios only (default 0.45 m)."""
+    if name in ENVELOPE_NAMES:
+        return envelope(0.45 if distance is None else distance, speed,
+                        fast_yaw=name == "envelope-yaw")
+    if name not in _FACTORIES:
+        raise RovlibError(f"unknown scenario {name!r}; known: {', '.join(NAMES + ENVELOPE_NAMES)}")
+    if distance is not None:
+        raise RovlibError(f"scenario {name} has its own distance profile: a distance is for "
+                          f"{' and '.join(ENVELOPE_NAMES)} only")
+    speed = _check_speed(speed)
     table, controlled, factory = _FACTORIES[name]
     profile, duration, description = factory(speed)
     return Scenario(name, table, controlled, speed, duration, description, profile)

@@ -255,6 +255,7 @@ class Seabed:
     seed: int = 0
     _relief: np.ndarray | None = field(default=None, init=False, repr=False)
     _relief_step: float = field(default=1.0, init=False, repr=False)
+    _bounds: np.ndarray | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         require_positive("seabed depth", self.depth)
@@ -264,9 +265,9 @@ class Seabed:
         for obstacle in obstacles:
             if not isinstance(obstacle, (Rock, Box)):
                 raise RovlibError(f"obstacles must be Rock or Box objects, got {obstacle!r}")
-        if sum(o.height for o in obstacles) + self.relief_amplitude >= self.depth:
+        if max((o.height for o in obstacles), default=0.0) + self.relief_amplitude >= self.depth:
             raise RovlibError("obstacles and relief would reach the surface: make the seabed "
-                              "depth larger than relief_amplitude plus the obstacle heights")
+                              "depth larger than relief_amplitude plus the highest obstacle")
         texture = self.texture if self.texture is not None else euvp_texture()
         if not isinstance(texture, SeabedTexture):
             raise RovlibError(f"texture must be a SeabedTexture, got {type(texture).__name__}")
@@ -275,6 +276,8 @@ class Seabed:
         object.__setattr__(self, "texture", texture)
         object.__setattr__(self, "obstacles", obstacles)
         object.__setattr__(self, "markers", tuple(self.markers))
+        if obstacles:  # (x_min, x_max, y_min, y_max) of each, to skip the far ones at once
+            object.__setattr__(self, "_bounds", np.array([o.bounds() for o in obstacles]))
         if self.relief_amplitude > 0:
             relief, step = _relief_grid(self.relief_amplitude, self.relief_wavelength,
                                         np.random.default_rng(self.seed))
@@ -287,8 +290,9 @@ class Seabed:
 
     @property
     def shallowest(self) -> float:
-        """A depth no point of the bottom is above (metres)."""
-        return self.depth - self.relief_amplitude - sum(o.height for o in self.obstacles)
+        """A depth no point of the bottom is above (metres): obstacles do not stack (max_i h_i)."""
+        return self.depth - self.relief_amplitude - max((o.height for o in self.obstacles),
+                                                        default=0.0)
 
     @property
     def deepest(self) -> float:
@@ -302,7 +306,7 @@ class Seabed:
         if self._relief is not None:
             gy, gx = np.gradient(self._relief, self._relief_step)
             relief = float(np.hypot(gx, gy).max())
-        return relief + sum(o.max_slope for o in self.obstacles)
+        return relief + max((o.max_slope for o in self.obstacles), default=0.0)
 
     def depth_at(self, x, y) -> np.ndarray:
         """Depth of the bottom below the surface at world (x north, y east), float64 metres."""
@@ -321,13 +325,18 @@ class Seabed:
         heights = np.zeros(np.broadcast(x, y).shape, np.result_type(x, np.float32))
         if not self.obstacles or heights.size == 0:
             return heights
-        x_min, x_max, y_min, y_max = np.min(x), np.max(x), np.min(y), np.max(y)
-        for obstacle in self.obstacles:
-            x0, x1, y0, y1 = obstacle.bounds()
-            if x0 > x_max or x1 < x_min or y0 > y_max or y1 < y_min:
-                continue  # nowhere near these points
+        for obstacle in self.obstacles_near(np.min(x), np.max(x), np.min(y), np.max(y)):
             np.maximum(heights, obstacle.height_at(x, y), out=heights)
         return heights
+
+    def obstacles_near(self, x_min, x_max, y_min, y_max) -> list:
+        """The obstacles whose bounds overlap the rectangle (north x_min..x_max, east y_min..y_max),
+        in their order."""
+        if not self.obstacles:
+            return []
+        b = self._bounds
+        near = (b[:, 0] <= x_max) & (b[:, 1] >= x_min) & (b[:, 2] <= y_max) & (b[:, 3] >= y_min)
+        return [self.obstacles[i] for i in np.flatnonzero(near)]
 
     def relief_fast(self, north: np.ndarray, east: np.ndarray, origin=(0.0, 0.0)) -> np.ndarray:
         """Relief at origin + (north, east), float32 2-D offsets, via cv2.remap (renderer's loop).
@@ -360,6 +369,127 @@ def euvp_texture(texel_m: float = TEXEL_M, tiles: int = 18, seed: int = 0) -> Se
         _texture_cache[key] = SeabedTexture(_mosaic(int(tiles), np.random.default_rng(seed)),
                                             texel_m)
     return _texture_cache[key]
+
+
+def sand_texture(seed: int = 0, size: int = 2048, texel_m: float = TEXEL_M) -> SeabedTexture:
+    """Fine sand: a low-texture bottom, periodic (``size`` texels, 1.024 m with the defaults:
+    a view from 0.6 m, 0.53 x 0.40 m of bottom, sees no repeat).
+
+    Grain: white noise low-passed to a correlation length of about 1 mm (two texels), contrast
+    (standard deviation) 0.025 on a mean albedo of 0.55; plus faint ripples (wavelength 7-9 cm,
+    amplitude 0.02) and a patchiness of 0.015 over tens of centimetres. Every part is periodic
+    on the texture's torus (wrapped filtering, lattice waves), so it tiles seamlessly. Such bottoms are where feature-based
+    methods lose their features ("the method demands that distinctive image features are
+    present", the paper's §5); the contrast here is about a fifth of the EUVP mosaic's.
+    """
+    size = _even_size(size)
+    key = ("sand", int(seed), size, float(texel_m))
+    if key not in _procedural_cache:
+        rng = np.random.default_rng(seed)
+        grain = _wrapped_blur(rng.standard_normal((size, size), np.float32), 2.0)
+        coarse = size // 32  # patchiness: smooth noise on a coarse torus, upsampled seamlessly
+        patches = _wrapped_blur(rng.standard_normal((coarse, coarse), np.float32), 6.0)
+        patches = cv2.resize(cv2.copyMakeBorder(patches, 0, 1, 0, 1, cv2.BORDER_WRAP),
+                             (size + 32, size + 32), interpolation=cv2.INTER_LINEAR)[:size, :size]
+        grain, patches = grain / grain.std(), patches / patches.std()
+        ripples = np.zeros((size, size), np.float32)
+        index = np.arange(size)
+        for _ in range(3):  # waves on the torus's lattice: seamless
+            period_texels = rng.uniform(0.07, 0.09) / texel_m
+            angle = rng.uniform(-0.4, 0.4)
+            m = round(size / period_texels * math.cos(angle))
+            n = round(size / period_texels * math.sin(angle))
+            a = 2 * np.pi * m * index / size + rng.uniform(0, 2 * np.pi)
+            b = 2 * np.pi * n * index / size
+            # cos(a + b) = cos a cos b - sin a sin b: two outer products
+            ripples += (np.outer(np.cos(a), np.cos(b)) - np.outer(np.sin(a), np.sin(b))) \
+                .astype(np.float32) / 3
+        albedo = np.float32(0.55) + np.float32(0.025) * grain + np.float32(0.02) * ripples \
+            + np.float32(0.015) * patches
+        _procedural_cache.clear()
+        _procedural_cache[key] = SeabedTexture(np.clip(albedo, 0, 1).astype(np.float32), texel_m)
+    return _procedural_cache[key]
+
+
+def tiled_texture(seed: int = 0, tile_m: float = 0.125, tiles: int = 12, grout_m: float = 0.003,
+                  texel_m: float = TEXEL_M) -> SeabedTexture:
+    """A tiled swimming-pool floor: square tiles of ``tile_m`` (12.5 cm) in a square grid with
+    dark grout lines ``grout_m`` wide, ``tiles`` per period (1.5 m with the defaults).
+
+    Each tile has its own glaze albedo (0.68 +- 0.03) with a faint speckle (0.01); the grout is
+    0.35, its edges anti-aliased over a texel. A repeating pattern with long straight edges: few
+    corners, many look-alike matches along the grout lines (the aperture problem), the same view
+    again one tile further on (a stereo or tracking match can be off by whole tiles).
+    """
+    texel_m = require_positive("texel_m", texel_m)
+    pitch = tile_m / texel_m
+    if abs(pitch - round(pitch)) > 1e-6 or round(pitch) < 8:
+        raise RovlibError(f"tile_m {tile_m} m must be a whole number (>= 8) of texels of "
+                          f"{texel_m} m")
+    pitch = int(round(pitch))
+    size = pitch * int(tiles)
+    key = ("tiles", int(seed), size, pitch, float(grout_m), float(texel_m))
+    if key not in _procedural_cache:
+        rng = np.random.default_rng(seed)
+        glaze = 0.68 + 0.03 * rng.standard_normal((tiles, tiles))
+        index = np.arange(size) // pitch
+        albedo = glaze[index[:, None], index[None, :]]
+        albedo = albedo + 0.01 * rng.standard_normal((size, size))
+        # distance (texels) of each texel centre from the nearest grout line's centre
+        position = (np.arange(size) + 0.5) % pitch
+        to_line = np.minimum(position, pitch - position)
+        half = grout_m / texel_m / 2
+        coverage = np.clip(half + 0.5 - to_line, 0, 1)  # 1 inside the grout, 0 outside
+        grout = np.maximum(coverage[:, None], coverage[None, :])
+        albedo = (1 - grout) * albedo + grout * 0.35
+        _procedural_cache.clear()
+        _procedural_cache[key] = SeabedTexture(np.clip(albedo, 0, 1).astype(np.float32), texel_m)
+    return _procedural_cache[key]
+
+
+def obstacle_field(seed: int = 0, north=(-8.0, 62.0), east=(-10.0, 10.0), pitch: float = 0.45,
+                   height: tuple[float, float] = (0.03, 0.08)) -> tuple:
+    """Rocks and boxes scattered over a region (metres, NED): one site per ``pitch`` square,
+    jittered; each site holds a rock (half of them), a box (a quarter) or nothing.
+
+    Rocks have radius 4-15 cm, boxes are 10-30 x 6-20 cm at any yaw with 1.5 cm edges; heights
+    within ``height``. The default region holds every paper scenario flown from the origin at up
+    to 0.3 m/s (rovlib.sim.scenarios); outside it the bottom is free of obstacles.
+    """
+    require_positive("pitch", pitch)
+    rng = np.random.default_rng(seed)
+    low, high = height
+    obstacles = []
+    for x0 in np.arange(north[0], north[1], pitch):
+        for y0 in np.arange(east[0], east[1], pitch):
+            kind = rng.random()
+            x = float(x0 + rng.uniform(0.2, 0.8) * pitch)
+            y = float(y0 + rng.uniform(0.2, 0.8) * pitch)
+            h = float(rng.uniform(low, high))
+            if kind < 0.5:
+                obstacles.append(Rock(x, y, radius=float(rng.uniform(0.04, 0.15)), height=h))
+            elif kind < 0.75:
+                obstacles.append(Box(x, y, length=float(rng.uniform(0.10, 0.30)),
+                                     width=float(rng.uniform(0.06, 0.20)), height=h,
+                                     yaw=float(rng.uniform(0, np.pi)), edge=0.015))
+    return tuple(obstacles)
+
+
+def _wrapped_blur(image: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian low pass of a periodic image (the torus: wrapped borders)."""
+    pad = int(math.ceil(4 * sigma))
+    wrapped = cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_WRAP)
+    return cv2.GaussianBlur(wrapped, (0, 0), sigma)[pad:-pad, pad:-pad]
+
+
+def _even_size(size) -> int:
+    if isinstance(size, bool) or int(size) != size or size < 128 or size % 64:
+        raise RovlibError(f"texture size must be a multiple of 64 texels, at least 128, got "
+                          f"{size!r}")
+    return int(size)
+
+
+_procedural_cache: dict = {}
 
 
 def uniform_texture(albedo: float = 0.5, size: int = 512, texel_m: float = TEXEL_M) -> SeabedTexture:

@@ -59,6 +59,10 @@ class SimulatedVehicle:
     def pose(self) -> np.ndarray:
         return self.vehicle.eta
 
+    def twist(self) -> np.ndarray:
+        """The body twist ν = (u, v, w, p, q, r) now (for a camera's exposure and trigger skew)."""
+        return self.vehicle.nu
+
     def readings(self) -> Readings:
         t, eta, nu = self.vehicle.t, self.vehicle.eta, self.vehicle.nu
         heading = self.compass.read(t, eta, nu).heading
