@@ -1,11 +1,16 @@
 """Time ``rovlib.sim.camera.StereoCamera.render``: one 768x576 stereo pair, per pair and per stage.
 
     python benchmarks/render.py [--pairs N] [--json out.json] [--scene flat|relief|both]
+                                [--conditions pool,relief,... | all | none]
 
 (From a checkout whose rovlib is not the installed one, run ``PYTHONPATH=. python benchmarks/...``.)
 The vehicle flies a lawn-mower-like path at 0.2-0.6 m over the pool floor with the ``pool`` optics
 (lamps, attenuation, backscatter, blur, noise, auto exposure): every pair is a new pose, so the
-texture lookups are not cached from the previous frame. Target (issue 5): median <= 30 ms per pair.
+texture lookups are not cached from the previous frame. Target (issue 5): median <= 30 ms per pair;
+issue 16: the relief scene too. Then the simulated conditions (``rovlib.sim.conditions``, the
+rigs ``rovlib simulate --condition`` builds, over the 2 m pool floor; the timed ones with a body
+twist of 0.2 m/s surge and 0.3 rad/s yaw), all rigs rendering each pose in turn, so a machine
+whose load changes during the run slows them alike and their medians compare side by side.
 Building the rig (ray tables) and the texture is done once, outside the timing. Wall-clock times
 are the figure of merit; the process CPU time is printed too, as a check when other work shares the
 machine (OpenCV runs remap and blur on all cores, so CPU time can exceed wall time).
@@ -38,13 +43,13 @@ def scenes() -> dict[str, Seabed]:
     }
 
 
-def path(count: int, rng: np.random.Generator) -> list[np.ndarray]:
+def path(count: int, rng: np.random.Generator, depth: float = DEPTH) -> list[np.ndarray]:
     """Poses along 3 m of track, distance 0.2-0.6 m, small roll and pitch, slow yaw."""
     poses = []
     for i in range(count):
         s = i / max(count - 1, 1)
         distance = 0.4 + 0.2 * math.sin(2 * math.pi * 1.5 * s)
-        poses.append(np.array([3.0 * s, 0.3 * math.sin(2 * math.pi * s), DEPTH - distance,
+        poses.append(np.array([3.0 * s, 0.3 * math.sin(2 * math.pi * s), depth - distance,
                                rng.normal(0, 0.02), rng.normal(0, 0.02),
                                0.3 * math.sin(2 * math.pi * 0.5 * s)]))
     return poses
@@ -68,6 +73,37 @@ def run(seabed: Seabed, pairs: int, warmup: int = 3) -> dict:
     return {"pair": _stats(totals), "pair_cpu": _stats(cpu), "stages": per_stage, "pairs": pairs}
 
 
+TWIST = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.3])  # body twist for exposure and trigger skew
+RENDERING_CONDITIONS = ("pool", "relief", "turbid", "lamps", "blur-5ms", "blur-20ms", "skew-10ms",
+                        "sand", "tiles")  # the calibration ones render exactly as pool does
+
+
+def run_conditions(names, pairs: int, warmup: int = 2) -> dict:
+    """Each condition's rig renders every pose in turn; per condition: pair time and stages."""
+    from rovlib.sim import recording, scenarios
+
+    rigs = {name: recording.build_camera(recording.Rig(condition=name), seed=0) for name in names}
+    poses = path(pairs, np.random.default_rng(0), scenarios.POOL_DEPTH_M)
+    for eta in poses[:warmup]:
+        for rig in rigs.values():
+            rig.render(eta, nu=TWIST)
+    totals = {name: [] for name in names}
+    cpu = {name: [] for name in names}
+    stages = {name: [] for name in names}
+    for eta in poses:
+        for name, rig in rigs.items():
+            timings: dict = {}
+            start, start_cpu = time.perf_counter(), time.process_time()
+            rig.render(eta, timings=timings, nu=TWIST)
+            totals[name].append(time.perf_counter() - start)
+            cpu[name].append(time.process_time() - start_cpu)
+            stages[name].append(timings)
+    return {name: {"pair": _stats(totals[name]), "pair_cpu": _stats(cpu[name]),
+                   "stages": {stage: _stats([s.get(stage, 0.0) for s in stages[name]])
+                              for stage in stages[name][0]}, "pairs": pairs}
+            for name in names}
+
+
 def _stats(seconds: list[float]) -> dict:
     ms = np.asarray(seconds) * 1e3
     return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
@@ -78,11 +114,21 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=100, help="stereo pairs to time (default 100)")
     parser.add_argument("--json", help="also write the results to this JSON file")
-    parser.add_argument("--scene", choices=("flat", "relief", "both"), default="both")
+    parser.add_argument("--scene", choices=("flat", "relief", "both", "none"), default="both")
+    parser.add_argument("--conditions", default="all",
+                        help="comma-separated condition names, 'all' (the ones that change the "
+                             "rendering) or 'none' (default all)")
     args = parser.parse_args(argv)
     if args.pairs < 1:
         parser.error("--pairs must be at least 1")
-    chosen = scenes() if args.scene == "both" else {args.scene: scenes()[args.scene]}
+    if args.conditions == "all":
+        names = list(RENDERING_CONDITIONS)
+    elif args.conditions == "none":
+        names = []
+    else:
+        names = [name.strip() for name in args.conditions.split(",") if name.strip()]
+    chosen = {} if args.scene == "none" else scenes() if args.scene == "both" else \
+        {args.scene: scenes()[args.scene]}
     results = {"machine": {"cpus": os.cpu_count(), "opencv_threads": cv2.getNumThreads(),
                            "python": platform.python_version(), "opencv": cv2.__version__,
                            "numpy": np.__version__},
@@ -97,6 +143,14 @@ def main(argv=None) -> int:
         for stage, stats in result["stages"].items():
             print(f"        {stage:<11} median {stats['median_ms']:6.2f} ms  "
                   f"p95 {stats['p95_ms']:6.2f} ms")
+    if names:
+        results["conditions"] = run_conditions(names, args.pairs)
+        print(f"conditions over the {len(names)} rigs in turn, {args.pairs} pairs each "
+              f"(median / p95 ms per pair, CPU median):")
+        for name, result in results["conditions"].items():
+            pair, cpu = result["pair"], result["pair_cpu"]
+            print(f"  {name:>12}: {pair['median_ms']:6.1f} / {pair['p95_ms']:6.1f} ms  "
+                  f"(CPU {cpu['median_ms']:6.1f} ms)")
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(results, handle, indent=2)

@@ -311,6 +311,51 @@ def test_relief_and_rock_depth_map_lies_on_the_bottom(calibration):
         np.nanmin(truth.depth), abs=3e-3)
 
 
+def test_relief_depth_is_the_first_hit_of_a_brute_force_ray_march(calibration):
+    """The fast relief renderer (coarse hits, interpolation, refinement only near obstacles)
+    against rays marched here in 1 mm steps through the float64 bottom, then bisected: the
+    depth is exact to micrometres on the smooth bottom, and only pixels on the silhouettes and
+    walls of obstacles (under 1.5 %) may see the other side of the edge."""
+    c = calibration
+    bed = Seabed(depth=DEPTH, relief_amplitude=0.02, relief_wavelength=0.8, seed=3,
+                 obstacles=(Box(0.35, -0.1, length=0.2, width=0.12, height=0.06, yaw=0.4,
+                                edge=0.015),
+                            Rock(0.25, 0.05, radius=0.1, height=0.05),
+                            Rock(0.5, -0.25, radius=0.06, height=0.04)))
+    mount = Mount()
+    eta = eta_at(0.35, mount, (0.02, -0.03, 0.4), xy=(0.33, -0.08))
+    truth = StereoCamera(c, bed, mount, CLEAR_WATER).render(eta)[2]
+    rotation, position = left_pose(eta, mount)
+    rng = np.random.default_rng(0)
+    px = np.column_stack([rng.integers(0, 768, 2000), rng.integers(0, 576, 2000)])
+    x = undistort(px.astype(float), c.K1, c.D1)
+    rays = np.column_stack([x, np.ones(len(x))]) @ rotation.T  # per metre of depth Z
+
+    def below(t, rows=slice(None)):
+        points = position + rays[rows] * t[:, None]
+        return points[:, 2] - bed.depth_at(points[:, 0], points[:, 1])
+
+    low = np.full(len(px), np.nan)
+    t = (bed.shallowest - 1e-3 - position[2]) / rays[:, 2]  # each ray from above the highest top
+    for _ in range(300):  # march: the first 1 mm step that ends below the bottom
+        first = np.isnan(low) & (below(t + 1e-3) >= 0)
+        low[first] = t[first]
+        t = t + 1e-3
+        if not np.isnan(low).any():
+            break
+    assert not np.isnan(low).any()
+    high = low + 1e-3
+    for _ in range(30):  # bisection within it
+        middle = 0.5 * (low + high)
+        above = below(middle) < 0
+        low, high = np.where(above, middle, low), np.where(above, high, middle)
+    hit = 0.5 * (low + high)
+    error = np.abs(truth.depth[px[:, 1], px[:, 0]] - hit)
+    assert np.ptp(hit) > 0.05  # obstacles in view
+    assert np.median(error) < 1e-5 and np.percentile(error, 98) < 5e-4, error
+    assert np.mean(error > 1e-3) < 0.015, np.sort(error)[-40:]
+
+
 def test_markers_appear_where_projectpoints_puts_them(calibration):
     c = calibration
     mount = Mount(tilt_rad=math.radians(12), left_position_m=(0.15, -0.05, 0.05))

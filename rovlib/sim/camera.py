@@ -87,8 +87,9 @@ from rovlib.sim.scene import TEXTURE_MARGIN, Seabed
 
 BLOCK = 8              # pixels per side of the coarse grid (radiometry, first ray-bottom hits)
 MAX_RANGE_M = 50.0     # rays meeting the bottom farther than this see open water
-MARCH_STEPS = 16       # linear-search steps through the bottom's slab (relief, obstacles)
-BISECT_STEPS = 10      # regula-falsi steps after the linear search
+MARCH_STEPS = 16       # linear-search steps through the bottom's slab (relief, obstacles), at most
+MARCH_STEP_M = 0.012   # ... each about this deep (at least 6 steps)
+BISECT_STEPS = 8       # regula-falsi steps after the linear search (to ~1e-6 m)
 REFINE_STEPS = 2       # full-resolution fixed-point steps
 MAX_TEXELS_PER_PIXEL = 1.5  # beyond this, sample a coarser level of the texture pyramid
 MAX_BLUR_SAMPLES = 64  # motion blur: sub-exposure samples per image, at most (about 1 per pixel)
@@ -604,7 +605,7 @@ class StereoCamera:
             albedo = cv2.remap(padded, map_col, map_row, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_WRAP)
         else:
-            dx, dy, dz = (_plane(lens, R_wc[i]) for i in range(3))  # R_wc (x, y, 1)
+            dx, dy = (_plane(lens, R_wc[i]) for i in range(2))  # R_wc (x, y, 1)
             t_fill = np.where(coarse_hit, t_coarse, np.nan)
             if not coarse_hit.any():
                 raise RovlibError(f"no pixel of the {side} camera sees the bottom at "
@@ -613,14 +614,29 @@ class StereoCamera:
             t = cv2.resize(t_fill, (width, height), interpolation=cv2.INTER_LINEAR)
             hits = _coarse_points(p_wc, coarse_dir, t_coarse)
             crops = _obstacle_crops(seabed, hits, (height, width))
-            for _ in range(REFINE_STEPS):
-                bottom = _depth_fast(seabed, p_wc, t, dx, dy, crops)
-                t = (bottom - np.float32(p_wc[2])) / dz
+            # The coarse hits are converged; between them the smooth relief is bilinear to well
+            # under a texel. Only where an obstacle is in view are steps taken at every pixel.
+            _refine_crops(seabed, p_wc, t, dx, dy, lens, R_wc[2], crops)
             depth = t
-            miss = (dz <= _MIN_DZ) | ~(depth > 0) | (depth > MAX_RANGE_M)
+            border_dz = lens.border @ R_wc[2, :2] + R_wc[2, 2]
+            if coarse_hit.all() and border_dz.min() > _MIN_DZ:
+                # Every ray points down (d_z is linear in (x, y): its least value is on the
+                # border) and, outside the crops, t is interpolated between positive hits
+                # nearer than MAX_RANGE_M: only the refined crops can hold a miss.
+                miss = None
+                for _, rows, cols in crops:
+                    part = t[rows, cols]
+                    bad = ~(part > 0) | (part > MAX_RANGE_M)
+                    if bad.any():
+                        miss = np.zeros(t.shape, bool) if miss is None else miss
+                        miss[rows, cols] |= bad
+            else:
+                miss = (_plane(lens, R_wc[2]) <= _MIN_DZ) | ~(depth > 0) | (depth > MAX_RANGE_M)
             clock.lap("rays")
-            map_col = t * (dy * np.float32(inverse_texel)) + np.float32(offset_col)
-            map_row = t * (dx * np.float32(inverse_texel)) + np.float32(offset_row)
+            map_col = cv2.multiply(t, dy, scale=inverse_texel)
+            map_col += np.float32(offset_col)
+            map_row = cv2.multiply(t, dx, scale=inverse_texel)
+            map_row += np.float32(offset_row)
             albedo = cv2.remap(padded, map_col, map_row, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_WRAP)
         clock.lap("texture")
@@ -710,7 +726,7 @@ class StereoCamera:
         irradiance = np.full(t.shape, optics.ambient)
         if optics.lamps:
             points = p_wc.reshape(3, 1, 1) + coarse_dir * t
-            normal = _up_normal(seabed, points)
+            normal = _up_normal_fast(seabed, points, p_wc)
             R_nb = rotation_matrix(*eta[3:])
             for lamp in optics.lamps:
                 if lamp.power <= 0:
@@ -740,54 +756,137 @@ def _intersect_coarse(seabed: Seabed, origin: np.ndarray, direction: np.ndarray,
     """t of the first hit of rays origin + t direction (3 x ...) with the bottom; inf for none.
 
     Linear search through the slab [shallowest, deepest], then regula falsi (Illinois rule).
-    ``fast`` looks the relief up with cv2.remap in float32 (the renderer's grid), else float64.
+    ``fast`` looks the relief up with cv2.remap in float32 (the renderer's grid), else float64;
+    it also sends the rays that can meet no obstacle over a relief gentle enough
+    (``_smooth_hits``) to fixed-point steps instead: along such a ray the bottom is met once.
     """
-    if fast:
-        def depth(north, east):
-            shape = north.shape
-            north32 = north.astype(np.float32).reshape(-1, shape[-1]) if north.ndim else \
-                north.astype(np.float32).reshape(1, 1)
-            east32 = east.astype(np.float32).reshape(north32.shape)
-            relief = seabed.relief_fast(north32, east32, origin[:2]).reshape(shape)
-            return seabed.depth + relief - seabed.raised(origin[0] + north, origin[1] + east)
-    else:
-        def depth(north, east):
-            return seabed.depth_at(origin[0] + north, origin[1] + east)
+    shape = direction.shape[1:]
+    direction = direction.reshape(3, -1)
     dz = direction[2]
     ok = dz > _MIN_DZ
     safe_dz = np.where(ok, dz, 1.0)
     top = np.maximum((seabed.shallowest - origin[2]) / safe_dz, 0.0)
     bottom = (seabed.deepest - origin[2]) / safe_dz
+    result = np.full(dz.shape, np.inf)
+    rays = np.arange(dz.size)  # the rays still to intersect
+    if fast:
+        # Which rays can meet which obstacle within the slab, found once: a ray's segment from
+        # `top` to `bottom` lies in the box its end points span, and an obstacle is 0 outside its
+        # bounds, so the max over the obstacles a ray's box overlaps is ``raised``'s.
+        reach = []
+        any_reach = np.zeros(dz.shape, bool)
+        if seabed.obstacles and dz.size:
+            ends = [origin[i] + direction[i] * t for i in (0, 1) for t in (top, bottom)]
+            x_lo, x_hi = np.minimum(ends[0], ends[1]), np.maximum(ends[0], ends[1])
+            y_lo, y_hi = np.minimum(ends[2], ends[3]), np.maximum(ends[2], ends[3])
+            for obstacle in seabed.obstacles_near(x_lo.min(), x_hi.max(), y_lo.min(),
+                                                  y_hi.max()):
+                x0, x1, y0, y1 = obstacle.bounds()
+                meets = (x_lo <= x1) & (x_hi >= x0) & (y_lo <= y1) & (y_hi >= y0)
+                if meets.any():
+                    reach.append((obstacle, meets))
+                    any_reach |= meets
 
-    def below(t):  # z(t) - D(x(t), y(t)): positive once the ray is under the bottom
-        return origin[2] + t * dz - depth(t * direction[0], t * direction[1])
+        def depth(north, east, index):
+            relief = _relief_flat(seabed, north, east, origin)
+            result = seabed.depth + relief
+            if reach:
+                x, y = origin[0] + north, origin[1] + east
+                raised = np.zeros(x.shape, np.result_type(x, np.float32))
+                for obstacle, meets in reach:
+                    sel = np.flatnonzero(meets[index])
+                    if sel.size:
+                        raised[sel] = np.maximum(raised[sel],
+                                                 obstacle.height_at(x[sel], y[sel]))
+                result = result - raised
+            return result
 
-    t_prev = top
-    g_prev = below(t_prev)
-    lo, hi = np.full(dz.shape, np.nan), np.full(dz.shape, np.nan)
-    g_lo, g_hi = np.zeros(dz.shape), np.zeros(dz.shape)
-    found = g_prev >= 0  # already below at the top of the slab: the hit is at `top`
-    lo[found], hi[found] = top[found], top[found]
-    for k in range(1, MARCH_STEPS + 1):
-        t_k = top + (bottom - top) * k / MARCH_STEPS
-        g_k = below(t_k)
-        new = ~found & (g_k >= 0)
-        lo[new], hi[new] = t_prev[new], t_k[new]
-        g_lo[new], g_hi[new] = g_prev[new], g_k[new]
-        found |= new
-        t_prev, g_prev = t_k, g_k
+        smooth = ok & ~any_reach
+        if smooth.any():
+            hits = _smooth_hits(seabed, origin, direction[:, smooth])
+            if hits is not None:
+                result[smooth] = hits
+                rays = np.flatnonzero(~smooth)
+    else:
+        def depth(north, east, index):
+            return seabed.depth_at(origin[0] + north, origin[1] + east)
+    if rays.size:
+        result[rays] = _march(origin, direction[:, rays], ok[rays], top[rays], bottom[rays],
+                              seabed, lambda n, e, i: depth(n, e, rays[i]))
+    return result.reshape(shape)
+
+
+def _relief_flat(seabed: Seabed, north: np.ndarray, east: np.ndarray, origin) -> np.ndarray:
+    """``seabed.relief_fast`` at 1-D float64 offsets (remap wants 2-D maps under 32767 a side)."""
+    n = north.size
+    width = max(1, min(n, 16384))
+    rows = -(-n // width)
+    north32 = np.zeros(rows * width, np.float32)
+    east32 = np.zeros(rows * width, np.float32)
+    north32[:n], east32[:n] = north, east
+    return seabed.relief_fast(north32.reshape(rows, width), east32.reshape(rows, width),
+                              origin[:2]).ravel()[:n]
+
+
+def _smooth_hits(seabed: Seabed, origin, direction) -> np.ndarray | None:
+    """Hits of rays that meet no obstacle, by fixed-point steps t <- (D(p + t d) - p_z) / d_z
+    from the base plane; None if the relief is too steep for them to contract fast.
+
+    Along a ray z(t) - D(t) grows at a rate of at least d_z - s |d_xy| (s the relief's largest
+    slope), so with s |d_xy| / d_z = k < 1 the bottom is met exactly once and the steps contract
+    by k; k <= 0.5 and enough steps for the relief's amplitude to shrink below 1e-7 m.
+    """
+    dz = direction[2]
+    k = seabed.relief_slope * float(np.max(np.hypot(direction[0], direction[1]) / dz))
+    if k > 0.5:
+        return None
+    t = (seabed.depth - origin[2]) / dz
+    if seabed._relief is None:
+        return t
+    steps = int(min(30, max(2, math.ceil(math.log(1e-7 / max(seabed.relief_amplitude, 1e-12))
+                                         / math.log(max(k, 1e-3))))))
+    for _ in range(steps):
+        relief = _relief_flat(seabed, t * direction[0], t * direction[1], origin)
+        t = (seabed.depth + relief - origin[2]) / dz
+    return t
+
+
+def _march(origin, direction, ok, top, bottom, seabed: Seabed, depth) -> np.ndarray:
+    """``_intersect_coarse``'s robust search for 3 x N rays: linear search, then Illinois."""
+    dz = direction[2]
+
+    def below(t, index):  # z(t) - D(x(t), y(t)): positive once the ray is under the bottom
+        return origin[2] + t * dz[index] - depth(t * direction[0, index],
+                                                  t * direction[1, index], index)
+
+    # The linear search, every step at once: the first step at or below the bottom brackets the
+    # hit with the step before it (step 0 already below: the hit is at `top`).
+    steps = int(min(MARCH_STEPS, max(6, math.ceil((seabed.deepest - seabed.shallowest)
+                                                   / MARCH_STEP_M))))
+    k = np.arange(steps + 1).reshape(-1, 1)
+    t_k = top + (bottom - top) * k / steps
+    all_rays = np.tile(np.arange(dz.size), steps + 1)
+    g_k = below(t_k.ravel(), all_rays).reshape(t_k.shape)
+    under = g_k >= 0
+    found = under.any(axis=0)
+    first = np.argmax(under, axis=0)[None]
+    before = np.maximum(first - 1, 0)
+    lo = np.where(found, np.take_along_axis(t_k, before, 0)[0], np.nan)
+    hi = np.where(found, np.take_along_axis(t_k, first, 0)[0], np.nan)
+    g_lo = np.where(found, np.take_along_axis(g_k, before, 0)[0], 0.0)
+    g_hi = np.where(found, np.take_along_axis(g_k, first, 0)[0], 0.0)
     result = np.full(dz.shape, np.inf)
     bracket = found & ok & (hi > lo)
     result[found & ok & ~(hi > lo)] = lo[found & ok & ~(hi > lo)]
     if bracket.any():
-        a, b = lo[bracket], hi[bracket]
-        ga, gb = g_lo[bracket], g_hi[bracket]
-        d = direction[:, bracket]
+        index = np.flatnonzero(bracket)
+        a, b = lo[index], hi[index]
+        ga, gb = g_lo[index], g_hi[index]
         side = np.zeros(a.shape)
         for _ in range(BISECT_STEPS):
             m = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
             m = np.clip(m, a, b)
-            gm = origin[2] + m * d[2] - depth(m * d[0], m * d[1])
+            gm = below(m, index)
             left = gm < 0  # still above: the hit is in [m, b]
             # Illinois: halve the weight of an end point that stays twice in a row.
             ga = np.where(left, gm, np.where(side < 0, ga * 0.5, ga))
@@ -795,7 +894,7 @@ def _intersect_coarse(seabed: Seabed, origin: np.ndarray, direction: np.ndarray,
             gb = np.where(~left, gm, np.where(side > 0, gb * 0.5, gb))
             b = np.where(~left, m, b)
             side = np.where(left, 1.0, -1.0)
-        result[bracket] = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
+        result[index] = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
     return result
 
 
@@ -860,20 +959,26 @@ def _obstacle_crops(seabed: Seabed, hits, shape):
     return crops
 
 
-def _depth_fast(seabed: Seabed, origin, t, dx, dy, crops) -> np.ndarray:
-    """D at the points origin + t d of a full-resolution image (float32)."""
-    north, east = t * dx, t * dy
-    if seabed._relief is not None:
-        bottom = seabed.relief_fast(north, east, origin[:2]) + np.float32(seabed.depth)
-    else:
-        bottom = np.full(t.shape, seabed.depth, np.float32)
-    if crops:
-        base = bottom.copy()
-        x0, y0 = np.float32(origin[0]), np.float32(origin[1])
-        for obstacle, rows, cols in crops:
-            raised = obstacle.height_at(north[rows, cols] + x0, east[rows, cols] + y0)
-            np.minimum(bottom[rows, cols], base[rows, cols] - raised, out=bottom[rows, cols])
-    return bottom
+def _refine_crops(seabed: Seabed, origin, t, dx, dy, lens: _Lens, w_row, crops) -> None:
+    """``REFINE_STEPS`` fixed-point steps t <- (D(p + t d) - p_z) / d_z of the full-resolution t
+    (in place) inside each obstacle's crop, with every obstacle whose crop overlaps it; d_z is
+    ``w_row`` . (x, y, 1)."""
+    z0 = np.float32(origin[2])
+    x0, y0 = np.float32(origin[0]), np.float32(origin[1])
+    for _, rows, cols in crops:
+        near = [o for o, r, c in crops if r.start < rows.stop and rows.start < r.stop
+                and c.start < cols.stop and cols.start < c.stop]
+        tc, dxc, dyc = t[rows, cols], dx[rows, cols], dy[rows, cols]
+        dzc = cv2.addWeighted(lens.x[rows, cols], float(w_row[0]), lens.y[rows, cols],
+                              float(w_row[1]), float(w_row[2]))
+        for _ in range(REFINE_STEPS):
+            north, east = tc * dxc, tc * dyc
+            bottom = seabed.relief_fast(north, east, origin[:2]) + np.float32(seabed.depth)
+            raised = np.zeros_like(bottom)
+            for obstacle in near:
+                np.maximum(raised, obstacle.height_at(north + x0, east + y0), out=raised)
+            tc = (bottom - raised - z0) / dzc
+        t[rows, cols] = tc
 
 
 def _up_normal(seabed: Seabed, points: np.ndarray) -> np.ndarray:
@@ -886,6 +991,30 @@ def _up_normal(seabed: Seabed, points: np.ndarray) -> np.ndarray:
     x, y = points[0], points[1]
     gx = (seabed.depth_at(x + step, y) - seabed.depth_at(x - step, y)) / (2 * step)
     gy = (seabed.depth_at(x, y + step) - seabed.depth_at(x, y - step)) / (2 * step)
+    norm = np.sqrt(gx**2 + gy**2 + 1)
+    return np.stack([gx / norm, gy / norm, -1 / norm])
+
+
+def _up_normal_fast(seabed: Seabed, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """``_up_normal`` at 3 x H x W points with the renderer's float32 relief look-up (relative
+    to ``origin``) and only the obstacles near them: the radiometry's coarse grid."""
+    if seabed.is_flat:
+        return _up_normal(seabed, points)
+    step = 2e-3
+    x, y = points[0], points[1]
+    north, east = x - origin[0], y - origin[1]
+    near = seabed.obstacles_near(x.min() - step, x.max() + step, y.min() - step, y.max() + step)
+
+    def depth(dn: float, de: float) -> np.ndarray:
+        relief = seabed.relief_fast((north + dn).astype(np.float32),
+                                    (east + de).astype(np.float32), origin[:2])
+        result = relief.astype(np.float64)
+        for obstacle in near:
+            result = np.minimum(result, relief - obstacle.height_at(x + dn, y + de))
+        return result
+
+    gx = (depth(step, 0.0) - depth(-step, 0.0)) / (2 * step)
+    gy = (depth(0.0, step) - depth(0.0, -step)) / (2 * step)
     norm = np.sqrt(gx**2 + gy**2 + 1)
     return np.stack([gx / norm, gy / norm, -1 / norm])
 

@@ -302,11 +302,18 @@ class Seabed:
     @property
     def max_slope(self) -> float:
         """An upper bound of |grad D|."""
-        relief = 0.0
-        if self._relief is not None:
-            gy, gx = np.gradient(self._relief, self._relief_step)
-            relief = float(np.hypot(gx, gy).max())
-        return relief + max((o.max_slope for o in self.obstacles), default=0.0)
+        return self.relief_slope + max((o.max_slope for o in self.obstacles), default=0.0)
+
+    @property
+    def relief_slope(self) -> float:
+        """The largest |grad relief| (0 without relief); computed once."""
+        if "_relief_slope" not in self.__dict__:
+            slope = 0.0
+            if self._relief is not None:
+                gy, gx = np.gradient(self._relief.astype(np.float64), self._relief_step)
+                slope = float(np.hypot(gx, gy).max())
+            self.__dict__["_relief_slope"] = slope
+        return self.__dict__["_relief_slope"]
 
     def depth_at(self, x, y) -> np.ndarray:
         """Depth of the bottom below the surface at world (x north, y east), float64 metres."""
