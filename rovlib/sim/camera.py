@@ -285,13 +285,13 @@ class _Lens:
         self.border = np.stack([self.x[border], self.y[border]], axis=1).astype(np.float64)
 
     @property
-    def grid(self) -> tuple[np.ndarray, np.ndarray]:
-        """Pixel coordinates (u, v) of every pixel centre, float32 (for motion blur's remaps)."""
+    def grid(self) -> np.ndarray:
+        """Pixel coordinates (u, v) of every pixel centre, H x W x 2 float32 (motion blur)."""
         if self._grid is None:
             width, height = self.size
             u, v = np.meshgrid(np.arange(width, dtype=np.float32),
                                np.arange(height, dtype=np.float32))
-            self._grid = (u, v)
+            self._grid = np.ascontiguousarray(np.dstack([u, v]))
         return self._grid
 
 
@@ -693,24 +693,23 @@ class StereoCamera:
 
         here = pixels(0.0)
         width, height = lens.size
-        later = cv2.resize((pixels(exposure / 2) - here).astype(np.float32), (width, height),
-                           interpolation=cv2.INTER_LINEAR)
-        earlier = cv2.resize((pixels(-exposure / 2) - here).astype(np.float32), (width, height),
-                             interpolation=cv2.INTER_LINEAR)
-        path = float(np.sqrt((later ** 2).sum(axis=2)).max()
-                     + np.sqrt((earlier ** 2).sum(axis=2)).max())
-        samples = int(min(MAX_BLUR_SAMPLES, max(1, math.ceil(path))))
+        later = (pixels(exposure / 2) - here).astype(np.float32)
+        earlier = (pixels(-exposure / 2) - here).astype(np.float32)
+        # the longest path in pixels (bilinear upsampling exceeds no coarse value)
+        path = float(np.hypot(later[..., 0], later[..., 1]).max()
+                     + np.hypot(earlier[..., 0], earlier[..., 1]).max())
         if path < 0.05:
             return albedo
-        u, v = lens.grid
+        samples = int(min(MAX_BLUR_SAMPLES, max(1, math.ceil(path))))
+        later = cv2.resize(later, (width, height), interpolation=cv2.INTER_LINEAR)
+        earlier = cv2.resize(earlier, (width, height), interpolation=cv2.INTER_LINEAR)
+        grid = lens.grid
         total = np.zeros((height, width), np.float32)
         for k in range(samples):
             s = -1.0 + 2.0 * (k + 0.5) / samples  # tau / (T/2)
             shift = later if s > 0 else earlier
-            a = abs(s)
-            map_u = cv2.scaleAdd(shift[:, :, 0], -a, u)
-            map_v = cv2.scaleAdd(shift[:, :, 1], -a, v)
-            sample = cv2.remap(albedo, map_u, map_v, cv2.INTER_LINEAR,
+            where = cv2.scaleAdd(shift, -abs(s), grid)  # p - d(tau), both coordinates at once
+            sample = cv2.remap(albedo, where, None, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_REPLICATE)
             cv2.accumulate(sample, total)
         return total * np.float32(1.0 / samples)
