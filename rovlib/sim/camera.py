@@ -20,11 +20,17 @@ Brown-Conrady lens (``cv2.undistortPoints``, as ``rovlib.sim.chessboard`` does; 
 the ray p(t) = p_wc + t R_wc (x, y, 1), so t is the depth Z along the optical axis. Over a flat bottom
 the ray meets z = D at t = (D - p_z) / d_z, and the map from (x, y) to texture coordinates is one
 homography (``cv2.perspectiveTransform``). Over relief or obstacles, rays on a coarse grid (every
-8 px) are intersected robustly (linear search through the slab the bottom lies in, then regula falsi
-with the Illinois rule, after Policarpo et al. 2005), the result is interpolated to every pixel and
-refined by fixed-point steps t <- (D(p_x(t), p_y(t)) - p_z) / d_z, which converge where the bottom's
-slope times the ray's obliquity is below 1 (everywhere but the walls of a ``Box``, where a few
-pixels stay off by up to a centimetre). The albedo is sampled with ``cv2.remap`` (bilinear, one
+8 px) are intersected first. A ray whose segment through the slab the bottom lies in can reach no
+obstacle, over a relief whose slope times the ray's obliquity k is at most 0.5, meets the bottom
+once: fixed-point steps t <- (D(p_x(t), p_y(t)) - p_z) / d_z from the base plane contract by k to
+1e-7 m. The other rays are intersected robustly (linear search through the slab in steps about
+12 mm deep, then regula falsi with the Illinois rule, after Policarpo et al. 2005), each obstacle
+evaluated only on the rays that can reach it. The coarse t is interpolated to every pixel (bilinear:
+micrometres on the smooth relief) and refined by two fixed-point steps inside each obstacle's
+pixel rectangle, which converge where the bottom's slope times the ray's obliquity is below 1
+(everywhere but the walls and silhouettes of obstacles, where about 1 % of the pixels in view of
+one may see the other side of the edge; ``tests/test_sim_render.py`` checks the depth against a
+brute-force ray march). The albedo is sampled with ``cv2.remap`` (bilinear, one
 sample per pixel, wrapping with the texture's period) from the level of a texture pyramid whose texels
 are at least 1/1.5 of the pixel footprint on the optical axis: level 0 (0.5 mm) up to 0.65 m, so the
 whole 0.2-0.6 m working range sees the full-resolution texture.
@@ -39,7 +45,9 @@ veiling light of an infinitely long line of sight, and the irradiance of the bot
     E = E_ambient + sum_lamps P cos^m(beta) cos(i) exp(-c d) / d^2,
 
 beta the angle off the lamp's beam axis, i the angle of incidence on the bottom, d the lamp-to-bottom
-distance (P is the irradiance 1 m down the beam axis, in units of full scale). G_sigma is a Gaussian
+distance (P is the irradiance 1 m down the beam axis, in units of full scale). With
+``Optics.vignetting`` n > 0 the bracket is multiplied by cos^n of the pixel's angle off the optical
+axis (n = 4: the natural cos^4 fall-off of a lens; Ray, *Applied Photographic Optics*, 2002). G_sigma is a Gaussian
 for defocus and forward scattering, sigma = hypot(blur_px, forward_scatter_px_per_m x mean range), and
 n additive sensor noise in 8-bit digital numbers. The smooth factors E exp(-c r) and
 B_inf (1 - exp(-c r)) are computed on the 8-px grid and interpolated, which is exact to a fraction
@@ -47,6 +55,16 @@ of a percent except across the walls of obstacles. Gain g is fixed, or set per f
 image's mean is ``target_level`` of full scale (auto exposure, shared by both cameras as on a
 synchronised rig). The backscatter term ignores the lamps' geometry (its B_inf stands for the veil
 they produce at this standoff), and noise is signal-independent: both are stated simplifications.
+
+Timing within a frame (``StereoCamera(exposure_s=..., trigger_skew_s=...)``, both 0 by default;
+``rovlib.sim.conditions`` sets them). Poses within a frame are the frame's pose carried by the body
+twist held constant (``rovlib.kinematics.advance``). A late right trigger renders the right view,
+lamps included, at the pose that much later. An exposure of T s centres on the frame's instant: the
+albedo image is averaged over sub-exposure instants, each pixel shifted back along the image motion
+d(tau) of the bottom point it sees (coarse-grid points projected through the lens at +-T/2, linear
+in tau on each half), so the blur follows the true motion (longer where the bottom is near, along
+circles in a turn), not a fixed kernel (``StereoCamera._motion_blur``; tested against the mean of
+sub-exposure renders).
 
 Laser scalers (optional, ``rovlib.rig.Lasers``). Two laser pointers parallel to the left optical axis start at the
 left optical centre +-separation/2 along the left camera's x axis (the usual two-dot scaler of
