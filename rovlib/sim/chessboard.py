@@ -128,11 +128,13 @@ def pixel_rays(K: np.ndarray, D: np.ndarray, size: tuple[int, int],
 
 def cached_pixel_rays(K: np.ndarray, D: np.ndarray, size: tuple[int, int],
           supersample: int = SUPERSAMPLE) -> np.ndarray:
-    """``pixel_rays`` (3x3 supersampling by default), cached for the rig being rendered."""
+    """``pixel_rays`` (3x3 supersampling by default), cached for the rig being rendered (the
+    simulator's cameras share it: one ray per pixel)."""
     key = (K.tobytes(), D.tobytes(), size, supersample)
     if key not in _ray_cache:
-        if len(_ray_cache) >= 2:  # a stereo rig's two cameras; older rigs are dropped
-            _ray_cache.pop(next(iter(_ray_cache)))
+        same = [k for k in _ray_cache if k[3] == supersample]
+        if len(same) >= 2:  # a stereo rig's two cameras per sampling; older rigs are dropped
+            _ray_cache.pop(same[0])
         _ray_cache[key] = pixel_rays(K, D, size, supersample)
     return _ray_cache[key]
 

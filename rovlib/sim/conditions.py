@@ -59,6 +59,7 @@ import numpy as np
 
 from rovlib.calibration import StereoCalibration, calibrate_files
 from rovlib.errors import RovlibError
+from rovlib.kinematics import skew
 from rovlib.sim import chessboard
 from rovlib.sim.camera import TURBID, Lamp, Optics
 from rovlib.sim.scene import obstacle_field, sand_texture, tiled_texture
@@ -187,8 +188,7 @@ def rectified(calibration: StereoCalibration, **changes) -> StereoCalibration:
     c.update({k: np.asarray(v, float) for k, v in changes.items()})
     size = tuple(int(v) for v in calibration.image_size)
     T = c["T"].reshape(3, 1)
-    t = T.ravel()
-    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ c["R"]
+    E = skew(T.ravel()) @ c["R"]  # as simulated_calibration builds them
     F = np.linalg.inv(c["K2"]).T @ E @ np.linalg.inv(c["K1"])
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(c["K1"], c["D1"], c["K2"], c["D2"], size, c["R"],
                                                 T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
