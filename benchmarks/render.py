@@ -1,7 +1,7 @@
 """Time ``rovlib.sim.camera.StereoCamera.render``: one 768x576 stereo pair, per pair and per stage.
 
-    python benchmarks/render.py [--pairs N] [--json out.json] [--scene flat|relief|both]
-                                [--conditions pool,relief,... | all | none]
+    python benchmarks/render.py [--pairs N] [--json out.json] [--scene flat|relief|both|none]
+                                [--conditions pool,relief,... | all | none] [--stages]
 
 (From a checkout whose rovlib is not the installed one, run ``PYTHONPATH=. python benchmarks/...``.)
 The vehicle flies a lawn-mower-like path at 0.2-0.6 m over the pool floor with the ``pool`` optics
@@ -9,8 +9,10 @@ The vehicle flies a lawn-mower-like path at 0.2-0.6 m over the pool floor with t
 texture lookups are not cached from the previous frame. Target (issue 5): median <= 30 ms per pair;
 issue 16: the relief scene too. Then the simulated conditions (``rovlib.sim.conditions``, the
 rigs ``rovlib simulate --condition`` builds, over the 2 m pool floor; the timed ones with a body
-twist of 0.2 m/s surge and 0.3 rad/s yaw), all rigs rendering each pose in turn, so a machine
-whose load changes during the run slows them alike and their medians compare side by side.
+twist of 0.2 m/s surge and 0.3 rad/s yaw). All rigs render their pose i in turn, the order rotating
+from pose to pose, so a machine whose load changes during the run slows them alike and their
+medians compare side by side (run one after the other, flat and relief differed by 1.3x or 1.8x
+on this shared machine, depending on what else ran meanwhile).
 Building the rig (ray tables) and the texture is done once, outside the timing. Wall-clock times
 are the figure of merit; the process CPU time is printed too, as a check when other work shares the
 machine (OpenCV runs remap and blur on all cores, so CPU time can exceed wall time).
@@ -55,52 +57,52 @@ def path(count: int, rng: np.random.Generator, depth: float = DEPTH) -> list[np.
     return poses
 
 
-def run(seabed: Seabed, pairs: int, warmup: int = 3) -> dict:
-    rig = StereoCamera(simulated_calibration(), seabed, Mount(), POOL, seed=0)
-    poses = path(pairs, np.random.default_rng(0))
-    for eta in poses[:warmup]:
-        rig.render(eta)
-    totals, cpu, stages = [], [], []
-    for eta in poses:
-        timings: dict = {}
-        start, start_cpu = time.perf_counter(), time.process_time()
-        rig.render(eta, timings=timings)
-        totals.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-        stages.append(timings)
-    names = list(stages[0])
-    per_stage = {name: _stats([s.get(name, 0.0) for s in stages]) for name in names}
-    return {"pair": _stats(totals), "pair_cpu": _stats(cpu), "stages": per_stage, "pairs": pairs}
-
-
 TWIST = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.3])  # body twist for exposure and trigger skew
 RENDERING_CONDITIONS = ("pool", "relief", "turbid", "lamps", "blur-5ms", "blur-20ms", "skew-10ms",
                         "sand", "tiles")  # the calibration ones render exactly as pool does
 
 
-def run_conditions(names, pairs: int, warmup: int = 2) -> dict:
-    """Each condition's rig renders every pose in turn; per condition: pair time and stages."""
+def rigs_for(scene_names, condition_names, pairs: int) -> dict:
+    """name -> (rig, poses): the scenes over the 3 m deep floor, the conditions' rigs
+    (``rovlib simulate --condition``) over the 2 m pool floor."""
     from rovlib.sim import recording, scenarios
 
-    rigs = {name: recording.build_camera(recording.Rig(condition=name), seed=0) for name in names}
-    poses = path(pairs, np.random.default_rng(0), scenarios.POOL_DEPTH_M)
-    for eta in poses[:warmup]:
-        for rig in rigs.values():
-            rig.render(eta, nu=TWIST)
+    rigs = {}
+    for name in scene_names:
+        rigs[name] = (StereoCamera(simulated_calibration(), scenes()[name], Mount(), POOL, seed=0),
+                      path(pairs, np.random.default_rng(0)))
+    for name in condition_names:
+        rigs[f"condition {name}"] = (recording.build_camera(recording.Rig(condition=name), seed=0),
+                                     path(pairs, np.random.default_rng(0), scenarios.POOL_DEPTH_M))
+    return rigs
+
+
+def run(rigs: dict, warmup: int = 2) -> dict:
+    """Every rig renders its pose i in turn, i = 0, 1, ...; the order rotates (and reverses every
+    other round) so that no rig always renders first or always finds the same texture warm."""
+    names = list(rigs)
+    for i in range(warmup):
+        for rig, poses in rigs.values():
+            rig.render(poses[i], nu=TWIST)
     totals = {name: [] for name in names}
     cpu = {name: [] for name in names}
     stages = {name: [] for name in names}
-    for eta in poses:
-        for name, rig in rigs.items():
+    for i in range(len(next(iter(rigs.values()))[1])):
+        turn = i % len(names)
+        order = names[turn:] + names[:turn]
+        if (i // len(names)) % 2:
+            order.reverse()
+        for name in order:
+            rig, poses = rigs[name]
             timings: dict = {}
             start, start_cpu = time.perf_counter(), time.process_time()
-            rig.render(eta, timings=timings, nu=TWIST)
+            rig.render(poses[i], timings=timings, nu=TWIST)
             totals[name].append(time.perf_counter() - start)
             cpu[name].append(time.process_time() - start_cpu)
             stages[name].append(timings)
     return {name: {"pair": _stats(totals[name]), "pair_cpu": _stats(cpu[name]),
                    "stages": {stage: _stats([s.get(stage, 0.0) for s in stages[name]])
-                              for stage in stages[name][0]}, "pairs": pairs}
+                              for stage in stages[name][0]}, "pairs": len(totals[name])}
             for name in names}
 
 
@@ -118,6 +120,7 @@ def main(argv=None) -> int:
     parser.add_argument("--conditions", default="all",
                         help="comma-separated condition names, 'all' (the ones that change the "
                              "rendering) or 'none' (default all)")
+    parser.add_argument("--stages", action="store_true", help="print the per-stage times too")
     args = parser.parse_args(argv)
     if args.pairs < 1:
         parser.error("--pairs must be at least 1")
@@ -127,30 +130,26 @@ def main(argv=None) -> int:
         names = []
     else:
         names = [name.strip() for name in args.conditions.split(",") if name.strip()]
-    chosen = {} if args.scene == "none" else scenes() if args.scene == "both" else \
-        {args.scene: scenes()[args.scene]}
+    chosen = [] if args.scene == "none" else ["flat", "relief"] if args.scene == "both" else \
+        [args.scene]
+    if not chosen and not names:
+        parser.error("nothing to time: --scene none and --conditions none")
     results = {"machine": {"cpus": os.cpu_count(), "opencv_threads": cv2.getNumThreads(),
                            "python": platform.python_version(), "opencv": cv2.__version__,
-                           "numpy": np.__version__},
-               "scenes": {}}
-    for name, seabed in chosen.items():
-        result = run(seabed, args.pairs)
-        results["scenes"][name] = result
+                           "numpy": np.__version__}}
+    timed = run(rigs_for(chosen, names, args.pairs))
+    results["scenes"] = {name: timed[name] for name in chosen}
+    results["conditions"] = {name: timed[f"condition {name}"] for name in names}
+    print(f"{len(timed)} rigs in turn, {args.pairs} pairs each, per 768x576 stereo pair "
+          f"(wall median / p95, CPU time of all threads median):")
+    for name, result in timed.items():
         pair, cpu = result["pair"], result["pair_cpu"]
-        print(f"{name:>6}: {args.pairs} pairs, median {pair['median_ms']:.1f} ms, "
-              f"p95 {pair['p95_ms']:.1f} ms per 768x576 stereo pair "
-              f"(CPU time of all threads: median {cpu['median_ms']:.1f} ms)")
-        for stage, stats in result["stages"].items():
-            print(f"        {stage:<11} median {stats['median_ms']:6.2f} ms  "
-                  f"p95 {stats['p95_ms']:6.2f} ms")
-    if names:
-        results["conditions"] = run_conditions(names, args.pairs)
-        print(f"conditions over the {len(names)} rigs in turn, {args.pairs} pairs each "
-              f"(median / p95 ms per pair, CPU median):")
-        for name, result in results["conditions"].items():
-            pair, cpu = result["pair"], result["pair_cpu"]
-            print(f"  {name:>12}: {pair['median_ms']:6.1f} / {pair['p95_ms']:6.1f} ms  "
-                  f"(CPU {cpu['median_ms']:6.1f} ms)")
+        print(f"  {name:>22}: {pair['median_ms']:6.1f} / {pair['p95_ms']:6.1f} ms  "
+              f"(CPU {cpu['median_ms']:6.1f} ms)")
+        if args.stages:
+            for stage, stats in result["stages"].items():
+                print(f"  {'':>22}    {stage:<11} median {stats['median_ms']:6.2f} ms  "
+                      f"p95 {stats['p95_ms']:6.2f} ms")
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(results, handle, indent=2)
