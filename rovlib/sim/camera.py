@@ -623,7 +623,6 @@ class StereoCamera:
             albedo = cv2.remap(padded, map_col, map_row, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_WRAP)
         else:
-            dx, dy = (_plane(lens, R_wc[i]) for i in range(2))  # R_wc (x, y, 1)
             t_fill = np.where(coarse_hit, t_coarse, np.nan)
             if not coarse_hit.any():
                 raise RovlibError(f"no pixel of the {side} camera sees the bottom at "
@@ -633,8 +632,25 @@ class StereoCamera:
             hits = _coarse_points(p_wc, coarse_dir, t_coarse)
             crops = _obstacle_crops(seabed, hits, (height, width))
             # The coarse hits are converged; between them the smooth relief is bilinear to well
-            # under a texel. Only where an obstacle is in view are steps taken at every pixel.
-            _refine_crops(seabed, p_wc, t, dx, dy, lens, R_wc[2], crops)
+            # under a texel, and so are the texture coordinates. Only where an obstacle is in
+            # view are steps taken, and the coordinates computed, at every pixel.
+            t64 = t_fill.astype(np.float64)
+            map_col = cv2.resize((t64 * coarse_dir[1] * inverse_texel + offset_col)
+                                 .astype(np.float32), (width, height),
+                                 interpolation=cv2.INTER_LINEAR)
+            map_row = cv2.resize((t64 * coarse_dir[0] * inverse_texel + offset_row)
+                                 .astype(np.float32), (width, height),
+                                 interpolation=cv2.INTER_LINEAR)
+            # Beyond the outermost coarse samples (half a block at each border) interpolation
+            # would hold the values constant: the border strips are refined like the crops.
+            strips = _border_strips(t.shape, t_fill.shape)
+            for rows, cols, dxc, dyc in _refine_crops(seabed, p_wc, t, lens, R_wc,
+                                                      crops + strips):
+                tc = t[rows, cols]
+                map_col[rows, cols] = cv2.multiply(tc, dyc, scale=inverse_texel) \
+                    + np.float32(offset_col)
+                map_row[rows, cols] = cv2.multiply(tc, dxc, scale=inverse_texel) \
+                    + np.float32(offset_row)
             depth = t
             border_dz = lens.border @ R_wc[2, :2] + R_wc[2, 2]
             if coarse_hit.all() and border_dz.min() > _MIN_DZ:
@@ -651,10 +667,6 @@ class StereoCamera:
             else:
                 miss = (_plane(lens, R_wc[2]) <= _MIN_DZ) | ~(depth > 0) | (depth > MAX_RANGE_M)
             clock.lap("rays")
-            map_col = cv2.multiply(t, dy, scale=inverse_texel)
-            map_col += np.float32(offset_col)
-            map_row = cv2.multiply(t, dx, scale=inverse_texel)
-            map_row += np.float32(offset_row)
             albedo = cv2.remap(padded, map_col, map_row, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_WRAP)
         clock.lap("texture")
@@ -976,18 +988,31 @@ def _obstacle_crops(seabed: Seabed, hits, shape):
     return crops
 
 
-def _refine_crops(seabed: Seabed, origin, t, dx, dy, lens: _Lens, w_row, crops) -> None:
+def _border_strips(shape, coarse_shape) -> list:
+    """(None, rows, cols) of the image's border strips outside the outermost coarse samples."""
+    height, width = shape
+    margin_r = int(math.ceil(height / coarse_shape[0] / 2))
+    margin_c = int(math.ceil(width / coarse_shape[1] / 2))
+    return [(None, slice(0, margin_r), slice(0, width)),
+            (None, slice(height - margin_r, height), slice(0, width)),
+            (None, slice(margin_r, height - margin_r), slice(0, margin_c)),
+            (None, slice(margin_r, height - margin_r), slice(width - margin_c, width))]
+
+
+def _refine_crops(seabed: Seabed, origin, t, lens: _Lens, R_wc, crops) -> list:
     """``REFINE_STEPS`` fixed-point steps t <- (D(p + t d) - p_z) / d_z of the full-resolution t
-    (in place) inside each obstacle's crop, with every obstacle whose crop overlaps it; d_z is
-    ``w_row`` . (x, y, 1)."""
+    (in place) inside each obstacle's crop, with every obstacle whose crop overlaps it, d the
+    pixels' rays R_wc (x, y, 1). Returns (rows, cols, d_x, d_y) of each crop."""
     z0 = np.float32(origin[2])
     x0, y0 = np.float32(origin[0]), np.float32(origin[1])
+    done = []
     for _, rows, cols in crops:
-        near = [o for o, r, c in crops if r.start < rows.stop and rows.start < r.stop
-                and c.start < cols.stop and cols.start < c.stop]
-        tc, dxc, dyc = t[rows, cols], dx[rows, cols], dy[rows, cols]
-        dzc = cv2.addWeighted(lens.x[rows, cols], float(w_row[0]), lens.y[rows, cols],
-                              float(w_row[1]), float(w_row[2]))
+        near = [o for o, r, c in crops if o is not None and r.start < rows.stop
+                and rows.start < r.stop and c.start < cols.stop and cols.start < c.stop]
+        x, y = lens.x[rows, cols], lens.y[rows, cols]
+        dxc, dyc, dzc = (cv2.addWeighted(x, float(R_wc[i, 0]), y, float(R_wc[i, 1]),
+                                         float(R_wc[i, 2])) for i in range(3))
+        tc = t[rows, cols]
         for _ in range(REFINE_STEPS):
             north, east = tc * dxc, tc * dyc
             bottom = seabed.relief_fast(north, east, origin[:2]) + np.float32(seabed.depth)
@@ -996,6 +1021,8 @@ def _refine_crops(seabed: Seabed, origin, t, dx, dy, lens: _Lens, w_row, crops) 
                 np.maximum(raised, obstacle.height_at(north + x0, east + y0), out=raised)
             tc = (bottom - raised - z0) / dzc
         t[rows, cols] = tc
+        done.append((rows, cols, dxc, dyc))
+    return done
 
 
 def _up_normal(seabed: Seabed, points: np.ndarray) -> np.ndarray:
