@@ -25,9 +25,11 @@ obstacle, over a relief whose slope times the ray's obliquity k is at most 0.5, 
 once: fixed-point steps t <- (D(p_x(t), p_y(t)) - p_z) / d_z from the base plane contract by k to
 1e-7 m. The other rays are intersected robustly (linear search through the slab in steps about
 12 mm deep, then regula falsi with the Illinois rule, after Policarpo et al. 2005), each obstacle
-evaluated only on the rays that can reach it. The coarse t is interpolated to every pixel (bilinear:
-micrometres on the smooth relief) and refined by two fixed-point steps inside each obstacle's
-pixel rectangle, which converge where the bottom's slope times the ray's obliquity is below 1
+evaluated only on the rays that can reach it. The coarse t and texture coordinates are interpolated
+to every pixel (bilinear: micrometres and 0.005 texel on the smooth relief); inside each obstacle's
+pixel rectangle and in the half-block strips along the image border (beyond the outermost coarse
+samples) t is refined by two fixed-point steps and the coordinates computed per pixel; the steps
+converge where the bottom's slope times the ray's obliquity is below 1
 (everywhere but the walls and silhouettes of obstacles, where about 1 % of the pixels in view of
 one may see the other side of the edge; ``tests/test_sim_render.py`` checks the depth against a
 brute-force ray march). The albedo is sampled with ``cv2.remap`` (bilinear, one
