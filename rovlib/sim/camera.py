@@ -20,11 +20,19 @@ Brown-Conrady lens (``cv2.undistortPoints``, as ``rovlib.sim.chessboard`` does; 
 the ray p(t) = p_wc + t R_wc (x, y, 1), so t is the depth Z along the optical axis. Over a flat bottom
 the ray meets z = D at t = (D - p_z) / d_z, and the map from (x, y) to texture coordinates is one
 homography (``cv2.perspectiveTransform``). Over relief or obstacles, rays on a coarse grid (every
-8 px) are intersected robustly (linear search through the slab the bottom lies in, then regula falsi
-with the Illinois rule, after Policarpo et al. 2005), the result is interpolated to every pixel and
-refined by fixed-point steps t <- (D(p_x(t), p_y(t)) - p_z) / d_z, which converge where the bottom's
-slope times the ray's obliquity is below 1 (everywhere but the walls of a ``Box``, where a few
-pixels stay off by up to a centimetre). The albedo is sampled with ``cv2.remap`` (bilinear, one
+8 px) are intersected first. A ray whose segment through the slab the bottom lies in can reach no
+obstacle, over a relief whose slope times the ray's obliquity k is at most 0.5, meets the bottom
+once: fixed-point steps t <- (D(p_x(t), p_y(t)) - p_z) / d_z from the base plane contract by k to
+1e-7 m. The other rays are intersected robustly (linear search through the slab in steps about
+12 mm deep, then regula falsi with the Illinois rule, after Policarpo et al. 2005), each obstacle
+evaluated only on the rays that can reach it. The coarse t and texture coordinates are interpolated
+to every pixel (bilinear: micrometres and 0.005 texel on the smooth relief); inside each obstacle's
+pixel rectangle and in the half-block strips along the image border (beyond the outermost coarse
+samples) t is refined by two fixed-point steps and the coordinates computed per pixel; the steps
+converge where the bottom's slope times the ray's obliquity is below 1
+(everywhere but the walls and silhouettes of obstacles, where about 1 % of the pixels in view of
+one may see the other side of the edge; ``tests/test_sim_render.py`` checks the depth against a
+brute-force ray march). The albedo is sampled with ``cv2.remap`` (bilinear, one
 sample per pixel, wrapping with the texture's period) from the level of a texture pyramid whose texels
 are at least 1/1.5 of the pixel footprint on the optical axis: level 0 (0.5 mm) up to 0.65 m, so the
 whole 0.2-0.6 m working range sees the full-resolution texture.
@@ -39,7 +47,9 @@ veiling light of an infinitely long line of sight, and the irradiance of the bot
     E = E_ambient + sum_lamps P cos^m(beta) cos(i) exp(-c d) / d^2,
 
 beta the angle off the lamp's beam axis, i the angle of incidence on the bottom, d the lamp-to-bottom
-distance (P is the irradiance 1 m down the beam axis, in units of full scale). G_sigma is a Gaussian
+distance (P is the irradiance 1 m down the beam axis, in units of full scale). With
+``Optics.vignetting`` n > 0 the bracket is multiplied by cos^n of the pixel's angle off the optical
+axis (n = 4: the natural cos^4 fall-off of a lens; Ray, *Applied Photographic Optics*, 2002). G_sigma is a Gaussian
 for defocus and forward scattering, sigma = hypot(blur_px, forward_scatter_px_per_m x mean range), and
 n additive sensor noise in 8-bit digital numbers. The smooth factors E exp(-c r) and
 B_inf (1 - exp(-c r)) are computed on the 8-px grid and interpolated, which is exact to a fraction
@@ -47,6 +57,16 @@ of a percent except across the walls of obstacles. Gain g is fixed, or set per f
 image's mean is ``target_level`` of full scale (auto exposure, shared by both cameras as on a
 synchronised rig). The backscatter term ignores the lamps' geometry (its B_inf stands for the veil
 they produce at this standoff), and noise is signal-independent: both are stated simplifications.
+
+Timing within a frame (``StereoCamera(exposure_s=..., trigger_skew_s=...)``, both 0 by default;
+``rovlib.sim.conditions`` sets them). Poses within a frame are the frame's pose carried by the body
+twist held constant (``rovlib.kinematics.advance``). A late right trigger renders the right view,
+lamps included, at the pose that much later. An exposure of T s centres on the frame's instant: the
+albedo image is averaged over sub-exposure instants, each pixel shifted back along the image motion
+d(tau) of the bottom point it sees (coarse-grid points projected through the lens at +-T/2, linear
+in tau on each half), so the blur follows the true motion (longer where the bottom is near, along
+circles in a turn), not a fixed kernel (``StereoCamera._motion_blur``; tested against the mean of
+sub-exposure renders).
 
 Laser scalers (optional, ``rovlib.rig.Lasers``). Two laser pointers parallel to the left optical axis start at the
 left optical centre +-separation/2 along the left camera's x axis (the usual two-dot scaler of
@@ -80,17 +100,19 @@ from rovlib import config
 from rovlib.calibration import StereoCalibration
 from rovlib.errors import (RovlibError, as_finite, finite_vector, require_non_negative,
                            require_positive)
-from rovlib.kinematics import rotation_matrix, skew
+from rovlib.kinematics import advance, rotation_matrix, skew
 from rovlib.rig import Lasers, Mount
-from rovlib.sim.chessboard import pixel_rays
+from rovlib.sim.chessboard import cached_pixel_rays
 from rovlib.sim.scene import TEXTURE_MARGIN, Seabed
 
 BLOCK = 8              # pixels per side of the coarse grid (radiometry, first ray-bottom hits)
 MAX_RANGE_M = 50.0     # rays meeting the bottom farther than this see open water
-MARCH_STEPS = 16       # linear-search steps through the bottom's slab (relief, obstacles)
-BISECT_STEPS = 10      # regula-falsi steps after the linear search
+MARCH_STEPS = 16       # linear-search steps through the bottom's slab (relief, obstacles), at most
+MARCH_STEP_M = 0.012   # ... each about this deep (at least 6 steps)
+BISECT_STEPS = 8       # regula-falsi steps after the linear search (to ~1e-6 m)
 REFINE_STEPS = 2       # full-resolution fixed-point steps
 MAX_TEXELS_PER_PIXEL = 1.5  # beyond this, sample a coarser level of the texture pyramid
+MAX_BLUR_SAMPLES = 64  # motion blur: sub-exposure samples per image, at most (about 1 per pixel)
 _MIN_DZ = 1e-6
 
 
@@ -131,6 +153,7 @@ class Optics:
     auto_exposure: bool = False
     target_level: float = 0.45           # auto exposure: left-image mean, fraction of full scale
     name: str = "custom"
+    vignetting: float = 0.0              # n of the cos^n(off-axis angle) fall-off (4: natural)
 
     def __post_init__(self) -> None:
         require_non_negative("attenuation_per_m", self.attenuation_per_m)
@@ -150,6 +173,7 @@ class Optics:
         require_positive("gain", self.gain)
         if not 0 < as_finite("target_level", self.target_level) < 1:
             raise RovlibError(f"target_level must be within (0, 1), got {self.target_level!r}")
+        require_non_negative("vignetting", self.vignetting)
 
 
 #: Geometry tests: the image is the albedo (x 255), nothing else.
@@ -191,7 +215,8 @@ class RenderTruth:
     optical centre to the bottom along its optical axis. With lasers: ``laser_points`` (2 x 3, world)
     where the beams (``Lasers.origins`` order) meet the bottom, NaN rows for a beam that misses;
     ``laser_left_px`` and ``laser_right_px`` (2 x 2) their projections into the distorted images,
-    NaN where a spot is out of view. None without lasers.
+    NaN where a spot is out of view. None without lasers. ``exposure_s`` and ``trigger_skew_s``
+    are the rig's (``StereoCamera``); with a skew, the right pose is the one at the later instant.
     """
 
     eta: np.ndarray
@@ -206,6 +231,8 @@ class RenderTruth:
     laser_points: np.ndarray | None = None
     laser_left_px: np.ndarray | None = None
     laser_right_px: np.ndarray | None = None
+    exposure_s: float = 0.0
+    trigger_skew_s: float = 0.0
 
 
 def camera_twist(nu, mount: Mount = Mount()) -> CameraTwist:
@@ -259,8 +286,10 @@ class _Lens:
 
     def __init__(self, K: np.ndarray, D: np.ndarray, size: tuple[int, int]):
         width, height = size
-        rays = pixel_rays(K, D, size, supersample=1)
+        rays = cached_pixel_rays(K, D, size, supersample=1)  # shared with chessboard renders
         self.size = size
+        self.K, self.D = K, D
+        self._grid = None
         self.x = np.ascontiguousarray(rays[:, 0].reshape(height, width), np.float32)
         self.y = np.ascontiguousarray(rays[:, 1].reshape(height, width), np.float32)
         self.xy = np.ascontiguousarray(np.dstack([self.x, self.y]))
@@ -274,6 +303,16 @@ class _Lens:
         border[[0, -1], :] = True
         border[:, [0, -1]] = True
         self.border = np.stack([self.x[border], self.y[border]], axis=1).astype(np.float64)
+
+    @property
+    def grid(self) -> np.ndarray:
+        """Pixel coordinates (u, v) of every pixel centre, H x W x 2 float32 (motion blur)."""
+        if self._grid is None:
+            width, height = self.size
+            u, v = np.meshgrid(np.arange(width, dtype=np.float32),
+                               np.arange(height, dtype=np.float32))
+            self._grid = np.ascontiguousarray(np.dstack([u, v]))
+        return self._grid
 
 
 @dataclass
@@ -296,12 +335,36 @@ class StereoCamera:
     ``render(eta)`` returns (left, right, truth): uint8 grey images of the calibration's size as
     the distorted cameras see them, and a ``RenderTruth``. Noise comes from ``seed`` (or the
     Generator passed to ``render``): two rigs built alike render alike.
+
+    Timing within a frame (both 0 by default: an instantaneous, synchronised pair).
+    ``exposure_s``: the shutter stays open that long, centred on the frame's instant, and the
+    image is the mean over the exposure (motion blur; ``_motion_blur``). ``trigger_skew_s``: the
+    right camera fires that much later than the left (``RenderTruth.right_*`` are its pose then).
+    Either needs the body twist ``nu`` in ``render``: poses within the frame are η carried by ν
+    held constant (``rovlib.kinematics.advance``).
+
+    ``calibration`` is the rig's true geometry, the one rendered through. ``reported_calibration``
+    is the one its user is given (the file beside a recording, the closed loop's); by default the
+    same object. A simulated calibration error renders with the truth and reports another file.
     """
 
     def __init__(self, calibration: StereoCalibration, seabed: Seabed, mount: Mount = Mount(),
                  optics: Optics = POOL, seed: int | np.random.Generator = 0,
-                 lasers: Lasers | None = None):
+                 lasers: Lasers | None = None, exposure_s: float = 0.0,
+                 trigger_skew_s: float = 0.0,
+                 reported_calibration: StereoCalibration | None = None):
         _check_calibration(calibration)
+        if reported_calibration is not None:
+            _check_calibration(reported_calibration)
+            if tuple(reported_calibration.image_size) != tuple(calibration.image_size):
+                raise RovlibError("the reported calibration must be of the same image size as "
+                                  "the true one")
+        self.exposure_s = require_non_negative("exposure_s", exposure_s)
+        self.trigger_skew_s = require_non_negative("trigger_skew_s", trigger_skew_s)
+        if self.exposure_s > 1.0 or self.trigger_skew_s > 1.0:
+            raise RovlibError("exposure_s and trigger_skew_s are fractions of a frame: at most 1 s")
+        self.reported_calibration = calibration if reported_calibration is None \
+            else reported_calibration
         if not isinstance(seabed, Seabed):
             raise RovlibError(f"seabed must be a Seabed, got {type(seabed).__name__}")
         if not isinstance(mount, Mount):
@@ -345,27 +408,48 @@ class StereoCamera:
         """The left camera's twist (``camera_twist`` with this rig's mount)."""
         return camera_twist(nu, self.mount)
 
-    def render(self, eta, rng: np.random.Generator | None = None, timings: dict | None = None):
+    @property
+    def timed(self) -> bool:
+        """Whether rendering needs the body twist (an exposure time or a trigger skew)."""
+        return self.exposure_s > 0 or self.trigger_skew_s > 0
+
+    def render(self, eta, rng: np.random.Generator | None = None, timings: dict | None = None,
+               nu=None):
         """Render the stereo pair at vehicle pose eta = (x, y, z, phi, theta, psi).
 
         Returns (left, right, truth). Pixels whose rays miss the bottom (horizon in view) show
         open water (B_inf) and have NaN depth. RovlibError if a camera is above the surface or
         inside the bottom, or if the left optical axis does not meet the bottom. Noise comes from
         ``rng`` if given, else the rig's own Generator. Stage times (s) are added to ``timings``.
+        ``nu``, the body twist at eta, is needed (and only used) with an exposure time or a
+        trigger skew (class docstring).
         """
         clock = _Clock(timings)
         eta = finite_vector("eta", eta, 6)
         rng = self.rng if rng is None else rng
         if not isinstance(rng, np.random.Generator):
             raise RovlibError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+        eta_right = eta
+        if self.timed:
+            if nu is None:
+                raise RovlibError("this rig has an exposure time or a trigger skew: render needs "
+                                  "the body twist nu = (u, v, w, p, q, r) too")
+            nu = finite_vector("nu", nu, 6)
+            if self.trigger_skew_s > 0:
+                eta_right = advance(eta, nu, self.trigger_skew_s)
         (R_wl, p_wl), (R_wr, p_wr) = self.poses(eta)
+        if eta_right is not eta:
+            R_wr, p_wr = self.poses(eta_right)[1]
         for side, position in (("left", p_wl), ("right", p_wr)):
             self._check_position(side, position, eta)
         distance = self._axis_distance(R_wl, p_wl, eta)
         clock.lap("truth")
         level = self._texture_level(distance)
-        views = [self._view("left", self._lenses[0], R_wl, p_wl, eta, clock, True, level),
-                 self._view("right", self._lenses[1], R_wr, p_wr, eta, clock, False, level)]
+        motion = (nu, self.exposure_s) if self.exposure_s > 0 else None
+        views = [self._view("left", self._lenses[0], R_wl, p_wl, eta, clock, True, level,
+                            motion and (0, eta, *motion)),
+                 self._view("right", self._lenses[1], R_wr, p_wr, eta_right, clock, False, level,
+                            motion and (1, eta_right, *motion))]
         optics = self.optics
         gain = optics.gain
         if optics.auto_exposure:
@@ -396,7 +480,9 @@ class StereoCamera:
             sigmas.append(sigma)
         truth = RenderTruth(eta=eta, left_rotation=R_wl, left_position=p_wl, right_rotation=R_wr,
                             right_position=p_wr, depth=views[0].depth, distance_m=distance,
-                            gain=float(gain), blur_px=(sigmas[0], sigmas[1]), **laser_truth)
+                            gain=float(gain), blur_px=(sigmas[0], sigmas[1]),
+                            exposure_s=self.exposure_s, trigger_skew_s=self.trigger_skew_s,
+                            **laser_truth)
         return images[0], images[1], truth
 
     def _draw_lasers(self, views, R_wl, p_wl, R_wr, p_wr) -> dict:
@@ -487,7 +573,7 @@ class StereoCamera:
         return float(t)
 
     def _view(self, side: str, lens: _Lens, R_wc, p_wc, eta, clock: _Clock,
-              need_depth: bool, level: int) -> _View:
+              need_depth: bool, level: int, motion=None) -> _View:
         seabed, optics = self.seabed, self.optics
         texture = seabed.texture
         padded, texel_m = texture.padded_u16(level)
@@ -539,7 +625,6 @@ class StereoCamera:
             albedo = cv2.remap(padded, map_col, map_row, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_WRAP)
         else:
-            dx, dy, dz = (_plane(lens, R_wc[i]) for i in range(3))  # R_wc (x, y, 1)
             t_fill = np.where(coarse_hit, t_coarse, np.nan)
             if not coarse_hit.any():
                 raise RovlibError(f"no pixel of the {side} camera sees the bottom at "
@@ -548,17 +633,48 @@ class StereoCamera:
             t = cv2.resize(t_fill, (width, height), interpolation=cv2.INTER_LINEAR)
             hits = _coarse_points(p_wc, coarse_dir, t_coarse)
             crops = _obstacle_crops(seabed, hits, (height, width))
-            for _ in range(REFINE_STEPS):
-                bottom = _depth_fast(seabed, p_wc, t, dx, dy, crops)
-                t = (bottom - np.float32(p_wc[2])) / dz
+            # The coarse hits are converged; between them the smooth relief is bilinear to well
+            # under a texel, and so are the texture coordinates. Only where an obstacle is in
+            # view are steps taken, and the coordinates computed, at every pixel.
+            t64 = t_fill.astype(np.float64)
+            map_col = cv2.resize((t64 * coarse_dir[1] * inverse_texel + offset_col)
+                                 .astype(np.float32), (width, height),
+                                 interpolation=cv2.INTER_LINEAR)
+            map_row = cv2.resize((t64 * coarse_dir[0] * inverse_texel + offset_row)
+                                 .astype(np.float32), (width, height),
+                                 interpolation=cv2.INTER_LINEAR)
+            # Beyond the outermost coarse samples (half a block at each border) interpolation
+            # would hold the values constant: the border strips are refined like the crops.
+            strips = _border_strips(t.shape, t_fill.shape)
+            for rows, cols, dxc, dyc in _refine_crops(seabed, p_wc, t, lens, R_wc,
+                                                      crops + strips):
+                tc = t[rows, cols]
+                map_col[rows, cols] = cv2.multiply(tc, dyc, scale=inverse_texel) \
+                    + np.float32(offset_col)
+                map_row[rows, cols] = cv2.multiply(tc, dxc, scale=inverse_texel) \
+                    + np.float32(offset_row)
             depth = t
-            miss = (dz <= _MIN_DZ) | ~(depth > 0) | (depth > MAX_RANGE_M)
+            border_dz = lens.border @ R_wc[2, :2] + R_wc[2, 2]
+            if coarse_hit.all() and border_dz.min() > _MIN_DZ:
+                # Every ray points down (d_z is linear in (x, y): its least value is on the
+                # border) and, outside the crops, t is interpolated between positive hits
+                # nearer than MAX_RANGE_M: only the refined crops can hold a miss.
+                miss = None
+                for _, rows, cols in crops:
+                    part = t[rows, cols]
+                    bad = ~(part > 0) | (part > MAX_RANGE_M)
+                    if bad.any():
+                        miss = np.zeros(t.shape, bool) if miss is None else miss
+                        miss[rows, cols] |= bad
+            else:
+                miss = (_plane(lens, R_wc[2]) <= _MIN_DZ) | ~(depth > 0) | (depth > MAX_RANGE_M)
             clock.lap("rays")
-            map_col = t * (dy * np.float32(inverse_texel)) + np.float32(offset_col)
-            map_row = t * (dx * np.float32(inverse_texel)) + np.float32(offset_row)
             albedo = cv2.remap(padded, map_col, map_row, cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_WRAP)
         clock.lap("texture")
+        if motion is not None:
+            albedo = self._motion_blur(albedo, lens, p_wc, coarse_dir, t_coarse, *motion)
+            clock.lap("motion blur")
 
         signal, veil, mean_range = self._radiometry(p_wc, coarse_dir, t_coarse, lens, eta)
         linear = cv2.resize(signal, (width, height), interpolation=cv2.INTER_LINEAR)
@@ -578,6 +694,58 @@ class StereoCamera:
         clock.lap("radiometry")
         return _View(linear=linear, depth=depth, mean_range=mean_range)
 
+    def _motion_blur(self, albedo, lens: _Lens, p_wc, coarse_dir, t_coarse, index: int, eta,
+                     nu, exposure: float) -> np.ndarray:
+        """The albedo image averaged over the exposure [-T/2, T/2] around the frame's instant.
+
+        The bottom point seen at pixel p at the instant moves in the image by d(τ) at time τ:
+        the coarse grid's bottom points (this view's hits, t_coarse) are projected through the
+        lens (distortion included) at the poses η advanced by ν τ for τ = ±T/2 and at τ = 0;
+        d is interpolated to every pixel, linear in τ on each half of the exposure (so a turn's
+        curved path is followed to second order). The mean over K sub-exposure instants
+        (midpoint rule, K about the path length in pixels, at most ``MAX_BLUR_SAMPLES``) of the
+        albedo image at p - d(τ) is the image of a shutter open over T (to first order in the
+        flow's variation along the path). Only the albedo is blurred: the lamps and the water
+        move with the camera, so their smooth factors hardly change within 20 ms. Not modelled:
+        bottom newly uncovered within the exposure at the image border (the border is
+        replicated) and behind obstacle walls; laser spots (drawn after).
+        """
+        hit = np.isfinite(t_coarse)
+        t = np.where(hit, t_coarse, np.max(t_coarse[hit]) if hit.any() else 1.0)
+        points = (p_wc.reshape(3, 1, 1) + coarse_dir * t).reshape(3, -1).T
+        coarse_shape = t.shape
+
+        def pixels(tau: float) -> np.ndarray:
+            R_wc, p_c = self.poses(advance(eta, nu, tau))[index]
+            local = (points - p_c) @ R_wc  # R_wc^T (X - p) per row
+            local[:, 2] = np.maximum(local[:, 2], 1e-3)
+            projected = cv2.projectPoints(local.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                          lens.K, lens.D)[0]
+            return projected.reshape(*coarse_shape, 2)
+
+        here = pixels(0.0)
+        width, height = lens.size
+        later = (pixels(exposure / 2) - here).astype(np.float32)
+        earlier = (pixels(-exposure / 2) - here).astype(np.float32)
+        # the longest path in pixels (bilinear upsampling exceeds no coarse value)
+        path = float(np.hypot(later[..., 0], later[..., 1]).max()
+                     + np.hypot(earlier[..., 0], earlier[..., 1]).max())
+        if path < 0.05:
+            return albedo
+        samples = int(min(MAX_BLUR_SAMPLES, max(1, math.ceil(path))))
+        later = cv2.resize(later, (width, height), interpolation=cv2.INTER_LINEAR)
+        earlier = cv2.resize(earlier, (width, height), interpolation=cv2.INTER_LINEAR)
+        grid = lens.grid
+        total = np.zeros((height, width), np.float32)
+        for k in range(samples):
+            s = -1.0 + 2.0 * (k + 0.5) / samples  # tau / (T/2)
+            shift = later if s > 0 else earlier
+            where = cv2.scaleAdd(shift, -abs(s), grid)  # p - d(tau), both coordinates at once
+            sample = cv2.remap(albedo, where, None, cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REPLICATE)
+            cv2.accumulate(sample, total)
+        return total * np.float32(1.0 / samples)
+
     def _radiometry(self, p_wc, coarse_dir, t_coarse, lens: _Lens, eta):
         """E exp(-c r) and B_inf (1 - exp(-c r)) on the coarse grid (float32), mean range."""
         optics, seabed = self.optics, self.seabed
@@ -589,7 +757,7 @@ class StereoCamera:
         irradiance = np.full(t.shape, optics.ambient)
         if optics.lamps:
             points = p_wc.reshape(3, 1, 1) + coarse_dir * t
-            normal = _up_normal(seabed, points)
+            normal = _up_normal_fast(seabed, points, p_wc)
             R_nb = rotation_matrix(*eta[3:])
             for lamp in optics.lamps:
                 if lamp.power <= 0:
@@ -602,8 +770,12 @@ class StereoCamera:
                 cos_incidence = np.maximum(-np.einsum("ihw,ihw->hw", normal, ray) / d, 0.0)
                 irradiance = irradiance + lamp.power * cos_beam ** lamp.beam_exponent \
                     * cos_incidence * np.exp(-c * d) / d**2
-        signal = np.where(hit, irradiance * transmission, 0.0).astype(np.float32)
-        veil = (optics.backscatter * (1.0 - transmission)).astype(np.float32)
+        signal = np.where(hit, irradiance * transmission, 0.0)
+        veil = optics.backscatter * (1.0 - transmission)
+        if optics.vignetting > 0:  # the lens passes cos^n of the light off its axis
+            falloff = lens.coarse_norm ** -optics.vignetting
+            signal, veil = signal * falloff, veil * falloff
+        signal, veil = signal.astype(np.float32), veil.astype(np.float32)
         mean_range = float(rng_m[hit].mean()) if hit.any() else MAX_RANGE_M
         return signal, veil, mean_range
 
@@ -615,54 +787,137 @@ def _intersect_coarse(seabed: Seabed, origin: np.ndarray, direction: np.ndarray,
     """t of the first hit of rays origin + t direction (3 x ...) with the bottom; inf for none.
 
     Linear search through the slab [shallowest, deepest], then regula falsi (Illinois rule).
-    ``fast`` looks the relief up with cv2.remap in float32 (the renderer's grid), else float64.
+    ``fast`` looks the relief up with cv2.remap in float32 (the renderer's grid), else float64;
+    it also sends the rays that can meet no obstacle over a relief gentle enough
+    (``_smooth_hits``) to fixed-point steps instead: along such a ray the bottom is met once.
     """
-    if fast:
-        def depth(north, east):
-            shape = north.shape
-            north32 = north.astype(np.float32).reshape(-1, shape[-1]) if north.ndim else \
-                north.astype(np.float32).reshape(1, 1)
-            east32 = east.astype(np.float32).reshape(north32.shape)
-            relief = seabed.relief_fast(north32, east32, origin[:2]).reshape(shape)
-            return seabed.depth + relief - seabed.raised(origin[0] + north, origin[1] + east)
-    else:
-        def depth(north, east):
-            return seabed.depth_at(origin[0] + north, origin[1] + east)
+    shape = direction.shape[1:]
+    direction = direction.reshape(3, -1)
     dz = direction[2]
     ok = dz > _MIN_DZ
     safe_dz = np.where(ok, dz, 1.0)
     top = np.maximum((seabed.shallowest - origin[2]) / safe_dz, 0.0)
     bottom = (seabed.deepest - origin[2]) / safe_dz
+    result = np.full(dz.shape, np.inf)
+    rays = np.arange(dz.size)  # the rays still to intersect
+    if fast:
+        # Which rays can meet which obstacle within the slab, found once: a ray's segment from
+        # `top` to `bottom` lies in the box its end points span, and an obstacle is 0 outside its
+        # bounds, so the max over the obstacles a ray's box overlaps is ``raised``'s.
+        reach = []
+        any_reach = np.zeros(dz.shape, bool)
+        if seabed.obstacles and dz.size:
+            ends = [origin[i] + direction[i] * t for i in (0, 1) for t in (top, bottom)]
+            x_lo, x_hi = np.minimum(ends[0], ends[1]), np.maximum(ends[0], ends[1])
+            y_lo, y_hi = np.minimum(ends[2], ends[3]), np.maximum(ends[2], ends[3])
+            for obstacle in seabed.obstacles_near(x_lo.min(), x_hi.max(), y_lo.min(),
+                                                  y_hi.max()):
+                x0, x1, y0, y1 = obstacle.bounds()
+                meets = (x_lo <= x1) & (x_hi >= x0) & (y_lo <= y1) & (y_hi >= y0)
+                if meets.any():
+                    reach.append((obstacle, meets))
+                    any_reach |= meets
 
-    def below(t):  # z(t) - D(x(t), y(t)): positive once the ray is under the bottom
-        return origin[2] + t * dz - depth(t * direction[0], t * direction[1])
+        def depth(north, east, index):
+            relief = _relief_flat(seabed, north, east, origin)
+            result = seabed.depth + relief
+            if reach:
+                x, y = origin[0] + north, origin[1] + east
+                raised = np.zeros(x.shape, np.result_type(x, np.float32))
+                for obstacle, meets in reach:
+                    sel = np.flatnonzero(meets[index])
+                    if sel.size:
+                        raised[sel] = np.maximum(raised[sel],
+                                                 obstacle.height_at(x[sel], y[sel]))
+                result = result - raised
+            return result
 
-    t_prev = top
-    g_prev = below(t_prev)
-    lo, hi = np.full(dz.shape, np.nan), np.full(dz.shape, np.nan)
-    g_lo, g_hi = np.zeros(dz.shape), np.zeros(dz.shape)
-    found = g_prev >= 0  # already below at the top of the slab: the hit is at `top`
-    lo[found], hi[found] = top[found], top[found]
-    for k in range(1, MARCH_STEPS + 1):
-        t_k = top + (bottom - top) * k / MARCH_STEPS
-        g_k = below(t_k)
-        new = ~found & (g_k >= 0)
-        lo[new], hi[new] = t_prev[new], t_k[new]
-        g_lo[new], g_hi[new] = g_prev[new], g_k[new]
-        found |= new
-        t_prev, g_prev = t_k, g_k
+        smooth = ok & ~any_reach
+        if smooth.any():
+            hits = _smooth_hits(seabed, origin, direction[:, smooth])
+            if hits is not None:
+                result[smooth] = hits
+                rays = np.flatnonzero(~smooth)
+    else:
+        def depth(north, east, index):
+            return seabed.depth_at(origin[0] + north, origin[1] + east)
+    if rays.size:
+        result[rays] = _march(origin, direction[:, rays], ok[rays], top[rays], bottom[rays],
+                              seabed, lambda n, e, i: depth(n, e, rays[i]))
+    return result.reshape(shape)
+
+
+def _relief_flat(seabed: Seabed, north: np.ndarray, east: np.ndarray, origin) -> np.ndarray:
+    """``seabed.relief_fast`` at 1-D float64 offsets (remap wants 2-D maps under 32767 a side)."""
+    n = north.size
+    width = max(1, min(n, 16384))
+    rows = -(-n // width)
+    north32 = np.zeros(rows * width, np.float32)
+    east32 = np.zeros(rows * width, np.float32)
+    north32[:n], east32[:n] = north, east
+    return seabed.relief_fast(north32.reshape(rows, width), east32.reshape(rows, width),
+                              origin[:2]).ravel()[:n]
+
+
+def _smooth_hits(seabed: Seabed, origin, direction) -> np.ndarray | None:
+    """Hits of rays that meet no obstacle, by fixed-point steps t <- (D(p + t d) - p_z) / d_z
+    from the base plane; None if the relief is too steep for them to contract fast.
+
+    Along a ray z(t) - D(t) grows at a rate of at least d_z - s |d_xy| (s the relief's largest
+    slope), so with s |d_xy| / d_z = k < 1 the bottom is met exactly once and the steps contract
+    by k; k <= 0.5 and enough steps for the relief's amplitude to shrink below 1e-7 m.
+    """
+    dz = direction[2]
+    k = seabed.relief_slope * float(np.max(np.hypot(direction[0], direction[1]) / dz))
+    if k > 0.5:
+        return None
+    t = (seabed.depth - origin[2]) / dz
+    if seabed._relief is None:
+        return t
+    steps = int(min(30, max(2, math.ceil(math.log(1e-7 / max(seabed.relief_amplitude, 1e-12))
+                                         / math.log(max(k, 1e-3))))))
+    for _ in range(steps):
+        relief = _relief_flat(seabed, t * direction[0], t * direction[1], origin)
+        t = (seabed.depth + relief - origin[2]) / dz
+    return t
+
+
+def _march(origin, direction, ok, top, bottom, seabed: Seabed, depth) -> np.ndarray:
+    """``_intersect_coarse``'s robust search for 3 x N rays: linear search, then Illinois."""
+    dz = direction[2]
+
+    def below(t, index):  # z(t) - D(x(t), y(t)): positive once the ray is under the bottom
+        return origin[2] + t * dz[index] - depth(t * direction[0, index],
+                                                  t * direction[1, index], index)
+
+    # The linear search, every step at once: the first step at or below the bottom brackets the
+    # hit with the step before it (step 0 already below: the hit is at `top`).
+    steps = int(min(MARCH_STEPS, max(6, math.ceil((seabed.deepest - seabed.shallowest)
+                                                   / MARCH_STEP_M))))
+    k = np.arange(steps + 1).reshape(-1, 1)
+    t_k = top + (bottom - top) * k / steps
+    all_rays = np.tile(np.arange(dz.size), steps + 1)
+    g_k = below(t_k.ravel(), all_rays).reshape(t_k.shape)
+    under = g_k >= 0
+    found = under.any(axis=0)
+    first = np.argmax(under, axis=0)[None]
+    before = np.maximum(first - 1, 0)
+    lo = np.where(found, np.take_along_axis(t_k, before, 0)[0], np.nan)
+    hi = np.where(found, np.take_along_axis(t_k, first, 0)[0], np.nan)
+    g_lo = np.where(found, np.take_along_axis(g_k, before, 0)[0], 0.0)
+    g_hi = np.where(found, np.take_along_axis(g_k, first, 0)[0], 0.0)
     result = np.full(dz.shape, np.inf)
     bracket = found & ok & (hi > lo)
     result[found & ok & ~(hi > lo)] = lo[found & ok & ~(hi > lo)]
     if bracket.any():
-        a, b = lo[bracket], hi[bracket]
-        ga, gb = g_lo[bracket], g_hi[bracket]
-        d = direction[:, bracket]
+        index = np.flatnonzero(bracket)
+        a, b = lo[index], hi[index]
+        ga, gb = g_lo[index], g_hi[index]
         side = np.zeros(a.shape)
         for _ in range(BISECT_STEPS):
             m = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
             m = np.clip(m, a, b)
-            gm = origin[2] + m * d[2] - depth(m * d[0], m * d[1])
+            gm = below(m, index)
             left = gm < 0  # still above: the hit is in [m, b]
             # Illinois: halve the weight of an end point that stays twice in a row.
             ga = np.where(left, gm, np.where(side < 0, ga * 0.5, ga))
@@ -670,7 +925,7 @@ def _intersect_coarse(seabed: Seabed, origin: np.ndarray, direction: np.ndarray,
             gb = np.where(~left, gm, np.where(side > 0, gb * 0.5, gb))
             b = np.where(~left, m, b)
             side = np.where(left, 1.0, -1.0)
-        result[bracket] = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
+        result[index] = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
     return result
 
 
@@ -717,7 +972,9 @@ def _obstacle_crops(seabed: Seabed, hits, shape):
     rows_idx, cols_idx = np.nonzero(hit)
     height, width = shape
     crops = []
-    for obstacle in seabed.obstacles:
+    if not x.size:
+        return crops
+    for obstacle in seabed.obstacles_near(x.min(), x.max(), y.min(), y.max()):
         x0, x1, y0, y1 = obstacle.bounds()
         inside = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
         if not inside.any():
@@ -733,20 +990,41 @@ def _obstacle_crops(seabed: Seabed, hits, shape):
     return crops
 
 
-def _depth_fast(seabed: Seabed, origin, t, dx, dy, crops) -> np.ndarray:
-    """D at the points origin + t d of a full-resolution image (float32)."""
-    north, east = t * dx, t * dy
-    if seabed._relief is not None:
-        bottom = seabed.relief_fast(north, east, origin[:2]) + np.float32(seabed.depth)
-    else:
-        bottom = np.full(t.shape, seabed.depth, np.float32)
-    if crops:
-        base = bottom.copy()
-        x0, y0 = np.float32(origin[0]), np.float32(origin[1])
-        for obstacle, rows, cols in crops:
-            raised = obstacle.height_at(north[rows, cols] + x0, east[rows, cols] + y0)
-            np.minimum(bottom[rows, cols], base[rows, cols] - raised, out=bottom[rows, cols])
-    return bottom
+def _border_strips(shape, coarse_shape) -> list:
+    """(None, rows, cols) of the image's border strips outside the outermost coarse samples."""
+    height, width = shape
+    margin_r = int(math.ceil(height / coarse_shape[0] / 2))
+    margin_c = int(math.ceil(width / coarse_shape[1] / 2))
+    return [(None, slice(0, margin_r), slice(0, width)),
+            (None, slice(height - margin_r, height), slice(0, width)),
+            (None, slice(margin_r, height - margin_r), slice(0, margin_c)),
+            (None, slice(margin_r, height - margin_r), slice(width - margin_c, width))]
+
+
+def _refine_crops(seabed: Seabed, origin, t, lens: _Lens, R_wc, crops) -> list:
+    """``REFINE_STEPS`` fixed-point steps t <- (D(p + t d) - p_z) / d_z of the full-resolution t
+    (in place) inside each obstacle's crop, with every obstacle whose crop overlaps it, d the
+    pixels' rays R_wc (x, y, 1). Returns (rows, cols, d_x, d_y) of each crop."""
+    z0 = np.float32(origin[2])
+    x0, y0 = np.float32(origin[0]), np.float32(origin[1])
+    done = []
+    for _, rows, cols in crops:
+        near = [o for o, r, c in crops if o is not None and r.start < rows.stop
+                and rows.start < r.stop and c.start < cols.stop and cols.start < c.stop]
+        x, y = lens.x[rows, cols], lens.y[rows, cols]
+        dxc, dyc, dzc = (cv2.addWeighted(x, float(R_wc[i, 0]), y, float(R_wc[i, 1]),
+                                         float(R_wc[i, 2])) for i in range(3))
+        tc = t[rows, cols]
+        for _ in range(REFINE_STEPS):
+            north, east = tc * dxc, tc * dyc
+            bottom = seabed.relief_fast(north, east, origin[:2]) + np.float32(seabed.depth)
+            raised = np.zeros_like(bottom)
+            for obstacle in near:
+                np.maximum(raised, obstacle.height_at(north + x0, east + y0), out=raised)
+            tc = (bottom - raised - z0) / dzc
+        t[rows, cols] = tc
+        done.append((rows, cols, dxc, dyc))
+    return done
 
 
 def _up_normal(seabed: Seabed, points: np.ndarray) -> np.ndarray:
@@ -759,6 +1037,30 @@ def _up_normal(seabed: Seabed, points: np.ndarray) -> np.ndarray:
     x, y = points[0], points[1]
     gx = (seabed.depth_at(x + step, y) - seabed.depth_at(x - step, y)) / (2 * step)
     gy = (seabed.depth_at(x, y + step) - seabed.depth_at(x, y - step)) / (2 * step)
+    norm = np.sqrt(gx**2 + gy**2 + 1)
+    return np.stack([gx / norm, gy / norm, -1 / norm])
+
+
+def _up_normal_fast(seabed: Seabed, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """``_up_normal`` at 3 x H x W points with the renderer's float32 relief look-up (relative
+    to ``origin``) and only the obstacles near them: the radiometry's coarse grid."""
+    if seabed.is_flat:
+        return _up_normal(seabed, points)
+    step = 2e-3
+    x, y = points[0], points[1]
+    north, east = x - origin[0], y - origin[1]
+    near = seabed.obstacles_near(x.min() - step, x.max() + step, y.min() - step, y.max() + step)
+
+    def depth(dn: float, de: float) -> np.ndarray:
+        relief = seabed.relief_fast((north + dn).astype(np.float32),
+                                    (east + de).astype(np.float32), origin[:2])
+        result = relief.astype(np.float64)
+        for obstacle in near:
+            result = np.minimum(result, relief - obstacle.height_at(x + dn, y + de))
+        return result
+
+    gx = (depth(step, 0.0) - depth(-step, 0.0)) / (2 * step)
+    gy = (depth(0.0, step) - depth(0.0, -step)) / (2 * step)
     norm = np.sqrt(gx**2 + gy**2 + 1)
     return np.stack([gx / norm, gy / norm, -1 / norm])
 
