@@ -94,7 +94,7 @@ def page_markdown(folder: Path = HERE) -> str:
         experiments.side_by_side(rows), "",
         "### The real set-ups' flights", "",
         "Valid share: loops with a valid velocity. Initialisation: the open-loop phase before the "
-        "run that the monocular set-ups need (docs/design.md, § The real ORB-SLAM3 monocular).", "",
+        "run that the monocular set-ups need (docs/design.md, § Methods: the real ORB-SLAM3 monocular).", "",
         peer_flights_markdown(flights, summaries), "",
         "### Does the paper's ranking hold against the real ORB-SLAM3?", "",
         "The paper has its stereo method ahead of every SLAM set-up in every row. Here: rows where "

@@ -142,8 +142,13 @@ def _load_filestorage(path: Path):
     if missing:
         raise RovlibError(f"calibration file {path} has no matrix {missing[0]!r}")
     rig = {n: values[n] for n in ("K1", "D1", "K2", "D2", "R", "T")}
-    if all(n in values for n in _MATRICES):  # rovlib's own file: kept as written
+    derived = [n for n in _MATRICES if n not in rig]
+    if all(n in values for n in derived):  # rovlib's own file: kept as written
         return StereoCalibration(image_size=size, rms=float(rms), **values)
+    partial = [n for n in derived if n not in values]
+    if len(partial) < len(derived):  # a rectification in part is a damaged file, not a minimal one
+        raise RovlibError(f"calibration file {path} has no matrix {partial[0]!r} (it holds a "
+                          f"rectification in part; a minimal file has only K1 D1 K2 D2 R T)")
     return rectified(size, _matrix(path, "K1", rig["K1"], (3, 3)),
                      _distortion(path, "D1", rig["D1"]), _matrix(path, "K2", rig["K2"], (3, 3)),
                      _distortion(path, "D2", rig["D2"]), _matrix(path, "R", rig["R"], (3, 3)),
