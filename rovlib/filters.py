@@ -26,6 +26,7 @@ from filterpy.kalman import KalmanFilter
 from rovlib.errors import RovlibError, require_positive
 
 MM2 = 1e-6  # (mm)^2 in m^2
+PAPER_DT_S = 0.2  # the loop period the paper's Q is given for
 
 
 @dataclass(frozen=True)
@@ -56,10 +57,18 @@ class PaperFilter:
         kf.F = transition(self.dt)
         kf.H = np.zeros((1, 3))
         kf.H[0, spec.measured] = 1.0
-        kf.Q = spec.q_mm * MM2 * np.eye(3)
+        # Q is the paper's per 0.2 s loop; another loop rate scales it with Δt (white noise of
+        # the same intensity; exactly the paper's at 5 Hz)
+        kf.Q = spec.q_mm * MM2 * np.eye(3) * (self.dt / PAPER_DT_S)
         kf.R = np.array([[spec.r_mm * MM2]])
         self.kf = kf
         self.started = False
+
+    @property
+    def rate(self) -> float:
+        """The filter's estimate of the measured quantity's rate of change (surge: the
+        acceleration, m/s²; distance: its rate, m/s); 0 before the first measurement."""
+        return float(self.kf.x[self.spec.measured + 1, 0]) if self.started else 0.0
 
     @property
     def value(self) -> float:

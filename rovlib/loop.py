@@ -50,7 +50,7 @@ from typing import Callable
 import numpy as np
 from tqdm.auto import tqdm
 
-from rovlib import control, filters, fuzzy, motion, pipeline
+from rovlib import control, filters, fuzzy, motion, pipeline, rovlib_control
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.rig import Lasers, Mount
 # the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
@@ -110,9 +110,18 @@ class LoopSettings:
     # the frames/s a peer method sees (a whole multiple of the loop's rate; None: the loop's for
     # orbslam3-stereo, 20 for the monocular peers, ``rovlib.orbslam3_mono``)
     peer_rate_hz: float | None = None
+    # "paper": the paper's three fuzzy PD controllers (Tables 2-5 as published here); "rovlib":
+    # gyro-aided heading, fuzzy PD + I with feedforward, no setpoint kicks (rovlib.rovlib_control)
+    controller: str = "paper"
+    gains: dict = field(default_factory=dict)  # rovlib preset: rovlib_control.Gains overrides
 
     def check(self) -> "LoopSettings":
         require_positive("period", self.period_s)
+        if self.controller not in rovlib_control.PRESETS:
+            raise RovlibError(f"unknown controller preset {self.controller!r}; known: "
+                              f"{', '.join(rovlib_control.PRESETS)}")
+        if self.controller == "rovlib":
+            rovlib_control.gains(self.gains)
         require_non_negative("vision timeout", self.vision_timeout_s)
         require_non_negative("surge integral gain", self.surge_integral)
         for name, value, known in (("measurement", self.measurement, ("stereo", "truth")),
@@ -191,6 +200,9 @@ class Pilot:
         self._last_images = None
         self._processed_t = None
         self._integral = 0.0  # ∫ surge error dt, for the optional integral action
+        self.rovlib = rovlib_control.RovlibController(settings.period_s, settings.vehicle,
+                                                      settings.gains) \
+            if settings.controller == "rovlib" else None
 
     def close(self) -> None:
         """End the vision method's resources (a peer method's process); idempotent."""
@@ -306,12 +318,18 @@ class Pilot:
         can_hold_depth = settings.safe_mode == "hold-depth" and math.isfinite(self._hold_depth)
         safe = since > timeout or (since_distance > timeout and not can_hold_depth)
         heading_deg = math.degrees(readings.heading_rad)
-        yaw = self.pd["heading"].command(math.degrees(setpoints.heading_rad), heading_deg)
+        rov = self.rovlib
+        if rov is None:
+            yaw = self.pd["heading"].command(math.degrees(setpoints.heading_rad), heading_deg)
+        else:
+            yaw = rov.yaw(setpoints.heading_rad, readings.heading_rad, _yaw_rate(readings))
         if safe:
             surge_cmd = 0.0
             self._integral = 0.0
             self.pd["surge"].reset()
             self.pd["distance"].reset()
+            if rov is not None:
+                rov.reset_surge_distance()
             if can_hold_depth:
                 # too shallow (depth < held depth) -> positive error -> go down (heave > 0)
                 heave = self.pd["depth"].command(self._hold_depth, readings.depth_m)
@@ -321,23 +339,34 @@ class Pilot:
             status = f"safe: no valid vision for {max(since, since_distance):.1f} s ({frame_status})"
         else:
             measured = surge if valid and self.surge_filter.started else None
-            surge_cmd = self.pd["surge"].command(setpoints.surge_m_s, measured)
-            surge_cmd = self._surge_integral(setpoints.surge_m_s, measured, surge_cmd)
+            if rov is None:
+                surge_cmd = self.pd["surge"].command(setpoints.surge_m_s, measured)
+                surge_cmd = self._surge_integral(setpoints.surge_m_s, measured, surge_cmd)
+            else:
+                surge_cmd = rov.surge_command(setpoints.surge_m_s, measured)
             if since_distance > timeout:
                 # a velocity but no distance for the timeout (e.g. the IMU method's scale not yet
                 # converged): go on surging and hold the depth on the pressure sensor
                 self.pd["distance"].reset()
+                if rov is not None:
+                    rov.distance.reset()
                 heave = self.pd["depth"].command(self._hold_depth, readings.depth_m)
                 status = f"holding depth: no valid distance for {since_distance:.1f} s " \
                          f"({frame_status})"
             else:
                 self.pd["depth"].reset()
                 # distance error = setpoint - measured > 0: too close -> rise (heave < 0)
-                heave = -self.pd["distance"].command(
-                    setpoints.distance_m, distance if distance_ok and self.distance_filter.started
-                    else None)
+                known = distance if distance_ok and self.distance_filter.started else None
+                if rov is None:
+                    heave = -self.pd["distance"].command(setpoints.distance_m, known)
+                else:
+                    heave = -rov.up_command(setpoints.distance_m, known)
                 status = "ok" if valid and distance_ok else f"holding: {frame_status}"
-        commands = control.normalised_mix(self.layout, surge_cmd, yaw, heave)
+        if rov is None:
+            commands = control.normalised_mix(self.layout, surge_cmd, yaw, heave)
+        else:
+            commands = rovlib_control.mix(self.layout, surge_cmd, yaw, heave,
+                                          rov.gains.yaw_share)
         if not np.all(np.isfinite(commands)):  # normalised_mix guarantees it; a bug otherwise
             raise RovlibError("non-finite thruster command")
         done = time.perf_counter()
@@ -351,6 +380,15 @@ class Pilot:
                         distance, bool(valid), bool(distance_ok), bool(safe), status,
                         estimate.n_features if estimate else 0,
                         estimate.n_tracked if estimate else 0, timings)
+
+
+def _yaw_rate(readings: Readings) -> float | None:
+    """The gyro's yaw rate (rad/s) in this loop's readings (the latest ``ImuSample``), or None."""
+    for sample in reversed(readings.samples):
+        rate = getattr(sample, "yaw_rate", None)
+        if rate is not None:
+            return float(rate) if math.isfinite(rate) else None
+    return None
 
 
 def vision_method(settings: LoopSettings, calibration, mount: Mount | None = None):

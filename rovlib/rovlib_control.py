@@ -1,0 +1,292 @@
+"""rovlib's controller preset, beyond the paper's three fuzzy PD controllers (issue 17).
+
+``LoopSettings(controller="rovlib")`` flies this; ``controller="paper"`` (the default) flies the
+paper's controllers exactly as before (``rovlib.loop``). The same Table 1 and Fig. 14 map F
+(``rovlib.fuzzy``) sits at the centre of all three controllers; what changes is what it is fed
+and what is added to it:
+
+* **Heading on a gyro-aided estimate.** The paper differences compass readings (σ = 1°) at 5 Hz,
+  a derivative noise of ~7 °/s, and acts on the raw compass. Here the heading is a
+  complementary filter of the gyro's yaw rate (``ImuSample.yaw_rate``, integrated every loop)
+  and the compass (pulled towards it with gain ``compass_gain`` per loop, a time constant of
+  Δt/gain), and the derivative is the gyro's rate itself: ė = −r (derivative on the
+  measurement, so a setpoint step gives no derivative kick).
+* **Surge and distance: fuzzy PD + I on the Kalman filters' own states.** The derivative is the
+  filter's rate state (surge: the acceleration; distance: its rate of change) instead of a
+  difference of filtered values, again on the measurement (no kick on a setpoint step). An
+  integral term removes the offset a PD must leave against the drag, with anti-windup: it is
+  clamped to ±``integral_limit`` of the command, and does not integrate while the command is
+  saturated in the direction the error pushes it (conditional integration). Surge also has a
+  feedforward, the command that holds the setpoint's speed against the vehicle's linear and
+  quadratic damping (its parameter set), so that the integral only trims what the model lacks
+  (the tether) and a setpoint step does not wait for it.
+* **A setpoint ramp** for heading steps: the setpoint the controller chases moves towards a new
+  one at ``heading_ramp_deg_s`` (below the vehicle's top yaw rate), so the controller is never
+  asked to stop a turn it cannot brake; the IAE is still against the step itself.
+* **Decoupled allocation** (``mix``): the horizontal thrusters' command is split into a common
+  mode (surge) and a differential mode (yaw) in thrust, not in command, and a yaw demand is
+  never cut by a surge demand (yaw first, surge gets what is left, as the paper's mixer), but
+  the yaw demand is limited to the share ``yaw_share`` of the differential capacity so that
+  surge always keeps thrust in reserve and a yaw oscillation cannot modulate the surge force.
+
+Units as ``rovlib.fuzzy``: heading in degrees, surge in m/s, distance in m; outputs are
+normalised demands in [−1, 1] (heave: + = up, away from the bottom, as the paper's distance
+controller; ``rovlib.loop`` negates it for the mixer).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from rovlib import control, fuzzy
+from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
+
+PRESETS = ("paper", "rovlib")
+
+
+@dataclass(frozen=True)
+class Gains:
+    """The rovlib preset's gains (``LoopSettings.gains`` overrides any of them by name).
+
+    ``*_scaling`` are the fuzzy map's (k_e, k_d, k_u) as ``rovlib.fuzzy.Preset``; ``*_ki`` the
+    integral gains (command per unit error per second); ``*_integral_limit`` the integral's
+    largest share of the command."""
+
+    heading_scaling: tuple = (0.03, 0.015, 1.0)
+    heading_ki: float = 0.0
+    heading_integral_limit: float = 0.2
+    heading_ramp_deg_s: float = 50.0
+    compass_gain: float = 0.05
+    surge_scaling: tuple = (2.0, 3.0, 1.0)
+    surge_ki: float = 0.5
+    surge_integral_limit: float = 0.3
+    surge_feedforward: bool = True
+    distance_scaling: tuple = (1.0, 3.0, 1.25)
+    distance_ki: float = 0.02
+    distance_integral_limit: float = 0.3
+    yaw_share: float = 1.0
+
+    def check(self) -> "Gains":
+        for name in ("heading_scaling", "surge_scaling", "distance_scaling"):
+            value = getattr(self, name)
+            try:
+                ok = len(value) == 3 and all(math.isfinite(float(v)) and float(v) > 0
+                                             for v in value)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise RovlibError(f"gain {name} must be three positive factors (error, "
+                                  f"derivative, output), got {value!r}")
+        for name in ("heading_ki", "surge_ki", "distance_ki"):
+            require_non_negative(f"gain {name}", getattr(self, name))
+        for name in ("heading_integral_limit", "surge_integral_limit",
+                     "distance_integral_limit", "heading_ramp_deg_s"):
+            require_positive(f"gain {name}", getattr(self, name))
+        for name in ("compass_gain", "yaw_share"):
+            value = require_positive(f"gain {name}", getattr(self, name))
+            if value > 1:
+                raise RovlibError(f"gain {name} must be in (0, 1], got {value!r}")
+        return self
+
+
+def gains(overrides: dict | None) -> Gains:
+    """The default ``Gains`` with ``overrides`` by name; an unknown name lists the known."""
+    overrides = dict(overrides or {})
+    known = Gains.__dataclass_fields__
+    for name in overrides:
+        if name not in known:
+            raise RovlibError(f"unknown gain {name!r}; known: {', '.join(known)}")
+    return replace(Gains(), **overrides).check()
+
+
+class FuzzyPDI:
+    """u = clip(ff + k_u·F(k_e·e, k_d·ė) + k_i·∫e dt, ±1), ė given (a measured rate).
+
+    A missing measurement (None/NaN/inf) holds the last command for ``hold_limit`` seconds,
+    then 0, as ``rovlib.fuzzy.FuzzyPD``; the integral is frozen meanwhile. Anti-windup: the
+    integral is clamped to ±limit/k_i and does not grow while the output is saturated in the
+    direction the error pushes it."""
+
+    def __init__(self, name: str, scaling, ki: float, integral_limit: float, dt: float,
+                 setpoint_range=None, hold_limit: float = fuzzy.HOLD_LIMIT_S):
+        self.name = name
+        self.ke, self.kd, self.ku = (float(v) for v in scaling)
+        self.ki = float(ki)
+        self.integral_limit = float(integral_limit)
+        self.dt = require_positive(f"{name} dt", dt)
+        self.setpoint_range = setpoint_range
+        self.hold_limit = hold_limit
+        self.surface = fuzzy.lookup_surface()
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = 0.0
+        self._previous = None  # the last measurement and how many loops ago
+        self._age = 0
+        self._held = 0.0
+        self._missed = 0
+        self.last_command = 0.0
+
+    def measured_rate(self, measurement: float | None) -> float | None:
+        """ė = −dy/dt by the backward difference of the measurement (not of the error: a
+        setpoint step gives no derivative kick); None on the first or a missing one."""
+        if measurement is None or not math.isfinite(measurement):
+            self._age += 1
+            return None
+        previous, age = self._previous, self._age + 1
+        self._previous, self._age = measurement, 0
+        if previous is None or age * self.dt > self.hold_limit + 1e-9:
+            return None
+        return -(measurement - previous) / (age * self.dt)
+
+    def command(self, setpoint: float, error: float | None, rate: float | None,
+                feedforward: float = 0.0) -> float:
+        """``error`` = setpoint − measurement (None when there is none), ``rate`` its time
+        derivative (None: 0)."""
+        target = as_finite(f"{self.name} setpoint", setpoint)
+        limits = self.setpoint_range
+        if limits is not None and not limits[0] <= target <= limits[1]:
+            raise RovlibError(f"{self.name} setpoint {target:g} is outside "
+                              f"[{limits[0]:g}, {limits[1]:g}]")
+        if error is None or not math.isfinite(error):
+            self._missed += 1
+            self.last_command = self._held if self._missed * self.dt <= self.hold_limit + 1e-9 \
+                else 0.0
+            return self.last_command
+        self._missed = 0
+        rate = 0.0 if rate is None or not math.isfinite(rate) else rate
+        feedforward = feedforward if math.isfinite(feedforward) else 0.0
+        pd = self.ku * self.surface(self.ke * error, self.kd * rate)
+        if self.ki > 0:
+            bound = self.integral_limit / self.ki
+            trial = feedforward + pd + self.ki * self.integral
+            saturated = (trial >= 1.0 and error > 0) or (trial <= -1.0 and error < 0)
+            if not saturated:
+                self.integral = min(bound, max(-bound, self.integral + error * self.dt))
+        u = feedforward + pd + self.ki * self.integral
+        u = min(1.0, max(-1.0, u)) if math.isfinite(u) else 0.0
+        self._held = self.last_command = u
+        return u
+
+
+class HeadingEstimate:
+    """Complementary filter of gyro yaw rate and compass, in degrees (unwrapped)."""
+
+    def __init__(self, dt: float, compass_gain: float):
+        self.dt = dt
+        self.gain = compass_gain
+        self.value = None  # degrees, continuous
+        self.rate = None  # deg/s, the last gyro rate
+
+    def reset(self) -> None:
+        self.value = self.rate = None
+
+    def update(self, compass_deg: float, yaw_rate_deg_s: float | None) -> float | None:
+        rate_ok = yaw_rate_deg_s is not None and math.isfinite(yaw_rate_deg_s)
+        compass_ok = math.isfinite(compass_deg)
+        if self.value is None:
+            if not compass_ok:
+                return None
+            self.value = compass_deg
+            self.rate = yaw_rate_deg_s if rate_ok else None
+            return self.value
+        if rate_ok:
+            # trapezoidal: the rate at the last loop and now
+            previous = self.rate if self.rate is not None else yaw_rate_deg_s
+            self.value += 0.5 * (previous + yaw_rate_deg_s) * self.dt
+            self.rate = yaw_rate_deg_s
+        else:
+            self.rate = None
+        if compass_ok:
+            gain = self.gain if rate_ok else 1.0  # no gyro: the compass alone
+            self.value += gain * fuzzy.wrap_degrees(compass_deg - self.value)
+        return self.value
+
+
+@dataclass
+class Output:
+    yaw: float
+    surge: float
+    up: float  # distance controller: + = away from the bottom
+
+
+class RovlibController:
+    """The three controllers of the rovlib preset and their state (module docstring)."""
+
+    def __init__(self, dt: float, vehicle: str = "videoray", overrides: dict | None = None):
+        self.gains = g = gains(overrides)
+        self.dt = dt
+        self.heading = FuzzyPDI("heading", g.heading_scaling, g.heading_ki,
+                                g.heading_integral_limit, dt)
+        self.surge = FuzzyPDI("surge", g.surge_scaling, g.surge_ki, g.surge_integral_limit, dt,
+                              fuzzy.SURGE.setpoint_range)
+        self.distance = FuzzyPDI("distance", g.distance_scaling, g.distance_ki,
+                                 g.distance_integral_limit, dt, fuzzy.DISTANCE.setpoint_range)
+        self.estimate = HeadingEstimate(dt, g.compass_gain)
+        self._reference = None  # the ramped heading setpoint, degrees
+        self._drag = _surge_drag(vehicle)
+
+    def reset_surge_distance(self) -> None:
+        self.surge.reset()
+        self.distance.reset()
+
+    def heading_estimate(self, compass_rad: float, yaw_rate_rad_s: float | None) -> float | None:
+        rate = None if yaw_rate_rad_s is None else math.degrees(yaw_rate_rad_s)
+        return self.estimate.update(math.degrees(compass_rad), rate)
+
+    def yaw(self, setpoint_rad: float, compass_rad: float, yaw_rate_rad_s: float | None) -> float:
+        """The yaw demand; the heading estimate is updated here once per loop."""
+        target = math.degrees(as_finite("heading setpoint", setpoint_rad))
+        heading = self.heading_estimate(compass_rad, yaw_rate_rad_s)
+        if self._reference is None:
+            self._reference = target if heading is None else \
+                heading + fuzzy.wrap_degrees(target - heading)
+        # the ramped reference moves towards the setpoint at the ramp rate (shortest way)
+        gap = fuzzy.wrap_degrees(target - self._reference)
+        limit = self.gains.heading_ramp_deg_s * self.dt
+        self._reference += max(-limit, min(limit, gap))
+        if heading is None:
+            return self.heading.command(target, None, None)
+        error = fuzzy.wrap_degrees(self._reference - heading)
+        rate = self.estimate.rate
+        # ė = ṙef − ψ̇: the reference's own rate is known exactly (the ramp), no kick
+        ramp_rate = max(-limit, min(limit, gap)) / self.dt
+        derivative = None if rate is None else ramp_rate - rate
+        return self.heading.command(target, error, derivative)
+
+    def surge_command(self, setpoint: float, speed: float | None) -> float:
+        ff = self._drag(setpoint) if self.gains.surge_feedforward else 0.0
+        error = None if speed is None else setpoint - speed
+        return self.surge.command(setpoint, error, self.surge.measured_rate(speed), ff)
+
+    def up_command(self, setpoint: float, distance: float | None) -> float:
+        error = None if distance is None else setpoint - distance
+        return self.distance.command(setpoint, error, self.distance.measured_rate(distance))
+
+
+def _surge_drag(vehicle: str):
+    """speed -> the normalised surge command that holds it against the vehicle's damping (its
+    parameter set; ``rovlib.control.capacity`` for full thrust ahead and astern)."""
+    from rovlib.sim.vehicle import PARAMETER_SETS
+
+    params = PARAMETER_SETS[vehicle]
+    lin, quad = -params.linear_damping[0], -params.quadratic_damping[0]
+    astern, ahead = control.capacity(params.thrusters)["surge"]
+
+    def command(speed: float) -> float:
+        force = lin * speed + quad * speed * abs(speed)
+        return force / ahead if force >= 0 else force / -astern
+    return command
+
+
+def mix(layout, surge: float, yaw: float, heave: float, yaw_share: float = 1.0) -> np.ndarray:
+    """Thruster commands for normalised demands, yaw limited to ``yaw_share`` of its capacity
+    (``rovlib.control.normalised_mix`` does the rest: yaw first, then heave, then surge)."""
+    yaw = float(yaw) if yaw is not None and math.isfinite(float(yaw)) else 0.0
+    return control.normalised_mix(layout, surge, max(-yaw_share, min(yaw_share, yaw)), heave)
+
+
+__all__ = ["FuzzyPDI", "Gains", "HeadingEstimate", "PRESETS", "RovlibController", "gains", "mix"]
