@@ -23,11 +23,13 @@ and what is added to it:
 * **A setpoint ramp** for heading steps: the setpoint the controller chases moves towards a new
   one at ``heading_ramp_deg_s`` (below the vehicle's top yaw rate), so the controller is never
   asked to stop a turn it cannot brake; the IAE is still against the step itself.
-* **Decoupled allocation** (``mix``): the horizontal thrusters' command is split into a common
-  mode (surge) and a differential mode (yaw) in thrust, not in command, and a yaw demand is
-  never cut by a surge demand (yaw first, surge gets what is left, as the paper's mixer), but
-  the yaw demand is limited to the share ``yaw_share`` of the differential capacity so that
-  surge always keeps thrust in reserve and a yaw oscillation cannot modulate the surge force.
+* **Allocation.** The paper's mixer (``rovlib.control.normalised_mix``) already puts yaw first
+  and cuts surge, never yaw, when the horizontal thrusters saturate, and inverts the thrust law
+  exactly, so in thrust the two demands do not excite each other; what shook surge was the
+  heading's limit cycle itself (with perfect surge and distance measurements, 40 s at 0.2 m/s:
+  surge oscillation 4.0 mm/s RMS under the paper's controllers, 0.5 mm/s once the heading is
+  quiet). ``mix`` adds an optional cap, ``yaw_share`` of the yaw capacity (default 1: none),
+  that keeps surge thrust in reserve for a vehicle flown near its limits.
 
 Units as ``rovlib.fuzzy``: heading in degrees, surge in m/s, distance in m; outputs are
 normalised demands in [−1, 1] (heave: + = up, away from the bottom, as the paper's distance

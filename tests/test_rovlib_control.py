@@ -1,0 +1,91 @@
+"""The rovlib controller preset (issue 17) against independent truth: hand-computed fuzzy
+outputs, finite differences, exact integrals, and the simulated vehicle's true state."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rovlib import loop, rovlib_control
+from rovlib.errors import RovlibError
+from rovlib.measurements import ImuSample
+from rovlib.sim import scenarios
+from rovlib.vehicles import Readings
+
+
+def test_fuzzy_pd_plus_i_by_hand():
+    c = rovlib_control.FuzzyPDI("surge", (2.0, 3.0, 1.0), ki=0.5, integral_limit=0.3, dt=0.2)
+    # e = 0.25 m/s -> k_e e = 0.5 (DS, degree 1), rate 0 (Z): only rule (Z, DS) -> DS fires at
+    # full strength, centroid 0.5; the integral after one loop is 0.25 * 0.2 = 0.05 -> 0.025
+    assert c.command(0.3, 0.25, 0.0, feedforward=0.1) == pytest.approx(0.1 + 0.5 + 0.025)
+    # anti-windup: clamped at integral_limit / ki, i.e. a share of 0.3 of the command
+    for _ in range(200):
+        c.command(0.3, 0.05, 0.0)
+    assert 0.5 * c.integral == pytest.approx(0.3)
+    # saturated in the error's direction: the integral does not grow
+    c.reset()
+    for _ in range(10):
+        assert c.command(0.3, 1.0, 0.0, feedforward=0.9) == 1.0
+    assert c.integral == 0.0
+
+
+def test_missing_measurement_holds_then_zero_and_rate_is_a_difference_of_measurements():
+    c = rovlib_control.FuzzyPDI("distance", (1.0, 3.0, 1.25), 0.0, 0.3, dt=0.2,
+                                setpoint_range=(0.1, 2.0))
+    held = c.command(0.4, 0.5, 0.0)  # e = 0.5 m: F(0.5, 0) = 0.5 -> 0.625
+    assert held == pytest.approx(0.625)
+    assert [c.command(0.4, None, None) for _ in range(6)] == [held] * 5 + [0.0]
+    assert c.command(0.4, math.nan, 0.0) == 0.0
+    with pytest.raises(RovlibError, match="distance setpoint 3 is outside"):
+        c.command(3.0, 0.1, 0.0)
+    # ė = −dy/dt from the measurements, whatever the setpoint does (no kick on a step)
+    assert c.measured_rate(0.40) is None
+    assert c.measured_rate(0.43) == pytest.approx(-(0.43 - 0.40) / 0.2)
+    assert c.measured_rate(None) is None
+    assert c.measured_rate(0.47) == pytest.approx(-(0.47 - 0.43) / 0.4)  # over two periods
+
+
+def test_heading_estimate_integrates_the_gyro_and_follows_the_compass():
+    est = rovlib_control.HeadingEstimate(dt=0.2, compass_gain=0.05)
+    est.update(10.0, 5.0)
+    for k in range(1, 11):  # 5 deg/s for 2 s, compass exact: the estimate is exact
+        value = est.update(10.0 + 5.0 * 0.2 * k, 5.0)
+    assert value == pytest.approx(20.0)
+    for _ in range(200):  # at rest, a compass 3 deg away (wrapped through 360) pulls it over
+        value = est.update(23.0 - 360.0, 0.0)
+    assert value == pytest.approx(23.0, abs=1e-3)
+    assert est.update(math.nan, math.nan) == pytest.approx(value)  # nothing new: holds
+
+
+def test_bad_settings_are_one_line_errors():
+    with pytest.raises(RovlibError, match="unknown controller preset 'pid'; known: paper, rovlib"):
+        loop.LoopSettings(controller="pid").check()
+    with pytest.raises(RovlibError, match="unknown gain 'kp'"):
+        loop.LoopSettings(controller="rovlib", gains={"kp": 1.0}).check()
+    with pytest.raises(RovlibError, match="heading_scaling must be three positive"):
+        rovlib_control.gains({"heading_scaling": (0.03, -1.0, 1.0)})
+    with pytest.raises(RovlibError, match="yaw_share must be in"):
+        rovlib_control.gains({"yaw_share": 2.0})
+
+
+def test_nan_gyro_and_compass_never_reach_a_thruster():
+    ctl = rovlib_control.RovlibController(0.2)
+    assert math.isfinite(ctl.yaw(0.0, math.nan, math.nan))
+    assert math.isfinite(ctl.yaw(0.5, 0.1, math.nan))
+    from rovlib.allocation import VIDEORAY_PRO3_THRUSTERS
+    assert np.all(np.isfinite(rovlib_control.mix(VIDEORAY_PRO3_THRUSTERS, math.nan, math.nan,
+                                                 math.inf)))
+    readings = Readings(0.0, math.nan, 0.0, 0.0, 0.4, (ImuSample(0.0, 0.0, 0.0, math.nan),))
+    assert loop._yaw_rate(readings) is None
+
+
+def test_rovlib_preset_holds_surge_and_heading_on_the_true_state():
+    log = loop.run(scenarios.scenario("constant-surge", 0.2), 24.0,
+                   loop.LoopSettings(measurement="truth", controller="rovlib"))
+    late = log["t"] > 12
+    surge_error = log["surge_m_s"][late] - 0.2
+    heading_error = (log["heading_deg"][late] + 180) % 360 - 180  # setpoint 0
+    # the paper's PD leaves ~ -17 mm/s here (drag offset) and swings the heading by ~1.7 deg RMS
+    assert abs(surge_error.mean()) < 0.005 and surge_error.std() < 0.005
+    assert np.sqrt(np.mean(heading_error ** 2)) < 0.8
+    assert np.all(np.isfinite(log["yaw_command"])) and np.all(np.isfinite(log["surge_command"]))
