@@ -200,8 +200,10 @@ class Pilot:
         self._last_images = None
         self._processed_t = None
         self._integral = 0.0  # ∫ surge error dt, for the optional integral action
-        self.rovlib = rovlib_control.RovlibController(settings.period_s, settings.vehicle,
-                                                      settings.gains) \
+        params = PARAMETER_SETS[settings.vehicle]  # the surge feedforward's damping
+        self.rovlib = rovlib_control.RovlibController(
+            settings.period_s, settings.gains, layout=layout,
+            surge_damping=(params.linear_damping[0], params.quadratic_damping[0])) \
             if settings.controller == "rovlib" else None
 
     def close(self) -> None:

@@ -218,7 +218,11 @@ class Output:
 class RovlibController:
     """The three controllers of the rovlib preset and their state (module docstring)."""
 
-    def __init__(self, dt: float, vehicle: str = "videoray", overrides: dict | None = None):
+    def __init__(self, dt: float, overrides: dict | None = None, *, layout=None,
+                 surge_damping: tuple[float, float] = (0.0, 0.0)):
+        """``layout`` (a ``rovlib.allocation.ThrusterLayout``) and ``surge_damping`` (X_u,
+        X_uu, SNAME signs, <= 0: the vehicle's parameter set) give the surge feedforward;
+        without a layout there is none."""
         self.gains = g = gains(overrides)
         self.dt = dt
         self.heading = FuzzyPDI("heading", g.heading_scaling, g.heading_ki,
@@ -229,7 +233,8 @@ class RovlibController:
                                  g.distance_integral_limit, dt, fuzzy.DISTANCE.setpoint_range)
         self.estimate = HeadingEstimate(dt, g.compass_gain)
         self._reference = None  # the ramped heading setpoint, degrees
-        self._drag = _surge_drag(vehicle)
+        self._drag = _surge_drag(layout, surge_damping) if layout is not None else \
+            (lambda speed: 0.0)
 
     def reset_surge_distance(self) -> None:
         self.surge.reset()
@@ -269,14 +274,11 @@ class RovlibController:
         return self.distance.command(setpoint, error, self.distance.measured_rate(distance))
 
 
-def _surge_drag(vehicle: str):
-    """speed -> the normalised surge command that holds it against the vehicle's damping (its
-    parameter set; ``rovlib.control.capacity`` for full thrust ahead and astern)."""
-    from rovlib.sim.vehicle import PARAMETER_SETS
-
-    params = PARAMETER_SETS[vehicle]
-    lin, quad = -params.linear_damping[0], -params.quadratic_damping[0]
-    astern, ahead = control.capacity(params.thrusters)["surge"]
+def _surge_drag(layout, damping: tuple[float, float]):
+    """speed -> the normalised surge command that holds it against the damping X_u u + X_uu
+    u|u| (``rovlib.control.capacity`` for full thrust ahead and astern)."""
+    lin, quad = -float(damping[0]), -float(damping[1])
+    astern, ahead = control.capacity(layout)["surge"]
 
     def command(speed: float) -> float:
         force = lin * speed + quad * speed * abs(speed)

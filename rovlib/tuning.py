@@ -36,9 +36,12 @@ def step_scenario(controller: str, duration: float = 40.0) -> Scenario:
                     f"{controller} step {before:g} -> {after:g} at {STEP_AT_S:g} s", profile)
 
 
-def step_response(controller: str, factors=None, duration: float = 40.0, seed: int = 0):
-    """(log, IAE) of a step of ``controller`` with scaling ``factors`` (ke, kd, ku) or the paper's."""
-    settings = loop.LoopSettings(measurement="truth", seed=seed,
+def step_response(controller: str, factors=None, duration: float = 40.0, seed: int = 0,
+                  preset: str = "paper", gains: dict | None = None, period_s: float = 0.2):
+    """(log, IAE) of a step of ``controller`` with scaling ``factors`` (ke, kd, ku) or the paper's;
+    ``preset="rovlib"`` flies rovlib's controllers (``rovlib.rovlib_control``) with ``gains``."""
+    settings = loop.LoopSettings(measurement="truth", seed=seed, controller=preset,
+                                 gains=dict(gains or {}), period_s=period_s,
                                  factors={} if factors is None else {controller: tuple(factors)})
     log = loop.run(step_scenario(controller, duration), duration, settings)
     return log, loop.iae(log, controller)

@@ -20,7 +20,8 @@ PACKAGE = ROOT / "rovlib"
 
 REAL_VEHICLE_MODULES = sorted(
     [f"rovlib.{name}" for name in ("motion", "stereo", "tracking", "pipeline", "filters", "fuzzy",
-                                   "control", "odometry", "features", "enhance", "calibration",
+                                   "control", "rovlib_control", "odometry", "features", "enhance",
+                                   "calibration",
                                    "calibration_io",
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",

@@ -69,7 +69,7 @@ def test_bad_settings_are_one_line_errors():
 
 
 def test_nan_gyro_and_compass_never_reach_a_thruster():
-    ctl = rovlib_control.RovlibController(0.2)
+    ctl = rovlib_control.RovlibController(0.2)  # no layout: no feedforward
     assert math.isfinite(ctl.yaw(0.0, math.nan, math.nan))
     assert math.isfinite(ctl.yaw(0.5, 0.1, math.nan))
     from rovlib.allocation import VIDEORAY_PRO3_THRUSTERS
