@@ -79,3 +79,42 @@ def test_one_seed_ranking_counts_lower_higher_and_ties_by_hand():
         pair = [{"table": 2, "condition": "x", "method": "p", "iae": 1.0},
                 {"table": 2, "condition": "x", "method": "q", "iae": theirs}]
         assert experiments.one_seed_ranking(pair, "p", "q", 0.08)[verdict] == 1
+
+
+@pytest.fixture(scope="module")
+def peers():
+    spec = importlib.util.spec_from_file_location("peers", ROOT / "results" / "peers.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_peers_page_is_rewritten_between_its_markers_only(peers, tmp_path):
+    import shutil
+
+    for name, _ in peers.SOURCES:
+        shutil.copy(ROOT / "results" / name, tmp_path / name)
+    page = tmp_path / "page.md"
+    page.write_text(f"before\n{peers.BEGIN}\nstale-section\n{peers.END}\nafter\n")
+    assert peers.main(["--page", str(page)]) == 0
+    text = page.read_text()
+    assert text.startswith("before\n") and text.endswith("after\n") and "stale-section" not in text
+    # the flights' own numbers: the stereo peer's Table 3 row at 0.1 m/s, variable course
+    flight = next(r for r in csv.DictReader(open(tmp_path / "flights_orbslam3.csv"))
+                  if r["scenario"] == "variable-surge" and float(r["speed_m_s"]) == 0.1)
+    assert f"{float(flight['iae_surge']):.4g}" in text
+    # a page without its markers, or a flights file of two code versions: refused, untouched
+    page.write_text("no markers\n")
+    with pytest.raises(SystemExit):
+        peers.main(["--page", str(page)])
+    assert page.read_text() == "no markers\n"
+    rows = list(csv.DictReader(open(tmp_path / "flights_orbslam3.csv")))
+    rows[0]["code"] = "other"
+    with open(tmp_path / "flights_orbslam3.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    page.write_text(f"{peers.BEGIN}\n{peers.END}\n")
+    with pytest.raises(SystemExit, match="code versions"):
+        peers.main(["--page", str(page)])
+    assert page.read_text() == f"{peers.BEGIN}\n{peers.END}\n"
