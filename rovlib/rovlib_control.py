@@ -11,9 +11,10 @@ and what is added to it:
   and the compass (pulled towards it with gain ``compass_gain`` per loop, a time constant of
   Δt/gain), and the derivative is the gyro's rate itself: ė = −r (derivative on the
   measurement, so a setpoint step gives no derivative kick).
-* **Surge and distance: fuzzy PD + I on the Kalman filters' own states.** The derivative is the
-  filter's rate state (surge: the acceleration; distance: its rate of change) instead of a
-  difference of filtered values, again on the measurement (no kick on a setpoint step). An
+* **Surge and distance: fuzzy PD + I on the filtered measurements.** The derivative is the
+  backward difference of the filtered measurement, not of the error (no kick on a setpoint
+  step). The Kalman filters' own rate states were tried and measured worse (lag: with perfect
+  measurements at 0.2 m/s, surge oscillation 18.8 mm/s RMS and distance RMS 29 mm). An
   integral term removes the offset a PD must leave against the drag, with anti-windup: it is
   clamped to ±``integral_limit`` of the command, and does not integrate while the command is
   saturated in the direction the error pushes it (conditional integration). Surge also has a
