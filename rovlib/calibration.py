@@ -11,6 +11,16 @@ and mapped to pixels u = fx x'' + cx, v = fy y'' + cy. The paper's k1, k2, k5 ar
 (radial, eq. 3) and its k3, k4 are OpenCV's p1, p2 (tangential, eq. 4); eq. (5) adds the two. OpenCV's
 D = (k1, k2, p1, p2, k3).
 
+Two lens models (``StereoCalibration.model``): ``"pinhole"``, the model above (what ``rovlib
+calibrate`` fits and every file without a ``model`` key holds), and ``"fisheye"``, the
+equidistant (Kannala–Brandt) model of ``cv2.fisheye`` and Kalibr's ``pinhole-equi``: the angle θ
+of a ray to the optical axis is distorted to θd = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸) and
+x'' = (θd / r) x', y'' = (θd / r) y', D = (k1, k2, k3, k4). Every undistortion and
+rectification takes the OpenCV family of the rig's model (``cv2.undistortPoints`` /
+``cv2.fisheye.undistortPoints``, ``cv2.initUndistortRectifyMap`` /
+``cv2.fisheye.initUndistortRectifyMap``); after rectification both give one pinhole pair, so
+the rest of rovlib never sees the lens. How a fisheye rig is rectified: ``rectified``.
+
 Conventions: T is in metres and maps left-camera to right-camera coordinates, x_r = R x_l + T, so a
 right camera to the right of the left one has T_x = -baseline. The file is OpenCV FileStorage YAML with
 the keys of OpenCV's own stereo sample; ``StereoCalibration.load`` reads files written by OpenCV too.
@@ -39,6 +49,8 @@ MIN_PAIRS = 5  # Zhang's method needs three views; five keep the stereo estimate
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
 STEREO_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-9)
 _MATRICES = ("K1", "D1", "K2", "D2", "R", "T", "E", "F", "R1", "R2", "P1", "P2", "Q")
+MODELS = ("pinhole", "fisheye")  # OpenCV's pinhole + Brown (radtan); cv2.fisheye (equidistant)
+RECTIFY_GRID = 9  # border points per side of the valid-region test, as cv2.stereoRectify's
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +72,17 @@ class StereoCalibration:
     P2: np.ndarray
     Q: np.ndarray
     rms: float
+    model: str = "pinhole"  # the lens model of both cameras, one of MODELS
+
+    def __post_init__(self):
+        if self.model not in MODELS:
+            raise RovlibError(f"calibration lens model {self.model!r} is not one of "
+                              f"{', '.join(MODELS)}")
+        if self.model == "fisheye":
+            for name in ("D1", "D2"):
+                if np.size(getattr(self, name)) != 4:
+                    raise RovlibError(f"a fisheye calibration's {name} must hold 4 coefficients "
+                                      f"(k1..k4), got {np.size(getattr(self, name))}")
 
     @property
     def baseline(self) -> float:
@@ -83,6 +106,8 @@ class StereoCalibration:
             for name in _MATRICES:
                 storage.write(name, np.asarray(getattr(self, name), dtype=np.float64))
             storage.write("rms", float(self.rms))
+            if self.model != "pinhole":  # absent means pinhole: older files and readers agree
+                storage.write("model", self.model)
             storage.release()
             os.replace(partial, path)
         finally:
@@ -104,11 +129,15 @@ class StereoCalibration:
         return Rectifier(self)
 
     def save_ros_camera_info(self, folder: str | os.PathLike, names=("left", "right")) -> list[Path]:
-        """ROS ``camera_info`` YAML, one file per camera (plumb_bob model, rectified P)."""
+        """ROS ``camera_info`` YAML, one file per camera (rectified P): distortion_model
+        plumb_bob (k1, k2, p1, p2, k3) for a pinhole rig, equidistant (k1..k4, as ROS's
+        image_geometry reads it with ``cv::fisheye``) for a fisheye rig."""
         folder = Path(folder)
         if not folder.is_dir():
             raise RovlibError(f"folder {folder} for the ROS camera_info files does not exist")
         written = []
+        distortion_model, coefficients = ("plumb_bob", 5) if self.model == "pinhole" else \
+            ("equidistant", 4)
         for name, K, D, Rr, P in ((names[0], self.K1, self.D1, self.R1, self.P1),
                                   (names[1], self.K2, self.D2, self.R2, self.P2)):
             text = "\n".join([
@@ -116,8 +145,8 @@ class StereoCalibration:
                 f"image_height: {self.image_size[1]}",
                 f"camera_name: {name}",
                 _ros_matrix("camera_matrix", K),
-                "distortion_model: plumb_bob",
-                _ros_matrix("distortion_coefficients", np.ravel(D)[None, :5]),
+                f"distortion_model: {distortion_model}",
+                _ros_matrix("distortion_coefficients", np.ravel(D)[None, :coefficients]),
                 _ros_matrix("rectification_matrix", Rr),
                 _ros_matrix("projection_matrix", P),
             ]) + "\n"
@@ -127,6 +156,50 @@ class StereoCalibration:
             partial.replace(target)
             written.append(target)
         return written
+
+
+def undistort_rectify_map(model: str, K, D, R, P, size) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` maps (CV_16SC2) from the rectified image of camera matrix P to the raw image
+    of a camera (K, D) of lens ``model``: ``cv2.initUndistortRectifyMap`` or its fisheye twin."""
+    if model == "fisheye":
+        return cv2.fisheye.initUndistortRectifyMap(np.asarray(K, np.float64),
+                                                   np.asarray(D, np.float64), R, P, size,
+                                                   cv2.CV_16SC2)
+    return cv2.initUndistortRectifyMap(K, D, R, P, size, cv2.CV_16SC2)
+
+
+def undistort_points(model: str, pixels, K, D, R=None, P=None) -> np.ndarray:
+    """Raw pixels (N x 2) of a camera (K, D) of lens ``model`` to rectified pixels of P (or to
+    normalised coordinates without R and P): ``cv2.undistortPoints`` or its fisheye twin."""
+    points = _points(pixels)
+    if model == "fisheye":
+        return cv2.fisheye.undistortPoints(points, np.asarray(K, np.float64),
+                                           np.asarray(D, np.float64), R=R, P=P).reshape(-1, 2)
+    return cv2.undistortPoints(points, K, D, R=R, P=P).reshape(-1, 2)
+
+
+def project_points(calibration: StereoCalibration, points: np.ndarray, side: int = 0
+                   ) -> np.ndarray:
+    """Points (N x 3) in camera ``side``'s own frame (0 left, 1 right) to its raw pixels (N x 2),
+    through its lens: ``cv2.projectPoints`` or ``cv2.fisheye.projectPoints``."""
+    c = calibration
+    K, D = (c.K1, c.D1) if side == 0 else (c.K2, c.D2)
+    points = np.asarray(points, np.float64).reshape(-1, 1, 3)
+    zero = np.zeros(3)
+    if c.model == "fisheye":
+        pixels, _ = cv2.fisheye.projectPoints(points, zero, zero, np.asarray(K, np.float64),
+                                              np.asarray(D, np.float64))
+    else:
+        pixels, _ = cv2.projectPoints(points, zero, zero, np.asarray(K, float),
+                                      np.asarray(D, float))
+    return pixels.reshape(-1, 2)
+
+
+def require_pinhole(calibration: StereoCalibration, what: str) -> None:
+    """A RovlibError when ``what`` is given a rig whose lens model is not pinhole."""
+    if calibration.model != "pinhole":
+        raise RovlibError(f"{what} supports pinhole (OpenCV radtan) lenses only; this "
+                          f"calibration's lens model is {calibration.model!r}")
 
 
 def check_calibration_path(path: str | os.PathLike) -> Path:
@@ -149,8 +222,8 @@ class Rectifier:
         self.calibration = calibration
         size = calibration.image_size
         c = calibration
-        self._left = cv2.initUndistortRectifyMap(c.K1, c.D1, c.R1, c.P1, size, cv2.CV_16SC2)
-        self._right = cv2.initUndistortRectifyMap(c.K2, c.D2, c.R2, c.P2, size, cv2.CV_16SC2)
+        self._left = undistort_rectify_map(c.model, c.K1, c.D1, c.R1, c.P1, size)
+        self._right = undistort_rectify_map(c.model, c.K2, c.D2, c.R2, c.P2, size)
 
     def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self._check_size("left", left)
@@ -308,20 +381,75 @@ def _fit(views: Views, used: list[int], pattern, square):
 
 
 def rectified(size: tuple[int, int], K1, D1, K2, D2, R, T, rms: float = math.nan, E=None,
-              F=None) -> StereoCalibration:
+              F=None, model: str = "pinhole") -> StereoCalibration:
     """The calibration of a rig given what it is (intrinsics, distortion, x_r = R x_l + T):
     Bouguet's rectification by ``cv2.stereoRectify`` with zero disparity at infinity and only
     valid pixels (alpha = 0), as ``rovlib calibrate`` rectifies; E and F from R and T unless
-    given (``cv2.stereoCalibrate``'s own)."""
+    given (``cv2.stereoCalibrate``'s own).
+
+    A ``"fisheye"`` rig is rectified by ``cv2.fisheye.stereoRectify`` (CALIB_ZERO_DISPARITY, the
+    image size kept, balance 0): the same rotations R1, R2 as ``cv2.stereoRectify``'s and
+    one focal length for both cameras; then the focal length is scaled as ``cv2.stereoRectify``
+    does for alpha = 0, so that the rectified images hold only valid pixels (``_valid_scale``:
+    the inner rectangle of a 9 x 9 grid of each raw image's border, undistorted by
+    ``cv2.fisheye.undistortPoints``). What differs from the pinhole path: the principal point
+    centres the raw images' edge midpoints (fisheye's ``balance``) where ``cv2.stereoRectify``
+    centres their corners (a fisheye's corners may lie beyond 90° from the axis), and
+    ``cv2.fisheye.stereoRectify`` rectifies to horizontal rows only (a vertical rig is turned
+    by 90°)."""
+    if model not in MODELS:
+        raise RovlibError(f"calibration lens model {model!r} is not one of {', '.join(MODELS)}")
     K1, K2, R = (np.asarray(a, np.float64).reshape(3, 3) for a in (K1, K2, R))
     D1, D2 = (np.asarray(d, np.float64).reshape(1, -1) for d in (D1, D2))
     T = np.asarray(T, np.float64).reshape(3, 1)
-    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, tuple(size), R, T,
-                                                flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+    if model == "fisheye":
+        R1, R2, P1, P2, Q = _fisheye_rectify(K1, D1, K2, D2, tuple(size), R, T)
+    else:
+        R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, tuple(size), R, T,
+                                                    flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
     if E is None or F is None:
         E, F = essential_and_fundamental(K1, K2, R, T)
     return StereoCalibration(tuple(int(v) for v in size), K1, D1, K2, D2, R, T, E, F, R1, R2,
-                             P1, P2, Q, float(rms))
+                             P1, P2, Q, float(rms), model)
+
+
+def _fisheye_rectify(K1, D1, K2, D2, size, R, T):
+    """R1, R2, P1, P2, Q of a fisheye rig (``rectified``)."""
+    if D1.size != 4 or D2.size != 4:
+        raise RovlibError(f"a fisheye rig's distortion must be 4 coefficients (k1..k4) per "
+                          f"camera, got {D1.size} and {D2.size}")
+    R1, R2, P1, P2, _ = cv2.fisheye.stereoRectify(K1, D1, K2, D2, size, R, T,
+                                                  cv2.CALIB_ZERO_DISPARITY, newImageSize=size,
+                                                  balance=0.0, fov_scale=1.0)
+    scale = max(_valid_scale(K1, D1, R1, P1, size), _valid_scale(K2, D2, R2, P2, size))
+    P1, P2 = P1.copy(), P2.copy()
+    f = P1[0, 0] * scale
+    P1[0, 0] = P1[1, 1] = P2[0, 0] = P2[1, 1] = f
+    P2[0, 3] *= scale  # f times the rectified baseline t_x
+    tx = P2[0, 3] / f
+    cx1, cy1, cx2 = P1[0, 2], P1[1, 2], P2[0, 2]
+    Q = np.array([[1.0, 0.0, 0.0, -cx1], [0.0, 1.0, 0.0, -cy1], [0.0, 0.0, 0.0, f],
+                  [0.0, 0.0, -1.0 / tx, (cx1 - cx2) / tx]])
+    return R1, R2, P1, P2, Q
+
+
+def _valid_scale(K, D, R, P, size) -> float:
+    """The factor on P's focal length (about its principal point) after which every rectified
+    pixel comes from inside the raw image: cv2.stereoRectify's alpha = 0 (its
+    icvGetRectangles), with the fisheye lens."""
+    width, height = size
+    n = RECTIFY_GRID
+    grid = np.array([[i * width / (n - 1), j * height / (n - 1)]
+                     for j in range(n) for i in range(n)])
+    border = undistort_points("fisheye", grid, K, D, R=R, P=P).reshape(n, n, 2)
+    x0, x1 = border[:, 0, 0].max(), border[:, -1, 0].min()
+    y0, y1 = border[0, :, 1].max(), border[-1, :, 1].min()
+    cx, cy = P[0, 2], P[1, 2]
+    if not (np.isfinite(border).all() and x0 < cx < x1 and y0 < cy < y1):
+        raise RovlibError("this fisheye lens's view is too wide to rectify to a pinhole pair: "
+                          "the raw image's border does not surround the rectified centre")
+    return max(cx / (cx - x0), cy / (cy - y0), (width - cx) / (x1 - cx),
+               (height - cy) / (y1 - cy))
 
 
 def essential_and_fundamental(K1, K2, R, T) -> tuple[np.ndarray, np.ndarray]:
@@ -337,8 +465,8 @@ def essential_and_fundamental(K1, K2, R, T) -> tuple[np.ndarray, np.ndarray]:
 def rectify_points(calibration: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray):
     """Raw pixel coordinates (N x 2) of each camera to rectified pixel coordinates."""
     c = calibration
-    return (cv2.undistortPoints(_points(left_px), c.K1, c.D1, R=c.R1, P=c.P1).reshape(-1, 2),
-            cv2.undistortPoints(_points(right_px), c.K2, c.D2, R=c.R2, P=c.P2).reshape(-1, 2))
+    return (undistort_points(c.model, left_px, c.K1, c.D1, R=c.R1, P=c.P1),
+            undistort_points(c.model, right_px, c.K2, c.D2, R=c.R2, P=c.P2))
 
 
 def triangulate(calibration: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray):

@@ -3,23 +3,25 @@
 ``load(path)`` (what ``StereoCalibration.load`` and every ``--calib`` call) reads
 
 - **rovlib's own file** (``rovlib calibrate``): OpenCV FileStorage with ``K1 D1 K2 D2 R T E F R1
-  R2 P1 P2 Q``, image_width, image_height and rms;
+  R2 P1 P2 Q``, image_width, image_height, rms and, for a fisheye rig only, ``model: fisheye``
+  (absent: pinhole, so every older file reads as before);
 - **a minimal OpenCV FileStorage file**, what anyone's ``cv2.stereoCalibrate`` gives: the image
   size (image_width and image_height, or image_size / imageSize as [w, h]) and K1 D1 K2 D2 R T
   (M1, M2 accepted for K1, K2, as OpenCV's stereo_calib sample names them). The rest is computed
   exactly as ``rovlib calibrate`` does (``rovlib.calibration.rectified``: Bouguet's
   ``cv2.stereoRectify`` with CALIB_ZERO_DISPARITY and alpha = 0; E = [T]× R, F = K2⁻ᵀ E K1⁻¹); the
-  RMS is unknown (NaN);
+  RMS is unknown (NaN). ``model: fisheye`` there means D1, D2 are ``cv2.fisheye``'s k1..k4;
 - **Kalibr's camchain.yaml** (``cam0``, ``cam1``): ``intrinsics`` [fu, fv, pu, pv],
   ``resolution`` [w, h], ``distortion_coeffs``, and cam1's ``T_cn_cnm1``, the 4 × 4 transform from
   cam0's frame to cam1's, which is rovlib's x_r = R x_l + T (docs/design.md, § Frames). The
-  ``pinhole-radtan`` model is OpenCV's with k3 = 0: D = (k1, k2, r1, r2, 0). ``pinhole-equi``
-  (Kannala–Brandt, OpenCV's ``cv2.fisheye`` model) is read and then refused with a clear error:
-  rovlib rectifies, tracks and triangulates with the pinhole-and-Brown model everywhere
-  (``cv2.initUndistortRectifyMap``, ``cv2.undistortPoints``), and a fisheye lens's rays would be
-  bent wrongly by it; recalibrate with the radtan model, or convert;
+  ``pinhole-radtan`` model is OpenCV's with k3 = 0: D = (k1, k2, r1, r2, 0), a ``pinhole`` rig.
+  ``pinhole-equi`` (Kannala–Brandt) is OpenCV's ``cv2.fisheye`` model with the same four
+  coefficients: D = (k1, k2, k3, k4), a ``fisheye`` rig, rectified by ``cv2.fisheye``
+  (``rovlib.calibration.rectified``). Both cameras must share one model; other camera models
+  (omni, ds, eucm) and distortions (fov, none) are refused, named;
 - **a pair of ROS camera_info files** (what ``rovlib calibrate --ros DIR`` writes): a folder with
-  ``left.yaml`` and ``right.yaml``, each with ``camera_matrix``, ``distortion_model`` plumb_bob,
+  ``left.yaml`` and ``right.yaml``, each with ``camera_matrix``, ``distortion_model`` plumb_bob
+  (pinhole) or equidistant (fisheye, k1..k4, as ROS's image_geometry reads it),
   ``distortion_coefficients``, ``rectification_matrix`` and ``projection_matrix``. The files
   hold the rectification itself (R1, R2, P1, P2), so it is kept as written; the rig follows from
   it: x_r = R2ᵀ (R1 x_l + t′) with t′ = (P2[0,3], P2[1,3], 0) / f, so R = R2ᵀ R1 and T = R2ᵀ t′,
@@ -101,7 +103,7 @@ def _size(path, name, value) -> tuple[int, int]:
 
 
 def _load_filestorage(path: Path):
-    from rovlib.calibration import _MATRICES, StereoCalibration, rectified
+    from rovlib.calibration import _MATRICES, MODELS, StereoCalibration, rectified
 
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -132,27 +134,40 @@ def _load_filestorage(path: Path):
                 [found.at(i).real() for i in range(found.size())] if found is not None else None
         rms = node("rms")
         rms = rms.real() if rms is not None else math.nan
+        found = node("model")
+        model = "pinhole" if found is None else found.string() if found.isString() else None
     finally:
         storage.release()
     if size is None:
         raise RovlibError(f"calibration file {path} has no image size (image_width and "
                           f"image_height, or image_size)")
     size = _size(path, "the image size", size)
+    if model not in MODELS:
+        raise RovlibError(f"calibration file {path}: model must be one of {', '.join(MODELS)} "
+                          f"(absent: pinhole)")
     missing = [n for n in ("K1", "D1", "K2", "D2", "R", "T") if n not in values]
     if missing:
         raise RovlibError(f"calibration file {path} has no matrix {missing[0]!r}")
     rig = {n: values[n] for n in ("K1", "D1", "K2", "D2", "R", "T")}
     if all(n in values for n in _MATRICES):  # rovlib's own file: kept as written
-        return StereoCalibration(image_size=size, rms=float(rms), **values)
+        for name in ("D1", "D2") if model == "fisheye" else ():
+            _distortion(path, name, values[name], model)  # the file named in the error
+        return StereoCalibration(image_size=size, rms=float(rms), model=model, **values)
     return rectified(size, _matrix(path, "K1", rig["K1"], (3, 3)),
-                     _distortion(path, "D1", rig["D1"]), _matrix(path, "K2", rig["K2"], (3, 3)),
-                     _distortion(path, "D2", rig["D2"]), _matrix(path, "R", rig["R"], (3, 3)),
-                     _matrix(path, "T", rig["T"], (3, 1)), rms=float(rms))
+                     _distortion(path, "D1", rig["D1"], model),
+                     _matrix(path, "K2", rig["K2"], (3, 3)),
+                     _distortion(path, "D2", rig["D2"], model),
+                     _matrix(path, "R", rig["R"], (3, 3)),
+                     _matrix(path, "T", rig["T"], (3, 1)), rms=float(rms), model=model)
 
 
-def _distortion(path, name, value) -> np.ndarray:
+def _distortion(path, name, value, model: str = "pinhole") -> np.ndarray:
     array = np.asarray(value, float).ravel()
-    if array.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(array)):
+    if model == "fisheye":
+        if array.size != 4 or not np.all(np.isfinite(array)):
+            raise RovlibError(f"calibration file {path}: {name} must be 4 finite fisheye "
+                              f"coefficients (k1, k2, k3, k4), got {array.size}")
+    elif array.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(array)):
         raise RovlibError(f"calibration file {path}: {name} must be 4, 5, 8, 12 or 14 finite "
                           f"distortion coefficients (OpenCV's), got {array.size}")
     return array.reshape(1, -1)
@@ -180,25 +195,31 @@ def _load_kalibr(path: Path, data: dict):
         if model != "pinhole":
             raise RovlibError(f"calibration file {path}: {name} is Kalibr's {model!r} camera "
                               f"model; rovlib reads pinhole cameras only")
-        if distortion in ("equidistant", "equi", "fisheye"):
-            raise RovlibError(f"calibration file {path}: {name} is pinhole-equi (Kannala-Brandt, "
-                              f"OpenCV's fisheye model), which rovlib's rectification (OpenCV's "
-                              f"pinhole + Brown model) does not support: calibrate with "
-                              f"pinhole-radtan")
-        if distortion not in ("radtan", "radial-tangential", "plumb_bob"):
-            raise RovlibError(f"calibration file {path}: {name} has distortion_model "
-                              f"{distortion!r}; rovlib reads radtan")
         K = np.array([[fu, 0.0, pu], [0.0, fv, pv], [0.0, 0.0, 1.0]])
-        D = np.array([[*coefficients, 0.0]])  # k1, k2, r1 (p1), r2 (p2), k3 = 0
-        cameras.append((K, D, size))
+        if distortion in ("equidistant", "equi", "fisheye"):
+            lens, D = "fisheye", coefficients.reshape(1, 4)  # k1, k2, k3, k4 (cv2.fisheye's)
+        elif distortion in ("radtan", "radial-tangential", "plumb_bob"):
+            lens, D = "pinhole", np.array([[*coefficients, 0.0]])  # k1, k2, r1, r2, k3 = 0
+        else:
+            raise RovlibError(f"calibration file {path}: {name} has distortion_model "
+                              f"{distortion!r}; rovlib reads radtan and equidistant")
+        cameras.append((K, D, size, lens))
     if cameras[0][2] != cameras[1][2]:
         raise RovlibError(f"calibration file {path}: cam0 is {cameras[0][2]} and cam1 "
                           f"{cameras[1][2]}: rovlib's stereo needs one image size")
+    if cameras[0][3] != cameras[1][3]:
+        raise RovlibError(f"calibration file {path}: cam0 is pinhole-"
+                          f"{_KALIBR[cameras[0][3]]} and cam1 pinhole-{_KALIBR[cameras[1][3]]}: "
+                          f"rovlib needs one lens model for both cameras")
     transform = _matrix(path, "cam1.T_cn_cnm1", _key(path, data["cam1"], "cam1", "T_cn_cnm1"),
                         (4, 4))
-    (K1, D1, size), (K2, D2, _) = cameras
+    (K1, D1, size, model), (K2, D2, _, _) = cameras
     return rectified(size, K1, D1, K2, D2, transform[:3, :3].copy(),
-                     transform[:3, 3:4].copy(), rms=math.nan)
+                     transform[:3, 3:4].copy(), rms=math.nan, model=model)
+
+
+_KALIBR = {"pinhole": "radtan", "fisheye": "equi"}
+_ROS_MODELS = {"plumb_bob": "pinhole", "equidistant": "fisheye"}
 
 
 def _ros_camera(path: Path) -> dict:
@@ -206,10 +227,10 @@ def _ros_camera(path: Path) -> dict:
         raise RovlibError(f"ROS camera_info file {path} does not exist")
     data = _yaml(path, path.read_text())
     model = _key(path, data, "the camera_info", "distortion_model")
-    if model != "plumb_bob":
+    if model not in _ROS_MODELS:
         raise RovlibError(f"calibration file {path}: distortion_model {model!r}; rovlib reads "
-                          f"plumb_bob (OpenCV's k1, k2, p1, p2, k3)")
-    result = {"size": _size(path, "image_width/image_height",
+                          f"plumb_bob (OpenCV's k1, k2, p1, p2, k3) and equidistant (k1..k4)")
+    result = {"model": _ROS_MODELS[model], "size": _size(path, "image_width/image_height",
                             [_key(path, data, "the camera_info", "image_width"),
                              _key(path, data, "the camera_info", "image_height")])}
     for key, name, shape in (("K", "camera_matrix", (3, 3)),
@@ -219,7 +240,8 @@ def _ros_camera(path: Path) -> dict:
         result[key] = _matrix(path, f"{name}.data", _key(path, entry, name, "data"), shape)
     entry = _key(path, data, "the camera_info", "distortion_coefficients")
     result["D"] = _distortion(path, "distortion_coefficients.data",
-                              _key(path, entry, "distortion_coefficients", "data"))
+                              _key(path, entry, "distortion_coefficients", "data"),
+                              result["model"])
     return result
 
 
@@ -231,6 +253,9 @@ def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
     first, second = _ros_camera(left), _ros_camera(right)
     if first["size"] != second["size"]:
         raise RovlibError(f"ROS camera_info files {left} and {right} have different image sizes")
+    if first["model"] != second["model"]:
+        raise RovlibError(f"ROS camera_info files {left} and {right} have different distortion "
+                          f"models: rovlib needs one lens model for both cameras")
     P1, P2, R1, R2 = first["P"], second["P"], first["R"], second["R"]
     f = P2[0, 0]
     vertical = abs(P2[1, 3]) > abs(P2[0, 3])
@@ -246,7 +271,7 @@ def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
                   [0.0, 0.0, -1.0 / t, ((cy1 - cy2) if vertical else (cx1 - cx2)) / t]])
     E, F = essential_and_fundamental(first["K"], second["K"], R, T)
     return StereoCalibration(first["size"], first["K"], first["D"], second["K"], second["D"], R, T,
-                             E, F, R1, R2, P1, P2, Q, math.nan)
+                             E, F, R1, R2, P1, P2, Q, math.nan, first["model"])
 
 
 __all__ = ["ROS_NAMES", "load", "load_ros_pair"]

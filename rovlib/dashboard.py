@@ -7,9 +7,10 @@ Pass an instance as ``on_loop``: ``loop.run(scenario, on_loop=LiveView())``.
 
 from __future__ import annotations
 
-import cv2
 import matplotlib.pyplot as plt
 import numpy as np
+
+from rovlib.calibration import project_points
 
 PANELS = (("heading", "heading [deg]", "heading_setpoint_deg", "heading_deg", "compass_deg"),
           ("surge", "surge [m/s]", "surge_setpoint_m_s", "surge_m_s", "surge_filtered_m_s"),
@@ -27,9 +28,7 @@ def tracked_pixels(pilot) -> np.ndarray:
     c = vision.calibration
     # normalised rectified coordinates -> rays in the real left camera (R1ᵀ) -> its lens
     rays = np.column_stack([points, np.ones(len(points))]) @ np.asarray(c.R1, float)
-    pixels, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), np.asarray(c.K1, float),
-                                  np.asarray(c.D1, float))
-    return pixels.reshape(-1, 2)
+    return project_points(c, rays, 0)
 
 
 class LiveView:

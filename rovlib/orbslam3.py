@@ -73,7 +73,7 @@ import cv2
 import numpy as np
 
 from rovlib import config, kinematics
-from rovlib.calibration import StereoCalibration
+from rovlib.calibration import StereoCalibration, require_pinhole
 from rovlib.errors import RovlibError, require_positive
 from rovlib.pipeline import Estimate
 
@@ -153,6 +153,8 @@ def settings_text(calibration: StereoCalibration, rate_hz: float = config.FRAME_
     the real one). ``Stereo.T_c1_c2`` is camera 2's pose in camera 1, the inverse of rovlib's
     x_r = R x_l + T. Integers where ORB-SLAM3 reads integers (it exits otherwise)."""
     width, height = (int(v) for v in calibration.image_size)
+    if not rectified:
+        require_pinhole(calibration, "ORB-SLAM3 settings for the raw cameras")
     if rectified:
         K1, K2, T = rectified_rig(calibration)
         R, D1, D2 = np.eye(3), None, None

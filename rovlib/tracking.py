@@ -39,6 +39,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from rovlib.calibration import undistort_rectify_map
+
 LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
 # LK's minimum-eigenvalue threshold (of the window's gradient matrix per pixel), stricter than
 # cv2's default 1e-4: a nearly flat patch is moved by noise, not by the scene.
@@ -164,7 +166,8 @@ def similarity_guess(first, second, points, orb, minimum: int = 15):
 class HalfRectifier:
     """Undistort-and-rectify maps from a raw image reduced by 2 (``reduce``) to the rectified
     image at half resolution: rectified half pixel (u, v) is full rectified pixel (2u + 0.5,
-    2v + 0.5) (``to_full``), so points tracked in it are in rectified coordinates already."""
+    2v + 0.5) (``to_full``), so points tracked in it are in rectified coordinates already. The
+    maps follow the rig's lens model (``rovlib.calibration.undistort_rectify_map``)."""
 
     def __init__(self, calibration):
         c = calibration
@@ -176,8 +179,7 @@ class HalfRectifier:
         for K, D, R, P in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2)):
             K_half = shift @ half @ np.asarray(K, float)  # x_half = (x - 0.5) / 2
             P_half = shift @ half @ np.asarray(P, float)[:, :3]
-            self._maps.append(cv2.initUndistortRectifyMap(K_half, D, R, P_half, self.size,
-                                                          cv2.CV_16SC2))
+            self._maps.append(undistort_rectify_map(c.model, K_half, D, R, P_half, self.size))
 
     def rectify(self, image: np.ndarray, side: int) -> np.ndarray:
         """The half-resolution rectified image of camera ``side`` (0 left, 1 right)."""

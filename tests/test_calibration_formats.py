@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 import yaml
 
-from rovlib.calibration import StereoCalibration
+from rovlib import odometry as odometry_module
+from rovlib.calibration import StereoCalibration, pair_files
 from rovlib.cli import main
 from rovlib.errors import RovlibError
+from rovlib.images import read_gray
 from rovlib.sim import recording, scenarios
 
 COLUMNS = ("u", "v", "w", "p", "q", "r", "distance_m", "surge_filtered_m_s")
@@ -98,8 +100,10 @@ def test_a_missing_or_malformed_key_is_named(rig, tmp_path):
              "cam0.intrinsics must be 4": lambda c: c["cam0"]["intrinsics"].pop(),
              "the camchain has no 'cam1'": lambda c: c.pop("cam1"),
              "cam0 has no 'distortion_model'": lambda c: c["cam0"].pop("distortion_model"),
-             "pinhole-equi .* does not support": lambda c: c["cam0"].update(
-                 distortion_model="equidistant")}
+             "cam0 is pinhole-equi and cam1 pinhole-radtan": lambda c: c["cam0"].update(
+                 distortion_model="equidistant"),
+             "distortion_model 'fov'; rovlib reads radtan and equidistant":
+                 lambda c: c["cam1"].update(distortion_model="fov")}
     for message, spoil in cases.items():
         spoiled = yaml.safe_load(yaml.safe_dump(chain))
         spoil(spoiled)
@@ -118,3 +122,40 @@ def test_a_missing_or_malformed_key_is_named(rig, tmp_path):
     (ros / "right.yaml").write_text(left.read_text())
     with pytest.raises(RovlibError, match="has no 'projection_matrix'"):
         StereoCalibration.load(ros)
+
+
+def test_a_fisheye_rig_seeing_the_same_scene_flies_true(rig, tmp_path):
+    """End to end through a Kalibr pinhole-equi camchain: the rendered rectified pair re-imaged
+    through an equidistant lens pair (the cameras are the rectified ones, 115 % of their focal
+    length, k1 = -0.03, so the raw view lies inside the rendered one); odometry with that rig
+    measures the recording's true twist and distance (rectification by cv2.fisheye)."""
+    folder, full = rig
+    f, cx, cy = full.P1[0, 0], full.P1[0, 2], full.P1[1, 2]
+    K = np.array([[1.15 * f, 0, cx + 2], [0, 1.15 * f, cy - 1], [0, 0, 1]])
+    D = np.array([[-0.03, 0.004, 0.001, 0.0]])
+    w, h = full.image_size
+    grid = np.stack(np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float)), -1)
+    ray = cv2.fisheye.undistortPoints(grid.reshape(-1, 1, 2), K, D).reshape(h, w, 2)
+    to_rendered = [(f * ray[..., i] + c).astype(np.float32) for i, c in ((0, cx), (1, cy))]
+    pairs, rectifier = [], full.rectifier()
+    for left, right in pair_files(str(folder / "left" / "*.png"),
+                                  str(folder / "right" / "*.png"))[:3]:
+        rendered = rectifier.rectify(read_gray(left), read_gray(right))
+        pairs.append(tuple(cv2.remap(image, *to_rendered, cv2.INTER_CUBIC) for image in rendered))
+    camera = {"camera_model": "pinhole", "distortion_model": "equidistant",
+              "intrinsics": [float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2])],
+              "distortion_coeffs": D.ravel().tolist(), "resolution": [w, h]}
+    transform = np.eye(4)
+    transform[0, 3] = float(full.P2[0, 3] / f)  # -b: the right camera is the rectified right one
+    (tmp_path / "camchain.yaml").write_text(yaml.safe_dump(
+        {"cam0": camera, "cam1": {**camera, "T_cn_cnm1": transform.tolist()}}))
+    fisheye = StereoCalibration.load(tmp_path / "camchain.yaml")
+    assert fisheye.model == "fisheye"
+    rows = odometry_module.run(pairs, fisheye)
+    with open(folder / "truth.csv") as file:
+        truth = list(csv.DictReader(file))
+    assert len(rows) == 2
+    for row, true in zip(rows, truth):
+        assert row["valid"]
+        assert abs(row["v"] - float(true["v"])) < 0.01  # m/s; measured 4 mm/s (pinhole 1.4)
+        assert abs(row["distance_m"] - float(true["distance_m"])) < 1e-3  # measured 0.2 mm

@@ -97,7 +97,7 @@ import cv2
 import numpy as np
 
 from rovlib import config
-from rovlib.calibration import StereoCalibration
+from rovlib.calibration import StereoCalibration, require_pinhole
 from rovlib.errors import (RovlibError, as_finite, finite_vector, require_non_negative,
                            require_positive)
 from rovlib.kinematics import advance, rotation_matrix, skew
@@ -1081,6 +1081,7 @@ def _check_calibration(calibration) -> None:
     if not isinstance(calibration, StereoCalibration):
         raise RovlibError(f"calibration must be a StereoCalibration, got "
                           f"{type(calibration).__name__}")
+    require_pinhole(calibration, "the simulator (it renders Brown lenses)")
     _image_size(calibration.image_size, "calibration image_size")
     for name in ("K1", "K2"):
         K = np.asarray(getattr(calibration, name), float)

@@ -57,7 +57,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rovlib.calibration import StereoCalibration, calibrate_files
+from rovlib.calibration import StereoCalibration, calibrate_files, require_pinhole
 from rovlib.errors import RovlibError
 from rovlib.kinematics import skew
 from rovlib.sim import chessboard
@@ -183,6 +183,7 @@ def rotated(calibration: StereoCalibration, degrees: float = WRONG_ROTATION_DEG,
 def rectified(calibration: StereoCalibration, **changes) -> StereoCalibration:
     """``calibration`` with some of K1, D1, K2, D2, R, T replaced and E, F, R1, R2, P1, P2, Q
     recomputed as ``rovlib.calibration`` does (Bouguet, zero disparity at infinity, alpha 0)."""
+    require_pinhole(calibration, "the simulated calibration conditions")
     c = {name: np.asarray(getattr(calibration, name), float)
          for name in ("K1", "D1", "K2", "D2", "R", "T")}
     c.update({k: np.asarray(v, float) for k, v in changes.items()})
@@ -217,6 +218,7 @@ def chessboard_calibration(calibration: StereoCalibration, seed: int = 0,
     times the cost). That is the size of error a careful real calibration leaves, but its cause
     here is the renderer's, not the water's.
     """
+    require_pinhole(calibration, "the chessboard renderer")
     key = (tuple(np.asarray(getattr(calibration, n), float).tobytes()
                  for n in ("K1", "D1", "K2", "D2", "R", "T")), int(seed), int(pairs),
            int(supersample))
