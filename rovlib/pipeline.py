@@ -81,6 +81,7 @@ class PipelineConfig:
     fb_px: float = 0.5  # forward-backward tolerance, half-resolution px
     epipolar_px: float = 1.0  # |y_left - y_right| allowed in rectified px
     refill: float = 0.8  # detect new points when fewer than refill x max_features remain
+    min_ncc: float = tracking.MIN_NCC  # least correlation coefficient of an LK stereo match
     min_inliers: int = 12  # a klt twist needs this many consensus points (one jump fools fewer)
 
 
@@ -466,7 +467,11 @@ class VisionPipeline:
             right_rect = tracking.to_full(half[ok])
             d = rect[index[ok], 0] - right_rect[:, 0]
             same_row = np.abs(rect[index[ok], 1] - right_rect[:, 1]) <= s.epipolar_px
-            disparity[index[ok]] = np.where(same_row & (d >= lo) & (d <= hi), d, np.nan)
+            # the match check LK lacks (§2.3.3's correlation coefficient): on noise, blur or a
+            # blank frame LK converges somewhere all the same, near the guessed disparity
+            alike = tracking.patch_ncc(small_left, small_right, tracking.to_half(rect[index[ok]]),
+                                       half[ok], s.klt_stereo_window) >= s.min_ncc
+            disparity[index[ok]] = np.where(same_row & alike & (d >= lo) & (d <= hi), d, np.nan)
         # Enough for the plane and the solve: searching the rows as well would not find more
         # where the bottom is too close for the right camera to see most of the left image.
         if has.all() and np.isfinite(disparity).sum() >= min(2 * MIN_PLANE_POINTS, n):

@@ -43,6 +43,10 @@ LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
 # LK's minimum-eigenvalue threshold (of the window's gradient matrix per pixel), stricter than
 # cv2's default 1e-4: a nearly flat patch is moved by noise, not by the scene.
 MIN_EIGEN = 1e-3
+#: the least correlation coefficient of an LK match's patches (``patch_ncc``): the template
+#: search's ccoeff limit (``rovlib.stereo.MAX_COST``: cost 0.2), for LK's matches too
+MIN_NCC = 0.8
+MIN_PATCH_STD = 1.5  # DN, half-resolution patches (2 x 2 means halve the ~2 DN sensor noise)
 FAST_THRESHOLD = 20  # DN, the first FAST threshold; then adapted within FAST_LIMITS
 FAST_LIMITS = (5, 80)
 
@@ -86,6 +90,35 @@ def lk(first: np.ndarray, second: np.ndarray, points: np.ndarray, guess: np.ndar
     ok &= (p1[:, 0] >= margin) & (p1[:, 0] <= width - 1 - margin) & \
           (p1[:, 1] >= margin) & (p1[:, 1] <= height - 1 - margin)
     return p1, ok
+
+
+def patch_ncc(first: np.ndarray, second: np.ndarray, a: np.ndarray, b: np.ndarray,
+              window: int) -> np.ndarray:
+    """Zero-mean normalised cross-correlation (the paper's correlation coefficient, §2.3.3,
+    ``TM_CCOEFF_NORMED``) of the ``window`` x ``window`` patch of ``first`` around each point of
+    ``a`` with that of ``second`` around the matching point of ``b`` (N x 2, sub-pixel: bilinear).
+    LK reports where it converged, not how well the patches agree: on noise, blur or a blank
+    image it converges somewhere all the same. A patch without contrast (std below
+    ``MIN_PATCH_STD``) scores 0. Returns N scores in [-1, 1]."""
+    n = len(a)
+    if n == 0:
+        return np.zeros(0)
+    r = (window - 1) / 2.0
+    offsets = np.arange(window, dtype=np.float32) - np.float32(r)
+    ox, oy = np.meshgrid(offsets, offsets)
+    patches = []
+    for image, points in ((first, a), (second, b)):
+        points = np.asarray(points, np.float32)
+        map_x = (points[:, 0, None, None] + ox).reshape(n * window, window)
+        map_y = (points[:, 1, None, None] + oy).reshape(n * window, window)
+        patch = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        patch = patch.reshape(n, window * window).astype(np.float32)
+        patches.append(patch - patch.mean(axis=1, keepdims=True))
+    p, q = patches
+    norm_p, norm_q = np.sqrt((p * p).sum(axis=1)), np.sqrt((q * q).sum(axis=1))
+    flat = (norm_p < MIN_PATCH_STD * window) | (norm_q < MIN_PATCH_STD * window)
+    score = (p * q).sum(axis=1) / np.maximum(norm_p * norm_q, 1e-6)
+    return np.where(flat, 0.0, score)
 
 
 def track_fb(first, second, points, guess, window, levels, fb_px):
