@@ -48,6 +48,7 @@ from rovlib.images import check_image
 STAGES = ("rectify", "enhance", "detect", "stereo", "triangulate", "track", "solve")
 MIN_PLANE_POINTS = 10
 FAST_MOTION_PX = 60  # klt: predicted image motion (half-resolution px) that calls for more LK
+PLANE_FILL = 0.6  # klt plane_depth: only when stereo matched fewer than this share of the points
 TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
@@ -75,6 +76,7 @@ class PipelineConfig:
     tracker: str = "descriptor"
     klt_window: int = 11  # LK window, px of the half-resolution image (22 px at full resolution)
     klt_levels: int = 2  # LK pyramid levels above the half-resolution image
+    klt_fast_window: int = 0  # LK window when the predicted motion is fast (0: klt_window + 4)
     klt_stereo_window: int = 15  # left -> right LK window, half-resolution px: a larger patch
     # averages more noise out of the disparity, and with one level and a close guess it is cheap
     klt_stereo_levels: int = 1  # left -> right: the guess (last disparity) is close
@@ -82,13 +84,19 @@ class PipelineConfig:
     epipolar_px: float = 1.0  # |y_left - y_right| allowed in rectified px
     refill: float = 0.8  # detect new points when fewer than refill x max_features remain
     min_ncc: float = tracking.MIN_NCC  # least correlation coefficient of an LK stereo match
+    plane_depth: bool = False  # klt: depth from the disparity plane where stereo finds none
     min_inliers: int = 12  # a klt twist needs this many consensus points (one jump fools fewer)
 
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
 DESCRIPTOR = PipelineConfig()
 # LK tracking: ~150 points suffice for six unknowns, and every point costs LK time twice.
-TRACKING = PipelineConfig(tracker="klt", enhancement="none", max_features=150)
+# Close to the bottom (0.2 m: ~170 px of image motion a frame, the right camera sees under half
+# of the left image) the larger LK window and the plane's depths took the surge error of the
+# envelope cell 0.2 m, 0.2 m/s from 9.6/26 to 2.9/9.9 mm/s (median/p90) and its valid share from
+# 92 % to 100 %; from 0.3 m on neither changes an estimate (issue 16).
+TRACKING = PipelineConfig(tracker="klt", enhancement="none", max_features=150,
+                          klt_fast_window=31, plane_depth=True)
 FAST = TRACKING
 TRACKERS = ("descriptor", "klt")
 
@@ -360,7 +368,21 @@ class VisionPipeline:
         lap("stereo")
         xyz = stereo.triangulate(rect, disparity, self.f, self.cx, self.cy, self.baseline) \
             if len(rect) else np.empty((0, 3))
-        distance, altitude, distance_ok = self._distance(xyz)
+        distance, altitude, distance_ok = self._distance(xyz)  # the stereo points only
+        matched = np.isfinite(disparity)
+        plane_now = self._plane(rect[matched], disparity[matched])
+        if s.plane_depth and plane_now is not None and matched.sum() < PLANE_FILL * len(rect):
+            # Points the right camera does not see (close to the bottom it sees under half of
+            # the left image) get their depth from this frame's disparity plane: the twist is
+            # then solved over the whole image, not a strip, where a surge and a pitch rate
+            # move the points alike (the error of v follows Z x that of p). A point off the
+            # plane (relief) moves unlike the rest and drops out of the consensus.
+            guessed = rect @ plane_now[:2] + plane_now[2]
+            lo = self.disparity_range[0] if self.disparity_range else 1.0
+            fill = ~matched & (guessed >= lo)
+            disparity = np.where(fill, guessed, disparity)
+            xyz[fill] = stereo.triangulate(rect[fill], disparity[fill], self.f, self.cx, self.cy,
+                                           self.baseline)
         good = np.isfinite(disparity)
         normalised = np.column_stack([(rect[:, 0] - self.cx) / self.f,
                                       (rect[:, 1] - self.cy) / self.f]) if len(rect) else \
@@ -393,10 +415,9 @@ class VisionPipeline:
             last_twist, age = state.twist, state.twist_age + 1
         else:
             last_twist, age = None, 0
-        self._klt = _Tracks(small_left, rect[good], disparity[good], last_twist, age,
-                            self._plane(rect[good], disparity[good]))
+        self._klt = _Tracks(small_left, rect[good], disparity[good], last_twist, age, plane_now)
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
-        return self._result(twist, valid, reason, int(len(rect)), int(good.sum()), n_pairs,
+        return self._result(twist, valid, reason, int(len(rect)), int(matched.sum()), n_pairs,
                             n_inliers, distance, altitude, distance_ok, timings, lap)
 
     def _follow(self, state: _Tracks, small_left: np.ndarray):
@@ -414,7 +435,7 @@ class VisionPipeline:
         if guess is not None and np.median(np.abs(guess - points).max(axis=1)) > FAST_MOTION_PX:
             # fast image motion (close to the bottom): the patch changes more between frames
             # (scale, blur), and a larger window and one more level hold on to it
-            window, levels = window + 4, levels + 1
+            window, levels = s.klt_fast_window or window + 4, levels + 1
         half, ok = tracking.track_fb(state.small, small_left, points, guess, window, levels,
                                      s.fb_px)
         if ok.sum() >= enough:
