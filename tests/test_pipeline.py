@@ -294,3 +294,55 @@ def test_the_stereo_search_narrows_to_the_last_bottom(windows, camera):
     configured = p.disparity_range
     assert lo <= true_disparity <= hi
     assert hi - lo < 0.5 * (configured[1] - configured[0]), ((lo, hi), configured)
+
+
+def test_lk_patch_correlation_is_the_correlation_coefficient_of_cv2():
+    from rovlib import tracking
+    rng = np.random.default_rng(3)
+    first = cv2.GaussianBlur(rng.integers(0, 256, (80, 90), dtype=np.uint8), (5, 5), 1.5)
+    second = rng.integers(0, 256, (80, 90), dtype=np.uint8)
+    a = np.array([[20.0, 30.0], [50.0, 40.0], [60.0, 25.0]], np.float32)
+    b = np.array([[25.0, 33.0], [44.0, 51.0], [30.0, 30.0]], np.float32)
+    found = tracking.patch_ncc(first, second, a, b, 15)
+    for (xa, ya), (xb, yb), score in zip(a.astype(int), b.astype(int), found):
+        reference = cv2.matchTemplate(second[yb - 7:yb + 8, xb - 7:xb + 8].astype(np.float32),
+                                      first[ya - 7:ya + 8, xa - 7:xa + 8].astype(np.float32),
+                                      cv2.TM_CCOEFF_NORMED)[0, 0]
+        assert score == pytest.approx(reference, abs=1e-4)
+    assert tracking.patch_ncc(first, first, a, a, 15) == pytest.approx(1.0, abs=1e-5)
+    flat = np.full_like(first, 120)
+    assert (tracking.patch_ncc(flat, first, a, a, 15) == 0).all()  # no contrast: no match
+
+
+def test_fast_flags_noise_and_blank_frames_after_good_ones_invalid(windows, camera):
+    # issue 16: LK converges somewhere on noise too; a noise pair right after good frames got a
+    # valid distance (0.47 m) from the stereo LK started at the last disparities
+    rng = np.random.default_rng(11)
+    vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    frames = windows["survey"]
+    for bad in ("noise", "same noise", "blank"):
+        for frame in frames[:3]:
+            assert vision.process(*frame.images).valid or frame is frames[0]
+        for _ in range(2):
+            noise = rng.integers(0, 256, frames[0].images[0].shape, dtype=np.uint8)
+            pair = {"noise": (noise, rng.permutation(noise.ravel()).reshape(noise.shape)),
+                    "same noise": (noise, noise),
+                    "blank": (np.full_like(noise, 90), np.full_like(noise, 90))}[bad]
+            estimate = vision.process(*pair)
+            assert not estimate.valid and not estimate.distance_valid, (bad, estimate.reason)
+            assert np.isfinite(estimate.twist).all() and np.isfinite(estimate.distance_m)
+
+
+def test_fast_holds_at_close_range_against_the_rendered_truth(camera):
+    # the envelope's closest cell (issue 16): 0.2 m at 0.2 m/s, ~170 px of image motion a frame,
+    # the right camera sees under half of the left image; before: 1 in 8 intervals lost and the
+    # surge error 9.6 / 26 mm/s (median / p90) over 40 intervals
+    flight = recording.fly_window(scenarios.envelope(0.2, 0.2), 5.0, 7, camera=camera)
+    truth = recording.truth_rows(flight)
+    vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    estimates = [vision.process(*frame.images) for frame in flight]
+    assert all(e.valid for e in estimates[1:]), [e.reason for e in estimates]
+    surge = [abs(e.twist[1] - t["v"]) * 1e3 for e, t in zip(estimates[1:], truth)]
+    assert np.median(surge) < 6, surge  # measured 2.9 median over 40 intervals
+    distance = [abs(e.distance_m - f.distance_m) / f.distance_m for e, f in zip(estimates, flight)]
+    assert max(distance) < 0.01
