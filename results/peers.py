@@ -18,14 +18,15 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from rovlib import experiments
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from publish import replace_section  # noqa: E402  (results/publish.py, a script beside this one)
 
 HERE = Path(__file__).resolve().parent
 BEGIN, END = "<!-- peers:begin -->", "<!-- peers:end -->"
@@ -135,16 +136,7 @@ def main(argv=None) -> int:
         target = HERE / "flights_orbslam3_mono_summaries.json"
         target.write_text(json.dumps(summaries_from(Path(args.summaries_from)), indent=1) + "\n")
     page = Path(args.page)
-    text = page.read_text()
-    if text.count(BEGIN) != 1 or text.count(END) != 1:
-        raise SystemExit(f"{page} needs one {BEGIN} and one {END} line")
-    head, rest = text.split(BEGIN)
-    _, tail = rest.split(END)
-    new = f"{head}{BEGIN}\n{page_markdown(page.parent)}\n{END}{tail}"
-    handle, temporary = tempfile.mkstemp(dir=page.parent, suffix=".md.partial")
-    with os.fdopen(handle, "w") as out:
-        out.write(new)
-    os.replace(temporary, page)
+    replace_section(page, BEGIN, END, lambda: page_markdown(page.parent))
     print(f"wrote {page}")
     return 0
 

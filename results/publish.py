@@ -97,6 +97,21 @@ def campaign_markdown(flights: list[dict]) -> str:
     return "\n".join(parts)
 
 
+def replace_section(page: Path, begin: str, end: str, body) -> None:
+    """Put ``body()`` between the page's one ``begin`` and one ``end`` line, through a temporary
+    file: when the markers are missing or ``body`` fails, the page is left as it was."""
+    text = page.read_text()
+    if text.count(begin) != 1 or text.count(end) != 1:
+        raise SystemExit(f"{page} needs one {begin} and one {end} line")
+    head, rest = text.split(begin)
+    _, tail = rest.split(end)
+    new = f"{head}{begin}\n{body()}\n{end}{tail}"
+    handle, temporary = tempfile.mkstemp(dir=page.parent, suffix=".md.partial")
+    with os.fdopen(handle, "w") as out:
+        out.write(new)
+    os.replace(temporary, page)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("flights")
@@ -111,16 +126,7 @@ def main(argv=None) -> int:
     if not flights:
         raise SystemExit(f"{args.flights} holds no flights")
     readme = Path(args.readme)
-    text = readme.read_text()
-    if text.count(BEGIN) != 1 or text.count(END) != 1:
-        raise SystemExit(f"{readme} needs one {BEGIN} and one {END} line")
-    head, rest = text.split(BEGIN)
-    _, tail = rest.split(END)
-    new = f"{head}{BEGIN}\n{campaign_markdown(flights)}\n{END}{tail}"
-    handle, temporary = tempfile.mkstemp(dir=readme.parent, suffix=".md.partial")
-    with os.fdopen(handle, "w") as out:
-        out.write(new)
-    os.replace(temporary, readme)
+    replace_section(readme, BEGIN, END, lambda: campaign_markdown(flights))
     tables.write_csv(experiments.aggregate(flights), args.tables, experiments.CSV_COLUMNS)
     print(f"wrote {readme} and {args.tables} from {len(flights)} flights")
     return 0
