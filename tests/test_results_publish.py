@@ -12,12 +12,17 @@ from rovlib import experiments
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def publish():
-    spec = importlib.util.spec_from_file_location("publish", ROOT / "results" / "publish.py")
+def results_script(name: str):
+    """results/NAME.py, a script rather than a package module, loaded by its path."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "results" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="module")
+def publish():
+    return results_script("publish")
 
 
 def flights_file(path, iae, code="abc"):
@@ -83,10 +88,7 @@ def test_one_seed_ranking_counts_lower_higher_and_ties_by_hand():
 
 @pytest.fixture(scope="module")
 def peers():
-    spec = importlib.util.spec_from_file_location("peers", ROOT / "results" / "peers.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return results_script("peers")
 
 
 def test_the_peers_page_is_rewritten_between_its_markers_only(peers, tmp_path):
