@@ -55,6 +55,7 @@ from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.rig import Lasers, Mount
 # the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
 # its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
+from rovlib.measurements import InertialSample
 from rovlib.sim import conditions, recording
 from rovlib.sim.scenarios import Scenario, Setpoints
 from rovlib.sim.sensors import InertialUnit
@@ -200,6 +201,7 @@ class Pilot:
         self._last_images = None
         self._processed_t = None
         self._integral = 0.0  # ∫ surge error dt, for the optional integral action
+        self._last_inertial_t = None  # the last inertial sample's time (rovlib preset's heading)
         params = PARAMETER_SETS[settings.vehicle]  # the surge feedforward's damping
         self.rovlib = rovlib_control.RovlibController(
             settings.period_s, settings.gains, layout=layout,
@@ -324,7 +326,9 @@ class Pilot:
         if rov is None:
             yaw = self.pd["heading"].command(math.degrees(setpoints.heading_rad), heading_deg)
         else:
-            yaw = rov.yaw(setpoints.heading_rad, readings.heading_rad, _yaw_rate(readings))
+            yaw = rov.yaw(setpoints.heading_rad, readings.heading_rad, _yaw_rate(readings),
+                          gyro_heading_change(readings, self._last_inertial_t))
+            self._last_inertial_t = _last_inertial_time(readings, self._last_inertial_t)
         if safe:
             surge_cmd = 0.0
             self._integral = 0.0
@@ -384,8 +388,38 @@ class Pilot:
                         estimate.n_tracked if estimate else 0, timings)
 
 
+def gyro_heading_change(readings: Readings, since: float | None) -> float | None:
+    """The heading change (rad) the inertial unit's gyro samples in ``readings`` integrate to
+    since time ``since`` (the last loop's last sample): ψ̇ = (q sin φ + r cos φ) / cos θ (the
+    Euler-angle rate of the body rates, Fossen 2011, eq. 2.29) over each sample's interval;
+    None without samples (the unit is not fitted, or the first loop) or with a NaN."""
+    samples = [s for s in readings.samples if isinstance(s, InertialSample)]
+    if not samples or since is None:
+        return None
+    total, previous = 0.0, since
+    for s in samples:
+        p, q, r = (float(v) for v in s.angular_rate)
+        rate = (q * math.sin(s.roll) + r * math.cos(s.roll)) / math.cos(s.pitch)
+        if not math.isfinite(rate):
+            return None
+        total += rate * (s.time - previous)
+        previous = s.time
+    return total
+
+
+def _last_inertial_time(readings: Readings, previous: float | None) -> float | None:
+    times = [s.time for s in readings.samples if isinstance(s, InertialSample)]
+    return times[-1] if times else previous
+
+
 def _yaw_rate(readings: Readings) -> float | None:
-    """The gyro's yaw rate (rad/s) in this loop's readings (the latest ``ImuSample``), or None."""
+    """The gyro's heading rate (rad/s) now: the latest inertial unit sample's, else the latest
+    ``ImuSample``'s yaw rate, or None."""
+    for sample in reversed(readings.samples):
+        if isinstance(sample, InertialSample):
+            p, q, r = (float(v) for v in sample.angular_rate)
+            rate = (q * math.sin(sample.roll) + r * math.cos(sample.roll)) / math.cos(sample.pitch)
+            return rate if math.isfinite(rate) else None
     for sample in reversed(readings.samples):
         rate = getattr(sample, "yaw_rate", None)
         if rate is not None:

@@ -59,17 +59,22 @@ class Gains:
     largest share of the command."""
 
     heading_scaling: tuple = (0.03, 0.015, 1.0)
-    heading_ki: float = 0.0
+    heading_ki: float = 0.03
     heading_integral_limit: float = 0.2
     heading_ramp_deg_s: float = 50.0
+    heading_band_deg: float = 2.0  # the heading integral integrates only this close
     compass_gain: float = 0.05
+    gyro_bias_gain: float = 0.015  # k_b (1/s²) of the heading estimate's gyro-bias state
     surge_scaling: tuple = (2.0, 3.0, 1.0)
     surge_ki: float = 0.5
     surge_integral_limit: float = 0.3
     surge_feedforward: bool = True
-    distance_scaling: tuple = (1.0, 3.0, 1.25)
-    distance_ki: float = 0.02
+    distance_scaling: tuple = (2.0, 4.0, 1.25)
+    distance_ki: float = 1.0
     distance_integral_limit: float = 0.3
+    distance_ramp_m_s: float = 0.07  # 0: no ramp, the step itself
+    distance_band_m: float = 0.005  # the distance integral integrates only this close
+    distance_decel_m_s2: float = 0.02  # the ramp's deceleration before the setpoint
     yaw_share: float = 1.0
 
     def check(self) -> "Gains":
@@ -83,11 +88,12 @@ class Gains:
             if not ok:
                 raise RovlibError(f"gain {name} must be three positive factors (error, "
                                   f"derivative, output), got {value!r}")
-        for name in ("heading_ki", "surge_ki", "distance_ki"):
+        for name in ("heading_ki", "surge_ki", "distance_ki", "gyro_bias_gain"):
             require_non_negative(f"gain {name}", getattr(self, name))
         for name in ("heading_integral_limit", "surge_integral_limit",
-                     "distance_integral_limit", "heading_ramp_deg_s"):
+                     "distance_integral_limit", "heading_ramp_deg_s", "heading_band_deg", "distance_band_m", "distance_decel_m_s2"):
             require_positive(f"gain {name}", getattr(self, name))
+        require_non_negative("gain distance_ramp_m_s", self.distance_ramp_m_s)
         for name in ("compass_gain", "yaw_share"):
             value = require_positive(f"gain {name}", getattr(self, name))
             if value > 1:
@@ -146,9 +152,9 @@ class FuzzyPDI:
         return -(measurement - previous) / (age * self.dt)
 
     def command(self, setpoint: float, error: float | None, rate: float | None,
-                feedforward: float = 0.0) -> float:
+                feedforward: float = 0.0, integrate: bool = True) -> float:
         """``error`` = setpoint − measurement (None when there is none), ``rate`` its time
-        derivative (None: 0)."""
+        derivative (None: 0); ``integrate=False`` holds the integral this loop."""
         target = as_finite(f"{self.name} setpoint", setpoint)
         limits = self.setpoint_range
         if limits is not None and not limits[0] <= target <= limits[1]:
@@ -163,7 +169,7 @@ class FuzzyPDI:
         rate = 0.0 if rate is None or not math.isfinite(rate) else rate
         feedforward = feedforward if math.isfinite(feedforward) else 0.0
         pd = self.ku * self.surface(self.ke * error, self.kd * rate)
-        if self.ki > 0:
+        if self.ki > 0 and integrate:
             bound = self.integral_limit / self.ki
             trial = feedforward + pd + self.ki * self.integral
             saturated = (trial >= 1.0 and error > 0) or (trial <= -1.0 and error < 0)
@@ -176,36 +182,55 @@ class FuzzyPDI:
 
 
 class HeadingEstimate:
-    """Complementary filter of gyro yaw rate and compass, in degrees (unwrapped)."""
+    """Complementary filter of gyro and compass with a gyro-bias state, in degrees (unwrapped).
 
-    def __init__(self, dt: float, compass_gain: float):
+    Each loop the estimate moves by the gyro's heading increment (``delta_deg``: the inertial
+    unit's samples integrated over the loop, or the one rate sample times Δt), less the
+    estimated bias times Δt, and is pulled towards the compass by ``compass_gain`` of the
+    innovation ν = compass − estimate. The bias integrates the innovation (b ← b − k_b Δt ν), a
+    second-order (PI) complementary filter as AHRS filters do (Mahony et al., "Nonlinear
+    complementary filters on the special orthogonal group", IEEE TAC 53(5), 2008): a constant
+    gyro bias then leaves no heading offset, where a first-order filter leaves b Δt / gain."""
+
+    def __init__(self, dt: float, compass_gain: float, bias_gain: float = 0.0):
         self.dt = dt
         self.gain = compass_gain
-        self.value = None  # degrees, continuous
-        self.rate = None  # deg/s, the last gyro rate
+        self.bias_gain = bias_gain  # k_b, 1/s²
+        self.reset()
 
     def reset(self) -> None:
-        self.value = self.rate = None
+        self.value = self.rate = None  # degrees (continuous), the last rate deg/s (bias removed)
+        self.bias = 0.0  # deg/s
 
-    def update(self, compass_deg: float, yaw_rate_deg_s: float | None) -> float | None:
+    def update(self, compass_deg: float, yaw_rate_deg_s: float | None,
+               delta_deg: float | None = None) -> float | None:
+        """``yaw_rate_deg_s``: the heading rate now (the controller's derivative); ``delta_deg``:
+        the gyro's heading change since the last loop, if the unit gives its samples (else the
+        estimate integrates the rate, trapezoidal). The mean rate over the loop lags the rate
+        now by half a loop, enough to make the heading limit-cycle if the derivative used it."""
         rate_ok = yaw_rate_deg_s is not None and math.isfinite(yaw_rate_deg_s)
+        delta_ok = delta_deg is not None and math.isfinite(delta_deg)
         compass_ok = math.isfinite(compass_deg)
         if self.value is None:
             if not compass_ok:
                 return None
             self.value = compass_deg
-            self.rate = yaw_rate_deg_s if rate_ok else None
+            self.rate = yaw_rate_deg_s - self.bias if rate_ok else None
             return self.value
-        if rate_ok:
-            # trapezoidal: the rate at the last loop and now
-            previous = self.rate if self.rate is not None else yaw_rate_deg_s
-            self.value += 0.5 * (previous + yaw_rate_deg_s) * self.dt
-            self.rate = yaw_rate_deg_s
-        else:
-            self.rate = None
+        moved = delta_ok or rate_ok
+        if delta_ok:
+            self.value += delta_deg - self.bias * self.dt
+        elif rate_ok:
+            rate = yaw_rate_deg_s - self.bias
+            previous = self.rate if self.rate is not None else rate
+            self.value += 0.5 * (previous + rate) * self.dt
+        self.rate = yaw_rate_deg_s - self.bias if rate_ok else None
         if compass_ok:
-            gain = self.gain if rate_ok else 1.0  # no gyro: the compass alone
-            self.value += gain * fuzzy.wrap_degrees(compass_deg - self.value)
+            innovation = fuzzy.wrap_degrees(compass_deg - self.value)
+            gain = self.gain if moved else 1.0  # no gyro: the compass alone
+            self.value += gain * innovation
+            if moved:
+                self.bias -= self.bias_gain * self.dt * innovation
         return self.value
 
 
@@ -232,23 +257,30 @@ class RovlibController:
                               fuzzy.SURGE.setpoint_range)
         self.distance = FuzzyPDI("distance", g.distance_scaling, g.distance_ki,
                                  g.distance_integral_limit, dt, fuzzy.DISTANCE.setpoint_range)
-        self.estimate = HeadingEstimate(dt, g.compass_gain)
+        self.estimate = HeadingEstimate(dt, g.compass_gain, g.gyro_bias_gain)
         self._reference = None  # the ramped heading setpoint, degrees
+        self._distance_reference = None  # the ramped distance setpoint, m
         self._drag = _surge_drag(layout, surge_damping) if layout is not None else \
             (lambda speed: 0.0)
 
     def reset_surge_distance(self) -> None:
         self.surge.reset()
         self.distance.reset()
+        self._distance_reference = None
 
-    def heading_estimate(self, compass_rad: float, yaw_rate_rad_s: float | None) -> float | None:
+    def heading_estimate(self, compass_rad: float, yaw_rate_rad_s: float | None,
+                         delta_rad: float | None = None) -> float | None:
         rate = None if yaw_rate_rad_s is None else math.degrees(yaw_rate_rad_s)
-        return self.estimate.update(math.degrees(compass_rad), rate)
+        delta = None if delta_rad is None else math.degrees(delta_rad)
+        return self.estimate.update(math.degrees(compass_rad), rate, delta)
 
-    def yaw(self, setpoint_rad: float, compass_rad: float, yaw_rate_rad_s: float | None) -> float:
-        """The yaw demand; the heading estimate is updated here once per loop."""
+    def yaw(self, setpoint_rad: float, compass_rad: float, yaw_rate_rad_s: float | None,
+            delta_rad: float | None = None) -> float:
+        """The yaw demand; the heading estimate is updated here once per loop (``delta_rad``:
+        the gyro's heading change since the last loop, when the vehicle's inertial unit gives
+        its samples; else the one ``yaw_rate_rad_s``)."""
         target = math.degrees(as_finite("heading setpoint", setpoint_rad))
-        heading = self.heading_estimate(compass_rad, yaw_rate_rad_s)
+        heading = self.heading_estimate(compass_rad, yaw_rate_rad_s, delta_rad)
         if self._reference is None:
             self._reference = target if heading is None else \
                 heading + fuzzy.wrap_degrees(target - heading)
@@ -263,7 +295,11 @@ class RovlibController:
         # ė = ṙef − ψ̇: the reference's own rate is known exactly (the ramp), no kick
         ramp_rate = max(-limit, min(limit, gap)) / self.dt
         derivative = None if rate is None else ramp_rate - rate
-        return self.heading.command(target, error, derivative)
+        # the integral waits until the reference has arrived and the heading is near it: no
+        # windup through a turn (conditional integration)
+        arrived = abs(fuzzy.wrap_degrees(target - self._reference)) < 1e-9
+        return self.heading.command(target, error, derivative,
+                                    integrate=arrived and abs(error) < self.gains.heading_band_deg)
 
     def surge_command(self, setpoint: float, speed: float | None) -> float:
         ff = self._drag(setpoint) if self.gains.surge_feedforward else 0.0
@@ -271,8 +307,29 @@ class RovlibController:
         return self.surge.command(setpoint, error, self.surge.measured_rate(speed), ff)
 
     def up_command(self, setpoint: float, distance: float | None) -> float:
-        error = None if distance is None else setpoint - distance
-        return self.distance.command(setpoint, error, self.distance.measured_rate(distance))
+        measured_rate = self.distance.measured_rate(distance)
+        ramp = self.gains.distance_ramp_m_s
+        if ramp <= 0:
+            error = None if distance is None else setpoint - distance
+            return self.distance.command(setpoint, error, measured_rate)
+        target = as_finite("distance setpoint", setpoint)
+        if self._distance_reference is None:
+            self._distance_reference = target if distance is None else float(distance)
+        # as the heading's: the reference moves towards the setpoint at the ramp rate, its rate
+        # is known exactly, and the integral waits until it has arrived (no windup on a step)
+        gap = target - self._distance_reference
+        # a trapezoidal velocity profile: at most the ramp rate, and slow enough to stop at the
+        # setpoint with the deceleration the vehicle can brake (no overshoot from momentum)
+        speed = min(ramp, math.sqrt(2.0 * self.gains.distance_decel_m_s2 * abs(gap)))
+        limit = max(speed * self.dt, 1e-4 * self.dt)
+        move = max(-limit, min(limit, gap))
+        self._distance_reference += move
+        if distance is None:
+            return self.distance.command(target, None, None)
+        rate = move / self.dt + (0.0 if measured_rate is None else measured_rate)
+        error = self._distance_reference - distance
+        return self.distance.command(target, error, rate, integrate=abs(move) < 1e-12
+                                     and abs(error) < self.gains.distance_band_m)
 
 
 def _surge_drag(layout, damping: tuple[float, float]):
