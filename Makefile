@@ -7,6 +7,9 @@
 #   make peers       .venv-peers: the ORB-SLAM3 peer's own environment (GPL-3.0, peers/orbslam3/);
 #                    make test and make reproduce build it too, and go on without it if it cannot be
 #                    built (no network, another platform): the peer's tests then skip, saying why
+#   make browser     Debian's chromium and chromium-driver for the browser test of notebook 05's sliders
+#                    (apt-get, as root); make test runs it and goes on without them if they cannot be
+#                    installed (not root, no apt-get, no network): that test then skips, saying why
 #   make mutation    the same set-up plus the `mutation` extra, then mutation testing of the sampled
 #                    mutants (mutation/run.py; about an hour, one process; not part of make test)
 
@@ -20,7 +23,7 @@ PEERS_VENV  := .venv-peers
 PEERS_LOCK  := peers/orbslam3/requirements.lock
 PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test reproduce check-figures lab mutation lock clean peers
+.PHONY: test reproduce check-figures lab mutation lock clean peers browser
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -44,7 +47,33 @@ $(PEERS_STAMP): $(PEERS_LOCK)
 
 peers: $(PEERS_STAMP)
 
-test: $(STAMP) $(PEERS_STAMP)
+# The browser for tests/test_notebook_sliders_browser.py: Debian's chromium with its own chromedriver
+# (same source package, same version; tested with 150.0.7871.100-1~deb12u1 on Debian 12). Nothing to do
+# once both are there; otherwise root installs them with apt-get (output in build/browser.log), and
+# anyone else gets one line saying why the test will skip. Never fails make test.
+CHROMIUM     := /usr/bin/chromium
+CHROMEDRIVER := /usr/bin/chromedriver
+BROWSER_LOG  := build/browser.log
+APT_GET      := DEBIAN_FRONTEND=noninteractive apt-get -q -y -o Dpkg::Use-Pty=0
+browser:
+	@if [ -x $(CHROMIUM) ] && [ -x $(CHROMEDRIVER) ]; then :; \
+	elif [ "$$(id -u)" != 0 ]; then \
+	  echo "browser test will skip: $(CHROMIUM) or $(CHROMEDRIVER) missing and not root (as root: make browser, or apt-get install chromium chromium-driver)"; \
+	elif ! command -v apt-get >/dev/null 2>&1; then \
+	  echo "browser test will skip: $(CHROMIUM) or $(CHROMEDRIVER) missing and no apt-get to install chromium and chromium-driver"; \
+	else \
+	  mkdir -p build; \
+	  { $(APT_GET) install --no-install-recommends chromium chromium-driver \
+	    || { $(APT_GET) update && $(APT_GET) install --no-install-recommends chromium chromium-driver; }; \
+	  } >$(BROWSER_LOG) 2>&1; \
+	  if [ -x $(CHROMIUM) ] && [ -x $(CHROMEDRIVER) ]; then \
+	    echo "installed $$(dpkg-query -W -f='$${Package} $${Version}  ' chromium chromium-driver)(log: $(BROWSER_LOG))"; \
+	  else \
+	    echo "browser test will skip: apt-get could not install chromium and chromium-driver (no network or no such package? see $(BROWSER_LOG))"; \
+	  fi; \
+	fi
+
+test: $(STAMP) $(PEERS_STAMP) browser
 	ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures \
 	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider
 

@@ -3,7 +3,8 @@
 # OpenCV comes from PyPI (the opencv-contrib-python-headless wheel the pip environment uses), so
 # both environments run the same OpenCV build; so does Cosmic Ray (the `mutation` extra, for
 # `python mutation/run.py run`), at the exact version whose mutants mutation/sample.txt names; and
-# pymavlink and evo, pinned as in requirements.lock.
+# pymavlink, evo and selenium (the browser test of notebook 05's sliders), pinned as in
+# requirements.lock.
 # tests/test_environment.py keeps this file in step with pyproject.toml and requirements.lock.
 name: rovlib
 channels:
@@ -32,4 +33,5 @@ dependencies:
       - cosmic-ray==8.7.0
       - pymavlink==2.4.50
       - evo==1.38.1
+      - selenium==4.51.0
       - -e .

@@ -14,8 +14,9 @@ from packaging.version import Version
 TOP = Path(__file__).resolve().parents[1]
 # installed from PyPI in the conda environment too: the one OpenCV wheel; Cosmic Ray at the exact
 # version whose mutants mutation/sample.txt names; pymavlink (its generated dialects) and evo as the
-# wheels the pip environment is tested with
-PIP_ONLY = {"opencv-contrib-python-headless", "cosmic-ray", "pymavlink", "evo"}
+# wheels the pip environment is tested with; selenium, exact, as the client tested against Debian's
+# chromium-driver (tests/test_notebook_sliders_browser.py)
+PIP_ONLY = {"opencv-contrib-python-headless", "cosmic-ray", "pymavlink", "evo", "selenium"}
 NOT_IN_MAKE_TEST = {"mutation"}  # extras that `make test` does not install (`make mutation` does)
 
 
