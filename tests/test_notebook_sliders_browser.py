@@ -104,22 +104,26 @@ return handle;
 
 class Deadline:
     def __init__(self, seconds):
-        self.end = time.monotonic() + seconds
+        self.start = time.monotonic()
+        self.end = self.start + seconds
 
     def left(self):
         return self.end - time.monotonic()
 
-    def wait(self, what, probe, interval=0.25, limit=None):
-        """Poll ``probe()`` until it returns something true; fail naming ``what`` at the deadline
-        (or after ``limit`` seconds, if sooner)."""
+    def wait(self, what, probe, done, interval=0.25, limit=None):
+        """Poll ``probe()`` until ``done`` of what it returns; fail naming ``what`` and the last
+        thing seen at the deadline (or after ``limit`` seconds, if sooner)."""
         end = min(self.end, time.monotonic() + limit) if limit else self.end
-        last = None
+        seen = None
         while time.monotonic() < end:
-            last = probe()
-            if last and not isinstance(last, Exception):
-                return last
+            seen = probe()
+            if done(seen):
+                return seen
             time.sleep(interval)
-        pytest.fail(f"timed out waiting for {what} (last seen: {last!r})")
+        if isinstance(seen, dict) and seen.get("image"):
+            seen = {**seen, "image": f"<{len(seen['image'])} characters>"}
+        pytest.fail(f"timed out at {time.monotonic() - self.start:.0f} s waiting for "
+                    f"{what}; last seen: {seen!r}")
 
 
 def descendants(pid: int) -> set[tuple[int, str]]:
@@ -247,7 +251,8 @@ def test_moving_a_scaling_factor_slider_changes_the_plotted_step_and_its_iae(lab
                 return reply.status == 200
         except OSError as error:
             return error
-    deadline.wait("JupyterLab to answer on the loopback interface", server_up, limit=90)
+    deadline.wait("JupyterLab to answer on the loopback interface", server_up,
+                  lambda up: up is True, limit=90)
 
     options = webdriver.ChromeOptions()
     options.binary_location = str(CHROMIUM)
@@ -267,19 +272,18 @@ def test_moving_a_scaling_factor_slider_changes_the_plotted_step_and_its_iae(lab
             except Exception as error:  # the page still loading
                 return {"ready": False, "error": str(error)[:200]}
 
-        deadline.wait("the notebook to open with an idle kernel",
-                      lambda: (s := state())["ready"] and s["kernel"] == "idle", limit=90)
+        deadline.wait("the notebook to open with an idle kernel", state,
+                      lambda s: s["ready"] and s["kernel"] == "idle", limit=90)
         leftovers |= descendants(process.pid)  # the kernel, from now on
         started = time.monotonic()
         driver.execute_script(JS_RUN_ALL, name, PANEL_SOURCE)
 
-        def all_run():
-            s = state()
+        def all_run(s):
             if s["ready"] and s["errors"]:
                 pytest.fail(f"a notebook cell raised: {s['errors']}")
             return s["ready"] and s["kernel"] == "idle" and s["executed"] == s["code_cells"] \
-                and s["image"] and s
-        before = deadline.wait("all cells to run and the slider panel to show its plot", all_run)
+                and bool(s["image"])
+        before = deadline.wait("all cells to run and the slider panel to show its plot", state, all_run)
         run_all_s = time.monotonic() - started
         first = shown(before["text"])
         assert (float(first["ke"]), float(first["kd"]), float(first["ku"])) == PAPER_HEADING
@@ -293,11 +297,11 @@ def test_moving_a_scaling_factor_slider_changes_the_plotted_step_and_its_iae(lab
         ActionChains(driver).send_keys(Keys.ARROW_RIGHT).perform()
         moved = time.monotonic()
 
-        def updated():
-            s = state()
-            return s["kernel"] == "idle" and s["image"] and s["image"] != before["image"] \
-                and LINE.search(s["text"] or "") and shown(s["text"])["ke"] != first["ke"] and s
-        after = deadline.wait("the slider panel to redraw after the slider moved", updated, limit=60)
+        def updated(s):
+            return s["kernel"] == "idle" and bool(s["image"]) and s["image"] != before["image"] \
+                and bool(LINE.search(s["text"] or "")) and shown(s["text"])["ke"] != first["ke"]
+        after = deadline.wait("the slider panel to redraw after the slider moved", state, updated,
+                              limit=60)
         update_s = time.monotonic() - moved
     finally:
         chromium = descendants(service.process.pid) if service.process else set()
