@@ -54,7 +54,9 @@ peers: $(PEERS_STAMP)
 CHROMIUM     := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 BROWSER_LOG  := build/browser.log
-APT_GET      := DEBIAN_FRONTEND=noninteractive apt-get -q -y -o Dpkg::Use-Pty=0
+BROWSER_PACKAGES := chromium chromium-driver
+APT_GET      := DEBIAN_FRONTEND=noninteractive apt-get -q -y -o Dpkg::Use-Pty=0 \
+                -o Acquire::http::Timeout=30 -o Acquire::Retries=1
 browser:
 	@if [ -x $(CHROMIUM) ] && [ -x $(CHROMEDRIVER) ]; then :; \
 	elif [ "$$(id -u)" != 0 ]; then \
@@ -63,8 +65,8 @@ browser:
 	  echo "browser test will skip: $(CHROMIUM) or $(CHROMEDRIVER) missing and no apt-get to install chromium and chromium-driver"; \
 	else \
 	  mkdir -p build; \
-	  { $(APT_GET) install --no-install-recommends chromium chromium-driver \
-	    || { $(APT_GET) update && $(APT_GET) install --no-install-recommends chromium chromium-driver; }; \
+	  { $(APT_GET) install --no-install-recommends $(BROWSER_PACKAGES) \
+	    || { $(APT_GET) update && $(APT_GET) install --no-install-recommends $(BROWSER_PACKAGES); }; \
 	  } >$(BROWSER_LOG) 2>&1; \
 	  if [ -x $(CHROMIUM) ] && [ -x $(CHROMEDRIVER) ]; then \
 	    echo "installed $$(dpkg-query -W -f='$${Package} $${Version}  ' chromium chromium-driver)(log: $(BROWSER_LOG))"; \
