@@ -13,8 +13,9 @@ own process, to the printed precision.
 
 Needs /usr/bin/chromium, /usr/bin/chromedriver (``make browser``, which ``make test`` runs, installs
 them as root) and selenium (the ``test`` extra); skips, saying which is missing, without them.
-Everything is bounded by one deadline (``BUDGET_S``), and JupyterLab, its kernel and Chromium are
-stopped in teardown even when the test fails.
+Every wait is bounded by one deadline (``BUDGET_S``; Selenium's and chromedriver's own timeouts
+bound starting the browser), and JupyterLab, its kernel and Chromium are stopped in teardown even
+when the test fails. JupyterLab's and chromedriver's logs stay in the test's ``tmp_path``.
 """
 
 from __future__ import annotations
@@ -42,9 +43,9 @@ TOP = Path(__file__).resolve().parents[1]
 NOTEBOOK = TOP / "notebooks" / "05_controller_tuning.ipynb"
 CHROMIUM = Path(os.environ.get("ROVLIB_CHROMIUM", "/usr/bin/chromium"))
 CHROMEDRIVER = Path(os.environ.get("ROVLIB_CHROMEDRIVER", "/usr/bin/chromedriver"))
-# JupyterLab answering to the slider's redraw. The whole test takes about 60 s here (2 cores busy
-# with other work, the test at nice 19), 38 s of it the notebook's own cells under ROVLIB_QUICK;
-# three times that before it fails.
+# JupyterLab answering to the slider's redraw. The whole test took 55-81 s here (2 cores busy with
+# other work, load 4-14, the test at nice 19), 35-57 s of it the notebook's own cells under
+# ROVLIB_QUICK; about twice that before it fails.
 BUDGET_S = 180.0
 
 # The notebook's paper-preset slider panel and what its printed line says (cell "Tuning, interactively")
@@ -74,7 +75,7 @@ JS_STATE = JS_PRELUDE + """
 if (!panel) return {ready: false};
 const out = cell && cell.node.querySelector('.widget-interact .widget-output');
 const image = out && out.querySelector('img');
-const handle = cell && Array.from(cell.node.querySelectorAll('.widget-slider')).find(
+const slider = cell && Array.from(cell.node.querySelectorAll('.widget-slider')).find(
     s => s.querySelector('.widget-label').textContent.trim() === 'ke');
 return {
   ready: true,
@@ -85,7 +86,7 @@ return {
                                  .map(o => o.ename + ': ' + o.evalue)),
   text: out ? out.innerText : null,
   image: image ? image.getAttribute('src') : null,
-  readout: handle ? handle.querySelector('.widget-readout').textContent.trim() : null,
+  readout: slider ? slider.querySelector('.widget-readout').textContent.trim() : null,
 };
 """
 JS_RUN_ALL = JS_PRELUDE + """
@@ -188,7 +189,9 @@ def shown(text: str) -> re.Match:
 
 @pytest.fixture
 def lab(tmp_path):
-    """JupyterLab on 127.0.0.1 serving a copy of notebook 05; yields (base URL, token, notebook name)."""
+    """JupyterLab on 127.0.0.1 serving a copy of notebook 05: yields its process, base URL, token,
+    the notebook's name and a set to which the test adds the processes it sees below JupyterLab
+    (stopped with it)."""
     if not (CHROMIUM.is_file() and CHROMEDRIVER.is_file()):
         pytest.skip(f"needs {CHROMIUM} and {CHROMEDRIVER} (Debian's chromium and chromium-driver; "
                     f"as root: make browser)")
@@ -227,8 +230,6 @@ def lab(tmp_path):
     finally:
         stop(process, leftovers | descendants(process.pid))
         log.close()
-        if os.environ.get("ROVLIB_BROWSER_TEST_LOG"):  # to see what JupyterLab said
-            print((tmp_path / "jupyterlab.log").read_text())
 
 
 def test_moving_a_scaling_factor_slider_changes_the_plotted_step_and_its_iae(lab, tmp_path):
