@@ -3,7 +3,9 @@
 # OpenCV comes from PyPI (the opencv-contrib-python-headless wheel the pip environment uses), so
 # both environments run the same OpenCV build; so does Cosmic Ray (the `mutation` extra, for
 # `python mutation/run.py run`), at the exact version whose mutants mutation/sample.txt names; and
-# pymavlink and evo, pinned as in requirements.lock.
+# pymavlink and evo, pinned as in requirements.lock; and dask and distributed, the same wheels as
+# the pip environment (conda-forge's dask is a metapackage that brings pandas, pyarrow and bokeh,
+# which rovlib does not use).
 # tests/test_environment.py keeps this file in step with pyproject.toml and requirements.lock.
 name: rovlib
 channels:
@@ -32,4 +34,6 @@ dependencies:
       - cosmic-ray==8.7.0
       - pymavlink==2.4.50
       - evo==1.38.1
+      - dask==2026.11.0
+      - distributed==2026.11.0
       - -e .

@@ -14,8 +14,10 @@ from packaging.version import Version
 TOP = Path(__file__).resolve().parents[1]
 # installed from PyPI in the conda environment too: the one OpenCV wheel; Cosmic Ray at the exact
 # version whose mutants mutation/sample.txt names; pymavlink (its generated dialects) and evo as the
-# wheels the pip environment is tested with
-PIP_ONLY = {"opencv-contrib-python-headless", "cosmic-ray", "pymavlink", "evo"}
+# wheels the pip environment is tested with; dask and distributed as those wheels too (conda-forge's
+# dask is a metapackage of pandas, pyarrow, bokeh...)
+PIP_ONLY = {"opencv-contrib-python-headless", "cosmic-ray", "pymavlink", "evo", "dask",
+            "distributed"}
 NOT_IN_MAKE_TEST = {"mutation"}  # extras that `make test` does not install (`make mutation` does)
 
 
