@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 
 import numpy as np
@@ -198,7 +199,10 @@ def _build_parser() -> argparse.ArgumentParser:
                     "in the loop (rendered frames through the vision pipeline, Kalman filters, "
                     "fuzzy PD controllers), and write one CSV row per row of the paper's table: "
                     "condition, method, iae (mean over seeds), iae_std, unit, paper_iae. A plot "
-                    "of seed 0's runs is written beside the CSV (same name, .png).")
+                    "of seed 0's runs is written beside the CSV (same name, .png). With "
+                    "--seeds N > 1 every cell is the mean ± the half-width of its 95 % interval, "
+                    "and every column after the first says whether it differs from the first by "
+                    "more than the spread between seeds (paired by seed).")
     experiment.add_argument("--table", required=True, choices=("2", "3", "4", "5", "all"),
                             help="the paper's table: 2 heading, 3 surge, 4 distance, 5 combined, "
                                  "all (2-5, and Table 6's loop times)")
@@ -218,13 +222,34 @@ def _build_parser() -> argparse.ArgumentParser:
                                  "it); default stereo-fast")
     experiment.add_argument("--flights", metavar="CSV",
                             help="one row per finished flight, appended as each ends; flights "
-                                 "already in it from the same code are not flown again "
-                                 "(default: OUT_flights.csv beside --out)")
+                                 "already in it, flown by the same code with the same settings, "
+                                 "are not flown again (default: OUT_flights.csv beside --out); "
+                                 "nor are flights in the result cache (rovlib cache info)")
     experiment.add_argument("--duration", type=float, metavar="S",
                             help="seconds per run (default: each scenario's own length)")
     experiment.add_argument("--jobs", type=int, default=1,
-                            help="parallel processes through joblib (default 1; -1 all cores)")
+                            help="parallel processes through joblib (default 1; -1 all cores); "
+                                 "with --scheduler local, the local cluster's workers")
+    experiment.add_argument("--scheduler", metavar="ADDRESS|local",
+                            help="run every flight as a task on a Dask cluster: local (a "
+                                 "LocalCluster of --jobs worker processes on 127.0.0.1, closed "
+                                 "at the end) or a running scheduler's address, e.g. "
+                                 "tcp://HOST:8786 (its workers must run this rovlib)")
     experiment.set_defaults(run=_run_experiment)
+
+    cache = commands.add_parser(
+        "cache", help="the result cache of finished flights: what it holds, or clear it",
+        description="Every flight a campaign flies is kept in the result cache, keyed by the "
+                    "flight, every loop setting it flies with and the code version, so a rerun "
+                    "flies only what changed. It lives in $ROVLIB_CACHE if set (off or 0: no "
+                    "cache), else build/cache/ of the checkout, else ~/.cache/rovlib.")
+    cache.add_argument("action", choices=("info", "clear"),
+                       help="info: where it is, how many entries of this code and of other "
+                            "code, their size; clear: remove the entries")
+    cache.add_argument("--other-code", action="store_true",
+                       help="with clear: only the entries of other code versions (never served "
+                            "again)")
+    cache.set_defaults(run=_run_cache)
 
     live = commands.add_parser(
         "live", help="run the closed loop (simulator) and write its run log as it goes",
@@ -489,9 +514,9 @@ def _run_experiment(args: argparse.Namespace) -> int:
     logs = {}
     rows, flights = experiments.campaign(numbers, methods, args.seeds, args.duration,
                                          n_jobs=args.jobs, flights_path=flights_path, logs=logs,
-                                         progress=sys.stderr.isatty())
+                                         progress=sys.stderr.isatty(), scheduler=args.scheduler)
     tables.write_csv(rows, out, experiments.CSV_COLUMNS)
-    print(experiments.side_by_side(rows))
+    print(experiments.side_by_side(rows, flights))
     if args.table == "all":
         print()
         print(experiments.table6_markdown(experiments.loop_times(flights, methods)))
@@ -503,6 +528,31 @@ def _run_experiment(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {out} and {flights_path} (one row per flight); no plot: seed 0's flights "
               f"came from {flights_path}, which keeps their numbers, not their logs")
+    return 0
+
+
+def _run_cache(args: argparse.Namespace) -> int:
+    from rovlib import cache, experiments
+
+    if args.other_code and args.action != "clear":
+        raise RovlibError("--other-code goes with clear")
+    code = experiments.code_version()
+    where = cache.folder()
+    if where is None:
+        print(f"the result cache is off ({cache.ENVIRONMENT}={os.environ[cache.ENVIRONMENT]})")
+        return 0
+    if args.action == "clear":
+        removed = cache.clear(keep_code=code if args.other_code else None)
+        kind = "of other code " if args.other_code else ""
+        print(f"removed {removed} entries {kind}from {where}")
+        return 0
+    held = cache.info(code)
+    size = held["bytes"]
+    print(f"{where}: {held['entries']} flights, "
+          f"{f'{size / 1e6:.1f} MB' if size >= 1e6 else f'{size / 1e3:.0f} kB'}; "
+          f"{held['this_code']} of this code ({code}), "
+          f"{held['entries'] - held['this_code']} of other code (never served; "
+          f"rovlib cache clear --other-code removes them)")
     return 0
 
 

@@ -25,17 +25,17 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
-import tempfile
+import platform
+import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from joblib import Parallel, delayed
 from scipy import stats
 from tqdm.auto import tqdm
 
-from rovlib import loop, pipeline
+from rovlib import cache, engine, loop, pipeline
 from rovlib import tables as tables_module
 from rovlib.errors import RovlibError, require_positive
 from rovlib.sim import scenarios
@@ -187,24 +187,94 @@ def code_version() -> str:
     """A hash of every source file of the package: a cached flight is reused only when the code
     that flew it is the code that runs now."""
     root = Path(__file__).parent
+    return _files_hash(root, sorted(root.rglob("*.py")))
+
+
+def peer_version() -> str:
+    """A hash of the ORB-SLAM3 peer's own sources and pins (``peers/orbslam3/``: its server, its
+    vocabulary builder, its ``requirements.lock``), which ``code_version`` does not cover: part
+    of a peer column's cache key. Empty where the checkout has no peer folder."""
+    from rovlib import orbslam3
+
+    folder = orbslam3.PEER_DIR
+    if not folder.is_dir():
+        return ""
+    return _files_hash(folder, sorted(p for p in folder.rglob("*")
+                                      if p.is_file() and p.suffix in (".py", ".lock")))
+
+
+# the libraries a flight's numbers rest on (rendering, vision, filters, the fuzzy surface)
+NUMERIC_LIBRARIES = ("numpy", "scipy", "opencv-contrib-python-headless", "scikit-fuzzy",
+                     "filterpy")
+
+
+def environment_version() -> dict:
+    """Python's version and those of ``NUMERIC_LIBRARIES`` ("" for one not installed): part of
+    every cache key, since the same code on another OpenCV or NumPy may fly otherwise."""
+    from importlib import metadata
+
+    def version(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return ""
+
+    return {"python": platform.python_version(), **{n: version(n) for n in NUMERIC_LIBRARIES}}
+
+
+def _files_hash(root: Path, paths) -> str:
     digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    for path in paths:
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
 
+def flight_settings(flight: Flight, settings: loop.LoopSettings) -> loop.LoopSettings:
+    """The settings ``flight`` flies with in a campaign of ``settings``: its column's method and
+    pipeline configuration, its seed."""
+    return dataclasses.replace(column_settings(flight.column, settings), seed=flight.seed)
+
+
+def flight_description(flight: Flight, settings: loop.LoopSettings, code: str,
+                       environment: dict | None = None) -> dict:
+    """Everything that determines ``flight`` in a campaign of ``settings`` flown by code version
+    ``code``: the flight, every field of the settings it flies with (``flight_settings``), the
+    code version, the numeric libraries' versions (``environment_version``) and, for a peer
+    column, the peer's (``peer_version``). The result cache's key (``rovlib.cache``)."""
+    description = {
+        "flight": {"scenario": flight.scenario, "speed_m_s": float(flight.speed),
+                   "column": flight.column, "seed": int(flight.seed),
+                   "duration_s": None if flight.duration is None else float(flight.duration)},
+        "settings": dataclasses.asdict(flight_settings(flight, settings)), "code": code,
+        "environment": environment_version() if environment is None else environment}
+    if COLUMNS[flight.column].config in PEER_FRONT_ENDS:
+        description["peer"] = peer_version()
+    return description
+
+
 def _fly(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log]:
     s = scenarios.scenario(flight.scenario, flight.speed)
-    run_settings = dataclasses.replace(column_settings(flight.column, settings), seed=flight.seed)
-    return flight, loop.run(s, flight.duration, run_settings)
+    return flight, loop.run(s, flight.duration, flight_settings(flight, settings))
+
+
+def _task(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log, dict]:
+    """One flight as an engine runs it (``rovlib.engine``), with the code version and the
+    libraries of the process that flew it: a worker of a cluster may run other code."""
+    flight, log = _fly(flight, settings)
+    return flight, log, {"code": code_version(), "environment": environment_version()}
+
+
+def _identity(flight: Flight, code: str) -> dict:
+    """The first six ``FLIGHT_COLUMNS``: which flight, by which code."""
+    return {"scenario": flight.scenario, "speed_m_s": flight.speed, "column": flight.column,
+            "seed": flight.seed, "duration_s": "" if flight.duration is None else flight.duration,
+            "code": code}
 
 
 def _flight_row(flight: Flight, log: loop.Log, code: str) -> dict:
     peer_cpu = np.asarray(log["ms_peer_cpu"][1:], float)
-    return {"scenario": flight.scenario, "speed_m_s": flight.speed, "column": flight.column,
-            "seed": flight.seed, "duration_s": "" if flight.duration is None else flight.duration,
-            "code": code, **{f"iae_{q}": loop.iae(log, q) for q in UNITS},
+    return {**_identity(flight, code), **{f"iae_{q}": loop.iae(log, q) for q in UNITS},
             "loop_ms_mean": float(np.mean(log["loop_ms"][1:])),
             "loop_ms_median": float(np.median(log["loop_ms"][1:])),
             "loop_ms_p99": float(np.percentile(log["loop_ms"][1:], 99)), "loops": len(log),
@@ -214,14 +284,37 @@ def _flight_row(flight: Flight, log: loop.Log, code: str) -> dict:
             else math.nan}
 
 
-def _read_flights(path: Path, code: str) -> dict[tuple, dict]:
-    """The finished flights in ``path`` flown by this code, by key (a torn last line, from a
-    killed campaign, is skipped)."""
+def _keys_file(path: Path) -> Path:
+    """Beside a flights file: for each of its rows, the result-cache key of the flight it holds
+    (``flight_description``): JSON lines ``{"line": N, "key": SHA-256}``, N the row's line."""
+    return path.with_name(path.stem + "_keys.jsonl")
+
+
+def _read_keys(path: Path) -> dict[int, str]:
+    keys = {}
+    if _keys_file(path).exists():
+        for text in _keys_file(path).read_text().splitlines():
+            try:
+                entry = json.loads(text)
+                keys[int(entry["line"])] = str(entry["key"])
+            except (ValueError, KeyError, TypeError):
+                continue  # a torn last line, from a killed campaign
+    return keys
+
+
+def _read_flights(path: Path, code: str, keys: dict[tuple, str] | None = None
+                  ) -> dict[tuple, dict]:
+    """The finished flights in ``path`` flown by this code, by ``Flight.key`` (a torn last line,
+    from a killed campaign, is skipped). With ``keys`` (``Flight.key`` -> the cache key of the
+    flight as this campaign would fly it), only the rows whose line ``_keys_file`` says were
+    flown exactly so: a row flown with other settings is not this campaign's."""
     if not path.exists():
         return {}
+    flown_as = _read_keys(path) if keys is not None else {}
     done = {}
     with open(path, newline="") as file:
-        for row in csv.DictReader(file):
+        reader = csv.DictReader(file)
+        for row in reader:
             if row.get("code") != code or None in row.values():
                 continue
             try:
@@ -232,51 +325,101 @@ def _read_flights(path: Path, code: str) -> dict[tuple, dict]:
                                    else row.get(k) or "nan") for k in FLIGHT_COLUMNS[6:]}
             except (KeyError, ValueError):
                 continue
-            done[flight.key(code)] = {**row, **values}
+            key = flight.key(code)
+            if keys is not None and (key not in keys or flown_as.get(reader.line_num) != keys[key]):
+                continue
+            done[key] = {**row, **values}
     return done
+
+
+class _FlightsFile:
+    """Appending to a flights file: one CSV row per finished flight, flushed at once, its cache
+    key beside it (``_keys_file``) and seed 0's log in ``FLIGHTS_logs/``. A torn last line left
+    by a killed campaign is ended first, so that it stays a line of its own."""
+
+    def __init__(self, path: Path | None, code: str):
+        self.path, self.code = path, code
+        self.log_dir = None if path is None else path.with_name(path.stem + "_logs")
+        self.file = self.keys = None
+
+    def __enter__(self):
+        return self
+
+    def _open(self):
+        self.file = open(self.path, "a+", newline="")
+        self.file.seek(0)
+        text = self.file.read()
+        self.header = FLIGHT_COLUMNS
+        if not text:
+            csv.writer(self.file).writerow(FLIGHT_COLUMNS)
+            text = "\n"
+        else:  # a file begun by older code keeps its own columns
+            self.header = tuple(next(csv.reader([text.splitlines()[0]]), FLIGHT_COLUMNS))
+            if not text.endswith("\n"):
+                self.file.write("\n")
+                text += "\n"
+        self.lines = text.count("\n")
+        self.keys = open(_keys_file(self.path), "a+")
+        self.keys.seek(0)
+        kept = self.keys.read()
+        if kept and not kept.endswith("\n"):
+            self.keys.write("\n")
+
+    def append(self, flight: Flight, row: dict, key: str, log: loop.Log | None = None) -> None:
+        if self.path is None:
+            return
+        if self.file is None:
+            self._open()
+        csv.DictWriter(self.file, self.header, extrasaction="ignore").writerow(
+            {k: tables_module._cell(v) for k, v in row.items()})
+        self.file.flush()
+        self.lines += 1
+        self.keys.write(json.dumps({"line": self.lines, "key": key}) + "\n")
+        self.keys.flush()
+        if log is not None:
+            _save_log(self.log_dir, flight, self.code, log, key)
+
+    def __exit__(self, *exc):
+        for handle in (self.file, self.keys):
+            if handle is not None:
+                handle.close()
 
 
 def _log_file(log_dir: Path, flight: Flight, code: str) -> Path:
     return log_dir / ("_".join(flight.key(code)).replace("/", "-") + ".npz")
 
 
-def _save_log(log_dir: Path, flight: Flight, code: str, log: loop.Log) -> None:
-    """Seed 0's log, written through a temporary file (a killed campaign leaves no torn log)."""
-    log_dir.mkdir(parents=True, exist_ok=True)
-    target = _log_file(log_dir, flight, code)
-    handle, temporary = tempfile.mkstemp(dir=log_dir, suffix=".partial.npz")
-    os.close(handle)
-    try:
-        columns = {k: np.asarray(log[k], str if k == "status" else float) for k in log.columns}
-        np.savez_compressed(temporary, summary=np.array(json.dumps(log.summary)), **columns)
-        os.replace(temporary, target)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+def _save_log(log_dir: Path, flight: Flight, code: str, log: loop.Log, key: str) -> None:
+    """Seed 0's log with its cache key, written through a temporary file (a killed campaign
+    leaves no torn log)."""
+    cache.write_npz(_log_file(log_dir, flight, code),
+                    {**cache.log_arrays(log), "cache_key": np.array(key)})
 
 
-def _load_log(log_dir: Path, flight: Flight, code: str) -> loop.Log | None:
+def _load_log(log_dir: Path, flight: Flight, code: str, key: str) -> loop.Log | None:
+    """The log kept for ``flight`` if it was flown as cache key ``key`` says."""
     target = _log_file(log_dir, flight, code)
-    if not target.exists():
+    arrays = cache.read_npz(target) if target.exists() else None
+    if arrays is None or str(arrays.get("cache_key", "")) != key:
         return None
-    with np.load(target) as data:
-        columns = {k: data[k].tolist() for k in data.files if k != "summary"}
-        summary = json.loads(str(data["summary"]))
-    if set(columns) != set(loop.LOG_COLUMNS):
-        return None
-    return loop.Log(columns=columns, summary=summary)
+    return cache.log_from(arrays)
 
 
 def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
              duration: float | None = None, settings: loop.LoopSettings = loop.LoopSettings(),
              n_jobs: int = 1, flights_path=None, logs: dict | None = None,
-             progress: bool = False) -> tuple[list[dict], list[dict]]:
+             progress: bool = False, scheduler: str | None = None
+             ) -> tuple[list[dict], list[dict]]:
     """Tables ``tables`` (2-5) for every column of ``columns`` over seeds 0..``seeds``-1.
 
     Every flight (scenario × speed × column × seed; Table 5's three rows share one flight) is
-    one joblib task, all of them in one pool so that both cores stay busy. With ``flights_path``
-    each finished flight is appended to that CSV at once (``FLIGHT_COLUMNS``), and flights already
-    there from the same code (``code_version``) are not flown again: a killed campaign resumes.
+    one task, all of them in one pool so that both cores stay busy: ``n_jobs`` joblib processes,
+    or with ``scheduler`` a Dask cluster (``"local"``: a loopback ``LocalCluster`` of ``n_jobs``
+    workers; ``"tcp://HOST:PORT"``: a running one; ``rovlib.engine``). A flight already in the
+    result cache (``rovlib.cache``: keyed by the flight, every field of the settings it flies
+    with, and the code version) is not flown again. With ``flights_path`` each finished flight
+    is appended to that CSV at once (``FLIGHT_COLUMNS``), and flights already there, flown by
+    the same code with the same settings, are not flown again: a killed campaign resumes.
     Seed 0's logs are kept beside it (``FLIGHTS_logs/``, one ``.npz`` per flight) for the plots.
     ``logs``, if given, receives seed 0's log per (table, column, condition).
     Returns (table rows: ``aggregate``, flight rows)."""
@@ -288,64 +431,100 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
         raise RovlibError(f"seeds must be at least 1, got {seeds!r}")
     if duration is not None:
         require_positive("duration", duration)
+    engine.check_jobs(n_jobs)
+    if scheduler is not None:
+        scheduler = engine.check_scheduler(scheduler)
+    settings.check()
     code = code_version()
     path = None if flights_path is None else tables_module.check_csv_path(flights_path,
                                                                            "flights file")
-    done = {} if path is None else _read_flights(path, code)
     wanted = list(dict.fromkeys(
         Flight(r.scenario, r.speed, name, seed, duration)
         for seed in range(int(seeds)) for name in names for t in tables for r in TABLES[t]))
-    log_dir = None if path is None else path.with_name(path.stem + "_logs")
-    cached_logs = {}
-    if logs is not None and log_dir is not None:
-        for f in wanted:
-            if f.seed == 0 and f.key(code) in done:
-                log = _load_log(log_dir, f, code)
-                if log is not None:
-                    cached_logs[f] = log
-    # a cached flight is flown again only when its log is wanted and was not kept
-    todo = [f for f in wanted if f.key(code) not in done
-            or (logs is not None and f.seed == 0 and f not in cached_logs)]
-    flown = {}
+    environment = environment_version()
+    described = {f: flight_description(f, settings, code, environment) for f in wanted}
+    keys = {f: cache.digest(described[f]) for f in wanted}
+    done = {} if path is None else _read_flights(path, code, {f.key(code): keys[f]
+                                                                for f in wanted})
+    log_wanted = {f for f in wanted if f.seed == 0 and logs is not None}
+    rows, kept_logs, served = _reused(wanted, done, described, keys, log_wanted, path, code)
+    # a flight kept in the file is flown again only when its log is wanted and was not kept
+    todo = [f for f in wanted if f not in rows or (f in log_wanted and f not in kept_logs)]
     if any(COLUMNS[f.column].config in PEER_FRONT_ENDS for f in todo):
         # once, here: a missing peer is one line naming make peers before any flight, and the
         # parallel flights do not race to build the vocabulary
         resolved = loop.with_peer_vocabulary(dataclasses.replace(settings,
                                                                  method="orbslam3-stereo"))
         settings = dataclasses.replace(settings, vocabulary=resolved.vocabulary)
-    if todo:
-        tasks = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-            delayed(_fly)(f, settings) for f in todo)
-        appending = None if path is None else open(path, "a", newline="")
+    if progress:
+        from_file = sum(f.key(code) in done and f not in todo for f in wanted)
+        print(f"{len(wanted)} flights: {from_file} from the flights file, {len(served)} from "
+              f"the result cache, {len(todo)} to fly", file=sys.stderr)
+    with _FlightsFile(path, code) as flights_file:
+        for f, log in served:  # from the cache: the flights file is this campaign's record
+            flights_file.append(f, rows[f], keys[f], log)
+        results = engine.run(_task, [(f, settings) for f in todo], n_jobs, scheduler)
         try:
-            header = FLIGHT_COLUMNS
-            if appending is not None and appending.tell() == 0:
-                csv.writer(appending).writerow(FLIGHT_COLUMNS)
-            elif appending is not None:  # a file begun by older code keeps its own columns
-                with open(path, newline="") as existing:
-                    header = tuple(next(csv.reader(existing), FLIGHT_COLUMNS))
-            for flight, log in tqdm(tasks, total=len(todo), desc="flights", disable=not progress):
+            ours = {"code": code, "environment": environment}
+            for flight, log, theirs in tqdm(results, total=len(todo), desc="flights",
+                                            disable=not progress or not todo):
+                if theirs != ours:
+                    raise RovlibError(
+                        f"a worker flew {flight.column} {flight.scenario} with rovlib code "
+                        f"{theirs['code']} on {theirs['environment']}, but this campaign runs "
+                        f"{code} on {ours['environment']}: install the same rovlib and "
+                        f"requirements.lock on every worker")
                 row = _flight_row(flight, log, code)
-                flown[flight.key(code)] = row
-                if appending is not None:
-                    csv.DictWriter(appending, header, extrasaction="ignore").writerow(
-                        {k: tables_module._cell(v) for k, v in row.items()})
-                    appending.flush()
-                if flight.seed == 0:
-                    cached_logs[flight] = log
-                    if log_dir is not None:
-                        _save_log(log_dir, flight, code, log)
+                kept = log if flight.seed == 0 else None
+                _keep(described[flight], row, kept)
+                if flight.key(code) not in done:
+                    flights_file.append(flight, row, keys[flight], kept)
+                rows[flight] = row
+                if kept is not None:
+                    kept_logs[flight] = log
         finally:
-            if appending is not None:
-                appending.close()
+            results.close()
     if logs is not None:
-        for flight, log in cached_logs.items():
+        for flight, log in kept_logs.items():
             for t in tables:
                 for r in TABLES[t]:
                     if (r.scenario, r.speed) == (flight.scenario, flight.speed):
                         logs[(t, flight.column, r.condition)] = log
-    flights = [{**done, **flown}[f.key(code)] for f in wanted]
+    flights = [rows[f] for f in wanted]
     return aggregate(flights, tables, names), flights
+
+
+def _reused(wanted, done, described, keys, log_wanted, path, code):
+    """What a campaign need not fly: rows from its flights file (``done``), with their logs
+    where kept, then from the result cache. Returns (rows by flight, seed 0's logs by flight,
+    the flights served by the cache with their logs: the flights file does not have them)."""
+    log_dir = None if path is None else path.with_name(path.stem + "_logs")
+    rows, kept_logs, served = {}, {}, []
+    for f in wanted:
+        if f.key(code) in done:
+            rows[f] = done[f.key(code)]
+            log = _load_log(log_dir, f, code, keys[f]) if f in log_wanted else None
+            if log is not None:
+                kept_logs[f] = log
+    for f in wanted:
+        if f in rows and (f not in log_wanted or f in kept_logs):
+            continue
+        entry = cache.load(described[f])
+        if entry is not None and (f not in log_wanted or entry.log is not None):
+            if f not in rows:
+                rows[f] = {**_identity(f, code), **entry.values}
+                served.append((f, entry.log))
+            if entry.log is not None and f.seed == 0:
+                kept_logs[f] = entry.log
+    return rows, kept_logs, served
+
+
+def _keep(description: dict, row: dict, log: loop.Log | None) -> None:
+    """A flown flight into the result cache; a cache that cannot be written is said, not fatal."""
+    try:
+        cache.store(description, {k: row[k] for k in FLIGHT_COLUMNS[6:]}, log)
+    except OSError as error:
+        warnings.warn(f"rovlib: flight not kept in the result cache: {error}", stacklevel=3)
 
 
 def aggregate(flights: list[dict], tables=tuple(TABLES), columns=None) -> list[dict]:
@@ -484,12 +663,13 @@ def comparison_markdown(differences: list[dict]) -> str:
 
 def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: float | None = None,
               settings: loop.LoopSettings = loop.LoopSettings(), n_jobs: int = 1,
-              logs: dict | None = None) -> list[dict]:
+              logs: dict | None = None, scheduler: str | None = None) -> list[dict]:
     """The rows of paper table ``table`` (2-5) for column ``method``: mean and spread of our IAE
-    over ``seeds`` seeded runs, beside the paper's. ``logs``, if given, receives seed 0's log
-    per row (keyed by condition)."""
+    over ``seeds`` seeded runs, beside the paper's (``campaign``: the result cache, ``n_jobs``,
+    ``scheduler``). ``logs``, if given, receives seed 0's log per row (keyed by condition)."""
     flown = {} if logs is not None else None
-    rows, _ = campaign((table,), (method,), seeds, duration, settings, n_jobs, logs=flown)
+    rows, _ = campaign((table,), (method,), seeds, duration, settings, n_jobs, logs=flown,
+                       scheduler=scheduler)
     if logs is not None:
         logs.update({c: log for (t, m, c), log in flown.items()})
     return rows
@@ -516,13 +696,18 @@ def _label(name: str) -> str:
     return f"{c.name} ({c.config} front end{analogue}; paper: {PAPER_NAMES[c.paper]})"
 
 
-def side_by_side(rows: list[dict]) -> str:
+def side_by_side(rows: list[dict], flights: list[dict] | None = None) -> str:
     """Markdown: one line per paper row, for every column our mean IAE ± the half-width of its 95 %
-    interval (with more than one seed) and the paper's value in brackets."""
+    interval (with more than one seed) and the paper's value in brackets. With ``flights``
+    (``campaign``'s flight rows) and more than one seed, every column after the first also says
+    whether its difference from the first is larger than the spread between seeds: ``↓`` lower
+    IAE, ``↑`` higher (the 95 % interval of the paired difference, ``paired_difference``,
+    excludes zero), ``≈`` within the spread."""
     methods = list(dict.fromkeys(r["method"] for r in rows))
     by_key = {(r["table"], r["condition"], r["method"]): r for r in rows}
     head = "| table | condition | unit | " + " | ".join(_label(m) for m in methods) + " |"
     lines = [head, "|---|---|---|" + "---|" * len(methods)]
+    judged = False
     for table, condition in dict.fromkeys((r["table"], r["condition"]) for r in rows):
         cells = []
         for m in methods:
@@ -531,13 +716,25 @@ def side_by_side(rows: list[dict]) -> str:
                 cells.append("–")
                 continue
             spread = f" ± {r['ci95']:.2g}" if r.get("seeds", 1) > 1 else ""
-            cells.append(f"{r['iae']:.4g}{spread} ({r['paper_iae']:g})")
+            verdict = ""
+            if flights is not None and m != methods[0] and r.get("seeds", 1) > 1 \
+                    and (table, condition, methods[0]) in by_key:
+                d = paired_difference(flights, m, methods[0], table, condition)
+                if d["seeds"] > 1:
+                    judged = True
+                    verdict = " " + ("≈" if not d["significant"]
+                                     else "↓" if d["difference"] < 0 else "↑")
+            cells.append(f"{r['iae']:.4g}{spread} ({r['paper_iae']:g}){verdict}")
         unit = next(r["unit"] for r in rows if r["condition"] == condition)
         lines.append(f"| {table} | {condition} | {unit} | " + " | ".join(cells) + " |")
     seeds = sorted({r.get("seeds", 1) for r in rows})
     lines.append(f"\nMean IAE over {', '.join(map(str, seeds))} seed(s)"
                  + (" ± half-width of the 95 % interval of the mean" if max(seeds) > 1 else "")
                  + "; the paper's value in brackets.")
+    if judged:
+        lines.append(f"Against {methods[0]}, seed by seed: ↓ lower IAE and ↑ higher beyond the "
+                     f"spread between seeds (the 95 % interval of the paired difference excludes "
+                     f"zero), ≈ within the spread.")
     return "\n".join(lines)
 
 

@@ -166,3 +166,31 @@ def test_paired_difference_and_interval():
     a = next(r for r in rows if r["method"] == "stereo-fast" and r["condition"].endswith("constant course")
              and r["speed_m_s"] == 0.1)
     assert a["ci95"] == pytest.approx(4.302653 * 1.0 / np.sqrt(3), rel=1e-5)
+
+
+def test_side_by_side_says_which_differences_exceed_the_spread(tmp_path, capsys):
+    # Table 3 at 0.1 m/s: laser above stereo-fast by 0.5 ± 0.1 in every seed (beyond the
+    # spread), imu below by 0.1 on one seed and above by 0.1 on two (within it)
+    flights = [{"column": c, "scenario": s, "speed_m_s": 0.1, "seed": k, "iae_surge": v + shift,
+                "loop_ms_mean": 10.0, "bottom_contacts": 0}
+               for s in ("variable-surge", "constant-surge")
+               for c, offsets in (("stereo-fast", (0.0, 0.0, 0.0)), ("laser", (0.5, 0.4, 0.6)),
+                                  ("imu", (-0.1, 0.1, 0.1)))
+               for k, (v, shift) in enumerate(zip((1.0, 2.0, 3.0), offsets))]
+    rows = experiments.aggregate(flights, (3,), ["stereo-fast", "laser", "imu"])
+    text = experiments.side_by_side(rows, flights)
+    line = next(l for l in text.splitlines() if "u = 0.1 m/s, constant course" in l)
+    fast, laser, imu = line.split(" | ")[3:6]
+    assert "±" in fast and not fast.rstrip(" |").endswith(("↑", "↓", "≈"))  # the reference
+    assert laser.endswith("↑") and imu.rstrip(" |").endswith("≈")
+    assert "Against stereo-fast, seed by seed" in text
+    # one seed: the mean alone, no interval and no verdict
+    one = [f for f in flights if f["seed"] == 0]
+    text = experiments.side_by_side(experiments.aggregate(one, (3,)), one)
+    assert "±" not in text and "↑" not in text and "Against" not in text
+    # from the command: --seeds 2 prints the intervals and the verdicts
+    assert main(["experiment", "--table", "5", "--method", "stereo-fast,stereo-descriptor",
+                 "--seeds", "2", "--duration", "1", "--out", str(tmp_path / "t5.csv")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("±") >= 6 and "Against stereo-fast" in out
+    assert sum(out.count(mark) for mark in "↑↓≈") >= 3 + 1  # a verdict a row, and the legend's

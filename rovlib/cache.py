@@ -1,0 +1,207 @@
+"""The result cache: every finished flight, found again by everything that determines it.
+
+A flight's result (its measured values, ``rovlib.experiments.FLIGHT_COLUMNS``, and for seed 0 its
+log) is stored under the SHA-256 of its *description*: the flight (scenario, speed, column, seed,
+duration), the fully resolved ``rovlib.loop.LoopSettings`` it flies with (the column's method and
+pipeline configuration, the seed, the controller preset and its gains, the condition, the loop's
+rate, ... every field), the code version (``rovlib.experiments.code_version``, a hash of the
+package's sources) and, for a column flown by an external peer, the peer's own version. So a result
+is served again only to a flight that would fly exactly as it did, by the same code; a changed
+parameter or a changed line of the package misses, and is flown anew (docs/design.md, § Campaigns).
+
+Where it lives: ``ROVLIB_CACHE`` if set (a folder; ``off`` or ``0`` turns the cache off), else
+``build/cache/`` of the source checkout rovlib runs from, else ``~/.cache/rovlib`` (or
+``$XDG_CACHE_HOME/rovlib``). One ``.npz`` per flight under ``flights/``, written through a temporary
+file and renamed into place, so a killed run leaves no torn entry; an entry that cannot be read
+(torn, corrupt, of another format) is a miss, never an error. ``rovlib cache info`` says what is
+there, ``rovlib cache clear`` empties it (``--other-code``: only the entries of other code
+versions).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rovlib import loop
+
+FORMAT = 1  # of an entry; part of every description, so a new format misses the old entries
+ENVIRONMENT = "ROVLIB_CACHE"
+OFF = ("off", "0", "none", "false", "no")
+TOP = Path(__file__).resolve().parents[1]
+KIND = "flights"
+
+
+def folder() -> Path | None:
+    """The cache's folder (``ROVLIB_CACHE``, else the checkout's ``build/cache``, else the user's
+    cache folder), or None when the cache is off. Not created until something is stored."""
+    configured = os.environ.get(ENVIRONMENT, "").strip()
+    if configured.lower() in OFF:
+        return None
+    if configured:
+        return Path(configured).expanduser()
+    if (TOP / "pyproject.toml").is_file() and (TOP / "rovlib").is_dir():
+        return TOP / "build" / "cache"
+    home = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(home) / "rovlib"
+
+
+def canonical(description: dict) -> str:
+    """``description`` as canonical JSON: sorted keys, exact floats (``repr``), tuples as lists.
+    Anything JSON cannot say exactly (an object, NaN) is a TypeError, never a lossy key."""
+    return json.dumps(description, sort_keys=True, separators=(",", ":"), allow_nan=False,
+                      default=_plain)
+
+
+def _plain(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"cannot key the result cache on a {type(value).__name__}: {value!r}")
+
+
+def digest(description: dict) -> str:
+    """The SHA-256 of the canonical ``description``: the entry's name."""
+    return hashlib.sha256(canonical({**description, "format": FORMAT}).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A cached flight: its measured values (``FLIGHT_COLUMNS`` past the flight's identity) and,
+    for seed 0, its log."""
+
+    values: dict
+    log: loop.Log | None
+
+
+def path_of(description: dict, root: Path | None = None) -> Path | None:
+    root = folder() if root is None else root
+    return None if root is None else root / KIND / f"{digest(description)}.npz"
+
+
+def load(description: dict, root: Path | None = None) -> Entry | None:
+    """The entry stored for ``description``, or None: none stored, the cache off, or an entry
+    that is torn, corrupt or not exactly this description (a miss, never an error)."""
+    path = path_of(description, root)
+    if path is None or not path.is_file():
+        return None
+    arrays = read_npz(path)
+    if arrays is None or "description" not in arrays or "values" not in arrays:
+        return None
+    try:
+        if str(arrays["description"]) != canonical({**description, "format": FORMAT}):
+            return None
+        values = json.loads(str(arrays["values"]))
+    except (TypeError, ValueError):
+        return None
+    if not isinstance(values, dict):
+        return None
+    log = log_from(arrays) if "summary" in arrays else None
+    if "summary" in arrays and log is None:
+        return None
+    return Entry({k: math.nan if v is None else v for k, v in values.items()}, log)
+
+
+def store(description: dict, values: dict, log: loop.Log | None = None,
+          root: Path | None = None) -> Path | None:
+    """Keep ``values`` (and ``log``) under ``description``; nothing when the cache is off."""
+    path = path_of(description, root)
+    if path is None:
+        return None
+    arrays = {"description": np.array(canonical({**description, "format": FORMAT})),
+              "values": np.array(json.dumps({k: None if isinstance(v, float) and math.isnan(v)
+                                             else v for k, v in values.items()}, default=_plain))}
+    if log is not None:
+        arrays.update(log_arrays(log))
+    write_npz(path, arrays)
+    return path
+
+
+def log_arrays(log: loop.Log) -> dict:
+    """A run log as arrays for an ``.npz``: one per column, and its summary as JSON."""
+    columns = {k: np.asarray(log[k], str if k == "status" else float) for k in log.columns}
+    return {"summary": np.array(json.dumps(log.summary)), **columns}
+
+
+def log_from(arrays: dict) -> loop.Log | None:
+    """The run log in ``arrays`` (``log_arrays``), or None if its columns are not the loop's."""
+    columns = {k: arrays[k].tolist() for k in loop.LOG_COLUMNS if k in arrays}
+    if set(columns) != set(loop.LOG_COLUMNS) or "summary" not in arrays:
+        return None
+    try:
+        summary = json.loads(str(arrays["summary"]))
+    except ValueError:
+        return None
+    return loop.Log(columns=columns, summary=summary)
+
+
+def write_npz(path: Path, arrays: dict) -> None:
+    """``arrays`` to ``path`` (compressed) through a temporary file in the same folder, renamed
+    into place: a reader sees the old file or the whole new one, never a torn one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".", suffix=".partial.npz")
+    os.close(handle)
+    try:
+        np.savez_compressed(temporary, **arrays)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def read_npz(path: Path) -> dict | None:
+    """Every array of the ``.npz`` at ``path``, or None if it cannot be read whole."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
+        return None
+
+
+def entries(root: Path | None = None) -> list[Path]:
+    root = folder() if root is None else root
+    return [] if root is None else sorted((root / KIND).glob("*.npz"))
+
+
+def info(code: str | None = None, root: Path | None = None) -> dict:
+    """What the cache holds: its folder (None when off), entries, bytes, and how many entries
+    are of code version ``code`` (the rest are of other code: never served, ``clear`` them)."""
+    root = folder() if root is None else root
+    paths = entries(root)
+    counts = {}
+    for path in paths:
+        version = _code_of(path)
+        counts[version] = counts.get(version, 0) + 1
+    return {"folder": root, "entries": len(paths), "bytes": sum(p.stat().st_size for p in paths),
+            "this_code": counts.get(code, 0) if code else None, "by_code": counts}
+
+
+def clear(keep_code: str | None = None, root: Path | None = None) -> int:
+    """Remove every entry (with ``keep_code``: those of every other code version, and unreadable
+    ones); return how many were removed."""
+    removed = 0
+    for path in entries(root):
+        if keep_code is None or _code_of(path) != keep_code:
+            path.unlink(missing_ok=True)
+            removed += 1
+    return removed
+
+
+def _code_of(path: Path) -> str | None:
+    """The code version an entry was flown by (None if it cannot be read)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return json.loads(str(data["description"])).get("code")
+    except (OSError, ValueError, EOFError, KeyError, AttributeError, zipfile.BadZipFile):
+        return None
