@@ -32,7 +32,7 @@ from rovlib.errors import RovlibError
 
 LOCAL = "local"
 RETRIES = 1  # a task that raises runs once more (a flight is deterministic: more would repeat it)
-ALLOWED_FAILURES = 3  # a task whose worker died is rerun until this many workers died under it
+ALLOWED_FAILURES = 3  # a task is rerun after each of up to this many deaths of its worker
 CONNECT_TIMEOUT_S = 10.0
 
 
@@ -101,8 +101,7 @@ def _dask(function, tasks, jobs, scheduler) -> Iterator:
     if not tasks:
         return
     distributed = _distributed()
-    with contextlib.ExitStack() as stack:
-        client = stack.enter_context(connect(scheduler, jobs))
+    with connect(scheduler, jobs) as client:
         futures = [client.submit(function, *task, retries=RETRIES, pure=False) for task in tasks]
         try:
             for future in distributed.as_completed(futures, loop=client.loop):
@@ -110,7 +109,8 @@ def _dask(function, tasks, jobs, scheduler) -> Iterator:
                 future.release()
                 yield result
         finally:
-            client.cancel([f for f in futures if not f.done()])
+            with contextlib.suppress(Exception):  # a client already lost has nothing to cancel
+                client.cancel([f for f in futures if not f.done()])
 
 
 @contextlib.contextmanager

@@ -5,9 +5,11 @@ Each row of a table is a scenario (``rovlib.sim.scenarios``) flown in closed loo
 vision, or the analogues of its "SLAM lasers", "SLAM stereo" and "SLAM IMU" set-ups
 (``rovlib.baselines``), or the real ORB-SLAM3 stereo as an external peer process (column
 ``orbslam3-stereo``, "SLAM stereo" itself, beside its analogue ``stereo-vo``) — and the IAE
-of the controlled quantity against the truth; Table 6 is the mean time of the loop's own work (vision + filters + controllers, not rendering) per method. Runs are seeded and independent, so rows × seeds go through joblib:
-``n_jobs`` processes here, or a cluster through any joblib backend (``joblib.parallel_config
-(backend="dask")``) without changing this code.
+of the controlled quantity against the truth; Table 6 is the mean time of the loop's own work
+(vision + filters + controllers, not rendering) per method. Runs are seeded and independent, so
+rows × seeds are independent tasks (``rovlib.engine``: ``n_jobs`` joblib processes here, or a Dask
+cluster), and a finished flight is kept in the result cache (``rovlib.cache``) under everything
+that determines it (docs/design.md, § Campaigns).
 
 The paper's numbers are beside ours, but they are not the same measurement: the paper gives
 neither the durations nor the setpoint profiles of its runs, nor the units of its IAE, so only the
