@@ -13,7 +13,8 @@ import pytest
 from rovlib import engine, experiments, tables
 from rovlib.cli import main
 
-distributed = pytest.importorskip("distributed")
+pytest.importorskip("distributed")
+psutil = pytest.importorskip("psutil")  # distributed's own dependency
 
 DURATION = 2.0  # s a flight: ten loops of the cheapest column
 IAE = ("iae_heading", "iae_surge", "iae_distance")
@@ -62,17 +63,18 @@ def test_a_local_cluster_flies_a_table_as_joblib_does(tmp_path, monkeypatch):
 def test_a_worker_killed_mid_campaign_costs_only_its_running_flights(tmp_path, monkeypatch):
     monkeypatch.setenv("ROVLIB_CACHE", "off")
     path = tmp_path / "flights.csv"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  scheduler_kwargs={"dashboard": False,
-                                                    "dashboard_address": "127.0.0.1:0"}) \
-            as cluster, distributed.Client(cluster, set_as_default=False) as client:
+    with engine.connect("local", 2) as client:  # the cluster --scheduler local starts
+        # on the loopback interface only: the scheduler, the nannies and the workers
+        pids = [os.getpid(), *client.run(os.getpid).values()]
+        listening = [c.laddr for p in pids for c in psutil.Process(p).net_connections("tcp")
+                     if c.status == psutil.CONN_LISTEN]
+        assert listening and all(address.ip == "127.0.0.1" for address in listening), listening
         outcome = {}
 
         def fly():
             outcome["result"] = experiments.campaign(  # Table 5: one flight a seed
                 (5,), ("stereo-fast",), 4, DURATION, flights_path=path,
-                scheduler=cluster.scheduler_address)
+                scheduler=client.scheduler.address)
 
         thread = threading.Thread(target=fly, daemon=True)
         thread.start()
