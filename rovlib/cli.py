@@ -235,6 +235,10 @@ def _build_parser() -> argparse.ArgumentParser:
                                  "LocalCluster of --jobs worker processes on 127.0.0.1, closed "
                                  "at the end) or a running scheduler's address, e.g. "
                                  "tcp://HOST:8786 (its workers must run this rovlib)")
+    experiment.add_argument("--controller", choices=("paper", "rovlib"), default="paper",
+                            help="controller preset: the paper's three fuzzy PD controllers, or "
+                                 "rovlib's (gyro-aided heading, fuzzy PD + I, ramped setpoints; "
+                                 "rovlib.rovlib_control) (default %(default)s)")
     experiment.set_defaults(run=_run_experiment)
 
     cache = commands.add_parser(
@@ -279,6 +283,9 @@ def _build_parser() -> argparse.ArgumentParser:
                            "(default %(default)s)")
     live.add_argument("--realtime", action="store_true",
                       help="pace loops by the wall clock (default: lockstep with the simulator)")
+    live.add_argument("--controller", choices=("paper", "rovlib"), default="paper",
+                      help="controller preset: the paper's fuzzy PD controllers, or rovlib's "
+                           "(rovlib.rovlib_control) (default %(default)s)")
     live.add_argument("--surge-integral", type=float, default=0.0, metavar="KI",
                       help="integral action on surge, command per metre of accumulated error "
                            "(beyond the paper, whose controllers are PD; default 0)")
@@ -505,15 +512,16 @@ def _run_odometry(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
-    from rovlib import experiments, tables
+    from rovlib import experiments, loop, tables
 
     out = tables.check_csv_path(args.out)
     numbers = list(experiments.TABLES) if args.table == "all" else [int(args.table)]
     methods = experiments.parse_methods(args.method)
     flights_path = args.flights or out.with_name(out.stem + "_flights.csv")
     logs = {}
+    settings = loop.LoopSettings(controller=args.controller)
     rows, flights = experiments.campaign(numbers, methods, args.seeds, args.duration,
-                                         n_jobs=args.jobs, flights_path=flights_path, logs=logs,
+                                         settings=settings, n_jobs=args.jobs, flights_path=flights_path, logs=logs,
                                          progress=sys.stderr.isatty(), scheduler=args.scheduler)
     tables.write_csv(rows, out, experiments.CSV_COLUMNS)
     print(experiments.side_by_side(rows, flights))
@@ -627,7 +635,8 @@ def _run_live(args: argparse.Namespace) -> int:
         rig=recording.Rig(condition=condition),
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
-        vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral)
+        vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral,
+        controller=args.controller)
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = scenarios.with_changes(scenario, args.set)

@@ -87,5 +87,57 @@ def test_rovlib_preset_holds_surge_and_heading_on_the_true_state():
     heading_error = (log["heading_deg"][late] + 180) % 360 - 180  # setpoint 0
     # the paper's PD leaves ~ -17 mm/s here (drag offset) and swings the heading by ~1.7 deg RMS
     assert abs(surge_error.mean()) < 0.005 and surge_error.std() < 0.005
-    assert np.sqrt(np.mean(heading_error ** 2)) < 0.8
+    assert np.sqrt(np.mean(heading_error ** 2)) < 0.5  # issue 17: <= 0.5 deg after settling
     assert np.all(np.isfinite(log["yaw_command"])) and np.all(np.isfinite(log["surge_command"]))
+
+
+def test_heading_estimate_learns_a_constant_gyro_bias():
+    # a gyro reading 0.2 deg/s high at rest, the compass exact at 30 deg: a first-order filter
+    # (predict x + b dt, then correct by gain (c - x)) settles where the correction undoes the
+    # drift, x - c = b dt (1 - gain) / gain = 0.04 * 19 = 0.76 deg off; the bias state takes it to 0
+    first = rovlib_control.HeadingEstimate(dt=0.2, compass_gain=0.05)
+    second = rovlib_control.HeadingEstimate(dt=0.2, compass_gain=0.05, bias_gain=0.015)
+    for _ in range(3000):  # 600 s
+        a = first.update(30.0, 0.2, delta_deg=0.2 * 0.2)
+        b = second.update(30.0, 0.2, delta_deg=0.2 * 0.2)
+    assert a - 30.0 == pytest.approx(0.2 * 0.2 * 0.95 / 0.05, rel=1e-6)
+    assert b == pytest.approx(30.0, abs=1e-6)
+    assert second.bias == pytest.approx(0.2, abs=1e-6)
+    assert second.rate == pytest.approx(0.0, abs=1e-6)  # the derivative, bias removed
+
+
+def test_gyro_heading_change_is_the_euler_rate_integral():
+    from rovlib.measurements import InertialSample
+
+    roll, pitch, q, r = 0.3, -0.2, 0.05, 0.4  # rad, rad/s
+    samples = tuple(InertialSample(0.01 * (k + 1), np.zeros(3), np.array([0.0, q, r]), roll,
+                                   pitch) for k in range(20))
+    readings = Readings(0.2, 0.0, roll, pitch, 0.4, samples)
+    expected = 0.2 * (q * math.sin(roll) + r * math.cos(roll)) / math.cos(pitch)  # Fossen eq. 2.29
+    assert loop.gyro_heading_change(readings, 0.0) == pytest.approx(expected, rel=1e-12)
+    assert loop.gyro_heading_change(readings, None) is None  # no previous sample: no interval
+    assert loop._yaw_rate(readings) == pytest.approx(expected / 0.2, rel=1e-12)
+    nan = samples[:-1] + (InertialSample(0.2, np.zeros(3), np.array([0.0, q, math.nan]), roll,
+                                         pitch),)
+    assert loop.gyro_heading_change(Readings(0.2, 0.0, roll, pitch, 0.4, nan), 0.0) is None
+
+
+def test_distance_reference_ramps_and_brakes_without_integrating():
+    g = rovlib_control.Gains()
+    ctl = rovlib_control.RovlibController(0.2)
+    ctl.up_command(0.4, 0.4)
+    references = []
+    for _ in range(60):  # a 0.4 -> 0.25 m step with the vehicle held still at 0.4 m
+        ctl.up_command(0.25, 0.4)
+        references.append(ctl._distance_reference)
+    moves = -np.diff([0.4, *references])
+    assert np.all(moves <= g.distance_ramp_m_s * 0.2 + 1e-12)  # never faster than the ramp
+    gaps = np.array(references[:-1]) - 0.25
+    # and never faster than stopping at the setpoint with the deceleration allows
+    assert np.all(moves[1:] <= np.sqrt(2 * g.distance_decel_m_s2 * (gaps + 1e-12)) * 0.2 + 1e-12)
+    assert references[-1] == pytest.approx(0.25)
+    ctl2 = rovlib_control.RovlibController(0.2)
+    ctl2.up_command(0.4, 0.4)
+    for _ in range(5):  # still ramping: the 0.15 m error is never integrated
+        ctl2.up_command(0.25, 0.4)
+        assert ctl2.distance.integral == 0.0
