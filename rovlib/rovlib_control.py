@@ -65,10 +65,12 @@ class Gains:
     heading_band_deg: float = 2.0  # the heading integral integrates only this close
     compass_gain: float = 0.05
     gyro_bias_gain: float = 0.015  # k_b (1/s²) of the heading estimate's gyro-bias state
-    surge_scaling: tuple = (2.0, 3.0, 1.0)
+    surge_scaling: tuple = (2.0, 1.0, 0.5)
     surge_ki: float = 0.5
     surge_integral_limit: float = 0.3
     surge_feedforward: bool = True
+    surge_ramp_m_s2: float = 0.0  # 0: no ramp, the step itself
+    surge_band_m_s: float = 0.02  # the surge integral integrates only this close
     distance_scaling: tuple = (2.0, 4.0, 1.25)
     distance_ki: float = 1.0
     distance_integral_limit: float = 0.3
@@ -91,9 +93,10 @@ class Gains:
         for name in ("heading_ki", "surge_ki", "distance_ki", "gyro_bias_gain"):
             require_non_negative(f"gain {name}", getattr(self, name))
         for name in ("heading_integral_limit", "surge_integral_limit",
-                     "distance_integral_limit", "heading_ramp_deg_s", "heading_band_deg", "distance_band_m", "distance_decel_m_s2"):
+                     "distance_integral_limit", "heading_ramp_deg_s", "heading_band_deg", "distance_band_m", "distance_decel_m_s2", "surge_band_m_s"):
             require_positive(f"gain {name}", getattr(self, name))
         require_non_negative("gain distance_ramp_m_s", self.distance_ramp_m_s)
+        require_non_negative("gain surge_ramp_m_s2", self.surge_ramp_m_s2)
         for name in ("compass_gain", "yaw_share"):
             value = require_positive(f"gain {name}", getattr(self, name))
             if value > 1:
@@ -260,6 +263,7 @@ class RovlibController:
         self.estimate = HeadingEstimate(dt, g.compass_gain, g.gyro_bias_gain)
         self._reference = None  # the ramped heading setpoint, degrees
         self._distance_reference = None  # the ramped distance setpoint, m
+        self._surge_reference = None  # the ramped surge setpoint, m/s
         self._drag = _surge_drag(layout, surge_damping) if layout is not None else \
             (lambda speed: 0.0)
 
@@ -267,6 +271,7 @@ class RovlibController:
         self.surge.reset()
         self.distance.reset()
         self._distance_reference = None
+        self._surge_reference = None
 
     def heading_estimate(self, compass_rad: float, yaw_rate_rad_s: float | None,
                          delta_rad: float | None = None) -> float | None:
@@ -302,9 +307,28 @@ class RovlibController:
                                     integrate=arrived and abs(error) < self.gains.heading_band_deg)
 
     def surge_command(self, setpoint: float, speed: float | None) -> float:
-        ff = self._drag(setpoint) if self.gains.surge_feedforward else 0.0
-        error = None if speed is None else setpoint - speed
-        return self.surge.command(setpoint, error, self.surge.measured_rate(speed), ff)
+        measured_rate = self.surge.measured_rate(speed)
+        g = self.gains
+        target = as_finite("surge setpoint", setpoint)
+        if g.surge_ramp_m_s2 <= 0:
+            ff = self._drag(target) if g.surge_feedforward else 0.0
+            error = None if speed is None else target - speed
+            return self.surge.command(target, error, measured_rate, ff, integrate=error is None
+                                      or abs(error) < g.surge_band_m_s)
+        if self._surge_reference is None:
+            self._surge_reference = target if speed is None else float(speed)
+        # the speed the controller chases changes at most at the ramp's acceleration, and the
+        # feedforward holds that speed: no step for the PD and the integral to overshoot from
+        limit = g.surge_ramp_m_s2 * self.dt
+        move = max(-limit, min(limit, target - self._surge_reference))
+        self._surge_reference += move
+        ff = self._drag(self._surge_reference) if g.surge_feedforward else 0.0
+        if speed is None:
+            return self.surge.command(target, None, None, ff)
+        error = self._surge_reference - speed
+        rate = move / self.dt + (0.0 if measured_rate is None else measured_rate)
+        return self.surge.command(target, error, rate, ff, integrate=abs(move) < 1e-12
+                                  and abs(error) < g.surge_band_m_s)
 
     def up_command(self, setpoint: float, distance: float | None) -> float:
         measured_rate = self.distance.measured_rate(distance)
