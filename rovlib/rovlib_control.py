@@ -7,23 +7,33 @@ and what is added to it:
 
 * **Heading on a gyro-aided estimate.** The paper differences compass readings (σ = 1°) at 5 Hz,
   a derivative noise of ~7 °/s, and acts on the raw compass. Here the heading is a
-  complementary filter of the gyro's yaw rate (``ImuSample.yaw_rate``, integrated every loop)
-  and the compass (pulled towards it with gain ``compass_gain`` per loop, a time constant of
-  Δt/gain), and the derivative is the gyro's rate itself: ė = −r (derivative on the
-  measurement, so a setpoint step gives no derivative kick).
+  complementary filter (``HeadingEstimate``) of the gyro and the compass: the inertial unit's
+  samples are integrated over each loop (``rovlib.loop.gyro_heading_change``; the one
+  ``ImuSample.yaw_rate`` times Δt where a vehicle gives no samples), the compass pulls the
+  estimate by ``compass_gain`` of the innovation per loop (a time constant of Δt/gain), and a
+  gyro-bias state integrates the innovation, so a constant gyro bias leaves no offset. The
+  derivative is the gyro's rate now: ė = ṙef − ψ̇ (on the measurement, so a setpoint step gives no
+  kick). A small integral removes the tether's torque, integrating only when the ramp (below)
+  has arrived and the heading is within ``heading_band_deg`` of it.
 * **Surge and distance: fuzzy PD + I on the filtered measurements.** The derivative is the
   backward difference of the filtered measurement, not of the error (no kick on a setpoint
   step). The Kalman filters' own rate states were tried and measured worse (lag: with perfect
   measurements at 0.2 m/s, surge oscillation 18.8 mm/s RMS and distance RMS 29 mm). An
   integral term removes the offset a PD must leave against the drag, with anti-windup: it is
-  clamped to ±``integral_limit`` of the command, and does not integrate while the command is
-  saturated in the direction the error pushes it (conditional integration). Surge also has a
+  clamped to ±``integral_limit`` of the command, does not integrate while the command is
+  saturated in the direction the error pushes it, nor outside a band about the setpoint
+  (``surge_band_m_s``, ``distance_band_m``: conditional integration). Surge also has a
   feedforward, the command that holds the setpoint's speed against the vehicle's linear and
   quadratic damping (its parameter set), so that the integral only trims what the model lacks
-  (the tether) and a setpoint step does not wait for it.
-* **A setpoint ramp** for heading steps: the setpoint the controller chases moves towards a new
-  one at ``heading_ramp_deg_s`` (below the vehicle's top yaw rate), so the controller is never
-  asked to stop a turn it cannot brake; the IAE is still against the step itself.
+  (the tether) and a setpoint step does not wait for it. Its derivative factor is 1, not the
+  paper's 3: with stereo vision in the loop the Kalman filter's lag at 5 Hz made 3 limit-cycle
+  at ~1 Hz (docs/design.md, § Methods).
+* **Ramped setpoints.** The heading setpoint the controller chases moves towards a new one at
+  ``heading_ramp_deg_s`` (below the vehicle's top yaw rate), so the controller is never asked to
+  stop a turn it cannot brake; the distance setpoint moves at most at ``distance_ramp_m_s`` and
+  brakes at ``distance_decel_m_s2`` before the new distance (a trapezoidal velocity profile), so
+  stiffer distance factors do not overshoot; each ramp's own rate enters the derivative. The IAE
+  is still against the step itself.
 * **Allocation.** The paper's mixer (``rovlib.control.normalised_mix``) already puts yaw first
   and cuts surge, never yaw, when the horizontal thrusters saturate, and inverts the thrust law
   exactly, so in thrust the two demands do not excite each other; what shook surge was the
