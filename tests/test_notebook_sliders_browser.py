@@ -2,8 +2,9 @@
 
 JupyterLab is started on the loopback interface (random free port, a token, its own config, data,
 runtime and IPython directories in a temporary folder, ``ROVLIB_QUICK=1``) on a copy of the notebook,
-so no output reaches the repository. Debian's headless Chromium, driven by Selenium through Debian's
-chromedriver (same source package, same version), opens the notebook and runs all its cells. On the
+so no output reaches the repository; the copy ends at the slider panel (nbval runs the whole notebook).
+Debian's headless Chromium, driven by Selenium through Debian's chromedriver (same source package, same
+version), opens the notebook and runs all its cells. On the
 paper preset's slider panel ("Tuning, interactively") the heading controller's error factor ke is
 moved one step up with the keyboard, as a person would; the printed IAE and the plotted response must
 change, the IAE must fall (a larger error factor turns faster: the notebook's tuning study has the
@@ -27,7 +28,6 @@ import math
 import os
 import re
 import secrets
-import shutil
 import signal
 import socket
 import subprocess
@@ -199,7 +199,14 @@ def lab(tmp_path):
     pytest.importorskip("jupyterlab", reason="needs jupyterlab (the notebooks extra)")
     root, home = tmp_path / "root", tmp_path / "jupyter"
     root.mkdir()
-    shutil.copy(NOTEBOOK, root / NOTEBOOK.name)
+    # the notebook up to and including the slider panel: what follows it does not touch the
+    # panel, and nbval runs the whole notebook anyway (this saves ~40 s of make test)
+    import nbformat
+
+    notebook = nbformat.read(NOTEBOOK, as_version=4)
+    panel = next(i for i, c in enumerate(notebook.cells) if PANEL_SOURCE in c.source)
+    notebook.cells = notebook.cells[:panel + 1]
+    nbformat.write(notebook, root / NOTEBOOK.name)
     # JupyterLab's own settings for this run: every cell in the DOM, no news or update checks
     settings = home / "config" / "lab" / "user-settings" / "@jupyterlab"
     for plugin, values in {"notebook-extension/tracker": {"windowingMode": "none"},
