@@ -119,9 +119,15 @@ def connect(scheduler: str, jobs: int = 1):
     ``"local"`` (closed afterwards), else of the running scheduler at ``scheduler``."""
     distributed = _distributed()
     if scheduler == LOCAL:
+        import dask
         from joblib import effective_n_jobs
 
-        with distributed.LocalCluster(
+        # distributed's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536 (to hand freed
+        # memory back to the OS); a flight allocates and frees image-sized arrays every loop, and
+        # with it set ran at half speed here (one 60 s flight: 17.4 s wall / 23.8 s CPU in a
+        # worker, 8.6 / 11.5 in-process; unset, 9.6-10.9 s). None unsets it (distributed.nanny).
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
+                distributed.LocalCluster(
                 n_workers=effective_n_jobs(jobs), threads_per_worker=1, processes=True,
                 host="127.0.0.1", dashboard_address=None,
                 # no dashboard; the scheduler's HTTP endpoint on a free loopback port (its
