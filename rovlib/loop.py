@@ -398,13 +398,18 @@ def gyro_heading_change(readings: Readings, since: float | None) -> float | None
         return None
     total, previous = 0.0, since
     for s in samples:
-        p, q, r = (float(v) for v in s.angular_rate)
-        rate = (q * math.sin(s.roll) + r * math.cos(s.roll)) / math.cos(s.pitch)
+        rate = _heading_rate(s)
         if not math.isfinite(rate):
             return None
         total += rate * (s.time - previous)
         previous = s.time
     return total
+
+
+def _heading_rate(sample: InertialSample) -> float:
+    """ψ̇ of one gyro sample: (q sin φ + r cos φ) / cos θ (Fossen 2011, eq. 2.29)."""
+    _, q, r = (float(v) for v in sample.angular_rate)
+    return (q * math.sin(sample.roll) + r * math.cos(sample.roll)) / math.cos(sample.pitch)
 
 
 def _last_inertial_time(readings: Readings, previous: float | None) -> float | None:
@@ -417,8 +422,7 @@ def _yaw_rate(readings: Readings) -> float | None:
     ``ImuSample``'s yaw rate, or None."""
     for sample in reversed(readings.samples):
         if isinstance(sample, InertialSample):
-            p, q, r = (float(v) for v in sample.angular_rate)
-            rate = (q * math.sin(sample.roll) + r * math.cos(sample.roll)) / math.cos(sample.pitch)
+            rate = _heading_rate(sample)
             return rate if math.isfinite(rate) else None
     for sample in reversed(readings.samples):
         rate = getattr(sample, "yaw_rate", None)
