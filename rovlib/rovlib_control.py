@@ -81,7 +81,7 @@ class Gains:
     surge_feedforward: bool = True
     surge_ramp_m_s2: float = 0.0  # 0: no ramp, the step itself
     surge_band_m_s: float = 0.02  # the surge integral integrates only this close
-    distance_scaling: tuple = (2.0, 4.0, 1.25)
+    distance_scaling: tuple = (1.75, 3.5, 1.1)
     distance_ki: float = 1.0
     distance_integral_limit: float = 0.3
     distance_ramp_m_s: float = 0.07  # 0: no ramp, the step itself
