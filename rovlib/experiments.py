@@ -244,8 +244,9 @@ def flight_description(flight: Flight, settings: loop.LoopSettings, code: str,
     ``code``: the flight, every field of the settings it flies with (``flight_settings``), the
     code version, the numeric libraries' versions (``environment_version``) and, for a peer
     column, the peer's (``peer_version``). The result cache's key (``rovlib.cache``)."""
-    description = {
-        "flight": {"scenario": flight.scenario, "speed_m_s": float(flight.speed),
+    description = {  # the scenario flown: the constant rows of Tables 2-4 share one entry
+        "flight": {"scenario": scenarios.flown_as(flight.scenario),
+                   "speed_m_s": float(flight.speed),
                    "column": flight.column, "seed": int(flight.seed),
                    "duration_s": None if flight.duration is None else float(flight.duration)},
         "settings": dataclasses.asdict(flight_settings(flight, settings)), "code": code,
@@ -414,8 +415,8 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
              ) -> tuple[list[dict], list[dict]]:
     """Tables ``tables`` (2-5) for every column of ``columns`` over seeds 0..``seeds``-1.
 
-    Every flight (scenario × speed × column × seed; Table 5's three rows share one flight) is
-    one task, all of them in one pool so that both cores stay busy: ``n_jobs`` joblib processes,
+    Every flight (scenario × speed × column × seed; Table 5's three rows share one flight, and
+    so do the constant rows of Tables 2-4 at a speed, ``scenarios.SAME_FLIGHT``) is one task, all of them in one pool so that both cores stay busy: ``n_jobs`` joblib processes,
     or with ``scheduler`` a Dask cluster (``"local"``: a loopback ``LocalCluster`` of ``n_jobs``
     workers; ``"tcp://HOST:PORT"``: a running one; ``rovlib.engine``). A flight already in the
     result cache (``rovlib.cache``: keyed by the flight, every field of the settings it flies
@@ -460,30 +461,38 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
         settings = dataclasses.replace(settings, vocabulary=resolved.vocabulary)
     if progress:
         from_file = sum(f.key(code) in done and f not in todo for f in wanted)
+        flown = len({dataclasses.replace(f, scenario=scenarios.flown_as(f.scenario))
+                     for f in todo})
         print(f"{len(wanted)} flights: {from_file} from the flights file, {len(served)} from "
-              f"the result cache, {len(todo)} to fly", file=sys.stderr)
+              f"the result cache, {len(todo)} to score from {flown} to fly", file=sys.stderr)
     with _FlightsFile(path, code) as flights_file:
         for f, log in served:  # from the cache: the flights file is this campaign's record
             flights_file.append(f, rows[f], keys[f], log)
-        results = engine.run(_task, [(f, settings) for f in todo], n_jobs, scheduler)
+        # one flight for the rows that share it (``scenarios.SAME_FLIGHT``)
+        shared = {}
+        for f in todo:
+            shared.setdefault(dataclasses.replace(f, scenario=scenarios.flown_as(f.scenario)),
+                              []).append(f)
+        results = engine.run(_task, [(f, settings) for f in shared], n_jobs, scheduler)
         try:
             ours = {"code": code, "environment": environment}
-            for flight, log, theirs in tqdm(results, total=len(todo), desc="flights",
-                                            disable=not progress or not todo):
+            for flown, log, theirs in tqdm(results, total=len(shared), desc="flights",
+                                           disable=not progress or not shared):
                 if theirs != ours:
                     raise RovlibError(
-                        f"a worker flew {flight.column} {flight.scenario} with rovlib code "
+                        f"a worker flew {flown.column} {flown.scenario} with rovlib code "
                         f"{theirs['code']} on {theirs['environment']}, but this campaign runs "
                         f"{code} on {ours['environment']}: install the same rovlib and "
                         f"requirements.lock on every worker")
-                row = _flight_row(flight, log, code)
-                kept = log if flight.seed == 0 else None
-                _keep(described[flight], row, kept)
-                if flight.key(code) not in done:
-                    flights_file.append(flight, row, keys[flight], kept)
-                rows[flight] = row
-                if kept is not None:
-                    kept_logs[flight] = log
+                for flight in shared[flown]:
+                    row = _flight_row(flight, log, code)
+                    kept = log if flight.seed == 0 else None
+                    _keep(described[flight], row, kept)
+                    if flight.key(code) not in done:
+                        flights_file.append(flight, row, keys[flight], kept)
+                    rows[flight] = row
+                    if kept is not None:
+                        kept_logs[flight] = log
         finally:
             results.close()
     if logs is not None:

@@ -8,6 +8,7 @@ import shutil
 import pytest
 
 from rovlib import cache, experiments, loop
+from rovlib.sim import scenarios
 from rovlib.cli import main
 
 DURATION = 1.0  # s: five loops, enough to have a row and a log
@@ -61,7 +62,7 @@ def test_a_changed_preset_gain_or_seed_count_flies_only_what_it_touches(flown):
     assert len(flown) == 4 and flown[3][0].seed == 1
     run(tables=(5, 4), settings=paper)  # one more table: only its four
     assert len(flown) == 8 and {f.scenario for f, _, _ in flown[4:]} == \
-        {"variable-distance", "constant-distance"}
+        {"variable-distance", "constant-heading"}  # constant distance is that flight
     for settings in (paper, rovlib_preset, other_gain):  # all of it is kept
         run(settings=settings)
     run(tables=(5, 4), seeds=1, settings=paper)
@@ -187,3 +188,29 @@ def test_a_flight_flown_by_other_code_or_libraries_is_refused_not_kept(monkeypat
             run(flights_path=path)
         assert cache.entries() == [] and len(experiments._read_flights(
             path, experiments.code_version())) == 0
+
+
+def test_the_scenarios_said_to_share_a_flight_ask_for_the_same_setpoints_all_along():
+    for name, same in scenarios.SAME_FLIGHT.items():
+        for speed in (0.1, 0.2):
+            a, b = scenarios.scenario(name, speed), scenarios.scenario(same, speed)
+            assert a.duration_s == b.duration_s
+            for t in [k * 0.1 for k in range(int(a.duration_s * 10) + 20)]:
+                assert a.setpoints(t) == b.setpoints(t), (name, speed, t)
+
+
+def test_the_constant_rows_are_flown_once_and_score_as_each_flown_on_its_own(flown):
+    rows, flights = experiments.campaign((2, 3, 4), ("stereo-fast",), 1, DURATION)
+    assert len(rows) == 12
+    # two variable flights a table and one constant flight a speed, not two a table
+    assert sorted((f.scenario, f.speed) for f, _, _ in flown if "constant" in f.scenario) == \
+        [("constant-heading", 0.1), ("constant-heading", 0.2)]
+    assert len(flown) == 8
+    for name, quantity in (("constant-heading", "heading"), ("constant-surge", "surge"),
+                           ("constant-distance", "distance")):
+        # the truth: the scenario flown on its own, by the loop, outside any campaign
+        alone = experiments.Flight(name, 0.2, "stereo-fast", 0, DURATION)
+        log = loop.run(scenarios.scenario(name, 0.2), DURATION,
+                       experiments.flight_settings(alone, loop.LoopSettings()))
+        row = next(f for f in flights if f["scenario"] == name and f["speed_m_s"] == 0.2)
+        assert row[f"iae_{quantity}"] == loop.iae(log, quantity)

@@ -31,6 +31,9 @@ every 6 s (the autopilot turns at up to about 50°/s). ``scenario("envelope", sp
 distance=0.3)`` or ``envelope(0.3, speed)``; any simulated condition
 (``rovlib.sim.conditions``) can be flown in any cell.
 
+The constant rows of Tables 2-4 are one flight (``SAME_FLIGHT``): same setpoints, same length,
+scored on heading, surge or distance; campaigns fly it once per speed, column and seed.
+
 The pool: a flat bottom 2.0 m below the surface (the paper's pool depth is not given; any depth
 deeper than the vehicle's envelope behaves the same for a downward camera).
 """
@@ -154,6 +157,16 @@ _FACTORIES = {
     "survey": (None, ("heading", "surge", "distance"), _survey),
 }
 NAMES = tuple(_FACTORIES)
+
+#: Scenarios that are another's flight under a table's name: the constant rows of Tables 2, 3
+#: and 4 all hold heading 0°, surge at speed and distance 0.4 m for 120 s, and each table scores
+#: its own quantity of that one flight. A campaign flies it once (``flown_as``).
+SAME_FLIGHT = {"constant-surge": "constant-heading", "constant-distance": "constant-heading"}
+
+
+def flown_as(name: str) -> str:
+    """The scenario whose flight ``name`` is (``SAME_FLIGHT``; itself for most)."""
+    return SAME_FLIGHT.get(name, name)
 ENVELOPE_NAMES = ("envelope", "envelope-yaw")
 ENVELOPE_DISTANCES_M = (0.2, 0.3, 0.45, 0.6)
 ENVELOPE_SPEEDS = (0.1, 0.2, 0.3)
