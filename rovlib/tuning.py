@@ -3,6 +3,10 @@
 A step of the controlled quantity — heading 0 -> 90 deg, surge 0 -> 0.2 m/s, or distance
 0.4 -> 0.25 m — flown in closed loop with the other two controllers holding (true measurements, no
 rendering, so a response takes a second or two), and its IAE. Sweeps go through joblib.
+
+``least_iae`` is the floor no controller can go below on a scenario: each setpoint step chased at
+the vehicle's top rate from the instant it is asked (issue 17: a 90° step cannot beat the yaw-rate
+limit).
 """
 
 from __future__ import annotations
@@ -11,8 +15,11 @@ import math
 
 from joblib import Parallel, delayed
 
-from rovlib import loop
+import numpy as np
+
+from rovlib import control, loop
 from rovlib.errors import RovlibError
+from rovlib.sim import vehicle as vehicle_model
 from rovlib.sim.scenarios import Scenario
 
 STEPS = {"heading": (0.0, 90.0), "surge": (0.0, 0.2), "distance": (0.4, 0.25)}
@@ -54,6 +61,61 @@ def sweep(controller: str, grid, duration: float = 40.0, n_jobs: int = 1) -> lis
         if len(g) != 3 or not all(math.isfinite(v) and v > 0 for v in g):
             raise RovlibError(f"scaling factors must be three positive numbers, got {g!r}")
     return Parallel(n_jobs=n_jobs)(delayed(_iae)(controller, g, duration) for g in grid)
+
+
+def top_rates(params=vehicle_model.VIDEORAY_PRO3) -> dict:
+    """The fastest each controlled quantity can change on the vehicle ``params``: heading (deg/s,
+    the top yaw rate), distance up and down (m/s, the top rise and dive speeds, buoyancy
+    included), surge speeding up and slowing down (m/s², full thrust ahead or astern over the
+    surge mass m − X_u̇, drag left out: it only slows speeding up, and slowing down is given the
+    drag at the top speed). From ``rovlib.sim.vehicle.characterise``'s full-thrust steps."""
+    if params.name in _RATES:
+        return dict(_RATES[params.name])
+    c = vehicle_model.characterise(params)
+    astern, ahead = control.capacity(params.thrusters)["surge"]
+    surge_mass = params.mass - params.added_mass[0]
+    top = c.surge.steady
+    drag = -(params.linear_damping[0] * top + params.quadratic_damping[0] * top * abs(top))
+    _RATES[params.name] = {
+        "heading": math.degrees(abs(c.yaw.steady)),
+        "distance_up": abs(c.heave_up.steady), "distance_down": abs(c.heave_down.steady),
+        "surge_up": ahead / surge_mass, "surge_down": (-astern + drag) / surge_mass}
+    return dict(_RATES[params.name])
+
+
+_RATES = {}  # by parameter-set name: characterising takes seconds
+
+
+def least_iae(scenario: Scenario, quantity: str, rates: dict | None = None,
+              duration: float | None = None, dt: float = 0.01) -> float:
+    """The least IAE of ``quantity`` any controller could fly on ``scenario`` (the same units as
+    ``rovlib.loop.iae``): from the first setpoint, each step of size Δ chased at the top rate v
+    (``top_rates``) from the instant it is asked, so its error falls as |Δ| − v t; a step held for
+    L s contributes |Δ|²/(2v), or |Δ| L − v L²/2 when L is too short to arrive. A real vehicle
+    must also accelerate and brake, so this floor cannot be reached, only approached."""
+    if quantity not in STEPS:
+        raise RovlibError(f"unknown quantity {quantity!r}; known: {', '.join(STEPS)}")
+    rates = top_rates() if rates is None else rates
+    end = scenario.duration_s if duration is None else float(duration)
+    t = np.arange(0.0, end + dt / 2, dt)
+    points = [scenario.setpoints(x) for x in t]
+    value = np.array([math.degrees(p.heading_rad) if quantity == "heading" else
+                      p.surge_m_s if quantity == "surge" else p.distance_m for p in points])
+    steps = np.flatnonzero(np.abs(np.diff(value)) > 1e-12) + 1
+    total = 0.0
+    for k, start in enumerate(steps):
+        jump = value[start] - value[start - 1]
+        if quantity == "heading":
+            jump = (jump + 180.0) % 360.0 - 180.0
+        if quantity == "heading":
+            rate = rates["heading"]
+        else:
+            rate = rates[f"{quantity}_{'up' if jump > 0 else 'down'}"]
+        held = t[steps[k + 1]] - t[start] if k + 1 < len(steps) else end - t[start]
+        arrive = abs(jump) / rate
+        total += jump * jump / (2 * rate) if arrive <= held else \
+            abs(jump) * held - rate * held * held / 2
+    return float(total)
 
 
 def _iae(controller, factors, duration):

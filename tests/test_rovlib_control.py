@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rovlib import loop, rovlib_control
+from rovlib import loop, rovlib_control, tuning
 from rovlib.errors import RovlibError
 from rovlib.measurements import ImuSample
 from rovlib.sim import scenarios
@@ -141,3 +141,31 @@ def test_distance_reference_ramps_and_brakes_without_integrating():
     for _ in range(5):  # still ramping: the 0.15 m error is never integrated
         ctl2.up_command(0.25, 0.4)
         assert ctl2.distance.integral == 0.0
+
+
+def test_the_least_iae_of_a_step_is_the_triangle_a_rate_limited_chase_leaves():
+    from rovlib.sim.scenarios import Scenario
+
+    rates = {"heading": 45.0}
+    step = tuning.step_scenario("heading", 40.0)  # 0 -> 90 deg at 2 s
+    # |Δ|²/(2v): the error falls from 90° to 0 at 45 °/s, a triangle of 2 s x 90°
+    assert tuning.least_iae(step, "heading", rates) == pytest.approx(90.0)
+    # held only 1 s: a trapezoid 1 s long from 90° to 45°
+    assert tuning.least_iae(step, "heading", rates, duration=3.0) == pytest.approx(67.5)
+    # the shortest way round: 350° -> 10° is a 20° step
+    wrap = Scenario("wrap", None, ("heading",), 0.1, 10.0, "",
+                    lambda t: (350.0 if t < 5 else 10.0, 0.1, 0.4))
+    assert tuning.least_iae(wrap, "heading", rates) == pytest.approx(20.0 ** 2 / 90.0)
+    rise = Scenario("rise", None, ("distance",), 0.1, 10.0, "",
+                    lambda t: (0.0, 0.1, 0.4 if t < 5 else 0.5))
+    assert tuning.least_iae(rise, "distance", {"distance_up": 0.2, "distance_down": 1.0}) == \
+        pytest.approx(0.1 ** 2 / 0.4)
+
+
+@pytest.mark.parametrize("quantity", ["heading", "surge", "distance"])
+def test_no_flown_step_beats_the_vehicles_top_rates(quantity):
+    # the truth: closed-loop flights of the simulated vehicle under both presets
+    floor = tuning.least_iae(tuning.step_scenario(quantity, 25.0), quantity)
+    assert floor > 0
+    for preset in ("paper", "rovlib"):
+        assert tuning.step_response(quantity, duration=25.0, preset=preset)[1] > floor
