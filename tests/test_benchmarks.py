@@ -53,3 +53,20 @@ def test_pipeline_benchmark_reports_every_configuration_and_stage(tmp_path):
         assert set(r["stages_ms"]) == {"rectify", "enhance", "detect", "stereo", "triangulate",
                                        "track", "solve", "total"}
         assert r["stages_ms"]["total"]["median"] > 0
+
+
+def test_control_presets_benchmark_flies_both_presets_and_reports_the_ratio(tmp_path):
+    out = tmp_path / "control.jsonl"
+    done = subprocess.run([sys.executable, str(TOP / "benchmarks" / "control_presets.py"),
+                           "--seeds", "0", "--measurement", "truth", "--only", "step-heading",
+                           "--jobs", "1", "--out", str(out)], check=True, capture_output=True,
+                          text=True)
+    records = [json.loads(line) for line in out.read_text().splitlines()]
+    assert sorted(r["preset"] for r in records) == ["paper", "rovlib"]
+    ratio = records[1]["heading"] / records[0]["heading"] if records[0]["preset"] == "paper" \
+        else records[0]["heading"] / records[1]["heading"]
+    assert f"step-heading 0.1 m/s, heading: rovlib/paper IAE {ratio:.2f}-{ratio:.2f}" in done.stdout
+    again = subprocess.run([sys.executable, str(TOP / "benchmarks" / "control_presets.py"),
+                            "--seeds", "0", "--measurement", "truth", "--only", "step-heading",
+                            "--out", str(out)], check=True, capture_output=True, text=True)
+    assert "0 flights to fly" in again.stderr and len(out.read_text().splitlines()) == 2
