@@ -94,8 +94,13 @@ DESCRIPTOR = PipelineConfig()
 # Close to the bottom (0.2 m: ~170 px of image motion a frame, the right camera sees under half
 # of the left image) the larger LK window and the plane's depths took the surge error of the
 # envelope cell 0.2 m, 0.2 m/s from 9.6/26 to 2.9/9.9 mm/s (median/p90) and its valid share from
-# 92 % to 100 %; from 0.3 m on neither changes an estimate (issue 16).
-TRACKING = PipelineConfig(tracker="klt", enhancement="none", max_features=150,
+# 92 % to 100 %; from 0.3 m on neither changes an estimate (issue 16). CLAHE (enhanced at half
+# resolution, ~1 ms) gives LK local contrast where the lamps' hot spots, sand or a dim pool floor
+# leave little: envelope study (26 frames a cell, 0.2 m/s), surge error median/p90 before -> after:
+# pool 0.2 m 2.8/9.9 -> 0.9/3.0 mm/s, relief 0.2 m 4.1/12 -> 3.5/7.2, lamps 15/29 -> 4.1/7.7 (valid
+# but wrong 36 % -> 0), sand 0 % valid -> 100 % at 2.1/4.2, tiles 32 % -> 84 % valid; rovlib bench,
+# 200 survey pairs: loop median 7.0 -> 8.4 ms, surge error 1.01/2.48 -> 0.62/1.56 mm/s.
+TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
                           klt_fast_window=31, plane_depth=True)
 FAST = TRACKING
 TRACKERS = ("descriptor", "klt")
@@ -338,9 +343,11 @@ class VisionPipeline:
         ``stereo`` by LK into the right image, ``triangulate`` (eq. 6), ``solve`` (eqs. 13–16).
         """
         s = self.settings
-        left, right = self.enhance(left), self.enhance(right)
+        # enhanced at half resolution, where LK works: a quarter of the pixels (CLAHE ~1 ms)
+        half_left = self.enhance(tracking.reduce(left))
+        half_right = self.enhance(tracking.reduce(right))
         lap("enhance")
-        small_left, small_right = self._half.rectify(left, 0), self._half.rectify(right, 1)
+        small_left, small_right = self._half.remap(half_left, 0), self._half.remap(half_right, 1)
         lap("rectify")
         state, self._klt = self._klt, None
         prev_index = np.empty(0, int)

@@ -216,4 +216,9 @@ class HalfRectifier:
 
     def rectify(self, image: np.ndarray, side: int) -> np.ndarray:
         """The half-resolution rectified image of camera ``side`` (0 left, 1 right)."""
-        return cv2.remap(reduce(image), *self._maps[side], cv2.INTER_LINEAR)
+        return self.remap(reduce(image), side)
+
+    def remap(self, half: np.ndarray, side: int) -> np.ndarray:
+        """``rectify`` of an image already reduced (``reduce``): enhanced at half resolution, at
+        a quarter of the cost."""
+        return cv2.remap(half, *self._maps[side], cv2.INTER_LINEAR)

@@ -137,9 +137,9 @@ def test_the_block_matching_score_decides_the_stereo_matches_where_it_is_used(wi
     """``--match``: under ``paper`` (and the descriptor front end) the score picks every
     feature's counterpart along the row; the three scores keep different matches and each
     measures the distance to truth. Under ``fast`` the right-image points are tracked by LK,
-    and the score only seeds the tracks (first frame, after a loss): with equal exposures the
-    three give the same matches, but with the right camera 25 % brighter sqdiff (not
-    gain-invariant) finds no seed, and the pipeline measures nothing."""
+    and the score only seeds the tracks (first frame, after a loss): with the right camera 25 %
+    brighter all three seed them, since ``fast`` equalises each image (CLAHE); without that,
+    sqdiff (not gain-invariant) finds no seed, and the pipeline measures nothing."""
     frames = windows["survey"][6:16]
     distance = np.array([f.distance_m for f in frames])
     assert np.ptp(distance) > 0.05
@@ -153,13 +153,14 @@ def test_the_block_matching_score_decides_the_stereo_matches_where_it_is_used(wi
                             distance, (16, 42), f"paper/{method}")  # measured 6-8/11-19 um
     assert counts["ccoeff"] != counts["ccorr"] and counts["ccoeff"] != counts["sqdiff"]
     assert counts["ccorr"] != counts["sqdiff"]
-    for method in ("ccoeff", "ccorr", "sqdiff"):
-        p = pipeline.VisionPipeline(camera.calibration,
-                                    dataclasses.replace(pipeline.FAST, match_method=method))
+    for enhancement, method in [("clahe", m) for m in ("ccoeff", "ccorr", "sqdiff")] + \
+            [("none", "sqdiff")]:
+        p = pipeline.VisionPipeline(camera.calibration, dataclasses.replace(
+            pipeline.FAST, match_method=method, enhancement=enhancement))
         estimates = [p.process(f.images[0], cv2.convertScaleAbs(f.images[1], alpha=1.25))
                      for f in frames]
         valid = [e.valid for e in estimates[1:]]
-        if method == "sqdiff":
+        if enhancement == "none":
             assert not any(valid[:4]) and max(e.n_stereo for e in estimates[:5]) < 20
         else:
             assert all(valid)
