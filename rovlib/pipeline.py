@@ -344,10 +344,15 @@ class VisionPipeline:
         """
         s = self.settings
         # enhanced at half resolution, where LK works: a quarter of the pixels (CLAHE ~1 ms)
-        half_left = self.enhance(tracking.reduce(left))
-        half_right = self.enhance(tracking.reduce(right))
+        reduced = tracking.reduce(left), tracking.reduce(right)
+        half_left, half_right = self.enhance(reduced[0]), self.enhance(reduced[1])
         lap("enhance")
         small_left, small_right = self._half.remap(half_left, 0), self._half.remap(half_right, 1)
+        # left to right on the images as they are: each camera's CLAHE maps its own tiles, which
+        # the other view frames differently, and that bias in the disparity doubled the distance
+        # error (7 -> 12 um over a variable-distance run); in time, one camera, it is harmless
+        plain_left, plain_right = (small_left, small_right) if s.enhancement == "none" else \
+            (self._half.remap(reduced[0], 0), self._half.remap(reduced[1], 1))
         lap("rectify")
         state, self._klt = self._klt, None
         prev_index = np.empty(0, int)
@@ -370,7 +375,7 @@ class VisionPipeline:
         fresh = rect[len(guess_disparity):]  # new points: the last frame's disparity plane
         guess_disparity = np.concatenate([guess_disparity, fresh @ plane[:2] + plane[2]
                                           if plane is not None else np.full(len(fresh), np.nan)])
-        disparity = self._stereo_klt(left, right, small_left, small_right, rect,
+        disparity = self._stereo_klt(left, right, plain_left, plain_right, rect,
                                      guess_disparity)
         lap("stereo")
         xyz = stereo.triangulate(rect, disparity, self.f, self.cx, self.cy, self.baseline) \

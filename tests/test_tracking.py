@@ -49,11 +49,9 @@ def check_no_worse_than_paper(camera, frames, limit_m_s):
         assert np.percentile(twist_fast[:, i], 90) <= np.percentile(twist_paper[:, i], 90) + 0.001
         assert np.median(twist_fast[:, i]) <= limit_m_s
     assert np.median(twist_fast[:, 5]) <= np.median(twist_paper[:, 5]) + np.radians(0.05)  # yaw
-    # distance: both within ~20 um on these frames (the tracker's noise is a little higher over
-    # longer flights: fewer points, half resolution; and each camera's CLAHE maps its own tiles,
-    # so the two views differ a little more: 17 um against the paper's 6 um in the 50 deg/s turn,
-    # 0.004 % of the distance); margin 15 um
-    assert np.median(d_fast) <= np.median(d_paper) + 1.5e-5 and np.median(d_fast) < 1e-3
+    # distance: both within ~10 um on these frames (the tracker's noise is a little higher over
+    # longer flights: fewer points, half resolution); margin 10 um
+    assert np.median(d_fast) <= np.median(d_paper) + 1e-5 and np.median(d_fast) < 1e-3
     return fast
 
 
