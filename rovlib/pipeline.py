@@ -417,6 +417,11 @@ class VisionPipeline:
             n_pairs, n_inliers = len(first), estimate.n_inliers
             if valid and n_inliers < s.min_inliers:
                 valid, reason = False, f"{n_inliers} consensus points, {s.min_inliers} needed"
+            if valid and not distance_ok:
+                # every depth of the solve comes from this frame's stereo matches (and their
+                # plane): where they are too few to give a distance they do not give the twist's
+                # scale either (right frame 10 ms late: 76 % of the intervals valid and wrong)
+                valid, reason = False, "no distance from this frame's stereo matches"
             if not valid and note:
                 reason = f"{reason} ({note})"
         # The prediction keeps the last valid twist through a few lost frames: the vehicle does
