@@ -22,10 +22,14 @@ Two front ends, chosen by ``PipelineConfig.tracker``:
   last frame's points into the new left image from where the last twist predicts them (eq. 13),
   with a forward–backward check, and each point into the right image from its last disparity,
   checked against the rectified epipolar line (§2.3.3); FAST corners top the points up in empty
-  grid cells; all of it on the rectified images at half resolution (§2.3.1–2.3.2). Where tracking fails (a jump, a loss) it falls back to ORB matches between the two
+  grid cells; all of it on the rectified images at half resolution (§2.3.1–2.3.2), enhanced there
+  by CLAHE for the tracking in time (local contrast where lamps, sand or a dim floor leave little;
+  the left–right step uses the images as they are, since each camera's CLAHE maps its own tiles).
+  Where tracking fails (a jump, a loss) it falls back to ORB matches between the two
   images, and where no disparity can be guessed (first frame, after a loss) to the row template
   search on rectified images. Triangulation, the velocity solve (eqs. 13–16) and the distance are
-  the same. The twist needs ``min_inliers`` consensus points.
+  the same. The twist needs ``min_inliers`` consensus points and a distance from the same
+  frame's stereo matches (the solve's depths are theirs).
 
 ``process`` never raises for bad image content: a frame with too few features, no stereo matches
 or no consensus gives an ``Estimate`` with ``valid`` (velocity) or ``distance_valid`` False, finite
