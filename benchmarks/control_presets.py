@@ -82,10 +82,8 @@ def report(records: list[dict]) -> str:
         pairs = [(by[(name, speed, "paper", s)], by[(name, speed, "rovlib", s)]) for s in both]
         if name.startswith("step-"):
             quantities = [name[5:]]
-        elif name == "combined":
+        elif name in ("combined", "constant-heading"):  # constant: the rows of Tables 2-4
             quantities = list(tuning.STEPS)
-        elif name == "constant-heading":
-            quantities = list(tuning.STEPS)  # the constant rows of all three tables
         else:
             quantities = [QUANTITY[name]]
         for q in quantities:

@@ -416,8 +416,8 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
     """Tables ``tables`` (2-5) for every column of ``columns`` over seeds 0..``seeds``-1.
 
     Every flight (scenario × speed × column × seed; Table 5's three rows share one flight, and
-    so do the constant rows of Tables 2-4 at a speed, ``scenarios.SAME_FLIGHT``) is one task, all of them in one pool so that both cores stay busy: ``n_jobs`` joblib processes,
-    or with ``scheduler`` a Dask cluster (``"local"``: a loopback ``LocalCluster`` of ``n_jobs``
+    so do the constant rows of Tables 2-4 at a speed, ``scenarios.SAME_FLIGHT``) is one task,
+    all of them in one pool so that both cores stay busy: ``n_jobs`` joblib processes, or with ``scheduler`` a Dask cluster (``"local"``: a loopback ``LocalCluster`` of ``n_jobs``
     workers; ``"tcp://HOST:PORT"``: a running one; ``rovlib.engine``). A flight already in the
     result cache (``rovlib.cache``: keyed by the flight, every field of the settings it flies
     with, and the code version) is not flown again. With ``flights_path`` each finished flight
@@ -459,20 +459,18 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
         resolved = loop.with_peer_vocabulary(dataclasses.replace(settings,
                                                                  method="orbslam3-stereo"))
         settings = dataclasses.replace(settings, vocabulary=resolved.vocabulary)
+    shared = {}  # one flight for the rows that share it (``scenarios.SAME_FLIGHT``)
+    for f in todo:
+        shared.setdefault(dataclasses.replace(f, scenario=scenarios.flown_as(f.scenario)),
+                          []).append(f)
     if progress:
         from_file = sum(f.key(code) in done and f not in todo for f in wanted)
-        flown = len({dataclasses.replace(f, scenario=scenarios.flown_as(f.scenario))
-                     for f in todo})
         print(f"{len(wanted)} flights: {from_file} from the flights file, {len(served)} from "
-              f"the result cache, {len(todo)} to score from {flown} to fly", file=sys.stderr)
+              f"the result cache, {len(todo)} to score from {len(shared)} to fly",
+              file=sys.stderr)
     with _FlightsFile(path, code) as flights_file:
         for f, log in served:  # from the cache: the flights file is this campaign's record
             flights_file.append(f, rows[f], keys[f], log)
-        # one flight for the rows that share it (``scenarios.SAME_FLIGHT``)
-        shared = {}
-        for f in todo:
-            shared.setdefault(dataclasses.replace(f, scenario=scenarios.flown_as(f.scenario)),
-                              []).append(f)
         results = engine.run(_task, [(f, settings) for f in shared], n_jobs, scheduler)
         try:
             ours = {"code": code, "environment": environment}

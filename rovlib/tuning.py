@@ -17,7 +17,7 @@ from joblib import Parallel, delayed
 
 import numpy as np
 
-from rovlib import control, loop
+from rovlib import control, fuzzy, loop
 from rovlib.errors import RovlibError
 from rovlib.sim import vehicle as vehicle_model
 from rovlib.sim.scenarios import Scenario
@@ -63,6 +63,9 @@ def sweep(controller: str, grid, duration: float = 40.0, n_jobs: int = 1) -> lis
     return Parallel(n_jobs=n_jobs)(delayed(_iae)(controller, g, duration) for g in grid)
 
 
+_RATES = {}  # top_rates by parameter-set name: characterising takes seconds
+
+
 def top_rates(params=vehicle_model.VIDEORAY_PRO3) -> dict:
     """The fastest each controlled quantity can change on the vehicle ``params``: heading (deg/s,
     the top yaw rate), distance up and down (m/s, the top rise and dive speeds, buoyancy
@@ -81,9 +84,6 @@ def top_rates(params=vehicle_model.VIDEORAY_PRO3) -> dict:
         "distance_up": abs(c.heave_up.steady), "distance_down": abs(c.heave_down.steady),
         "surge_up": ahead / surge_mass, "surge_down": (-astern + drag) / surge_mass}
     return dict(_RATES[params.name])
-
-
-_RATES = {}  # by parameter-set name: characterising takes seconds
 
 
 def least_iae(scenario: Scenario, quantity: str, rates: dict | None = None,
@@ -105,9 +105,8 @@ def least_iae(scenario: Scenario, quantity: str, rates: dict | None = None,
     total = 0.0
     for k, start in enumerate(steps):
         jump = value[start] - value[start - 1]
-        if quantity == "heading":
-            jump = (jump + 180.0) % 360.0 - 180.0
-        if quantity == "heading":
+        if quantity == "heading":  # the shortest way round
+            jump = fuzzy.wrap_degrees(jump)
             rate = rates["heading"]
         else:
             rate = rates[f"{quantity}_{'up' if jump > 0 else 'down'}"]

@@ -167,6 +167,8 @@ SAME_FLIGHT = {"constant-surge": "constant-heading", "constant-distance": "const
 def flown_as(name: str) -> str:
     """The scenario whose flight ``name`` is (``SAME_FLIGHT``; itself for most)."""
     return SAME_FLIGHT.get(name, name)
+
+
 ENVELOPE_NAMES = ("envelope", "envelope-yaw")
 ENVELOPE_DISTANCES_M = (0.2, 0.3, 0.45, 0.6)
 ENVELOPE_SPEEDS = (0.1, 0.2, 0.3)
