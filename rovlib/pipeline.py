@@ -89,6 +89,10 @@ class PipelineConfig:
     refill: float = 0.8  # detect new points when fewer than refill x max_features remain
     min_ncc: float = tracking.MIN_NCC  # least correlation coefficient of an LK stereo match
     plane_depth: bool = False  # klt: depth from the disparity plane where stereo finds none
+    # klt: the largest common row offset y_right - y_left (rectified px) the stereo step allows
+    # (0: none, the rows must agree within epipolar_px): a right camera that fires late sees the
+    # bottom moved along the rows (``_row_offset``)
+    max_row_offset_px: float = 0.0
     min_inliers: int = 12  # a klt twist needs this many consensus points (one jump fools fewer)
 
 
@@ -105,7 +109,7 @@ DESCRIPTOR = PipelineConfig()
 # but wrong 36 % -> 0), sand 0 % valid -> 100 % at 2.1/4.2, tiles 32 % -> 84 % valid; rovlib bench,
 # 200 survey pairs: loop median 7.0 -> 8.4 ms, surge error 1.01/2.48 -> 0.62/1.56 mm/s.
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
-                          klt_fast_window=31, plane_depth=True)
+                          klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0)
 FAST = TRACKING
 TRACKERS = ("descriptor", "klt")
 
@@ -150,6 +154,7 @@ class _Tracks:
     twist: np.ndarray | None  # the last valid twist (rectified frame), for the prediction
     twist_age: int  # frames since that twist was measured
     plane: np.ndarray | None  # disparity = a x + b y + c over the points (rectified px)
+    row_offset: float = 0.0  # y_right - y_left of the last frame's stereo matches (rectified px)
 
 
 def stage_clock():
@@ -379,8 +384,9 @@ class VisionPipeline:
         fresh = rect[len(guess_disparity):]  # new points: the last frame's disparity plane
         guess_disparity = np.concatenate([guess_disparity, fresh @ plane[:2] + plane[2]
                                           if plane is not None else np.full(len(fresh), np.nan)])
-        disparity = self._stereo_klt(left, right, plain_left, plain_right, rect,
-                                     guess_disparity)
+        disparity, row_offset = self._stereo_klt(
+            left, right, plain_left, plain_right, rect, guess_disparity,
+            state.row_offset if state is not None else 0.0)
         lap("stereo")
         xyz = stereo.triangulate(rect, disparity, self.f, self.cx, self.cy, self.baseline) \
             if len(rect) else np.empty((0, 3))
@@ -436,7 +442,8 @@ class VisionPipeline:
             last_twist, age = state.twist, state.twist_age + 1
         else:
             last_twist, age = None, 0
-        self._klt = _Tracks(small_left, rect[good], disparity[good], last_twist, age, plane_now)
+        self._klt = _Tracks(small_left, rect[good], disparity[good], last_twist, age, plane_now,
+                            row_offset)
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
         return self._result(twist, valid, reason, int(len(rect)), int(matched.sum()), n_pairs,
                             n_inliers, distance, altitude, distance_ok, timings, lap)
@@ -487,45 +494,85 @@ class VisionPipeline:
             return None
         return tracking.to_half(rect)
 
-    def _stereo_klt(self, left, right, small_left, small_right, rect, guess):
-        """Disparity (rectified px, NaN where not found) of each left point: LK from the guessed
-        disparity into the right image, kept if on the same rectified row within the range.
-        Points without a guess, and all points when LK found too few, are searched by template
-        matching along the row (§2.3.3) on the rectified images, as the descriptor front end."""
+    def _stereo_klt(self, left, right, small_left, small_right, rect, guess, row_guess=0.0):
+        """(disparity, row offset): the disparity (rectified px, NaN where not found) of each left
+        point, LK from the guessed disparity into the right image, kept if on the same rectified
+        row (give or take the common row offset, ``_row_offset``) within the range. Points
+        without a guess, and all points when LK found too few, are searched by template matching
+        along the row (§2.3.3) on the rectified images, as the descriptor front end."""
         s = self.settings
         n = len(rect)
         disparity = np.full(n, np.nan)
         if n == 0:
-            return disparity
+            return disparity, row_guess
         lo, hi = self.disparity_range if self.disparity_range else (1.0, float(rect[:, 0].max()))
         has = np.isfinite(guess)
+        row_offset = None
         if has.any():
             index = np.flatnonzero(has)
             d0 = np.clip(guess[has], lo, hi)
-            right_guess = np.column_stack([rect[has, 0] - d0, rect[has, 1]])
+            right_guess = np.column_stack([rect[has, 0] - d0, rect[has, 1] + row_guess])
             half, ok = tracking.lk(small_left, small_right, tracking.to_half(rect[has]),
                                    tracking.to_half(right_guess), s.klt_stereo_window,
                                    s.klt_stereo_levels)
             right_rect = tracking.to_full(half[ok])
             d = rect[index[ok], 0] - right_rect[:, 0]
-            same_row = np.abs(rect[index[ok], 1] - right_rect[:, 1]) <= s.epipolar_px
+            dy = right_rect[:, 1] - rect[index[ok], 1]
             # the match check LK lacks (§2.3.3's correlation coefficient): on noise, blur or a
             # blank frame LK converges somewhere all the same, near the guessed disparity
             alike = tracking.patch_ncc(small_left, small_right, tracking.to_half(rect[index[ok]]),
                                        half[ok], s.klt_stereo_window) >= s.min_ncc
-            disparity[index[ok]] = np.where(same_row & alike & (d >= lo) & (d <= hi), d, np.nan)
+            candidate = alike & (d >= lo) & (d <= hi)
+            row_offset = self._row_offset(dy[candidate])
+            same_row = np.abs(dy - (row_offset or 0.0)) <= s.epipolar_px
+            disparity[index[ok]] = np.where(same_row & candidate, d, np.nan)
         # Enough for the plane and the solve: searching the rows as well would not find more
         # where the bottom is too close for the right camera to see most of the left image.
         if has.all() and np.isfinite(disparity).sum() >= min(2 * MIN_PLANE_POINTS, n):
-            return disparity
+            return disparity, row_offset or 0.0
         # No usable prior (first frame, after a loss, a jump in distance): search the rows.
         missing = ~np.isfinite(disparity)
         rect_left, rect_right = self.rectifier.rectify(left, right)
         gray_left, gray_right = self.enhance(rect_left), self.enhance(rect_right)
+        if row_offset is None and s.max_row_offset_px > 0:
+            row_offset = self._image_row_offset(small_left, small_right)
+        if row_offset:  # the right image moved back onto the left one's rows
+            gray_right = cv2.warpAffine(gray_right, np.float64([[1, 0, 0], [0, 1, -row_offset]]),
+                                        gray_right.shape[::-1], flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_REPLICATE)
         found = stereo.match(gray_left, gray_right, rect[missing], s.match_method,
                              self.disparity_range, window=s.window)
         disparity[missing] = np.where(found.valid, found.disparity, np.nan)
-        return disparity
+        return disparity, row_offset or 0.0
+
+    def _row_offset(self, dy: np.ndarray) -> float | None:
+        """The common row offset y_right - y_left (rectified px) of stereo candidates, or None
+        (too few, or larger than ``max_row_offset_px``; 0 when no offset is allowed).
+
+        With the right camera fired δ s after the left (no hardware trigger), it images the
+        bottom from where the vehicle is δ later: a surge v moves the whole right image by
+        f v δ / Z along the rows (0.2 m/s, 10 ms, 0.45 m: ~3 px), which the epipolar test of
+        §2.3.3 rejects although the disparity is unchanged (the camera moves along y, the
+        baseline lies along x). The median of the candidates' offsets is that shift, and the
+        epipolar test then applies about it."""
+        if self.settings.max_row_offset_px <= 0:
+            return 0.0
+        if len(dy) < MIN_PLANE_POINTS:
+            return None
+        offset = float(np.median(dy))
+        return offset if abs(offset) <= self.settings.max_row_offset_px else None
+
+    def _image_row_offset(self, small_left, small_right) -> float | None:
+        """The right image's row offset against the left (rectified px) from phase correlation
+        of the half-resolution pair (C. D. Kuglin & D. C. Hines, "The phase correlation image
+        alignment method", IEEE Conf. Cybernetics and Society, 1975; ``cv2.phaseCorrelate``):
+        the whole-image shift (disparity along x, the offset along y) when no stereo match
+        gives it (first frame, after a loss), or None if larger than allowed."""
+        a, b = (np.float32(image) for image in (small_left, small_right))
+        window = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
+        (_, shift_y), _ = cv2.phaseCorrelate(a, b, window)
+        offset = 2.0 * shift_y  # half-resolution px -> full
+        return offset if abs(offset) <= self.settings.max_row_offset_px else None
 
     def _plane(self, rect: np.ndarray, disparity: np.ndarray):
         """(a, b, c) with disparity ≈ a x + b y + c (rectified px): exact for a flat bottom, where
