@@ -53,6 +53,10 @@ STAGES = ("rectify", "enhance", "detect", "stereo", "triangulate", "track", "sol
 MIN_PLANE_POINTS = 10
 FAST_MOTION_PX = 60  # klt: predicted image motion (half-resolution px) that calls for more LK
 PLANE_FILL = 0.6  # klt plane_depth: only when stereo matched fewer than this share of the points
+# klt plane_depth: only when the matched disparities scatter about their plane by at most this
+# (robust sigma, rectified px; envelope study: ~0.05 over the pool floor, 0.26 under the lamps,
+# 0.6-0.8 over relief)
+PLANE_FLAT_PX = 0.25
 TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
@@ -393,12 +397,15 @@ class VisionPipeline:
         distance, altitude, distance_ok = self._distance(xyz)  # the stereo points only
         matched = np.isfinite(disparity)
         plane_now = self._plane(rect[matched], disparity[matched])
-        if s.plane_depth and plane_now is not None and matched.sum() < PLANE_FILL * len(rect):
+        if s.plane_depth and plane_now is not None and matched.sum() < PLANE_FILL * len(rect) \
+                and self._flat(plane_now, rect[matched], disparity[matched]):
             # Points the right camera does not see (close to the bottom it sees under half of
             # the left image) get their depth from this frame's disparity plane: the twist is
             # then solved over the whole image, not a strip, where a surge and a pitch rate
-            # move the points alike (the error of v follows Z x that of p). A point off the
-            # plane (relief) moves unlike the rest and drops out of the consensus.
+            # move the points alike (the error of v follows Z x that of p). Only over a flat
+            # bottom (``_flat``): over rocks the plane's depths are wrong by centimetres, yet
+            # within the consensus threshold, and they biased the twist (relief, 0.2 m:
+            # surge error 1.4/3.4 mm/s median/p90 without the plane, 3.3/7.2 with it).
             guessed = rect @ plane_now[:2] + plane_now[2]
             lo = self.disparity_range[0] if self.disparity_range else 1.0
             fill = ~matched & (guessed >= lo)
@@ -573,6 +580,13 @@ class VisionPipeline:
         (_, shift_y), _ = cv2.phaseCorrelate(a, b, window)
         offset = 2.0 * shift_y  # half-resolution px -> full
         return offset if abs(offset) <= self.settings.max_row_offset_px else None
+
+    @staticmethod
+    def _flat(plane: np.ndarray, rect: np.ndarray, disparity: np.ndarray) -> bool:
+        """Whether the matched points lie on their disparity plane (robust scale of the
+        residuals <= ``PLANE_FLAT_PX``): a flat bottom, whose plane can stand in for stereo."""
+        residual = np.column_stack([rect, np.ones(len(rect))]) @ plane - disparity
+        return 1.4826 * float(np.median(np.abs(residual))) <= PLANE_FLAT_PX
 
     def _plane(self, rect: np.ndarray, disparity: np.ndarray):
         """(a, b, c) with disparity ≈ a x + b y + c (rectified px): exact for a flat bottom, where
