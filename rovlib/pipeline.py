@@ -542,7 +542,7 @@ class VisionPipeline:
         rect_left, rect_right = self.rectifier.rectify(left, right)
         gray_left, gray_right = self.enhance(rect_left), self.enhance(rect_right)
         if row_offset is None and s.max_row_offset_px > 0:
-            row_offset = self._image_row_offset(small_left, small_right)
+            row_offset = self._image_row_offset(gray_left, gray_right)
         if row_offset:  # the right image moved back onto the left one's rows
             gray_right = cv2.warpAffine(gray_right, np.float64([[1, 0, 0], [0, 1, -row_offset]]),
                                         gray_right.shape[::-1], flags=cv2.INTER_LINEAR,
@@ -569,16 +569,18 @@ class VisionPipeline:
         offset = float(np.median(dy))
         return offset if abs(offset) <= self.settings.max_row_offset_px else None
 
-    def _image_row_offset(self, small_left, small_right) -> float | None:
+    def _image_row_offset(self, left_rect, right_rect) -> float | None:
         """The right image's row offset against the left (rectified px) from phase correlation
-        of the half-resolution pair (C. D. Kuglin & D. C. Hines, "The phase correlation image
-        alignment method", IEEE Conf. Cybernetics and Society, 1975; ``cv2.phaseCorrelate``):
-        the whole-image shift (disparity along x, the offset along y) when no stereo match
-        gives it (first frame, after a loss), or None if larger than allowed."""
-        a, b = (np.float32(image) for image in (small_left, small_right))
+        of the rectified pair (C. D. Kuglin & D. C. Hines, "The phase correlation image alignment
+        method", IEEE Conf. Cybernetics and Society, 1975; ``cv2.phaseCorrelate``, ~5 ms): the
+        whole-image shift (disparity along x, the offset along y) when no stereo match gives it
+        (first frame, after a loss), or None if larger than allowed. Its sub-pixel peak is off by
+        up to a quarter pixel (at half-pixel shifts), which the row search's template tolerates;
+        the next frame's LK matches measure the offset again. At half resolution the error was
+        twice that, in full-resolution px."""
+        a, b = np.float32(left_rect), np.float32(right_rect)
         window = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
-        (_, shift_y), _ = cv2.phaseCorrelate(a, b, window)
-        offset = 2.0 * shift_y  # half-resolution px -> full
+        (_, offset), _ = cv2.phaseCorrelate(a, b, window)
         return offset if abs(offset) <= self.settings.max_row_offset_px else None
 
     @staticmethod

@@ -347,3 +347,60 @@ def test_fast_holds_at_close_range_against_the_rendered_truth(camera):
     assert np.median(surge) < 6, surge  # measured 2.9 median over 40 intervals
     distance = [abs(e.distance_m - f.distance_m) / f.distance_m for e, f in zip(estimates, flight)]
     assert max(distance) < 0.01
+
+
+def _surge_errors(flight, settings, calibration):
+    """(estimates, |v - v_true| mm/s per interval) of ``settings`` over a rendered flight."""
+    vision = pipeline.VisionPipeline(calibration, settings)
+    estimates = [vision.process(*frame.images) for frame in flight]
+    truth = recording.truth_rows(flight)
+    return estimates, [abs(e.twist[1] - t["v"]) * 1e3 for e, t in zip(estimates[1:], truth)]
+
+
+def test_fast_follows_a_right_camera_that_fires_late():
+    # issue 16: with the right frame 10 ms late the bottom has moved ~3 px along the rows
+    # between the two exposures (0.2 m/s at 0.45 m); the same-row test rejected every LK match
+    # and the row search found wrong ones: 8 % of the intervals valid, all of them ~200 mm/s off
+    camera = recording.build_camera(recording.Rig(condition="skew-10ms"))
+    flight = recording.fly_window(scenarios.envelope(0.45, 0.2), 5.0, 6, camera=camera)
+    estimates, surge = _surge_errors(flight, pipeline.FAST, camera.calibration)
+    assert all(e.valid for e in estimates[1:]), [e.reason for e in estimates]
+    assert max(surge) < 5, surge  # envelope cell, 25 intervals: 0.46 / 1.04 mm/s median / p90
+    true_offset = camera.calibration.P1[1, 1] * 0.2 * 0.01 / 0.45  # f v skew / Z, rectified px
+    offset = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    offset.process(*flight[0].images)
+    offset.process(*flight[1].images)
+    assert abs(abs(offset._klt.row_offset) - true_offset) < 0.3, (offset._klt.row_offset,
+                                                                   true_offset)
+    strict = dataclasses.replace(pipeline.FAST, max_row_offset_px=0.0)
+    estimates, surge = _surge_errors(flight, strict, camera.calibration)
+    assert not all(e.valid and s < 5 for e, s in zip(estimates[1:], surge))
+
+
+def test_phase_correlation_finds_a_known_row_shift(camera):
+    frame = recording.fly_window(scenarios.envelope(0.45, 0.2), 5.0, 1, camera=camera)[0]
+    vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    left = vision.rectifier.rectify(*frame.images)[0]
+    for shift in (-3.0, 1.0, 1.5, 5.0):  # rectified px; the right image moved by a known warp
+        moved = cv2.warpAffine(left, np.float64([[1, 0, 0], [0, 1, shift]]), left.shape[::-1],
+                               flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # within a quarter pixel (cv2's sub-pixel peak is biased at half-pixel shifts)
+        assert vision._image_row_offset(left, moved) == pytest.approx(shift, abs=0.3)
+    assert vision._image_row_offset(left, np.roll(left, 10, axis=0)) is None  # 10 px > 8
+
+
+def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
+    # issue 16: close to a rocky bottom the right camera sees under half of the left image; the
+    # disparity plane of the matched points gave the rest depths off by centimetres on the
+    # rocks, and the surge error was 3.3 / 7.2 mm/s (median / p90) over the envelope cell
+    camera = recording.build_camera(recording.Rig(condition="relief"))
+    flight = recording.fly_window(scenarios.envelope(0.2, 0.2), 5.0, 9, camera=camera)
+    estimates, surge = _surge_errors(flight, pipeline.FAST, camera.calibration)
+    assert all(e.valid for e in estimates[1:]), [e.reason for e in estimates]
+    assert np.median(surge) < 2.5, surge  # envelope cell, 25 intervals: 1.34 / 2.97 mm/s
+    rng = np.random.default_rng(3)
+    rect = rng.uniform([0, 0], [768, 576], (60, 2))
+    plane = np.array([0.01, -0.02, 190.0])
+    flat = rect @ plane[:2] + plane[2] + rng.normal(0, 0.05, 60)  # the pool floor: ~0.05 px
+    assert pipeline.VisionPipeline._flat(plane, rect, flat)
+    assert not pipeline.VisionPipeline._flat(plane, rect, flat + rng.normal(0, 0.7, 60))
