@@ -21,7 +21,8 @@ Two front ends, chosen by ``PipelineConfig.tracker``:
   (``rovlib.tracking``): pyramidal Lucas–Kanade (Lucas & Kanade 1981; Bouguet 2000) carries the
   last frame's points into the new left image from where the last twist predicts them (eq. 13),
   with a forward–backward check, and each point into the right image from its last disparity,
-  checked against the rectified epipolar line (§2.3.3); FAST corners top the points up in empty
+  checked against the rectified epipolar line (§2.3.3) give or take one row offset common to all
+  points (a right camera that fires late, ``max_row_offset_px``); FAST corners top the points up in empty
   grid cells; all of it on the rectified images at half resolution (§2.3.1–2.3.2), enhanced there
   by CLAHE for the tracking in time (local contrast where lamps, sand or a dim floor leave little;
   the left–right step uses the images as they are, since each camera's CLAHE maps its own tiles).
@@ -111,7 +112,10 @@ DESCRIPTOR = PipelineConfig()
 # leave little: envelope study (26 frames a cell, 0.2 m/s), surge error median/p90 before -> after:
 # pool 0.2 m 2.8/9.9 -> 0.9/3.0 mm/s, relief 0.2 m 4.1/12 -> 3.5/7.2, lamps 15/29 -> 4.1/7.7 (valid
 # but wrong 36 % -> 0), sand 0 % valid -> 100 % at 2.1/4.2, tiles 32 % -> 84 % valid; rovlib bench,
-# 200 survey pairs: loop median 7.0 -> 8.4 ms, surge error 1.01/2.48 -> 0.62/1.56 mm/s.
+# 200 survey pairs: loop median 7.0 -> 8.4 ms, surge error 1.01/2.48 -> 0.62/1.56 mm/s. The
+# common row offset (up to 8 px) took the right camera firing 10 / 20 ms late from 8 / 16 % of the
+# intervals valid (all wrong) to 100 % at 0.45 / 0.50 mm/s median (envelope cells at 0.45 m); the
+# flat-bottom rule for the plane's depths relief 0.2 m from 3.3/7.2 to 1.3/3.0 mm/s.
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
                           klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0)
 FAST = TRACKING
@@ -561,7 +565,7 @@ class VisionPipeline:
         f v δ / Z along the rows (0.2 m/s, 10 ms, 0.45 m: ~3 px), which the epipolar test of
         §2.3.3 rejects although the disparity is unchanged (the camera moves along y, the
         baseline lies along x). The median of the candidates' offsets is that shift, and the
-        epipolar test then applies about it."""
+        epipolar test then applies about it (what this assumes: docs/design.md, § Methods)."""
         if self.settings.max_row_offset_px <= 0:
             return 0.0
         if len(dy) < MIN_PLANE_POINTS:
