@@ -1,23 +1,41 @@
-"""The operating-envelope study (issue 16): every condition x distance cell, replayed through
-rovlib ``fast``, rovlib ``paper`` and ORB-SLAM3 stereo on the same rendered frames.
+"""The operating-envelope study (issue 16): every condition x distance x speed cell, steady and with
+fast yaw, replayed through rovlib ``fast``, rovlib ``paper`` and ORB-SLAM3 stereo on the same
+rendered frames.
 
     python -m rovlib.envelope [--frames N] [--conditions pool,relief] [--distances 0.2,0.45]
-                              [--speed 0.2] [--no-peer] [--json out.json] [--figure out.png]
+                              [--speeds 0.1,0.2,0.3] [--yaw] [--no-peer] [--json out.json]
+                              [--figure out.png]
 
-A cell is a simulated condition (``rovlib.sim.conditions``: ``pool``, ``relief``, ``turbid`` ...)
-flown as the ``envelope`` scenario at one distance and speed (``rovlib.sim.scenarios.envelope``);
-its frames are rendered once, from ``START_S`` (the vehicle at speed), before anything is timed,
-and every method sees them in turn, the order rotating from frame to frame (as
-``benchmarks/peer.py``), so the machine's load hits them alike. Each method gets the calibration
-the condition reports (a wrong one for ``wrong-focal``), the truth is the rendered one.
+A cell (``Spec``) is a simulated condition (``rovlib.sim.conditions``: ``pool``, ``relief``,
+``turbid`` ...) flown at one distance and forward speed, as the ``envelope`` scenario (heading 0°)
+or with fast yaw as ``envelope-yaw`` (heading steps 0, 90, 0, -90, 0° every 6 s, turning at up to
+55°/s; ``rovlib.sim.scenarios.envelope``). Its name says all four: "pool 0.2 m 0.1 m/s",
+"relief 0.45 m 0.2 m/s yaw". The study (``cells()``, 42 cells): pool and relief at every distance
+(0.2, 0.3, 0.45, 0.6 m) x every speed (0.1, 0.2, 0.3 m/s), both with fast yaw at 0.3 and 0.45 m and
+0.2 m/s, every other condition at 0.45 m and 0.2 m/s. Given ``--conditions``, ``--distances`` or
+``--speeds`` (``--speed`` is one speed), the cells are their product, an axis not given being pool
+and relief, every distance, every speed; ``--yaw`` flies that product with fast yaw, its axes not
+given being pool and relief, 0.3 and 0.45 m, 0.2 m/s (``--yaw`` alone: the study's yaw cells).
+
+A cell's frames are rendered once before anything is timed, from ``START_S`` (the vehicle at the
+cell's distance and speed) or, with fast yaw, from ``YAW_START_S`` (the frame before the first
+heading step: the frames hold the onset of the 0 -> 90° turn, its peak rate and its settling), and
+every method sees them in turn, the order rotating from frame to frame (as ``benchmarks/peer.py``),
+so the machine's load hits them alike. Each method gets the calibration the condition reports
+(a wrong one for ``wrong-focal``), the truth is the rendered one (``recording.truth_rows``: the
+left camera's mean twist over each interval in its own axes at the interval's start, which is what
+the methods estimate, turning or not).
 
 Per cell and method (``metrics``): the share of intervals with a valid twist; the surge error
 (|v - v_true| of the camera's v, the vehicle's surge for the downward rig) median and 90th
-percentile over the valid intervals, mm/s; the distance error median and p90 as % of the true
-distance over frames with a valid distance; the share of all intervals that are valid but wrong
+percentile over the valid intervals, mm/s; the yaw-rate error median (|r - r_true| of the camera's
+rate about its z axis, which is the body's z, the vehicle's yaw rate, for the downward rig) over
+the valid intervals, mrad/s; the distance error median and p90 as % of the true distance over
+frames with a valid distance; the share of all intervals that are valid but wrong
 (|(u, v, w) - truth| > ``WRONG_MM_S``); the CPU time per frame (median, ms; for ORB-SLAM3 the
-peer's threads plus the client's). ``heatmap`` draws the matrix cell x method; ``failure``
-picks the worst interval of ``fast`` in a cell (a frame and its tracks, for the notebook).
+peer's threads plus the client's). ``heatmap`` draws the matrix cell x method, ``speed_grid`` one
+metric as distance x speed per condition and method; ``failure`` picks the worst interval of
+``fast`` in a cell (a frame and its tracks, for the notebook).
 
 The peer (``make peers``) is used when ``rovlib.orbslam3.peer_python`` finds it and the
 vocabulary is built under ``build/peers``; otherwise its column is left out, saying why.
@@ -27,63 +45,118 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from rovlib import orbslam3, pipeline
+from rovlib import config, orbslam3, pipeline
 from rovlib.errors import RovlibError
 from rovlib.sim import conditions as sim_conditions
 from rovlib.sim import recording, scenarios
 
 TOP = Path(__file__).resolve().parents[1]
 START_S = 5.0  # s into the flight: at the cell's distance and speed
+# With fast yaw: one frame before the first heading step (6 s), so that the window opens on a steady
+# interval and then holds the 0 -> 90 deg turn from its onset through its peak (~55 deg/s at
+# 6.4-6.8 s) to its settling (~9.8 s); 26 frames at 5 Hz end at 10.8 s, before the next step (12 s).
+YAW_START_S = scenarios.ENVELOPE_STEP_S - 1.0 / config.FRAME_RATE_HZ
 WRONG_MM_S = 20.0  # a valid interval whose translational error exceeds this is "wrong"
-METRICS = ("valid", "surge_med", "surge_p90", "dist_med_pct", "dist_p90_pct", "wrong", "cpu_ms")
+METRICS = ("valid", "surge_med", "surge_p90", "yaw_med", "dist_med_pct", "dist_p90_pct", "wrong",
+           "cpu_ms")
 LABELS = {"valid": "valid %", "surge_med": "surge med\nmm/s", "surge_p90": "surge p90\nmm/s",
-          "dist_med_pct": "dist med\n%", "dist_p90_pct": "dist p90\n%",
-          "wrong": "valid but\nwrong %", "cpu_ms": "CPU\nms/frame"}
+          "yaw_med": "yaw rate med\nmrad/s", "dist_med_pct": "dist med\n%",
+          "dist_p90_pct": "dist p90\n%", "wrong": "valid but\nwrong %", "cpu_ms": "CPU\nms/frame"}
 FULL_DISTANCES_M = scenarios.ENVELOPE_DISTANCES_M
-FULL_CONDITIONS = ("pool", "relief")  # at every distance; the others at 0.45 m (``cells``)
+FULL_SPEEDS = scenarios.ENVELOPE_SPEEDS
+FULL_CONDITIONS = ("pool", "relief")  # at every distance and speed; the others at 0.45 m 0.2 m/s
+YAW_DISTANCES_M, YAW_SPEEDS = (0.3, 0.45), (0.2,)  # the fast-yaw cells of pool and relief
+YAW_SUFFIX = " yaw"
+
+
+class Spec(NamedTuple):
+    """One cell of the study: condition, distance (m), forward speed (m/s), fast yaw or not."""
+
+    condition: str
+    distance_m: float
+    speed: float
+    fast_yaw: bool = False
+
+    @property
+    def name(self) -> str:
+        return (f"{self.condition} {self.distance_m:g} m {self.speed:g} m/s"
+                + (YAW_SUFFIX if self.fast_yaw else ""))
+
+    @property
+    def start_s(self) -> float:
+        return YAW_START_S if self.fast_yaw else START_S
+
+    def scenario(self) -> scenarios.Scenario:
+        return scenarios.envelope(self.distance_m, self.speed, fast_yaw=self.fast_yaw)
+
+
+_NAME = re.compile(r"(?P<condition>\S+) (?P<distance>\S+) m (?P<speed>\S+) m/s(?P<yaw> yaw)?")
+
+
+def parse_name(name: str) -> Spec:
+    """The ``Spec`` a cell's name (``Spec.name``) was made from, e.g. of a result's keys."""
+    match = _NAME.fullmatch(name)
+    try:
+        return Spec(match["condition"], float(match["distance"]), float(match["speed"]),
+                    bool(match["yaw"]))
+    except (TypeError, ValueError):  # no match, or no number where the name has one
+        raise RovlibError(f"{name!r} is not an envelope cell's name (e.g. 'pool 0.2 m 0.1 m/s')") \
+            from None
 
 
 @dataclass
 class Cell:
-    condition: str
-    distance_m: float
-    speed: float
+    spec: Spec
     frames: list = field(default_factory=list, repr=False)
     calibration: object = field(default=None, repr=False)
 
     @property
     def name(self) -> str:
-        return f"{self.condition} {self.distance_m:g} m {self.speed:g} m/s"
+        return self.spec.name
 
 
-def cells(conditions=None, distances=None, speed: float = 0.2) -> list[tuple[str, float, float]]:
-    """(condition, distance, speed) of the study: the named conditions (default: pool and relief
-    at every distance of the envelope, every other condition at 0.45 m)."""
-    if conditions is None and distances is None:
-        out = [(c, d, speed) for c in FULL_CONDITIONS for d in FULL_DISTANCES_M]
-        return out + [(c, 0.45, speed) for c in sim_conditions.NAMES if c not in FULL_CONDITIONS]
+def cells(conditions=None, distances=None, speeds=None, yaw: bool = False) -> list[Spec]:
+    """The cells of the study (module docstring): with nothing given the whole study; otherwise the
+    product conditions x distances x speeds, steady or (``yaw``) with fast yaw, an axis not given
+    being the study's for that kind of cell. Each is checked (a RovlibError names what is wrong)."""
+    if conditions is None and distances is None and speeds is None and not yaw:
+        grid = [Spec(c, d, s) for c in FULL_CONDITIONS for d in FULL_DISTANCES_M
+                for s in FULL_SPEEDS]
+        grid += [Spec(c, d, s, True) for c in FULL_CONDITIONS for d in YAW_DISTANCES_M
+                 for s in YAW_SPEEDS]
+        return grid + [Spec(c, 0.45, 0.2) for c in sim_conditions.NAMES
+                       if c not in FULL_CONDITIONS]
     conditions = conditions or FULL_CONDITIONS
+    distances = distances or (YAW_DISTANCES_M if yaw else FULL_DISTANCES_M)
+    speeds = speeds or (YAW_SPEEDS if yaw else FULL_SPEEDS)
     for c in conditions:
         sim_conditions.condition(c)  # an unknown name fails here, naming the known ones
-    return [(c, d, speed) for c in conditions for d in (distances or FULL_DISTANCES_M)]
+    grid = [Spec(c, d, s, bool(yaw)) for c in conditions for d in distances for s in speeds]
+    for spec in grid[:len(distances) * len(speeds)]:
+        spec.scenario()  # a distance or speed out of range fails here, before any rendering
+    return grid
 
 
-def render(condition: str, distance_m: float, speed: float, frames: int, seed: int = 0) -> Cell:
-    """The cell's frames, rendered (``recording.fly_window``) with the condition's rig."""
+def render(spec, frames: int, seed: int = 0) -> Cell:
+    """The frames of cell ``spec`` (a ``Spec`` or its fields as a tuple), rendered
+    (``recording.fly_window``, from ``Spec.start_s``) with the condition's rig."""
+    spec = Spec(*spec)
     if int(frames) < 2:
         raise RovlibError(f"frames must be at least 2 (one interval), got {frames!r}")
-    camera = recording.build_camera(recording.Rig(condition=condition), seed)
-    flight = recording.fly_window(scenarios.envelope(distance_m, speed), START_S, int(frames),
-                                  camera=camera, seed=seed)
+    camera = recording.build_camera(recording.Rig(condition=spec.condition), seed)
+    flight = recording.fly_window(spec.scenario(), spec.start_s, int(frames), camera=camera,
+                                  seed=seed)
     calibration = camera.reported_calibration or camera.calibration
-    return Cell(condition, distance_m, speed, flight, calibration)
+    return Cell(spec, flight, calibration)
 
 
 def peer_available() -> tuple[bool, str]:
@@ -139,13 +212,16 @@ def metrics(estimates, truth, distances, cpu_ms) -> dict:
     found = np.array([e.twist[:3] for e in later])
     error = np.linalg.norm(found - true, axis=1) * 1e3
     surge = np.abs(found[:, 1] - true[:, 1]) * 1e3
+    # the camera's z axis is the body's z (rovlib.rig.Mount): its rate r is the vehicle's yaw rate
+    yaw = np.abs(np.array([e.twist[5] for e in later]) - [t["r"] for t in truth]) * 1e3
     has_d = np.array([e.distance_valid for e in estimates])
     d_err = np.array([abs(e.distance_m - d) / d * 100 for e, d in zip(estimates, distances)])
 
     def pct(values, q):
         return float(np.percentile(values, q)) if len(values) else float("nan")
     return {"valid": float(valid.mean() * 100), "surge_med": pct(surge[valid], 50),
-            "surge_p90": pct(surge[valid], 90), "dist_med_pct": pct(d_err[has_d], 50),
+            "surge_p90": pct(surge[valid], 90), "yaw_med": pct(yaw[valid], 50),
+            "dist_med_pct": pct(d_err[has_d], 50),
             "dist_p90_pct": pct(d_err[has_d], 90),
             "wrong": float((valid & (error > WRONG_MM_S)).mean() * 100),
             "cpu_ms": float(np.median(cpu_ms[1:])) if len(cpu_ms) > 1 else float("nan"),
@@ -153,11 +229,11 @@ def metrics(estimates, truth, distances, cpu_ms) -> dict:
 
 
 def run(cell_specs, frames: int, use_peer: bool = True, progress=None) -> dict:
-    """{cell name: {method: metrics}} over ``cell_specs`` ((condition, distance, speed) each);
-    each cell rendered, replayed and dropped before the next (memory)."""
+    """{cell name: {method: metrics}} over ``cell_specs`` (``Spec`` each, or its fields as a
+    tuple); each cell rendered, replayed and dropped before the next (memory)."""
     result = {}
     for spec in cell_specs:
-        cell = render(*spec, frames)
+        cell = render(spec, frames)
         result[cell.name] = replay(cell, use_peer)
         if progress:
             progress(cell.name, result[cell.name])
@@ -172,8 +248,8 @@ def matrix(result: dict, metric: str) -> tuple[list[str], list[str], np.ndarray]
 
 
 # good-to-bad limits per metric for the colour scale (green at the first, red at the second)
-SCALES = {"valid": (100, 80), "surge_med": (0, 10), "surge_p90": (0, 25), "dist_med_pct": (0, 2),
-          "dist_p90_pct": (0, 5), "wrong": (0, 5), "cpu_ms": (0, 100)}
+SCALES = {"valid": (100, 80), "surge_med": (0, 10), "surge_p90": (0, 25), "yaw_med": (0, 10),
+          "dist_med_pct": (0, 2), "dist_p90_pct": (0, 5), "wrong": (0, 5), "cpu_ms": (0, 100)}
 
 
 def heatmap(result: dict, metrics_shown=METRICS):
@@ -185,18 +261,62 @@ def heatmap(result: dict, metrics_shown=METRICS):
     fig, axes = plt.subplots(1, len(metrics_shown), figsize=(1.2 * len(methods) *
                              len(metrics_shown) + 2, 0.35 * len(rows) + 1.6), sharey=True)
     for ax, metric in zip(np.atleast_1d(axes), metrics_shown):
-        _, _, values = matrix(result, metric)
-        good, bad = SCALES[metric]
-        badness = np.clip((values - good) / (bad - good), 0, 1)
-        ax.imshow(np.ma.masked_invalid(badness), cmap="RdYlGn_r", vmin=0, vmax=1, aspect="auto")
-        ax.set_facecolor("0.85")
-        for (i, j), v in np.ndenumerate(values):
-            ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center",
-                    fontsize=7)
+        _paint(ax, matrix(result, metric)[2], metric)
         ax.set_xticks(range(len(methods)), [m.replace(" stereo", "") for m in methods],
                       rotation=60, fontsize=7)
         ax.set_title(LABELS[metric], fontsize=8)
     np.atleast_1d(axes)[0].set_yticks(range(len(rows)), rows, fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def _paint(ax, values: np.ndarray, metric: str) -> None:
+    """``values`` as coloured squares (``SCALES``; grey where NaN), each number written in."""
+    good, bad = SCALES[metric]
+    badness = np.clip((values - good) / (bad - good), 0, 1)
+    ax.imshow(np.ma.masked_invalid(badness), cmap="RdYlGn_r", vmin=0, vmax=1, aspect="auto")
+    ax.set_facecolor("0.85")
+    ax.grid(False)
+    for (i, j), v in np.ndenumerate(values):
+        ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center",
+                fontsize=7)
+
+
+def grid(result: dict, metric: str, method: str, condition: str):
+    """(distances, speeds, values) of one metric and method over the steady cells of one condition
+    in ``result`` (cell names read by ``parse_name``): values[i, j] at distances[i] and speeds[j],
+    NaN where the cell or the method is missing."""
+    specs = {parse_name(name): by_method for name, by_method in result.items()}
+    here = [spec for spec in specs if spec.condition == condition and not spec.fast_yaw]
+    distances = sorted({spec.distance_m for spec in here})
+    speeds = sorted({spec.speed for spec in here})
+    values = np.full((len(distances), len(speeds)), np.nan)
+    for spec in here:
+        values[distances.index(spec.distance_m), speeds.index(spec.speed)] = \
+            specs[spec].get(method, {}).get(metric, np.nan)
+    return distances, speeds, values
+
+
+def speed_grid(result: dict, metric: str = "surge_med", methods=None, conditions=None):
+    """One heat map per condition (rows) and method (columns) of ``metric`` over distance x speed
+    (``grid``), coloured as ``heatmap``; by default every method and every condition with a
+    steady cell in ``result``."""
+    import matplotlib.pyplot as plt
+    methods = list(methods or matrix(result, "valid")[1])
+    conditions = list(conditions or dict.fromkeys(
+        parse_name(name).condition for name in result if not parse_name(name).fast_yaw))
+    fig, axes = plt.subplots(len(conditions), len(methods), squeeze=False,
+                             figsize=(2.6 * len(methods) + 0.6, 2.1 * len(conditions) + 0.4))
+    for row, condition in zip(axes, conditions):
+        for ax, method in zip(row, methods):
+            distances, speeds, values = grid(result, metric, method, condition)
+            _paint(ax, values, metric)
+            ax.set_xticks(range(len(speeds)), [f"{s:g}" for s in speeds], fontsize=7)
+            ax.set_yticks(range(len(distances)), [f"{d:g}" for d in distances], fontsize=7)
+            ax.set_xlabel("speed, m/s", fontsize=7)
+            ax.set_ylabel(f"{condition}: distance, m", fontsize=7)
+            ax.set_title(f"{method.replace(' stereo', '')}: {LABELS[metric]}".replace("\n", " "),
+                         fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -223,35 +343,54 @@ def table(result: dict) -> str:
             if method.startswith("_"):
                 continue
             lines.append(f"| {cell} | {method} | " + " | ".join(
-                "-" if not np.isfinite(r[m]) else f"{r[m]:.3g}" for m in METRICS) + " |")
+                "-" if not np.isfinite(r.get(m, np.nan)) else f"{r[m]:.3g}" for m in METRICS)
+                + " |")  # "-" also for a metric an older result has not
     return "\n".join(lines)
 
 
-def _floats(text):
-    return tuple(float(v) for v in text.split(",")) if text else None
+def _floats(option: str, text: str | None):
+    """The comma-separated numbers given to ``option``, None if it was not given."""
+    if text is None:
+        return None
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise RovlibError(f"{option} wants comma-separated numbers (e.g. 0.1,0.3), got {text!r}") \
+            from None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rovlib.envelope",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=26, help="frames per cell (default 26)")
-    parser.add_argument("--conditions", help="comma-separated condition names (default: all)")
+    parser.add_argument("--conditions", help="comma-separated condition names (default: the "
+                        "study's, pool and relief when any axis is given)")
     parser.add_argument("--distances", help="comma-separated distances, m (default: 0.2,0.3,"
-                        "0.45,0.6 for pool and relief, 0.45 for the others)")
-    parser.add_argument("--speed", type=float, default=0.2, help="m/s (default 0.2)")
+                        "0.45,0.6 for pool and relief, 0.45 for the others; 0.3,0.45 with --yaw)")
+    parser.add_argument("--speeds", help="comma-separated forward speeds, m/s (default: 0.1,0.2,0.3"
+                        " for pool and relief, 0.2 for the others and with --yaw)")
+    parser.add_argument("--speed", help="one forward speed, m/s: the same as --speeds SPEED")
+    parser.add_argument("--yaw", action="store_true", help="fly the cells with fast yaw "
+                        "(envelope-yaw); alone: the study's yaw cells")
     parser.add_argument("--no-peer", action="store_true", help="leave ORB-SLAM3 out")
     parser.add_argument("--json", help="write the results here")
     parser.add_argument("--figure", help="draw the heat map here (PNG)")
     args = parser.parse_args(argv)
     try:
+        if args.speed is not None and args.speeds is not None:
+            raise RovlibError("give --speed or --speeds, not both")
+        speeds = _floats("--speeds", args.speeds) or _floats("--speed", args.speed)
+        if args.speed is not None and len(speeds) != 1:
+            raise RovlibError(f"--speed wants one number (several: --speeds), got {args.speed!r}")
         specs = cells(args.conditions.split(",") if args.conditions else None,
-                      _floats(args.distances), args.speed)
+                      _floats("--distances", args.distances), speeds, args.yaw)
         use_peer, why = (False, "--no-peer") if args.no_peer else peer_available()
         if not use_peer:
             print(f"ORB-SLAM3 stereo left out: {why}")
         result = run(specs, args.frames, use_peer,
                      progress=lambda name, r: print(f"{name}: " + "; ".join(
-                         f"{m} {v['valid']:.0f}% {v['surge_med']:.2g}/{v['surge_p90']:.2g} mm/s"
+                         f"{m} {v['valid']:.0f}% {v['surge_med']:.2g}/{v['surge_p90']:.2g} mm/s "
+                         f"{v['yaw_med']:.2g} mrad/s"
                          for m, v in r.items()), flush=True))
     except RovlibError as error:
         parser.exit(2, f"rovlib.envelope: {error}\n")
