@@ -75,6 +75,9 @@ class VelocityEstimate:
     condition: float
     reason: str
     inliers: np.ndarray
+    # standard error of (u, v, w), m/s: sqrt of the trace of that block of the least-squares
+    # covariance s^2 (L^T L)^-1 over the inliers, s^2 their residual variance (``speed_std``)
+    speed_std: float = np.inf
 
     @staticmethod
     def invalid(n_points: int, reason: str, condition: float = np.inf) -> VelocityEstimate:
@@ -148,8 +151,26 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
                                                    f"{condition_inliers:.3g})", condition), good)
     estimate = VelocityEstimate(twist, True, n, int(inliers.sum()),
                                 float(np.sqrt(np.mean(residual ** 2))), condition_inliers, "ok",
-                                inliers)
+                                inliers, speed_std(L[rows], residual))
     return _padded(estimate, good)
+
+
+def speed_std(L: np.ndarray, residual: np.ndarray) -> float:
+    """The standard error (m/s) of the translational velocity (u, v, w) solved from the stacked
+    rows ``L`` with ``residual`` = L twist - ṡ: sqrt(trace of the (u, v, w) block of
+    s² (LᵀL)⁻¹), s² = |residual|² / (rows - 6), the least-squares covariance under independent
+    errors of equal variance (Å. Björck, *Numerical Methods for Least Squares Problems*, SIAM
+    1996, §1.1). Image noise, mismatches that fit and a depth wrong by a little all show in the
+    residuals; few points, or points that tell a surge from a pitch poorly, in (LᵀL)⁻¹."""
+    rows = len(residual)
+    if rows <= 6:
+        return float("inf")
+    variance = float(residual @ residual) / (rows - 6)
+    try:
+        covariance = variance * np.linalg.inv(L.T @ L)
+    except np.linalg.LinAlgError:
+        return float("inf")
+    return float(np.sqrt(max(np.trace(covariance[:3, :3]), 0.0)))
 
 
 def _padded(estimate: VelocityEstimate, good: np.ndarray) -> VelocityEstimate:
@@ -157,7 +178,8 @@ def _padded(estimate: VelocityEstimate, good: np.ndarray) -> VelocityEstimate:
     full = np.zeros(len(good), bool)
     full[np.flatnonzero(good)[:len(estimate.inliers)]] = estimate.inliers
     return VelocityEstimate(estimate.twist, estimate.valid, estimate.n_points, estimate.n_inliers,
-                            estimate.residual_rms, estimate.condition, estimate.reason, full)
+                            estimate.residual_rms, estimate.condition, estimate.reason, full,
+                            estimate.speed_std)
 
 
 def _condition(L: np.ndarray) -> float:

@@ -98,6 +98,9 @@ class PipelineConfig:
     # (0: none, the rows must agree within epipolar_px): a right camera that fires late sees the
     # bottom moved along the rows (``_row_offset``)
     max_row_offset_px: float = 0.0
+    # klt: a twist whose translational standard error (``motion.speed_std``) exceeds this (m/s)
+    # cannot be trusted and is invalid (0: no such test)
+    max_speed_std: float = 0.0
     min_inliers: int = 12  # a klt twist needs this many consensus points (one jump fools fewer)
 
 
@@ -117,7 +120,8 @@ DESCRIPTOR = PipelineConfig()
 # intervals valid (all wrong) to 100 % at 0.45 / 0.50 mm/s median (envelope cells at 0.45 m); the
 # flat-bottom rule for the plane's depths relief 0.2 m from 3.3/7.2 to 1.3/3.0 mm/s.
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
-                          klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0)
+                          klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0,
+                          max_speed_std=0.01)
 FAST = TRACKING
 TRACKERS = ("descriptor", "klt")
 
@@ -438,6 +442,11 @@ class VisionPipeline:
             n_pairs, n_inliers = len(first), estimate.n_inliers
             if valid and n_inliers < s.min_inliers:
                 valid, reason = False, f"{n_inliers} consensus points, {s.min_inliers} needed"
+            if valid and s.max_speed_std > 0 and estimate.speed_std > s.max_speed_std:
+                # too few points, or too little agreement among them, to pin the speed down
+                # (a tiled floor's few corners, the strip of rocks both cameras see at 0.2 m)
+                valid, reason = False, (f"speed uncertain: standard error "
+                                        f"{estimate.speed_std * 1e3:.1f} mm/s")
             if valid and not distance_ok:
                 # every depth of the solve comes from this frame's stereo matches (and their
                 # plane): where they are too few to give a distance they do not give the twist's

@@ -103,6 +103,28 @@ def test_wrong_matches_are_outvoted(floor_points):
     assert np.abs(plain.twist - twist).max() > 10 * np.abs(robust.twist - twist).max()
 
 
+@pytest.mark.parametrize("n_points, pixel_noise", [(15, 0.5), (200, 0.3)])
+def test_speed_std_is_the_spread_of_the_solved_speed_under_image_noise(floor_points, n_points,
+                                                                       pixel_noise):
+    # Monte Carlo truth: the same exact motion, fresh pixel noise per trial; the spread of the
+    # solved (u, v, w) about the true ones against the standard error each solve reports
+    twist = np.array([0.0, -0.2, 0.01, 0.02, 0.0, 0.03])
+    points = floor_points[:n_points]
+    after = move(points, twist, 0.2)
+    s1, s2 = project(points), project(after)
+    rng = np.random.default_rng(7)
+    errors, reported = [], []
+    for _ in range(300):
+        noisy = s2 + rng.normal(0, pixel_noise / 864, s2.shape)  # px at f = 864 px
+        estimate = motion.solve_velocity(s1, noisy, points[:, 2], 0.2, after[:, 2], robust=False)
+        errors.append(estimate.twist[:3] - twist[:3])
+        reported.append(estimate.speed_std)
+    spread = np.sqrt(np.mean(np.sum((np.array(errors) - np.mean(errors, axis=0)) ** 2, axis=1)))
+    assert np.median(reported) == pytest.approx(spread, rel=0.15)
+    # without noise only the linearisation over the finite interval is left
+    assert motion.solve_velocity(s1, s2, points[:, 2], 0.2, after[:, 2]).speed_std < 0.05 * spread
+
+
 def test_degenerate_input_is_flagged_never_nan():
     s = np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2], [0.3, 0.3]])  # collinear
     estimate = motion.solve_velocity(s, s + 0.01, np.full(4, 0.4), 0.2, np.full(4, 0.4))

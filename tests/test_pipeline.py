@@ -104,11 +104,17 @@ def test_six_velocities_and_distance_against_ground_truth(windows, camera, confi
     assert np.ptp(distance) > 0.1 and np.abs(truth[:, 5]).max() > 0.2
     p = MAKERS[config](camera.calibration)
     estimates = [p.process(*f.images) for f in frames]
-    assert all(e.valid for e in estimates[1:]) and all(e.distance_valid for e in estimates)
+    assert all(e.distance_valid for e in estimates)
+    # fast calls a twist it cannot pin down invalid (standard error > 10 mm/s): at the turn's peak
+    # (0.9 rad/s, 10 deg a frame) two intervals, which without that test were 22 and 29 mm/s off
+    valid = np.array([e.valid for e in estimates[1:]])
+    doubted = [e.reason for e in estimates[1:] if not e.valid]
+    assert all(r.startswith("speed uncertain") for r in doubted), doubted
+    assert valid.mean() >= (0.9 if config == "fast" else 1.0), doubted
     twist = np.array([e.twist for e in estimates[1:]])
     for i, column in enumerate(COMPONENTS):
-        check_against_truth(column, twist[:, i] - truth[:, i], truth[:, i], tolerance[column],
-                            f"{config}/{window}")
+        check_against_truth(column, (twist[:, i] - truth[:, i])[valid], truth[valid, i],
+                            tolerance[column], f"{config}/{window}")
     check_against_truth("distance", np.array([e.distance_m for e in estimates]) - distance,
                         distance, tolerance["distance"], f"{config}/{window}")
 
@@ -404,3 +410,24 @@ def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
     flat = rect @ plane[:2] + plane[2] + rng.normal(0, 0.05, 60)  # the pool floor: ~0.05 px
     assert pipeline.VisionPipeline._flat(plane, rect, flat)
     assert not pipeline.VisionPipeline._flat(plane, rect, flat + rng.normal(0, 0.7, 60))
+
+
+def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
+    # issue 16: at 0.2 m over rocks at 0.3 m/s the right camera sees a strip of the left image
+    # and few points agree; some intervals came out valid but 20-45 mm/s wrong (12 % of the
+    # envelope cell). Their own standard error (motion.speed_std) was 11-23 mm/s, that of the
+    # good ones at most 8.5: above 10 mm/s the twist is called invalid
+    camera = recording.build_camera(recording.Rig(condition="relief"))
+    flight = recording.fly_window(scenarios.envelope(0.2, 0.3), 5.0, 26, camera=camera)
+    errors, reasons = {}, {}
+    for name, settings in (("fast", pipeline.FAST),
+                           ("no test", dataclasses.replace(pipeline.FAST, max_speed_std=0.0))):
+        vision = pipeline.VisionPipeline(camera.calibration, settings)
+        estimates = [vision.process(*frame.images) for frame in flight]
+        truth = recording.truth_rows(flight)
+        errors[name] = [np.linalg.norm(e.twist[:3] - [t[c] for c in "uvw"]) * 1e3
+                        for e, t in zip(estimates[1:], truth) if e.valid]
+        reasons[name] = [e.reason for e in estimates[1:] if not e.valid]
+    assert max(errors["no test"]) > 20  # the failure this guards against
+    assert max(errors["fast"]) < 20 and len(errors["fast"]) >= 15, (errors, reasons["fast"])
+    assert any(r.startswith("speed uncertain") for r in reasons["fast"]), reasons["fast"]
