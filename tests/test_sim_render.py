@@ -82,6 +82,31 @@ def project(points, K, D, rotation, position):
     return cv2.projectPoints(np.asarray(points, np.float64), rvec, tvec, K, D)[0].reshape(-1, 2)
 
 
+def first_hit(bed, position, rays, step=1e-3):
+    """t of each ray position + t rays (N x 3) at its first meeting with the float64 bottom
+    ``bed.depth_at``: marched in ``step`` deep steps from above the highest top, then bisected
+    30 times within the step that ends below the bottom."""
+    def below(t):
+        points = position + rays * t[:, None]
+        return points[:, 2] - bed.depth_at(points[:, 0], points[:, 1])
+
+    low = np.full(len(rays), np.nan)
+    t = (bed.shallowest - 1e-3 - position[2]) / rays[:, 2]  # each ray from above the highest top
+    for _ in range(1000):  # march: the first step that ends below the bottom
+        first = np.isnan(low) & (below(t + step) >= 0)
+        low[first] = t[first]
+        t = t + step
+        if not np.isnan(low).any():
+            break
+    assert not np.isnan(low).any()
+    high = low + step
+    for _ in range(30):  # bisection within it
+        middle = 0.5 * (low + high)
+        above = below(middle) < 0
+        low, high = np.where(above, middle, low), np.where(above, high, middle)
+    return 0.5 * (low + high)
+
+
 # --- fixtures --------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -330,30 +355,81 @@ def test_relief_depth_is_the_first_hit_of_a_brute_force_ray_march(calibration):
     px = np.column_stack([rng.integers(0, 768, 2000), rng.integers(0, 576, 2000)])
     x = undistort(px.astype(float), c.K1, c.D1)
     rays = np.column_stack([x, np.ones(len(x))]) @ rotation.T  # per metre of depth Z
-
-    def below(t, rows=slice(None)):
-        points = position + rays[rows] * t[:, None]
-        return points[:, 2] - bed.depth_at(points[:, 0], points[:, 1])
-
-    low = np.full(len(px), np.nan)
-    t = (bed.shallowest - 1e-3 - position[2]) / rays[:, 2]  # each ray from above the highest top
-    for _ in range(300):  # march: the first 1 mm step that ends below the bottom
-        first = np.isnan(low) & (below(t + 1e-3) >= 0)
-        low[first] = t[first]
-        t = t + 1e-3
-        if not np.isnan(low).any():
-            break
-    assert not np.isnan(low).any()
-    high = low + 1e-3
-    for _ in range(30):  # bisection within it
-        middle = 0.5 * (low + high)
-        above = below(middle) < 0
-        low, high = np.where(above, middle, low), np.where(above, high, middle)
-    hit = 0.5 * (low + high)
+    hit = first_hit(bed, position, rays)
     error = np.abs(truth.depth[px[:, 1], px[:, 0]] - hit)
     assert np.ptp(hit) > 0.05  # obstacles in view
     assert np.median(error) < 1e-5 and np.percentile(error, 98) < 5e-4, error
     assert np.mean(error > 1e-3) < 0.015, np.sort(error)[-40:]
+
+
+def relief_condition_bed():
+    """The ``relief`` condition's bottom: the dense field of rocks and boxes the envelope flies."""
+    from rovlib.sim import recording
+    return recording.build_camera(recording.Rig(condition="relief"), seed=0).seabed
+
+
+def test_relief_condition_depth_is_the_first_hit_of_a_brute_force_ray_march(calibration):
+    """As above, over the ``relief`` condition's dense field, at poses where a rock or a box
+    is in view (the renderer's crops around obstacles' supports)."""
+    c = calibration
+    bed = relief_condition_bed()
+    mount = Mount()
+    rig = StereoCamera(c, bed, mount, CLEAR_WATER)
+    rng = np.random.default_rng(1)
+    seen = 0
+    for xy, distance, attitude in (((0.35, 0.25), 0.3, (0.03, -0.02, 0.7)),
+                                   ((1.2, -0.4), 0.45, (-0.02, 0.04, -0.3)),
+                                   ((2.5, 0.6), 0.55, (0.0, 0.0, 1.2))):
+        eta = eta_at(distance, mount, attitude, xy=xy)
+        eta[2] = 2.0 - distance  # over the condition's 2 m pool floor
+        truth = rig.render(eta)[2]
+        rotation, position = left_pose(eta, mount)
+        px = np.column_stack([rng.integers(0, 768, 1500), rng.integers(0, 576, 1500)])
+        x = undistort(px.astype(float), c.K1, c.D1)
+        hit = first_hit(bed, position, np.column_stack([x, np.ones(len(x))]) @ rotation.T)
+        error = np.abs(truth.depth[px[:, 1], px[:, 0]] - hit)
+        seen += np.ptp(hit) > 0.03
+        assert np.median(error) < 1e-5 and np.percentile(error, 98) < 5e-4, error
+        assert np.mean(error > 1e-3) < 0.015, np.sort(error)[-40:]
+    assert seen >= 2  # obstacles in view
+
+
+@pytest.mark.parametrize("scene", ["rocks and boxes", "relief condition"])
+def test_coarse_ray_hits_match_a_brute_force_ray_march(calibration, scene):
+    """The renderer's coarse-grid intersection (``_intersect_coarse``: fixed-point steps off
+    the obstacles, else a 12 mm linear search and Illinois steps that stop once they move an
+    estimate less than 0.1 um, with the float32 relief look-up) against the dense float64 march
+    here: depth within 1 um (median 0.1 um) on all but 0.1 % of the rays; those few (8 of
+    20736 over the rocks and boxes, as before the Illinois steps stopped early) are rays whose
+    12 mm search step skips a sliver of an obstacle's edge and see the ground behind it."""
+    from rovlib.sim.camera import _intersect_coarse
+
+    c = calibration
+    if scene == "rocks and boxes":
+        bed = Seabed(depth=DEPTH, relief_amplitude=0.03, relief_wavelength=0.8, seed=1,
+                     obstacles=(Rock(0.6, 0.0, 0.12, 0.08), Rock(1.5, 0.2, 0.08, 0.05),
+                                Box(2.4, -0.1, 0.3, 0.2, 0.08), Box(0.9, 0.3, 0.2, 0.1, 0.06,
+                                                                     yaw=0.7, edge=0.015)))
+        floor = DEPTH
+    else:
+        bed = relief_condition_bed()
+        floor = bed.depth
+    mount = Mount()
+    vv, uu = np.mgrid[3.5:576:8, 3.5:768:8]  # the renderer's 8-px grid of block centres
+    x = undistort(np.column_stack([uu.ravel(), vv.ravel()]), c.K1, c.D1)
+    errors = []
+    for xy, distance, attitude in (((0.6, 0.05), 0.25, (0.02, 0.0, 0.3)),
+                                   ((0.95, 0.3), 0.4, (-0.03, 0.05, 1.0)),
+                                   ((2.4, -0.1), 0.6, (0.0, -0.04, -0.5))):
+        eta = eta_at(distance, mount, attitude, xy=xy)
+        eta[2] = floor - distance
+        rotation, position = left_pose(eta, mount)
+        rays = np.column_stack([x, np.ones(len(x))]) @ rotation.T
+        fast = _intersect_coarse(bed, position, rays.T.copy())
+        errors.append(np.abs(fast - first_hit(bed, position, rays)))
+    error = np.concatenate(errors)
+    assert np.median(error) < 2e-7
+    assert np.mean(error > 1e-6) < 1e-3, np.sort(error)[-20:]
 
 
 def test_markers_appear_where_projectpoints_puts_them(calibration):

@@ -109,7 +109,8 @@ BLOCK = 8              # pixels per side of the coarse grid (radiometry, first r
 MAX_RANGE_M = 50.0     # rays meeting the bottom farther than this see open water
 MARCH_STEPS = 16       # linear-search steps through the bottom's slab (relief, obstacles), at most
 MARCH_STEP_M = 0.012   # ... each about this deep (at least 6 steps)
-BISECT_STEPS = 8       # regula-falsi steps after the linear search (to ~1e-6 m)
+BISECT_STEPS = 8       # regula-falsi steps after the linear search, at most
+CONVERGED_M = 1e-7     # ... a ray stops once its estimate moves less than this
 REFINE_STEPS = 2       # full-resolution fixed-point steps
 MAX_TEXELS_PER_PIXEL = 1.5  # beyond this, sample a coarser level of the texture pyramid
 MAX_BLUR_SAMPLES = 64  # motion blur: sub-exposure samples per image, at most (about 1 per pixel)
@@ -914,9 +915,13 @@ def _march(origin, direction, ok, top, bottom, seabed: Seabed, depth) -> np.ndar
         a, b = lo[index], hi[index]
         ga, gb = g_lo[index], g_hi[index]
         side = np.zeros(a.shape)
+        estimate = _secant(a, b, ga, gb)
+        result[index] = estimate
+        # The Illinois rule converges superlinearly, so a step that moves the estimate less than
+        # CONVERGED_M leaves it that close to the root: such rays stop (most do after 3 or 4
+        # steps, walls take up to BISECT_STEPS), and the loop ends once none is left.
         for _ in range(BISECT_STEPS):
-            m = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
-            m = np.clip(m, a, b)
+            m = np.clip(estimate, a, b)
             gm = below(m, index)
             left = gm < 0  # still above: the hit is in [m, b]
             # Illinois: halve the weight of an end point that stays twice in a row.
@@ -925,8 +930,21 @@ def _march(origin, direction, ok, top, bottom, seabed: Seabed, depth) -> np.ndar
             gb = np.where(~left, gm, np.where(side > 0, gb * 0.5, gb))
             b = np.where(~left, m, b)
             side = np.where(left, 1.0, -1.0)
-        result[index] = b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
+            moved = estimate
+            estimate = _secant(a, b, ga, gb)
+            result[index] = estimate
+            going = np.abs(estimate - moved) > CONVERGED_M
+            if not going.any():
+                break
+            if not going.all():
+                index, a, b, ga, gb, side, estimate = (
+                    v[going] for v in (index, a, b, ga, gb, side, estimate))
     return result
+
+
+def _secant(a, b, ga, gb):
+    """Where the chord through (a, ga) and (b, gb) crosses zero (b where it is flat)."""
+    return b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
 
 
 def _intersect_exact(seabed: Seabed, origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -967,7 +985,9 @@ def _texture_offset(position: float, local: np.ndarray, texel_m: float, period: 
 
 
 def _obstacle_crops(seabed: Seabed, hits, shape):
-    """Per obstacle in view: the full-resolution pixel rectangle where it can be seen."""
+    """Per obstacle in view: the full-resolution pixel rectangle where it can be seen: around
+    the coarse hits on its support (height > 0, a disc or a rectangle at any yaw; within its
+    axis-aligned bounds, up to four times tighter), one block of margin around them."""
     x, y, hit = hits
     rows_idx, cols_idx = np.nonzero(hit)
     height, width = shape
@@ -976,8 +996,9 @@ def _obstacle_crops(seabed: Seabed, hits, shape):
         return crops
     for obstacle in seabed.obstacles_near(x.min(), x.max(), y.min(), y.max()):
         x0, x1, y0, y1 = obstacle.bounds()
-        inside = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
-        if not inside.any():
+        inside = np.flatnonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
+        inside = inside[obstacle.height_at(x[inside], y[inside]) > 0]
+        if not inside.size:
             continue
         r, c = rows_idx[inside], cols_idx[inside]
         # One coarse block of margin on each side, scaled to full resolution.
@@ -1005,7 +1026,8 @@ def _refine_crops(seabed: Seabed, origin, t, lens: _Lens, R_wc, crops) -> list:
     """``REFINE_STEPS`` fixed-point steps t <- (D(p + t d) - p_z) / d_z of the full-resolution t
     (in place) inside each obstacle's crop, with every obstacle whose crop overlaps it, d the
     pixels' rays R_wc (x, y, 1). Returns (rows, cols, d_x, d_y) of each crop."""
-    z0 = np.float32(origin[2])
+    # The base plane's height below the centre, in float64 before the float32 arithmetic.
+    below = np.float32(seabed.depth - origin[2])
     x0, y0 = np.float32(origin[0]), np.float32(origin[1])
     done = []
     for _, rows, cols in crops:
@@ -1016,12 +1038,18 @@ def _refine_crops(seabed: Seabed, origin, t, lens: _Lens, R_wc, crops) -> list:
                                          float(R_wc[i, 2])) for i in range(3))
         tc = t[rows, cols]
         for _ in range(REFINE_STEPS):
+            # In place where the arrays are ours: crops reach 10^5 pixels.
             north, east = tc * dxc, tc * dyc
-            bottom = seabed.relief_fast(north, east, origin[:2]) + np.float32(seabed.depth)
-            raised = np.zeros_like(bottom)
-            for obstacle in near:
-                np.maximum(raised, obstacle.height_at(north + x0, east + y0), out=raised)
-            tc = (bottom - raised - z0) / dzc
+            bottom = seabed.relief_fast(north, east, origin[:2])  # relief - raised + below
+            if near:
+                north += x0
+                east += y0
+                raised = near[0].height_at(north, east)
+                for obstacle in near[1:]:
+                    np.maximum(raised, obstacle.height_at(north, east), out=raised)
+                bottom -= raised
+            bottom += below
+            tc = np.divide(bottom, dzc, out=bottom)
         t[rows, cols] = tc
         done.append((rows, cols, dxc, dyc))
     return done
@@ -1049,14 +1077,22 @@ def _up_normal_fast(seabed: Seabed, points: np.ndarray, origin: np.ndarray) -> n
     step = 2e-3
     x, y = points[0], points[1]
     north, east = x - origin[0], y - origin[1]
-    near = seabed.obstacles_near(x.min() - step, x.max() + step, y.min() - step, y.max() + step)
+    near = []  # each obstacle with the points within a step of its bounds: it is 0 elsewhere
+    for obstacle in seabed.obstacles_near(x.min() - step, x.max() + step, y.min() - step,
+                                          y.max() + step):
+        x0, x1, y0, y1 = obstacle.bounds()
+        inside = np.nonzero((x >= x0 - step) & (x <= x1 + step)
+                            & (y >= y0 - step) & (y <= y1 + step))
+        if inside[0].size:
+            near.append((obstacle, inside, x[inside], y[inside]))
 
     def depth(dn: float, de: float) -> np.ndarray:
         relief = seabed.relief_fast((north + dn).astype(np.float32),
                                     (east + de).astype(np.float32), origin[:2])
         result = relief.astype(np.float64)
-        for obstacle in near:
-            result = np.minimum(result, relief - obstacle.height_at(x + dn, y + de))
+        for obstacle, inside, xs, ys in near:
+            result[inside] = np.minimum(result[inside],
+                                        relief[inside] - obstacle.height_at(xs + dn, ys + de))
         return result
 
     gx = (depth(step, 0.0) - depth(-step, 0.0)) / (2 * step)

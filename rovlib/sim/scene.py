@@ -33,6 +33,7 @@ by ``rovlib.sim.camera``).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -160,6 +161,20 @@ class Marker:
             raise RovlibError(f"marker albedo must be within [0, 1], got {self.albedo!r}")
 
 
+def _scalar_safe(height_at):
+    """Let a ``height_at`` that works in place on its temporaries take scalars and 0-d arrays
+    (numpy returns scalars for those, which have no place to write to): x and y as arrays of
+    x's dtype (at least float32), broadcast."""
+    @functools.wraps(height_at)
+    def wrapper(self, x, y):
+        dtype = np.result_type(x, np.float32)
+        x, y = np.broadcast_arrays(np.asarray(x, dtype), np.asarray(y, dtype))
+        if x.ndim == 0:
+            return height_at(self, x.reshape(1), y.reshape(1))[0]
+        return height_at(self, x, y)
+    return wrapper
+
+
 @dataclass(frozen=True)
 class Rock:
     """A smooth mound: height h (1 - r^2/R^2)^2 within radius R of (x, y); slope <= 1.54 h / R."""
@@ -184,13 +199,19 @@ class Rock:
     def max_slope(self) -> float:
         return 8 * self.height / (3 * math.sqrt(3) * self.radius)
 
+    @_scalar_safe
     def height_at(self, x, y):
         """Height above the local bottom; keeps the dtype of x (float32 in the renderer)."""
         dtype = np.result_type(x, np.float32)
-        q = ((x - dtype.type(self.x)) ** 2 + (y - dtype.type(self.y)) ** 2) \
-            * dtype.type(1 / self.radius**2)
-        q = np.minimum(q, dtype.type(1))
-        return dtype.type(self.height) * (1 - q) ** 2
+        # In place on the temporaries (the renderer calls this on crops of 10^5 pixels, where
+        # allocating a new array per operation costs as much as the arithmetic).
+        q = np.square(x - dtype.type(self.x))
+        q += np.square(y - dtype.type(self.y))
+        q *= dtype.type(1 / self.radius**2)
+        np.minimum(q, dtype.type(1), out=q)
+        np.subtract(dtype.type(1), q, out=q)
+        np.square(q, out=q)
+        return np.multiply(dtype.type(self.height), q, out=q)
 
 
 @dataclass(frozen=True)
@@ -227,15 +248,24 @@ class Box:
     def max_slope(self) -> float:
         return 1.5 * self.height / self.edge
 
+    @_scalar_safe
     def height_at(self, x, y):
         dtype = np.result_type(x, np.float32)
         c, s = dtype.type(math.cos(self.yaw)), dtype.type(math.sin(self.yaw))
         dx, dy = x - dtype.type(self.x), y - dtype.type(self.y)
-        along, across = np.abs(c * dx + s * dy), np.abs(-s * dx + c * dy)
-        return dtype.type(self.height) * _smoothstep(
-            (dtype.type(self.length / 2 + self.edge / 2) - along) / dtype.type(self.edge)) \
-            * _smoothstep((dtype.type(self.width / 2 + self.edge / 2) - across)
-                          / dtype.type(self.edge))
+        # In place on the temporaries, as Rock.height_at.
+        along = c * dx
+        along += s * dy
+        across = c * dy
+        across -= s * dx
+        for u, half in ((along, self.length / 2), (across, self.width / 2)):
+            np.abs(u, out=u)
+            np.subtract(dtype.type(half + self.edge / 2), u, out=u)
+            u /= dtype.type(self.edge)
+            _smoothstep(u, out=u)
+        along *= dtype.type(self.height)
+        along *= across
+        return along
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,7 +285,10 @@ class Seabed:
     seed: int = 0
     _relief: np.ndarray | None = field(default=None, init=False, repr=False)
     _relief_step: float = field(default=1.0, init=False, repr=False)
-    _bounds: np.ndarray | None = field(default=None, init=False, repr=False)
+    _bounds: np.ndarray | None = field(default=None, init=False, repr=False)  # 4 x n, by x_min
+    _order: np.ndarray | None = field(default=None, init=False, repr=False)
+    _widest: float = field(default=0.0, init=False, repr=False)
+    _highest: float = field(default=0.0, init=False, repr=False)
 
     def __post_init__(self) -> None:
         require_positive("seabed depth", self.depth)
@@ -265,7 +298,10 @@ class Seabed:
         for obstacle in obstacles:
             if not isinstance(obstacle, (Rock, Box)):
                 raise RovlibError(f"obstacles must be Rock or Box objects, got {obstacle!r}")
-        if max((o.height for o in obstacles), default=0.0) + self.relief_amplitude >= self.depth:
+        # The highest obstacle, found once: the renderer asks for ``shallowest`` on every ray
+        # search, and a field of thousands of obstacles would otherwise be walked each time.
+        object.__setattr__(self, "_highest", max((o.height for o in obstacles), default=0.0))
+        if self._highest + self.relief_amplitude >= self.depth:
             raise RovlibError("obstacles and relief would reach the surface: make the seabed "
                               "depth larger than relief_amplitude plus the highest obstacle")
         texture = self.texture if self.texture is not None else euvp_texture()
@@ -277,7 +313,11 @@ class Seabed:
         object.__setattr__(self, "obstacles", obstacles)
         object.__setattr__(self, "markers", tuple(self.markers))
         if obstacles:  # (x_min, x_max, y_min, y_max) of each, to skip the far ones at once
-            object.__setattr__(self, "_bounds", np.array([o.bounds() for o in obstacles]))
+            bounds = np.array([o.bounds() for o in obstacles])
+            order = np.argsort(bounds[:, 0], kind="stable")
+            object.__setattr__(self, "_bounds", np.ascontiguousarray(bounds[order].T))
+            object.__setattr__(self, "_order", order)
+            object.__setattr__(self, "_widest", float(np.max(bounds[:, 1] - bounds[:, 0])))
         if self.relief_amplitude > 0:
             relief, step = _relief_grid(self.relief_amplitude, self.relief_wavelength,
                                         np.random.default_rng(self.seed))
@@ -291,8 +331,7 @@ class Seabed:
     @property
     def shallowest(self) -> float:
         """A depth no point of the bottom is above (metres): obstacles do not stack (max_i h_i)."""
-        return self.depth - self.relief_amplitude - max((o.height for o in self.obstacles),
-                                                        default=0.0)
+        return self.depth - self.relief_amplitude - self._highest
 
     @property
     def deepest(self) -> float:
@@ -341,9 +380,14 @@ class Seabed:
         in their order."""
         if not self.obstacles:
             return []
-        b = self._bounds
-        near = (b[:, 0] <= x_max) & (b[:, 1] >= x_min) & (b[:, 2] <= y_max) & (b[:, 3] >= y_min)
-        return [self.obstacles[i] for i in np.flatnonzero(near)]
+        # The bounds are sorted by x_min, and none is wider than _widest: only those with
+        # x_min in [x_min - _widest, x_max] can overlap (two binary searches, not a scan of a
+        # field of thousands).
+        first = np.searchsorted(self._bounds[0], x_min - self._widest, side="left")
+        last = np.searchsorted(self._bounds[0], x_max, side="right")
+        b = self._bounds[:, first:last]
+        near = (b[1] >= x_min) & (b[2] <= y_max) & (b[3] >= y_min)
+        return [self.obstacles[i] for i in np.sort(self._order[first:last][near])]
 
     def relief_fast(self, north: np.ndarray, east: np.ndarray, origin=(0.0, 0.0)) -> np.ndarray:
         """Relief at origin + (north, east), float32 2-D offsets, via cv2.remap (renderer's loop).
@@ -589,6 +633,11 @@ def _bilinear_periodic(grid: np.ndarray, rows, cols) -> np.ndarray:
     return (1 - fr) * ((1 - fc) * g00 + fc * g01) + fr * ((1 - fc) * g10 + fc * g11)
 
 
-def _smoothstep(u):
-    u = np.clip(u, 0, 1)
-    return u * u * (3 - 2 * u)
+def _smoothstep(u, out=None):
+    """3 u^2 - 2 u^3 of u clipped to [0, 1] (``out``: in place)."""
+    u = np.clip(u, 0, 1, out=out)
+    square = u * u
+    u *= -2
+    u += 3
+    u *= square
+    return u
