@@ -24,11 +24,12 @@ homography (``cv2.perspectiveTransform``). Over relief or obstacles, rays on a c
 obstacle, over a relief whose slope times the ray's obliquity k is at most 0.5, meets the bottom
 once: fixed-point steps t <- (D(p_x(t), p_y(t)) - p_z) / d_z from the base plane contract by k to
 1e-7 m. The other rays are intersected robustly (linear search through the slab in steps about
-12 mm deep, then regula falsi with the Illinois rule, after Policarpo et al. 2005), each obstacle
-evaluated only on the rays that can reach it. The coarse t and texture coordinates are interpolated
-to every pixel (bilinear: micrometres and 0.005 texel on the smooth relief); inside each obstacle's
-pixel rectangle and in the half-block strips along the image border (beyond the outermost coarse
-samples) t is refined by two fixed-point steps and the coordinates computed per pixel; the steps
+12 mm deep, then regula falsi with the Illinois rule, after Policarpo et al. 2005, each ray until
+a step moves its estimate less than 0.1 um), each obstacle evaluated only on the rays that can
+reach it. The coarse t and texture coordinates are interpolated to every pixel (bilinear:
+micrometres and 0.005 texel on the smooth relief); inside each obstacle's pixel rectangle (around
+the coarse hits on its support) and in the half-block strips along the image border (beyond the
+outermost coarse samples) t is refined by two fixed-point steps and the coordinates computed per pixel; the steps
 converge where the bottom's slope times the ray's obliquity is below 1
 (everywhere but the walls and silhouettes of obstacles, where about 1 % of the pixels in view of
 one may see the other side of the edge; ``tests/test_sim_render.py`` checks the depth against a
