@@ -348,6 +348,42 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
+PEER = "orbslam3 stereo"
+TRACKS = 50.0  # % of valid intervals above which a method is said to track a cell
+COMPARED = ("surge_med", "surge_p90", "yaw_med")
+
+
+def against(result: dict, method: str = "fast", reference: str = PEER) -> list[dict]:
+    """Where ``reference`` tracks (valid share above ``TRACKS``), ``method`` beside it, cell by
+    cell: {"cell", "method": metrics, "reference": metrics, "worse": the ``COMPARED`` errors in
+    which ``method`` is larger, plus "valid" if it is valid less often and "wrong" if it is
+    wrong more often}. Cells without the reference are left out."""
+    rows = []
+    for cell, by_method in result.items():
+        mine, theirs = by_method.get(method), by_method.get(reference)
+        if mine is None or theirs is None or not theirs["valid"] > TRACKS:
+            continue
+        worse = [m for m in COMPARED if not mine[m] <= theirs[m]]  # NaN (nothing valid): worse
+        worse += ["valid"] * (mine["valid"] < theirs["valid"]) + \
+            ["wrong"] * (mine["wrong"] > theirs["wrong"])
+        rows.append({"cell": cell, "method": mine, "reference": theirs, "worse": worse})
+    return rows
+
+
+def against_table(rows: list[dict], method: str = "fast", reference: str = PEER) -> str:
+    """``against``'s rows as Markdown: valid %, surge median / p90 and yaw-rate median of both,
+    and where ``method`` is the worse."""
+    def numbers(m):
+        return f"{m['valid']:.0f} | {m['surge_med']:.2f} / {m['surge_p90']:.2f} | " \
+               f"{m['yaw_med']:.2f}"
+    lines = [f"| cell | {method} valid % | surge med / p90 mm/s | yaw med mrad/s | {reference} "
+             f"valid % | surge med / p90 mm/s | yaw med mrad/s | {method} worse in |",
+             "|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['cell']} | {numbers(r['method'])} | {numbers(r['reference'])} | "
+              f"{', '.join(r['worse']) or '-'} |" for r in rows]
+    return "\n".join(lines)
+
+
 def _floats(option: str, text: str | None):
     """The comma-separated numbers given to ``option``, None if it was not given."""
     if text is None:

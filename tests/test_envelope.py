@@ -165,3 +165,20 @@ def test_a_bad_option_is_one_line_naming_it(chosen, capsys, argv, says):
     err = capsys.readouterr().err
     assert exit_.value.code == 2 and err.count("\n") == 1 and not chosen
     assert err.startswith("rovlib.envelope: ") and says in err
+
+
+def test_against_lists_where_the_reference_tracks_and_what_is_worse():
+    def m(valid, med, p90, yaw, wrong=0.0):
+        return {"valid": valid, "surge_med": med, "surge_p90": p90, "yaw_med": yaw, "wrong": wrong}
+    result = {
+        "a": {"fast": m(100, 1.0, 2.0, 0.5), "orbslam3 stereo": m(100, 2.0, 4.0, 1.0)},
+        "b": {"fast": m(96, 3.0, 2.0, 0.5, 4.0), "orbslam3 stereo": m(100, 2.0, 4.0, 1.0)},
+        "c": {"fast": m(100, 1.0, 2.0, 0.5), "orbslam3 stereo": m(40, 0.1, 0.2, 0.1)},  # lost
+        "d": {"fast": m(0, np.nan, np.nan, np.nan), "orbslam3 stereo": m(100, 2.0, 4.0, 1.0)},
+        "e": {"fast": m(100, 1.0, 2.0, 0.5)},  # no peer in this cell
+    }
+    rows = {r["cell"]: r["worse"] for r in envelope.against(result)}
+    assert rows == {"a": [], "b": ["surge_med", "valid", "wrong"],
+                    "d": ["surge_med", "surge_p90", "yaw_med", "valid"]}
+    text = envelope.against_table(envelope.against(result))
+    assert text.count("\n") == 2 + 3 - 1 and "| b | 96 | 3.00 / 2.00 | 0.50 | 100 |" in text
