@@ -45,8 +45,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -384,6 +386,63 @@ def against_table(rows: list[dict], method: str = "fast", reference: str = PEER)
     return "\n".join(lines)
 
 
+def before_after(previous: dict, result: dict, method: str = "fast") -> str:
+    """Markdown: ``method`` in the cells of both results, valid %, surge median / p90 and valid
+    but wrong %, before -> after (e.g. the committed study against a new run)."""
+    def pair(a, b, key, fmt="{:.0f}"):
+        return " → ".join("–" if not np.isfinite(v) else fmt.format(v)
+                          for v in (a.get(key, np.nan), b.get(key, np.nan)))
+    lines = [f"| cell | valid % | surge median mm/s | surge p90 mm/s | valid but wrong % |",
+             "|---|---|---|---|---|"]
+    for cell in result:
+        if method in result[cell] and method in previous.get(cell, {}):
+            a, b = previous[cell][method], result[cell][method]
+            lines.append(f"| {cell} | {pair(a, b, 'valid')} | {pair(a, b, 'surge_med', '{:.2f}')}"
+                         f" | {pair(a, b, 'surge_p90', '{:.2f}')} | {pair(a, b, 'wrong')} |")
+    return "\n".join(lines)
+
+
+def page(result: dict, previous: dict | None = None, note: str = "") -> str:
+    """The study as a Markdown page (``results/envelope.md``): how it was measured, every cell and
+    method (``table``), ``fast`` against ORB-SLAM3 stereo where it tracks (``against``) and,
+    given ``previous``, ``fast`` before and after (``before_after``). Every number comes from
+    ``result``; ``note`` says when, on what and with which code."""
+    parts = [f"# The operating envelope (issue 16): `fast`, `paper` and ORB-SLAM3 stereo on the "
+             f"same frames\n\nEach cell rendered once ({START_S:g} s into the `envelope` "
+             f"scenario at the cell's distance and speed; fast-yaw cells from {YAW_START_S:g} s of "
+             f"`envelope-yaw`) and replayed through the methods in rotating order "
+             f"(`python -m rovlib.envelope`; notebook 08 at full size). Surge error |v − v_true| "
+             f"and yaw-rate error |r − r_true| over the valid intervals; distance error in % of "
+             f"the distance; valid but wrong: a valid interval with a translational error above "
+             f"{WRONG_MM_S:g} mm/s; CPU: process time per frame (all threads; ORB-SLAM3: its "
+             f"threads plus the client's). {note}".rstrip(),
+             "## Every cell\n\n" + table(result)]
+    rows = against(result)
+    if rows:
+        worse = sum(bool(r["worse"]) for r in rows)
+        parts.append(f"## `fast` against ORB-SLAM3 stereo where it tracks (over {TRACKS:g} % "
+                     f"valid)\n\n`fast` is the worse in some error or share in {worse} of "
+                     f"{len(rows)} cells.\n\n" + against_table(rows))
+    if previous:
+        parts.append("## `fast` before → after (the same cells)\n\n"
+                     + before_after(previous, result))
+    return "\n\n".join(parts) + "\n"
+
+
+def _write(path: str, text: str) -> None:
+    """``text`` to ``path`` through a temporary file beside it: no partial file if stopped."""
+    path = Path(path)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                         suffix=".partial")
+    try:
+        with os.fdopen(handle, "w") as file:
+            file.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+
+
 def _floats(option: str, text: str | None):
     """The comma-separated numbers given to ``option``, None if it was not given."""
     if text is None:
@@ -411,8 +470,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-peer", action="store_true", help="leave ORB-SLAM3 out")
     parser.add_argument("--json", help="write the results here")
     parser.add_argument("--figure", help="draw the heat map here (PNG)")
+    parser.add_argument("--markdown", help="write the study as a Markdown page here (``page``)")
+    parser.add_argument("--previous", help="an earlier --json: the page shows fast before -> after")
+    parser.add_argument("--note", default="", help="the page's line on when and with which code")
     args = parser.parse_args(argv)
     try:
+        previous = None
+        if args.previous:
+            try:
+                previous = json.loads(Path(args.previous).read_text())
+            except (OSError, ValueError) as error:
+                raise RovlibError(f"--previous {args.previous}: not a study's JSON ({error})") \
+                    from None
         if args.speed is not None and args.speeds is not None:
             raise RovlibError("give --speed or --speeds, not both")
         speeds = _floats("--speeds", args.speeds) or _floats("--speed", args.speed)
@@ -432,7 +501,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"rovlib.envelope: {error}\n")
     print(table(result))
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+        _write(args.json, json.dumps(result, indent=1) + "\n")
+    if args.markdown:
+        _write(args.markdown, page(result, previous, args.note))
     if args.figure:
         heatmap(result).savefig(args.figure, dpi=120)
     return 0

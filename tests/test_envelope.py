@@ -182,3 +182,29 @@ def test_against_lists_where_the_reference_tracks_and_what_is_worse():
                     "d": ["surge_med", "surge_p90", "yaw_med", "valid"]}
     text = envelope.against_table(envelope.against(result))
     assert text.count("\n") == 2 + 3 - 1 and "| b | 96 | 3.00 / 2.00 | 0.50 | 100 |" in text
+
+
+def test_the_page_holds_every_cell_the_comparison_and_before_after(monkeypatch, tmp_path):
+    def m(valid, med):
+        return {k: 0.5 for k in envelope.METRICS} | {"valid": valid, "surge_med": med}
+    result = {"pool 0.2 m 0.1 m/s": {"fast": m(100, 1.0), "paper": m(100, 90.0),
+                                     "orbslam3 stereo": m(100, 2.0)}}
+    previous = {"pool 0.2 m 0.1 m/s": {"fast": m(80, 3.0)}}
+    monkeypatch.setattr(envelope, "run", lambda specs, frames, use_peer, progress=None: result)
+    (tmp_path / "old.json").write_text(json.dumps(previous))
+    out = tmp_path / "page.md"
+    assert envelope.main(["--no-peer", "--markdown", str(out), "--previous",
+                          str(tmp_path / "old.json"), "--note", "Measured today."]) == 0
+    text = out.read_text()
+    assert "| pool 0.2 m 0.1 m/s | paper | 100 | 90 |" in text  # every method's row
+    assert "`fast` is the worse in some error or share in 0 of 1 cells" in text
+    assert "| pool 0.2 m 0.1 m/s | 80 → 100 | 3.00 → 1.00 |" in text and "Measured today." in text
+    assert [p.name for p in tmp_path.iterdir()] != [] and not list(tmp_path.glob(".*partial"))
+
+
+def test_a_previous_that_is_not_a_study_is_one_line(chosen, capsys, tmp_path):
+    (tmp_path / "old.json").write_text("{not json")
+    with pytest.raises(SystemExit):
+        envelope.main(["--no-peer", "--previous", str(tmp_path / "old.json")])
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--previous" in err and "not a study's JSON" in err
