@@ -82,11 +82,15 @@ test: $(STAMP) $(PEERS_STAMP) browser
 reproduce: $(STAMP) $(PEERS_STAMP)
 	@mkdir -p build/executed
 	@touch build/reproduce.started
+	@set -e; total=$$(ls notebooks/*.ipynb | wc -l); k=0; begun=$$(date +%s); \
 	for notebook in notebooks/*.ipynb; do \
+	  k=$$((k + 1)); start=$$(date +%s); \
+	  echo "[$$k/$$total] $$(date +%H:%M:%S) $$notebook"; \
 	  $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
-	    --ExecutePreprocessor.timeout=3600 "$$notebook" || exit 1; \
-	done
-	@echo "figures regenerated in figures/; executed notebooks in build/executed/"
+	    --ExecutePreprocessor.timeout=36000 --log-level=WARN "$$notebook" || exit 1; \
+	  echo "[$$k/$$total] $$notebook done in $$(( $$(date +%s) - start )) s"; \
+	done; \
+	echo "every notebook in $$(( $$(date +%s) - begun )) s; figures regenerated in figures/, executed notebooks in build/executed/"
 
 # Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/figures_check.py).
 check-figures: $(STAMP)
