@@ -1,6 +1,9 @@
 # rovlib: two commands do all the set-up (see README.md).
 #   make reproduce   create .venv if needed, install the pinned environment, run every notebook
-#                    at full size and regenerate figures/
+#                    at full size and regenerate figures/; notebook 07 flies seed 0 of its campaign
+#                    (SEEDS=5 for all five seeds: several hours)
+#   make campaign    notebook 07 alone with its five paired seeds (several hours on two cores; the
+#                    flights land in build/campaign/flights.csv and the result cache)
 #   make test        the same set-up, then pytest over tests/ and nbval over notebooks/ (reduced work)
 #   make check-figures  after make reproduce: do the redrawn figures/ equal the committed ones?
 #   make lab         JupyterLab on the same environment
@@ -23,7 +26,7 @@ PEERS_VENV  := .venv-peers
 PEERS_LOCK  := peers/orbslam3/requirements.lock
 PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test reproduce check-figures lab mutation lock clean peers browser
+.PHONY: test reproduce campaign check-figures lab mutation lock clean peers browser
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -79,6 +82,10 @@ test: $(STAMP) $(PEERS_STAMP) browser
 	ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures \
 	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider
 
+# Notebook 07's seeds under make reproduce: seed 0 (its figures are seed 0's; its tables then have
+# no intervals). Five seeds are several hours of closed-loop flights on two cores: make campaign.
+SEEDS ?= 1
+
 reproduce: $(STAMP) $(PEERS_STAMP)
 	@mkdir -p build/executed
 	@touch build/reproduce.started
@@ -86,11 +93,18 @@ reproduce: $(STAMP) $(PEERS_STAMP)
 	for notebook in notebooks/*.ipynb; do \
 	  k=$$((k + 1)); start=$$(date +%s); \
 	  echo "[$$k/$$total] $$(date +%H:%M:%S) $$notebook"; \
-	  $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
-	    --ExecutePreprocessor.timeout=36000 --log-level=WARN "$$notebook" || exit 1; \
+	  ROVLIB_SEEDS=$(SEEDS) $(BIN)/jupyter nbconvert --to notebook --execute \
+	    --output-dir build/executed --ExecutePreprocessor.timeout=36000 --log-level=WARN \
+	    "$$notebook" || exit 1; \
 	  echo "[$$k/$$total] $$notebook done in $$(( $$(date +%s) - start )) s"; \
 	done; \
 	echo "every notebook in $$(( $$(date +%s) - begun )) s; figures regenerated in figures/, executed notebooks in build/executed/"
+
+campaign: $(STAMP) $(PEERS_STAMP)
+	@mkdir -p build/executed
+	ROVLIB_SEEDS=5 $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
+	  --ExecutePreprocessor.timeout=36000 --log-level=WARN notebooks/07_comparison_methods.ipynb
+	@echo "five seeds flown: build/executed/07_comparison_methods.ipynb; flights in build/campaign/flights.csv"
 
 # Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/figures_check.py).
 check-figures: $(STAMP)

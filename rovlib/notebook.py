@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rovlib.errors import RovlibError
 from rovlib.plots import use_style
 
 
@@ -25,6 +26,22 @@ class Session:
 def quick_mode() -> bool:
     """True when the environment asks for reduced work (``ROVLIB_QUICK`` set and not 0)."""
     return os.environ.get("ROVLIB_QUICK", "0") not in ("", "0")
+
+
+def seeds(full_size: int) -> int:
+    """How many paired seeds a campaign notebook flies at full size: ``ROVLIB_SEEDS`` if set (a
+    whole number >= 1; ``make reproduce`` sets 1, ``make campaign`` the notebook's own number),
+    else ``full_size``. A malformed value is a one-line RovlibError naming it."""
+    text = os.environ.get("ROVLIB_SEEDS", "").strip()
+    if not text:
+        return int(full_size)
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise RovlibError(f"ROVLIB_SEEDS must be a whole number of seeds, at least 1; got {text!r}")
+    return value
 
 
 def setup(seed: int = 0) -> Session:

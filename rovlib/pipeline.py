@@ -118,7 +118,9 @@ DESCRIPTOR = PipelineConfig()
 # 200 survey pairs: loop median 7.0 -> 8.4 ms, surge error 1.01/2.48 -> 0.62/1.56 mm/s. The
 # common row offset (up to 8 px) took the right camera firing 10 / 20 ms late from 8 / 16 % of the
 # intervals valid (all wrong) to 100 % at 0.45 / 0.50 mm/s median (envelope cells at 0.45 m); the
-# flat-bottom rule for the plane's depths relief 0.2 m from 3.3/7.2 to 1.3/3.0 mm/s.
+# flat-bottom rule for the plane's depths relief 0.2 m from 3.3/7.2 to 1.3/3.0 mm/s. The test of the
+# twist's own standard error (max_speed_std, 10 mm/s) took the valid-but-wrong intervals of relief
+# 0.2 m at 0.3 m/s from 12 % to 0 (valid 92 -> 72 %); no cell of the 42-cell study has one now.
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
                           klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0,
                           max_speed_std=0.01)

@@ -3,6 +3,7 @@
 import pytest
 
 from rovlib import notebook
+from rovlib.errors import RovlibError
 
 
 def test_quick_mode_follows_the_environment(monkeypatch):
@@ -28,3 +29,14 @@ def test_stated_names_every_wrong_claim_and_enforces_only_when_asked(capsys):
     out = capsys.readouterr().out
     assert out.count("DIFFERS") == 6 and "not checked" in out
     assert [line.split()[0] for line in out.splitlines() if line.endswith("DIFFERS")] == ["gain", "count", "name"] * 2
+
+
+def test_seeds_follow_the_environment_and_refuse_nonsense(monkeypatch):
+    monkeypatch.delenv("ROVLIB_SEEDS", raising=False)
+    assert notebook.seeds(5) == 5
+    monkeypatch.setenv("ROVLIB_SEEDS", " 2 ")
+    assert notebook.seeds(5) == 2
+    for bad in ("0", "-1", "two", "1.5"):
+        monkeypatch.setenv("ROVLIB_SEEDS", bad)
+        with pytest.raises(RovlibError, match=f"ROVLIB_SEEDS must be a whole number.*{bad!r}"):
+            notebook.seeds(5)
