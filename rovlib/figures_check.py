@@ -28,10 +28,9 @@ TOP = Path(__file__).resolve().parents[1]
 #: Figures whose content is a timing, with the reason: exempt from the comparison.
 TIMING_FIGURES: dict[str, str] = {
     "01_correct_matches_vs_time": "its x axis is the detect + describe + match time per frame measured in the run",
+    "08_operating_envelope": "its CPU ms/frame column is the time per frame measured in the run (and ORB-SLAM3 "
+                             "stereo, in its cells, is not deterministic from run to run)",
 }
-# notebooks/08_operating_envelope.ipynb draws figures/08_operating_envelope.png, whose CPU ms/frame
-# column is a timing: it joins this list when its full-size figure is first committed (until then
-# check-figures lists it as drawn but not committed, which it is)
 
 #: A pixel differs when one of its channels differs by more than this (of 255).
 PIXEL_TOLERANCE = 2
