@@ -82,6 +82,10 @@ test: $(STAMP) $(PEERS_STAMP) browser
 	ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures \
 	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider
 
+# A notebook run at full size into build/executed/ (a cell may take hours: notebook 07's campaign).
+EXECUTE := $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
+           --ExecutePreprocessor.timeout=36000 --log-level=WARN
+
 # Notebook 07's seeds under make reproduce: seed 0 (its figures are seed 0's; its tables then have
 # no intervals). Five seeds are several hours of closed-loop flights on two cores: make campaign.
 SEEDS ?= 1
@@ -93,17 +97,14 @@ reproduce: $(STAMP) $(PEERS_STAMP)
 	for notebook in notebooks/*.ipynb; do \
 	  k=$$((k + 1)); start=$$(date +%s); \
 	  echo "[$$k/$$total] $$(date +%H:%M:%S) $$notebook"; \
-	  ROVLIB_SEEDS=$(SEEDS) $(BIN)/jupyter nbconvert --to notebook --execute \
-	    --output-dir build/executed --ExecutePreprocessor.timeout=36000 --log-level=WARN \
-	    "$$notebook" || exit 1; \
+	  ROVLIB_SEEDS=$(SEEDS) $(EXECUTE) "$$notebook" || exit 1; \
 	  echo "[$$k/$$total] $$notebook done in $$(( $$(date +%s) - start )) s"; \
 	done; \
 	echo "every notebook in $$(( $$(date +%s) - begun )) s; figures regenerated in figures/, executed notebooks in build/executed/"
 
 campaign: $(STAMP) $(PEERS_STAMP)
 	@mkdir -p build/executed
-	ROVLIB_SEEDS=5 $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
-	  --ExecutePreprocessor.timeout=36000 --log-level=WARN notebooks/07_comparison_methods.ipynb
+	ROVLIB_SEEDS=5 $(EXECUTE) notebooks/07_comparison_methods.ipynb
 	@echo "five seeds flown: build/executed/07_comparison_methods.ipynb; flights in build/campaign/flights.csv"
 
 # Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/figures_check.py).

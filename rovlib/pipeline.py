@@ -222,6 +222,8 @@ class VisionPipeline:
             width, height = calibration.image_size
             # grid cell (full-resolution px) such that ~1.5 x max_features cells cover the image
             self._cell = max(8, int(np.sqrt(width * height / (1.5 * settings.max_features))))
+            # phase correlation's window over a rectified image (``_image_row_offset``), made once
+            self._hanning = cv2.createHanningWindow((width, height), cv2.CV_32F)
 
     def reset(self) -> None:
         self._previous = None
@@ -593,9 +595,8 @@ class VisionPipeline:
         up to a quarter pixel (at half-pixel shifts), which the row search's template tolerates;
         the next frame's LK matches measure the offset again. At half resolution the error was
         twice that, in full-resolution px."""
-        a, b = np.float32(left_rect), np.float32(right_rect)
-        window = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
-        (_, offset), _ = cv2.phaseCorrelate(a, b, window)
+        (_, offset), _ = cv2.phaseCorrelate(np.float32(left_rect), np.float32(right_rect),
+                                            self._hanning)
         return offset if abs(offset) <= self.settings.max_row_offset_px else None
 
     @staticmethod
