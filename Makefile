@@ -1,7 +1,7 @@
 # rovlib: two commands do all the set-up (see README.md).
 #   make reproduce   create .venv if needed, install the pinned environment, run every notebook
 #                    at full size and regenerate figures/; notebook 07 flies seed 0 of its campaign
-#                    (SEEDS=5 for all five seeds: several hours)
+#                    (SEEDS=5 for all five seeds: several hours), two notebooks at a time
 #   make campaign    notebook 07 alone with its five paired seeds (several hours on two cores; the
 #                    flights land in build/campaign/flights.csv and the result cache)
 #   make test        the same set-up, then pytest over tests/ and nbval over notebooks/ (reduced work)
@@ -26,7 +26,7 @@ PEERS_VENV  := .venv-peers
 PEERS_LOCK  := peers/orbslam3/requirements.lock
 PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test reproduce campaign check-figures lab mutation lock clean peers browser
+.PHONY: test reproduce executed-notebooks campaign check-figures lab mutation lock clean peers browser FORCE
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -90,17 +90,40 @@ EXECUTE := $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/e
 # no intervals). Five seeds are several hours of closed-loop flights on two cores: make campaign.
 SEEDS ?= 1
 
+# make reproduce runs the notebooks in two lanes side by side, each in its order, so that both
+# cores stay busy: most notebooks run on one core, notebook 07's campaign on all of them. Lane one
+# is 05 then 07 (07 reads 05's stereo-fast flights from the result cache instead of flying them
+# again), lane two the rest, the longest first.
+LANE_ONE := 05_controller_tuning 07_comparison_methods
+LANE_TWO := 08_operating_envelope 01_enhancement_and_detectors 04_velocity_estimation \
+            06_live_loop 00_simulator 02_stereo_calibration 03_rig_geometry
+EXECUTED := $(LANE_ONE:%=build/executed/%.ipynb) $(LANE_TWO:%=build/executed/%.ipynb)
+ifneq ($(sort $(LANE_ONE:%=notebooks/%.ipynb) $(LANE_TWO:%=notebooks/%.ipynb)),$(sort $(wildcard notebooks/*.ipynb)))
+$(error the Makefile's LANE_ONE and LANE_TWO do not list exactly the notebooks in notebooks/)
+endif
+# each notebook of a lane after the one before it (order-only: no file dependency)
+lane = $(if $(word 2,$1),$(eval build/executed/$(word 2,$1).ipynb: | build/executed/$(word 1,$1).ipynb)$(call lane,$(wordlist 2,$(words $1),$1)))
+$(call lane,$(LANE_ONE))
+$(call lane,$(LANE_TWO))
+
 reproduce: $(STAMP) $(PEERS_STAMP)
 	@mkdir -p build/executed
 	@touch build/reproduce.started
-	@set -e; total=$$(ls notebooks/*.ipynb | wc -l); k=0; begun=$$(date +%s); \
-	for notebook in notebooks/*.ipynb; do \
-	  k=$$((k + 1)); start=$$(date +%s); \
-	  echo "[$$k/$$total] $$(date +%H:%M:%S) $$notebook"; \
-	  ROVLIB_SEEDS=$(SEEDS) $(EXECUTE) "$$notebook" || exit 1; \
-	  echo "[$$k/$$total] $$notebook done in $$(( $$(date +%s) - start )) s"; \
-	done; \
+	@begun=$$(date +%s); \
+	$(MAKE) --no-print-directory -j2 executed-notebooks SEEDS=$(SEEDS) || exit 1; \
 	echo "every notebook in $$(( $$(date +%s) - begun )) s; figures regenerated in figures/, executed notebooks in build/executed/"
+
+executed-notebooks: $(EXECUTED)
+
+# Each notebook's own output in build/executed/NAME.log (shown if it fails): the screen keeps one
+# line as each starts and one as it ends, whichever ran beside it.
+build/executed/%.ipynb: notebooks/%.ipynb FORCE
+	@start=$$(date +%s); echo "$$(date +%H:%M:%S) $< started"; \
+	if ROVLIB_SEEDS=$(SEEDS) $(EXECUTE) $< >build/executed/$*.log 2>&1; then \
+	  echo "$$(date +%H:%M:%S) $< done in $$(( $$(date +%s) - start )) s"; \
+	else tail -n 40 build/executed/$*.log; echo "$< failed (build/executed/$*.log)"; exit 1; fi
+
+FORCE:
 
 campaign: $(STAMP) $(PEERS_STAMP)
 	@mkdir -p build/executed

@@ -16,6 +16,14 @@ file and renamed into place, so a killed run leaves no torn entry; an entry that
 (torn, corrupt, of another format) is a miss, never an error. ``rovlib cache info`` says what is
 there, ``rovlib cache clear`` empties it (``--other-code``: only the entries of other code
 versions).
+
+Beside the campaigns' flights, two more kinds, under the same rules (the code version and the
+numeric libraries' versions in every key): ``runs/``, single closed-loop runs (``run``: a
+``rovlib.loop.run`` of a scenario that says how it was made, ``Scenario.recipe``; the notebooks'
+step responses, rate studies and condition flights), and ``results/``, the JSON results of a
+study (``remember``: an operating-envelope cell, a detector comparison). A study's timings
+(CPU per frame, detection times) are then those of the run that measured them, all methods of
+a cell side by side in that one run; ``ROVLIB_CACHE=off`` measures everything anew.
 """
 
 from __future__ import annotations
@@ -26,7 +34,8 @@ import math
 import os
 import tempfile
 import zipfile
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +46,10 @@ FORMAT = 1  # of an entry; part of every description, so a new format misses the
 ENVIRONMENT = "ROVLIB_CACHE"
 OFF = ("off", "0", "none", "false", "no")
 TOP = Path(__file__).resolve().parents[1]
-KIND = "flights"
+KIND = "flights"  # a campaign's flights (``load``, ``store``)
+RUNS = "runs"  # single closed-loop runs (``run``)
+RESULTS = "results"  # a study's JSON results (``remember``)
+KINDS = (KIND, RUNS, RESULTS)
 
 
 def folder() -> Path | None:
@@ -85,9 +97,9 @@ class Entry:
     log: loop.Log | None
 
 
-def path_of(description: dict, root: Path | None = None) -> Path | None:
+def path_of(description: dict, root: Path | None = None, kind: str = KIND) -> Path | None:
     root = folder() if root is None else root
-    return None if root is None else root / KIND / f"{digest(description)}.npz"
+    return None if root is None else root / kind / f"{digest(description)}.npz"
 
 
 def load(description: dict, root: Path | None = None) -> Entry | None:
@@ -169,9 +181,77 @@ def read_npz(path: Path) -> dict | None:
         return None
 
 
-def entries(root: Path | None = None) -> list[Path]:
+def entries(root: Path | None = None, kinds=KINDS) -> list[Path]:
+    """Every entry's file (of ``kinds``: by default all three)."""
     root = folder() if root is None else root
-    return [] if root is None else sorted((root / KIND).glob("*.npz"))
+    return [] if root is None else sorted(p for kind in kinds for p in (root / kind).glob("*.npz"))
+
+
+def versions(peer: bool = False) -> dict:
+    """What every key of ``run`` and ``remember`` holds beside the caller's description: the code
+    version and the numeric libraries' (``rovlib.experiments.code_version``,
+    ``environment_version``) and, with ``peer``, the ORB-SLAM3 peer's (``peer_version``)."""
+    from rovlib import experiments  # (which imports this module: here, not at the top)
+
+    out = {"code": experiments.code_version(), "environment": experiments.environment_version()}
+    if peer:
+        out["peer"] = experiments.peer_version()
+    return out
+
+
+def remember(description: dict, compute: Callable[[], object], peer: bool = False):
+    """``compute()``'s result (JSON-able: dicts, lists, numbers, strings; NaN kept), computed once
+    per ``description`` and code (``versions``) and read back afterwards. Returned as JSON gives
+    it back (tuples as lists) whether computed now or read, so a caller sees one kind of value."""
+    key = {"result": description, **versions(peer)}
+    arrays = _matching(key, RESULTS)
+    if arrays is not None and "result" in arrays:
+        try:
+            return json.loads(str(arrays["result"]))
+        except ValueError:
+            pass  # torn: a miss
+    text = json.dumps(compute(), default=_plain)
+    _keep(key, RESULTS, {"result": np.array(text)})
+    return json.loads(text)
+
+
+def run(scenario, duration: float | None = None,
+        settings: loop.LoopSettings = loop.LoopSettings()) -> loop.Log:
+    """``rovlib.loop.run(scenario, duration, settings)``, flown once per scenario recipe
+    (``Scenario.recipe``), duration, every field of ``settings`` and code (``versions``; with the
+    peer's for a peer method), and read back afterwards. A scenario without a recipe (made by
+    hand) is flown every time."""
+    recipe = getattr(scenario, "recipe", None)
+    if recipe is None:
+        return loop.run(scenario, duration, settings)
+    settings = settings.check()
+    key = {"run": {"scenario": recipe, "duration_s": None if duration is None else float(duration),
+                   "settings": asdict(settings)},
+           **versions(peer=settings.method in loop.PEER_METHODS)}
+    arrays = _matching(key, RUNS)
+    log = None if arrays is None else log_from(arrays)
+    if log is None:
+        log = loop.run(scenario, duration, settings)
+        _keep(key, RUNS, log_arrays(log))
+    return log
+
+
+def _matching(key: dict, kind: str) -> dict | None:
+    """The arrays of the entry stored under ``key``, or None: none, the cache off, or an entry
+    that cannot be read or is not exactly this key."""
+    path = path_of(key, kind=kind)
+    arrays = None if path is None or not path.is_file() else read_npz(path)
+    if arrays is None or "description" not in arrays or \
+            str(arrays["description"]) != canonical({**key, "format": FORMAT}):
+        return None
+    return arrays
+
+
+def _keep(key: dict, kind: str, arrays: dict) -> None:
+    """``arrays`` stored under ``key`` (nothing when the cache is off)."""
+    path = path_of(key, kind=kind)
+    if path is not None:
+        write_npz(path, {"description": np.array(canonical({**key, "format": FORMAT})), **arrays})
 
 
 def info(code: str | None = None, root: Path | None = None) -> dict:
@@ -179,12 +259,14 @@ def info(code: str | None = None, root: Path | None = None) -> dict:
     are of code version ``code`` (the rest are of other code: never served, ``clear`` them)."""
     root = folder() if root is None else root
     paths = entries(root)
+    kinds = {kind: len(entries(root, (kind,))) for kind in KINDS}
     counts = {}
     for path in paths:
         version = _code_of(path)
         counts[version] = counts.get(version, 0) + 1
     return {"folder": root, "entries": len(paths), "bytes": sum(p.stat().st_size for p in paths),
-            "this_code": counts.get(code, 0) if code else None, "by_code": counts}
+            "this_code": counts.get(code, 0) if code else None, "by_code": counts,
+            "by_kind": kinds}
 
 
 def clear(keep_code: str | None = None, root: Path | None = None) -> int:

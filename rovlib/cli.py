@@ -556,7 +556,8 @@ def _run_cache(args: argparse.Namespace) -> int:
         return 0
     held = cache.info(code)
     size = held["bytes"]
-    print(f"{where}: {held['entries']} flights, "
+    kinds = ", ".join(f"{n} {kind}" for kind, n in held["by_kind"].items())
+    print(f"{where}: {held['entries']} entries ({kinds}), "
           f"{f'{size / 1e6:.1f} MB' if size >= 1e6 else f'{size / 1e3:.0f} kB'}; "
           f"{held['this_code']} of this code ({code}), "
           f"{held['entries'] - held['this_code']} of other code (never served; "

@@ -12,6 +12,12 @@ yields the results as they finish, in any order, so that the caller keeps each o
   running cluster, whose workers must run the same rovlib (the caller checks the code version
   that comes back with each result).
 
+In a worker process (``n_jobs`` other than 1, or any Dask worker) OpenCV runs on one thread
+(``in_one_thread``): the processes already keep the cores busy, and OpenCV's own threads on top
+of them cost CPU time (measured here, one 20 s flight a column on an idle machine: 10-22 % less
+CPU per loop on one thread, e.g. the paper's configuration 116 -> 105 ms) without making the
+campaign any faster. A run in this process (``n_jobs=1``) leaves OpenCV as it is.
+
 On Dask every task is one ``client.submit(..., pure=False)`` (two equal tasks are two runs, never
 merged into one), retried ``RETRIES`` times if it raises, and gathered with ``as_completed``. A
 worker that dies mid-task costs only the tasks it was running: the scheduler runs them again on
@@ -84,8 +90,18 @@ def _joblib(function, tasks, jobs) -> Iterator:
     from joblib import Parallel, delayed
 
     if tasks:
+        wrapped = function if jobs == 1 else in_one_thread
+        lead = () if jobs == 1 else (function,)
         yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(
-            delayed(function)(*task) for task in tasks)
+            delayed(wrapped)(*lead, *task) for task in tasks)
+
+
+def in_one_thread(function: Callable, *task):
+    """``function(*task)`` with OpenCV on one thread (for a worker process: module docstring)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    return function(*task)
 
 
 def _distributed():
@@ -102,7 +118,8 @@ def _dask(function, tasks, jobs, scheduler) -> Iterator:
         return
     distributed = _distributed()
     with connect(scheduler, jobs) as client:
-        futures = [client.submit(function, *task, retries=RETRIES, pure=False) for task in tasks]
+        futures = [client.submit(in_one_thread, function, *task, retries=RETRIES, pure=False)
+                   for task in tasks]
         try:
             for future in distributed.as_completed(futures, loop=client.loop):
                 result = future.result()

@@ -56,7 +56,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rovlib import config, orbslam3, pipeline
+from rovlib import cache, config, orbslam3, pipeline
 from rovlib.errors import RovlibError
 from rovlib.sim import conditions as sim_conditions
 from rovlib.sim import recording, scenarios
@@ -230,15 +230,22 @@ def metrics(estimates, truth, distances, cpu_ms) -> dict:
             "intervals": int(n), "distance_valid": float(has_d.mean() * 100)}
 
 
-def run(cell_specs, frames: int, use_peer: bool = True, progress=None) -> dict:
+def run(cell_specs, frames: int, use_peer: bool = True, progress=None,
+        reuse: bool = False) -> dict:
     """{cell name: {method: metrics}} over ``cell_specs`` (``Spec`` each, or its fields as a
-    tuple); each cell rendered, replayed and dropped before the next (memory)."""
+    tuple); each cell rendered, replayed and dropped before the next (memory). With ``reuse`` a
+    cell measured before by the same code (and peer) is read from the result cache
+    (``rovlib.cache.remember``), its CPU times those of the run that measured it."""
     result = {}
-    for spec in cell_specs:
-        cell = render(spec, frames)
-        result[cell.name] = replay(cell, use_peer)
+    for spec in (Spec(*s) for s in cell_specs):
+        def measure(spec=spec):
+            return replay(render(spec, frames), use_peer)
+        described = {"envelope cell": spec._asdict(), "frames": int(frames),
+                     "peer": bool(use_peer)}
+        result[spec.name] = cache.remember(described, measure, peer=use_peer) if reuse \
+            else measure()
         if progress:
-            progress(cell.name, result[cell.name])
+            progress(spec.name, result[spec.name])
     return result
 
 

@@ -20,11 +20,12 @@ enhancement is applied to both. Each row of the result is one (image pair, enhan
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
@@ -32,7 +33,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from rovlib import enhance as enhancement
-from rovlib import features, tables
+from rovlib import cache, features, tables
 from rovlib.errors import RovlibError, name_list, require_positive
 from rovlib.images import Frame
 
@@ -192,13 +193,24 @@ def transfer_error(H: np.ndarray, first_px: np.ndarray, second_px: np.ndarray) -
 def compare(frames: list[Frame], mode: str = "warps", enhancements=tuple(enhancement.METHODS),
             methods=tuple(features.METHODS), changes=tuple(CHANGES),
             tolerance: float = DEFAULT_TOLERANCE_PX, max_features: int = features.DEFAULT_MAX_FEATURES,
-            seed: int = 0, progress: bool = True, on_skip=None) -> Comparison:
+            seed: int = 0, progress: bool = True, on_skip=None, reuse: bool = False) -> Comparison:
     """Detect, describe and match on every pair, enhancement and method; see the module docstring.
 
     ``mode`` is ``warps`` (each frame against its known changes) or ``sequence`` (each frame against
     the next). Methods this OpenCV cannot run are left out and listed in ``unavailable``; a
     sequence pair without a reliable reference homography is skipped and listed in ``skipped_pairs``.
+    With ``reuse`` a comparison made before by the same code on the same pixels (every frame's
+    image and mask, hashed) with the same arguments is read from the result cache
+    (``rovlib.cache.remember``): its times are those of the run that measured them.
     """
+    if reuse:
+        described = {"feature comparison": mode, "enhancements": list(enhancements),
+                     "methods": list(methods), "changes": list(changes),
+                     "tolerance": float(tolerance), "max_features": int(max_features),
+                     "seed": int(seed), "frames": [[f.name, _pixels(f)] for f in frames]}
+        return Comparison(**cache.remember(described, lambda: asdict(compare(
+            frames, mode, enhancements, methods, changes, tolerance, max_features, seed,
+            progress, on_skip))))
     tolerance = require_positive("tolerance", tolerance)
     enhancements = enhancement.parse(list(enhancements))
     methods = features.parse(list(methods))
@@ -231,13 +243,13 @@ def compare(frames: list[Frame], mode: str = "warps", enhancements=tuple(enhance
         for enhance_name in enhancements:
             run = enhancement.get(enhance_name)
             gray_first = run(first.image)
-            cache = {method.name: method.detect(gray_first, first.mask) for method in runnable}
+            detected = {method.name: method.detect(gray_first, first.mask) for method in runnable}
             for pair_name, image, mask, H in pairs:
                 started = time.perf_counter()
                 gray_second = run(image)
                 enhance_ms = (time.perf_counter() - started) * 1e3
                 for method in runnable:
-                    a = cache[method.name]
+                    a = detected[method.name]
                     b = method.detect(gray_second, mask)
                     matches, match_seconds = method.match(a, b)
                     errors = transfer_error(H, a.points[matches[:, 0]], b.points[matches[:, 1]])
@@ -251,6 +263,16 @@ def compare(frames: list[Frame], mode: str = "warps", enhancements=tuple(enhance
                         "detect_ms": 0.5 * (a.seconds + b.seconds) * 1e3,
                         "match_ms": match_seconds * 1e3, "enhance_ms": enhance_ms})
     return result
+
+
+def _pixels(frame: Frame) -> str:
+    """The SHA-256 of a frame's image and mask, their shapes and types included."""
+    digest = hashlib.sha256()
+    for array in (frame.image, frame.mask):
+        if array is not None:
+            digest.update(f"{array.shape}{array.dtype}".encode())
+            digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
 
 
 def summarise(rows: list[dict], by=("enhancement", "detector")) -> list[dict]:

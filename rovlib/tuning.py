@@ -2,7 +2,8 @@
 
 A step of the controlled quantity — heading 0 -> 90 deg, surge 0 -> 0.2 m/s, or distance
 0.4 -> 0.25 m — flown in closed loop with the other two controllers holding (true measurements, no
-rendering, so a response takes a second or two), and its IAE. Sweeps go through joblib.
+rendering, so a response takes a second or two), and its IAE. Sweeps go through joblib; every
+response is kept in the result cache (``rovlib.cache.run``), so a rerun is read back.
 
 ``least_iae`` is the floor no controller can go below on a scenario: each setpoint step chased at
 the vehicle's top rate from the instant it is asked (issue 17: a 90° step cannot beat the yaw-rate
@@ -17,7 +18,7 @@ from joblib import Parallel, delayed
 
 import numpy as np
 
-from rovlib import control, fuzzy, loop
+from rovlib import cache, control, fuzzy, loop
 from rovlib.errors import RovlibError
 from rovlib.sim import vehicle as vehicle_model
 from rovlib.sim.scenarios import Scenario
@@ -40,7 +41,8 @@ def step_scenario(controller: str, duration: float = 40.0) -> Scenario:
         return heading, surge, distance
 
     return Scenario(f"{controller}-step", None, (controller,), 0.1, duration,
-                    f"{controller} step {before:g} -> {after:g} at {STEP_AT_S:g} s", profile)
+                    f"{controller} step {before:g} -> {after:g} at {STEP_AT_S:g} s", profile,
+                    {"step": controller, "duration_s": float(duration)})
 
 
 def step_response(controller: str, factors=None, duration: float = 40.0, seed: int = 0,
@@ -50,7 +52,7 @@ def step_response(controller: str, factors=None, duration: float = 40.0, seed: i
     settings = loop.LoopSettings(measurement="truth", seed=seed, controller=preset,
                                  gains=dict(gains or {}), period_s=period_s,
                                  factors={} if factors is None else {controller: tuple(factors)})
-    log = loop.run(step_scenario(controller, duration), duration, settings)
+    log = cache.run(step_scenario(controller, duration), duration, settings)  # flown once
     return log, loop.iae(log, controller)
 
 

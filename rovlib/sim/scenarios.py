@@ -75,6 +75,10 @@ class Scenario:
     duration_s: float
     description: str
     _profile: Callable[[float], tuple[float, float, float]]
+    # how it was made (the maker's name and arguments: ``scenario``, ``envelope``,
+    # ``rovlib.tuning.step_scenario``), which with the code determines the profile: the result
+    # cache's key for a run of it (``rovlib.cache.run``). None for a scenario made by hand.
+    recipe: dict | None = dataclasses.field(default=None, compare=False)
 
     def setpoints(self, t: float) -> Setpoints:
         """The setpoints at time ``t`` (s); after the end the last ones hold."""
@@ -191,7 +195,9 @@ def envelope(distance_m: float = 0.45, speed: float = 0.2, fast_yaw: bool = Fals
     what = "heading steps 0/90/0/-90/0 deg every 6 s" if fast_yaw else "heading 0 deg"
     return Scenario(ENVELOPE_NAMES[bool(fast_yaw)], None,
                     ("heading", "surge", "distance"), speed, duration_s,
-                    f"distance {distance_m:g} m, surge at speed, {what}", profile)
+                    f"distance {distance_m:g} m, surge at speed, {what}", profile,
+                    {"envelope": {"distance_m": float(distance_m), "speed": float(speed),
+                                  "fast_yaw": bool(fast_yaw), "duration_s": float(duration_s)}})
 
 
 def _check_speed(speed) -> float:
@@ -216,7 +222,8 @@ def scenario(name: str, speed: float = 0.2, distance: float | None = None) -> Sc
     speed = _check_speed(speed)
     table, controlled, factory = _FACTORIES[name]
     profile, duration, description = factory(speed)
-    return Scenario(name, table, controlled, speed, duration, description, profile)
+    return Scenario(name, table, controlled, speed, duration, description, profile,
+                    {"scenario": name, "speed": float(speed)})
 
 
 CHANGEABLE = {"heading_deg": "heading_rad", "surge": "surge_m_s", "distance": "distance_m"}
