@@ -180,9 +180,10 @@ class Flight:
 FLIGHT_COLUMNS = ("scenario", "speed_m_s", "column", "seed", "duration_s", "code",
                   "iae_heading", "iae_surge", "iae_distance", "loop_ms_mean", "loop_ms_median",
                   "loop_ms_p99", "loops",
-                  "vision_valid_fraction", "bottom_contacts", "peer_cpu_ms_mean")
+                  "vision_valid_fraction", "bottom_contacts", "peer_cpu_ms_mean",
+                  "loop_cpu_ms_mean")
 # columns a flights file written by older code may lack (read as NaN)
-OPTIONAL_FLIGHT_COLUMNS = ("peer_cpu_ms_mean",)
+OPTIONAL_FLIGHT_COLUMNS = ("peer_cpu_ms_mean", "loop_cpu_ms_mean")
 
 
 def code_version() -> str:
@@ -284,7 +285,7 @@ def _flight_row(flight: Flight, log: loop.Log, code: str) -> dict:
             "vision_valid_fraction": log.summary["vision_valid_fraction"],
             "bottom_contacts": log.summary.get("bottom_contacts", 0),
             "peer_cpu_ms_mean": float(np.nanmean(peer_cpu)) if np.isfinite(peer_cpu).any()
-            else math.nan}
+            else math.nan, "loop_cpu_ms_mean": float(np.mean(log["loop_cpu_ms"][1:]))}
 
 
 def _keys_file(path: Path) -> Path:
@@ -750,19 +751,17 @@ def side_by_side(rows: list[dict], flights: list[dict] | None = None) -> str:
 def loop_times(flights: list[dict], methods=None) -> dict[str, dict]:
     """Table 6: the loop's own time (vision + filters + controllers, not rendering) per column
     over every flight of ``flights`` (``campaign``'s flight rows): the mean over every loop, the
-    median of the flights' medians and the largest of their p99s."""
+    median of the flights' medians and the largest of their p99s; and the loop's CPU time, the
+    mean over every loop (``cpu_ms``; NaN for flights of older code, which did not measure it)."""
     out = {}
     for method in methods or list(dict.fromkeys(f["column"] for f in flights)):
         runs = [f for f in flights if f["column"] == method]
         if runs:
             loops = np.array([float(f["loops"]) - 1 for f in runs])
             means = np.array([float(f["loop_ms_mean"]) for f in runs])
-            cpu = np.array([float(f.get("peer_cpu_ms_mean", math.nan)) for f in runs])
-            kept = np.isfinite(cpu)
             out[method] = {"mean_ms": float(np.sum(means * loops) / np.sum(loops)),
-                           "peer_cpu_ms": float(np.sum(cpu[kept] * loops[kept])
-                                                / np.sum(loops[kept])) if kept.any()
-                           else math.nan,
+                           "cpu_ms": _weighted(runs, "loop_cpu_ms_mean", loops),
+                           "peer_cpu_ms": _weighted(runs, "peer_cpu_ms_mean", loops),
                            "median_ms": float(np.median([float(f["loop_ms_median"])
                                                          for f in runs])),
                            "p99_ms": float(max(float(f["loop_ms_p99"]) for f in runs)),
@@ -771,19 +770,34 @@ def loop_times(flights: list[dict], methods=None) -> dict[str, dict]:
     return out
 
 
+def _weighted(runs: list[dict], key: str, loops: np.ndarray) -> float:
+    """The mean per loop of the flights' ``key`` (a per-flight mean) over the flights that have
+    it, weighted by their loops; NaN if none has."""
+    values = np.array([float(f.get(key, math.nan) or math.nan) for f in runs])
+    kept = np.isfinite(values)
+    return float(np.sum(values[kept] * loops[kept]) / np.sum(loops[kept])) if kept.any() \
+        else math.nan
+
+
 def table6_markdown(times: dict[str, dict]) -> str:
-    """Table 6 beside the paper's (its i7-6700HQ laptop; ours: this machine). A peer column's
+    """Table 6 beside the paper's (its i7-6700HQ laptop; ours: this machine). The loop time is
+    wall time, which grows when other processes share the cores (a campaign's own workers, or
+    notebooks run side by side); ``CPU per loop`` is this process's CPU time for the same work,
+    which does not, and is what compares columns flown at different times. A peer column's
     loop waits for the peer, so its loop time is the peer's wall time plus the rest of the loop;
     ``peer CPU`` is the peer process's CPU per loop over all its threads (ORB-SLAM3's local
     mapping runs beside tracking; a monocular peer tracks four frames a loop), "–" for rovlib's
     in-process columns."""
-    lines = ["| method | mean loop [ms] | median | worst p99 | peer CPU per loop [ms] | "
-             "paper (i7-6700HQ) [ms] |", "|---|---|---|---|---|---|"]
+    def cell(value):
+        return "–" if not np.isfinite(value) else f"{value:.1f}"
+    lines = ["| method | mean loop [ms] | median | worst p99 | CPU per loop [ms] | "
+             "peer CPU per loop [ms] | paper (i7-6700HQ) [ms] |",
+             "|---|---|---|---|---|---|---|"]
     for method, t in times.items():
-        cpu = t.get("peer_cpu_ms", math.nan)
         lines.append(f"| {_label(method)} | {t['mean_ms']:.1f} | "
                      f"{t['median_ms']:.1f} | {t['p99_ms']:.1f} | "
-                     f"{'–' if not np.isfinite(cpu) else f'{cpu:.1f}'} | {t['paper_ms']:g} |")
+                     f"{cell(t.get('cpu_ms', math.nan))} | "
+                     f"{cell(t.get('peer_cpu_ms', math.nan))} | {t['paper_ms']:g} |")
     return "\n".join(lines)
 
 

@@ -84,7 +84,7 @@ LOG_COLUMNS = ("t", "wall_s", "heading_setpoint_deg", "surge_setpoint_m_s",
                "depth_sensor_m", "surge_raw_m_s", "surge_filtered_m_s", "distance_raw_m",
                "distance_filtered_m", "vision_valid", "distance_valid", "frame_ok", "safe",
                "overrun", "yaw_command", "surge_command", "heave_command", "n_features",
-               "n_tracked", "loop_ms") + STAGE_COLUMNS + PEER_COLUMNS + ("status",)
+               "n_tracked", "loop_ms", "loop_cpu_ms") + STAGE_COLUMNS + PEER_COLUMNS + ("status",)
 
 
 @dataclass(frozen=True)
@@ -266,7 +266,7 @@ class Pilot:
         """One loop at time ``t``: ``frame`` (None if the source delivered none; ``missing``
         says why), the sensor ``readings``, the ``setpoints``; ``truth`` = (surge, distance) is
         used only with ``measurement="truth"``."""
-        clock = time.perf_counter()
+        clock, cpu_clock = time.perf_counter(), time.process_time()
         settings = self.settings
         timings = {}
         estimate, frame_status = None, missing
@@ -381,7 +381,10 @@ class Pilot:
         timings.update(ms_vision=(vision_done - clock) * 1e3 + between,
                        ms_filters=(filters_done - vision_done) * 1e3,
                        ms_control=(done - filters_done) * 1e3,
-                       loop=(done - clock) * 1e3 + between)
+                       loop=(done - clock) * 1e3 + between,
+                       # this process's CPU time for the same work (all its threads): unlike
+                       # the wall time, it does not grow when other processes share the cores
+                       loop_cpu=(time.process_time() - cpu_clock) * 1e3)
         return Decision(commands, yaw, surge_cmd, heave, surge_raw, surge, distance_raw,
                         distance, bool(valid), bool(distance_ok), bool(safe), status,
                         estimate.n_features if estimate else 0,
@@ -731,7 +734,7 @@ def _row(t, wall, wanted, truth, readings, decision: Decision, overrun: bool) ->
                overrun=float(overrun), yaw_command=decision.yaw, surge_command=decision.surge,
                heave_command=decision.heave, n_features=decision.n_features,
                n_tracked=decision.n_tracked, loop_ms=decision.timings_ms["loop"],
-               status=decision.status)
+               loop_cpu_ms=decision.timings_ms["loop_cpu"], status=decision.status)
     for stage in pipeline.STAGES:
         row[f"ms_{stage}"] = decision.timings_ms.get(stage, nan)
     for stage in ("ms_vision", "ms_filters", "ms_control"):

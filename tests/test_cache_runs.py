@@ -30,7 +30,7 @@ def flown(monkeypatch):
 
 
 def timing(name: str) -> bool:
-    return name.startswith("ms_") or name in ("wall_s", "loop_ms") or "_ms_" in name \
+    return name.startswith("ms_") or name in ("wall_s", "loop_ms", "loop_cpu_ms") or "_ms_" in name \
         or "overrun" in name
 
 

@@ -137,3 +137,30 @@ def test_cli_experiment_writes_csv_and_plot(tmp_path, capsys):
     assert len(text) == 5
     assert main(["experiment", "--table", "4", "--out", str(tmp_path / "x.txt")]) == 2
     assert "must end in .csv" in capsys.readouterr().err
+
+
+def test_the_loops_cpu_time_leaves_out_waiting_which_its_wall_time_counts(monkeypatch):
+    """Table 6 compares columns by CPU per loop because wall time also counts time the process
+    spends not running (here a sleep inside vision, as when other processes share the cores)."""
+    import time
+
+    from rovlib import pipeline
+
+    process = pipeline.VisionPipeline.process
+
+    def waiting(self, left, right):
+        time.sleep(0.05)  # 50 ms of wall time and no CPU
+        return process(self, left, right)
+
+    monkeypatch.setattr(pipeline.VisionPipeline, "process", waiting)
+    import cv2
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # one thread: its CPU time cannot exceed the wall time it runs in
+    try:
+        log = loop.run(scenarios.scenario("combined", 0.2), 1.0, loop.LoopSettings())
+    finally:
+        cv2.setNumThreads(threads)
+    wall, cpu = np.asarray(log["loop_ms"]), np.asarray(log["loop_cpu_ms"])
+    assert np.all(wall >= 50) and np.all(np.isfinite(cpu)) and np.all(cpu >= 0)
+    assert np.all(wall - cpu >= 45)  # the sleep is in the wall time, not in the CPU time
