@@ -116,12 +116,10 @@ reproduce: $(STAMP) $(PEERS_STAMP)
 executed-notebooks: $(EXECUTED)
 
 # Each notebook's own output in build/executed/NAME.log (shown if it fails): the screen keeps one
-# line as each starts and one as it ends, whichever ran beside it. OpenCV on one thread in each
-# (OPENCV_FOR_THREADS_NUM): the two lanes already keep both cores busy, and OpenCV's own threads
-# on top of them only cost CPU time (rovlib.engine: 10-22 % a loop).
+# line as each starts and one as it ends, whichever ran beside it.
 build/executed/%.ipynb: notebooks/%.ipynb FORCE
 	@start=$$(date +%s); echo "$$(date +%H:%M:%S) $< started"; \
-	if OPENCV_FOR_THREADS_NUM=1 ROVLIB_SEEDS=$(SEEDS) $(EXECUTE) $< >build/executed/$*.log 2>&1; then \
+	if ROVLIB_SEEDS=$(SEEDS) $(EXECUTE) $< >build/executed/$*.log 2>&1; then \
 	  echo "$$(date +%H:%M:%S) $< done in $$(( $$(date +%s) - start )) s"; \
 	else tail -n 40 build/executed/$*.log; echo "$< failed (build/executed/$*.log)"; exit 1; fi
 
