@@ -15,8 +15,9 @@ yields the results as they finish, in any order, so that the caller keeps each o
 In a worker process (``n_jobs`` other than 1, or any Dask worker) OpenCV runs on one thread
 (``in_one_thread``): the processes already keep the cores busy, and OpenCV's own threads on top
 of them cost CPU time (measured here, one 20 s flight a column on an idle machine: 10-22 % less
-CPU per loop on one thread, e.g. the paper's configuration 116 -> 105 ms) without making the
-campaign any faster. A run in this process (``n_jobs=1``) leaves OpenCV as it is.
+CPU per loop on one thread, e.g. the paper's configuration 116 -> 105 ms; an 8-flight campaign on
+two workers 35.6 -> 34.9 s, the same IAEs). A run in this process (``n_jobs=1``) leaves OpenCV
+as it is.
 
 On Dask every task is one ``client.submit(..., pure=False)`` (two equal tasks are two runs, never
 merged into one), retried ``RETRIES`` times if it raises, and gathered with ``as_completed``. A
