@@ -105,17 +105,12 @@ def path_of(description: dict, root: Path | None = None, kind: str = KIND) -> Pa
 def load(description: dict, root: Path | None = None) -> Entry | None:
     """The entry stored for ``description``, or None: none stored, the cache off, or an entry
     that is torn, corrupt or not exactly this description (a miss, never an error)."""
-    path = path_of(description, root)
-    if path is None or not path.is_file():
-        return None
-    arrays = read_npz(path)
-    if arrays is None or "description" not in arrays or "values" not in arrays:
+    arrays = _matching(description, KIND, root)
+    if arrays is None or "values" not in arrays:
         return None
     try:
-        if str(arrays["description"]) != canonical({**description, "format": FORMAT}):
-            return None
         values = json.loads(str(arrays["values"]))
-    except (TypeError, ValueError):
+    except ValueError:
         return None
     if not isinstance(values, dict):
         return None
@@ -236,10 +231,10 @@ def run(scenario, duration: float | None = None,
     return log
 
 
-def _matching(key: dict, kind: str) -> dict | None:
+def _matching(key: dict, kind: str, root: Path | None = None) -> dict | None:
     """The arrays of the entry stored under ``key``, or None: none, the cache off, or an entry
     that cannot be read or is not exactly this key."""
-    path = path_of(key, kind=kind)
+    path = path_of(key, root, kind)
     arrays = None if path is None or not path.is_file() else read_npz(path)
     if arrays is None or "description" not in arrays or \
             str(arrays["description"]) != canonical({**key, "format": FORMAT}):
@@ -259,7 +254,7 @@ def info(code: str | None = None, root: Path | None = None) -> dict:
     are of code version ``code`` (the rest are of other code: never served, ``clear`` them)."""
     root = folder() if root is None else root
     paths = entries(root)
-    kinds = {kind: len(entries(root, (kind,))) for kind in KINDS}
+    kinds = {kind: sum(p.parent.name == kind for p in paths) for kind in KINDS}
     counts = {}
     for path in paths:
         version = _code_of(path)

@@ -91,10 +91,9 @@ def _joblib(function, tasks, jobs) -> Iterator:
     from joblib import Parallel, delayed
 
     if tasks:
-        wrapped = function if jobs == 1 else in_one_thread
-        lead = () if jobs == 1 else (function,)
         yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(
-            delayed(wrapped)(*lead, *task) for task in tasks)
+            delayed(function)(*task) if jobs == 1 else delayed(in_one_thread)(function, *task)
+            for task in tasks)
 
 
 def in_one_thread(function: Callable, *task):

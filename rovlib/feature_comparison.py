@@ -203,14 +203,6 @@ def compare(frames: list[Frame], mode: str = "warps", enhancements=tuple(enhance
     image and mask, hashed) with the same arguments is read from the result cache
     (``rovlib.cache.remember``): its times are those of the run that measured them.
     """
-    if reuse:
-        described = {"feature comparison": mode, "enhancements": list(enhancements),
-                     "methods": list(methods), "changes": list(changes),
-                     "tolerance": float(tolerance), "max_features": int(max_features),
-                     "seed": int(seed), "frames": [[f.name, _pixels(f)] for f in frames]}
-        return Comparison(**cache.remember(described, lambda: asdict(compare(
-            frames, mode, enhancements, methods, changes, tolerance, max_features, seed,
-            progress, on_skip))))
     tolerance = require_positive("tolerance", tolerance)
     enhancements = enhancement.parse(list(enhancements))
     methods = features.parse(list(methods))
@@ -221,6 +213,14 @@ def compare(frames: list[Frame], mode: str = "warps", enhancements=tuple(enhance
     if mode == "sequence" and len(frames) < 2:
         raise RovlibError("sequence mode needs at least two frames")
     changes = parse_changes(list(changes)) if mode == "warps" else []
+    if reuse:  # the arguments checked: a mistake is one line, never a cache key
+        described = {"feature comparison": mode, "enhancements": list(enhancements),
+                     "methods": list(methods), "changes": list(changes),
+                     "tolerance": float(tolerance), "max_features": int(max_features),
+                     "seed": int(seed), "frames": [[f.name, _pixels(f)] for f in frames]}
+        return Comparison(**cache.remember(described, lambda: asdict(compare(
+            frames, mode, enhancements, methods, changes, tolerance, max_features, seed,
+            progress, on_skip))))
     result = Comparison(unavailable=features.unavailable(methods))
     runnable = [features.Method(m, max_features) for m in methods if m not in result.unavailable]
     note = on_skip or (lambda message: None)
