@@ -89,7 +89,8 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
                    Z_second: np.ndarray | None = None, jacobian: str = "mean",
                    robust: bool = True, rng: np.random.Generator | None = None,
                    inlier_threshold: float | None = None,
-                   sampling: str = "sequential") -> VelocityEstimate:
+                   sampling: str = "sequential",
+                   rotation_prior: tuple | None = None) -> VelocityEstimate:
     """The camera twist that moves normalised points ``s_first`` (N x 2, depths Z_first) to
     ``s_second`` in ``dt`` seconds (eqs. 13–16), robustly; see the module docstring.
 
@@ -99,6 +100,15 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
     frame at f = 864 px. ``sampling``: how RANSAC draws its three-point sets from ``rng`` —
     ``sequential`` (one ``rng.choice`` per set, the original draw) or ``vectorised`` (all sets at
     once, the same distribution in a fraction of the time; the tracking front end's).
+
+    ``rotation_prior``: (ω, σ), the camera's angular rate over the interval measured by a gyro
+    (rad/s, in the points' frame) and its standard error per axis (rad/s, the gyro's noise and
+    residual bias): a Gaussian prior on (p, q, r). Over a flat bottom a narrow view tells a surge
+    v from a pitch rate p poorly (ẏ = −v/Z + (1 + y²) p, and 1 + y² is within 11 % of 1 over the
+    paper's view), so the error of v follows Z times that of p; the prior pins p down. The
+    consensus is then found on the translation alone (two-point sets, ω at the prior) and the
+    refinement is the maximum a posteriori twist: the flow rows and three prior rows weighted by
+    the flow's robust scale over σ (a visual-inertial solve; ``pipeline.FAST_GYRO``).
     """
     dt = require_positive("dt", dt)
     if jacobian not in ("current", "mean"):
@@ -131,13 +141,14 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
         return _padded(VelocityEstimate.invalid(n, f"ill-conditioned points (condition "
                                                    f"{condition:.3g})", condition), good)
     threshold = inlier_threshold if inlier_threshold is not None else 3.0 / 864.0 / dt
+    prior = _prior(rotation_prior)
     if robust:
         if sampling not in ("sequential", "vectorised"):
             raise RovlibError(f"sampling must be 'sequential' or 'vectorised', got {sampling!r}")
         twist, inliers = _robust_solve(L, sdot, threshold, rng or np.random.default_rng(0),
-                                       sampling == "vectorised")
+                                       sampling == "vectorised", prior)
     else:
-        twist, inliers = _lstsq(L, sdot), np.ones(n, bool)
+        twist, inliers = _lstsq(L, sdot, prior), np.ones(n, bool)
     if twist is None or inliers.sum() < MIN_POINTS:
         return _padded(VelocityEstimate.invalid(n, "no consensus among the tracked points",
                                                 condition), good)
@@ -151,23 +162,29 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
                                                    f"{condition_inliers:.3g})", condition), good)
     estimate = VelocityEstimate(twist, True, n, int(inliers.sum()),
                                 float(np.sqrt(np.mean(residual ** 2))), condition_inliers, "ok",
-                                inliers, speed_std(L[rows], residual))
+                                inliers, speed_std(L[rows], residual, None if prior is None
+                                                   else prior[1]))
     return _padded(estimate, good)
 
 
-def speed_std(L: np.ndarray, residual: np.ndarray) -> float:
+def speed_std(L: np.ndarray, residual: np.ndarray, prior_std: float | None = None) -> float:
     """The standard error (m/s) of the translational velocity (u, v, w) solved from the stacked
     rows ``L`` with ``residual`` = L twist - ṡ: sqrt(trace of the (u, v, w) block of
     s² (LᵀL)⁻¹), s² = |residual|² / (rows - 6), the least-squares covariance under independent
     errors of equal variance (Å. Björck, *Numerical Methods for Least Squares Problems*, SIAM
     1996, §1.1). Image noise, mismatches that fit and a depth wrong by a little all show in the
-    residuals; few points, or points that tell a surge from a pitch poorly, in (LᵀL)⁻¹."""
+    residuals; few points, or points that tell a surge from a pitch poorly, in (LᵀL)⁻¹. With a
+    rotation prior of standard error ``prior_std`` the information of (p, q, r) gains 1/σ²:
+    s² (LᵀL + s²/σ² diag(0, 0, 0, 1, 1, 1))⁻¹."""
     rows = len(residual)
     if rows <= 6:
         return float("inf")
     variance = float(residual @ residual) / (rows - 6)
+    information = L.T @ L
+    if prior_std is not None:
+        information[3:, 3:] += np.eye(3) * variance / prior_std ** 2
     try:
-        covariance = variance * np.linalg.inv(L.T @ L)
+        covariance = variance * np.linalg.inv(information)
     except np.linalg.LinAlgError:
         return float("inf")
     return float(np.sqrt(max(np.trace(covariance[:3, :3]), 0.0)))
@@ -190,32 +207,69 @@ def _condition(L: np.ndarray) -> float:
     return float(np.linalg.cond(L / norms))
 
 
-def _lstsq(L, sdot):
-    return np.linalg.lstsq(L, sdot, rcond=None)[0]
+def _prior(rotation_prior):
+    """(ω, σ) of a rotation prior as (3-vector, positive float), or None; a RovlibError if bad."""
+    if rotation_prior is None:
+        return None
+    omega, sigma = rotation_prior
+    omega = np.asarray(omega, float).ravel()
+    if omega.shape != (3,) or not np.isfinite(omega).all():
+        raise RovlibError(f"rotation prior must be three finite rates (rad/s), got {omega!r}")
+    return omega, require_positive("rotation prior standard error", sigma)
 
 
-def _robust_solve(L, sdot, threshold, rng, vectorised=False):
-    """RANSAC over three-point sets for the consensus, then Tukey-IRLS on all points."""
+def _lstsq(L, sdot, prior=None, scale=None):
+    """Least squares; with a prior (ω, σ) three rows λ (p, q, r) = λ ω appended, λ the flow's
+    noise ``scale`` (per coordinate, as L's rows) over σ: the maximum a posteriori twist."""
+    if prior is None:
+        return np.linalg.lstsq(L, sdot, rcond=None)[0]
+    if scale is None:  # the flow's noise from the residuals of the solve with ω at the prior
+        twist = _translation_given(L, sdot, prior[0])
+        scale = max(1.4826 * float(np.median(np.abs(L @ twist - sdot))), 1e-9)
+    weight = scale / prior[1]
+    rows = np.zeros((3, 6))
+    rows[:, 3:] = np.eye(3) * weight
+    return np.linalg.lstsq(np.vstack([L, rows]), np.concatenate([sdot, weight * prior[0]]),
+                           rcond=None)[0]
+
+
+def _translation_given(L, sdot, omega):
+    """The twist (v, ω) with ω fixed and v by least squares on the flow less ω's part."""
+    v = np.linalg.lstsq(L[:, :3], sdot - L[:, 3:] @ omega, rcond=None)[0]
+    return np.concatenate([v, omega])
+
+
+def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
+    """RANSAC over three-point sets (two with a rotation prior: the translation alone) for the
+    consensus, then Tukey-IRLS on all points."""
     n = L.shape[0] // 2
     per_point = L.reshape(n, 2, 6), sdot.reshape(n, 2)
     best_inliers, best_count = None, -1
-    if vectorised:  # three distinct indices per set: the smallest of n uniform keys
-        samples = np.argpartition(rng.random((RANSAC_ITERATIONS, n)), 2, axis=1)[:, :3] \
-            if n > 3 else np.tile(np.arange(n), (RANSAC_ITERATIONS, 1))
+    size = 3 if prior is None else 2
+    if vectorised:  # distinct indices per set: the smallest of n uniform keys
+        samples = np.argpartition(rng.random((RANSAC_ITERATIONS, n)), size - 1, axis=1)[:, :size] \
+            if n > size else np.tile(np.arange(n), (RANSAC_ITERATIONS, 1))
     else:
-        samples = np.array([rng.choice(n, 3, replace=False) for _ in range(RANSAC_ITERATIONS)])
-    A = per_point[0][samples].reshape(RANSAC_ITERATIONS, 6, 6)
-    b = per_point[1][samples].reshape(RANSAC_ITERATIONS, 6)
-    solvable = np.linalg.cond(A) < 1e8  # a degenerate triple (collinear points) says nothing
+        samples = np.array([rng.choice(n, size, replace=False) for _ in range(RANSAC_ITERATIONS)])
+    A = per_point[0][samples].reshape(RANSAC_ITERATIONS, 2 * size, 6)
+    b = per_point[1][samples].reshape(RANSAC_ITERATIONS, 2 * size)
+    if prior is not None:  # four equations in (u, v, w): their normal equations
+        b = b - A[..., 3:] @ prior[0]
+        A = A[..., :3]
+        b = np.einsum("kij,ki->kj", A, b)
+        A = np.einsum("kij,kil->kjl", A, A)
+    solvable = np.linalg.cond(A) < 1e8  # a degenerate set (collinear points) says nothing
     if solvable.any():
         twists = np.linalg.solve(A[solvable], b[solvable][..., None])[..., 0]
+        if prior is not None:
+            twists = np.column_stack([twists, np.tile(prior[0], (len(twists), 1))])
         errors = np.linalg.norm((L @ twists.T).T.reshape(-1, n, 2) - per_point[1], axis=2)
         counts = (errors < threshold).sum(axis=1)
         best = int(np.argmax(counts))
         best_inliers, best_count = errors[best] < threshold, counts[best]
     if best_inliers is None or best_count < MIN_POINTS:
         best_inliers = np.ones(n, bool)  # no minimal set agreed: start from all points
-    twist = _lstsq(L[np.repeat(best_inliers, 2)], sdot[np.repeat(best_inliers, 2)])
+    twist = _lstsq(L[np.repeat(best_inliers, 2)], sdot[np.repeat(best_inliers, 2)], prior)
     for _ in range(10):  # IRLS, Tukey biweight on each point's residual norm
         error = np.linalg.norm((L @ twist - sdot).reshape(n, 2), axis=1)
         scale = max(1.4826 * np.median(error[best_inliers]), threshold / 3)
@@ -224,7 +278,11 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False):
         if np.count_nonzero(weights) < MIN_POINTS:
             break
         w = np.sqrt(np.repeat(weights, 2))
-        updated = _lstsq(L * w[:, None], sdot * w)
+        # the prior's weight against the flow: the flow's own noise per coordinate over the
+        # consensus (not the Tukey scale, which has a floor)
+        noise = max(1.4826 * float(np.median(np.abs((L @ twist - sdot).reshape(n, 2)[
+            best_inliers]))), 1e-9)
+        updated = _lstsq(L * w[:, None], sdot * w, prior, noise)
         converged = np.allclose(updated, twist, rtol=1e-9, atol=1e-12)
         twist = updated
         if converged:

@@ -58,6 +58,11 @@ PLANE_FILL = 0.6  # klt plane_depth: only when stereo matched fewer than this sh
 # (robust sigma, rectified px; envelope study: ~0.05 over the pool floor, 0.26 under the lamps,
 # 0.6-0.8 over relief)
 PLANE_FLAT_PX = 0.25
+# ... or by this share of the median disparity, if larger: close to the bottom a disparity of
+# 430 px (0.2 m) is matched to 0.13-0.28 px over a flat floor (``_refine_rows``), which is 0.05 %
+# of the depth (development split of the out-of-sample study)
+PLANE_FLAT_SHARE = 0.001
+REFINE_HALF_PX, REFINE_WINDOW = 3, 11  # klt refine_stereo: search +-3 half-res px, 11 px template
 TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
@@ -102,6 +107,14 @@ class PipelineConfig:
     # cannot be trusted and is invalid (0: no such test)
     max_speed_std: float = 0.0
     min_inliers: int = 12  # a klt twist needs this many consensus points (one jump fools fewer)
+    # klt: the standard error (rad/s) of the gyro rates ``process`` may be given, for the prior
+    # on the rotation (``motion.solve_velocity``'s rotation_prior; 0: the gyro is not used)
+    gyro_std: float = 0.0
+    # klt: without a twist to predict from, guess the points' motion by the images' shift as a
+    # whole (``_shift_guess``) instead of no motion
+    shift_guess: bool = False
+    # klt: refine each LK disparity by the row search about it (``_refine_rows``)
+    refine_stereo: bool = False
 
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
@@ -211,6 +224,7 @@ class VisionPipeline:
             stereo.disparity_range(self.f, self.baseline, settings.distance_range_m)
         self.R1 = np.asarray(calibration.R1, float)
         self._previous: _Frame | None = None
+        self._gyro = None  # this pair's gyro rates in the rectified frame (``process``)
         self._rng = np.random.default_rng(0)
         if settings.tracker not in TRACKERS:
             raise RovlibError(f"unknown tracker {settings.tracker!r}; known: {', '.join(TRACKERS)}")
@@ -224,14 +238,22 @@ class VisionPipeline:
             self._cell = max(8, int(np.sqrt(width * height / (1.5 * settings.max_features))))
             # phase correlation's window over a rectified image (``_image_row_offset``), made once
             self._hanning = cv2.createHanningWindow((width, height), cv2.CV_32F)
+            self._hanning_half = cv2.createHanningWindow((width // 2, height // 2), cv2.CV_32F)
 
     def reset(self) -> None:
         self._previous = None
         self._klt = None
 
-    def process(self, left: np.ndarray, right: np.ndarray) -> Estimate:
-        """One loop on a raw (distorted) stereo pair of the calibration's size."""
+    def process(self, left: np.ndarray, right: np.ndarray, gyro=None) -> Estimate:
+        """One loop on a raw (distorted) stereo pair of the calibration's size. ``gyro``: the left
+        camera's mean angular rate (p, q, r) since the previous pair, rad/s in its own frame,
+        from a gyro (through the mount), used when ``settings.gyro_std`` > 0."""
         timings, lap = stage_clock()
+        self._gyro = None
+        if gyro is not None and self.settings.gyro_std > 0:
+            gyro = np.asarray(gyro, float).ravel()
+            if gyro.shape == (3,) and np.isfinite(gyro).all():  # else: vision alone
+                self._gyro = self.R1 @ gyro  # into the rectified frame, where the solve is
 
         try:  # a frame of the wrong kind is a frame without an estimate, not a crash
             check_image(left, "left image")
@@ -441,7 +463,8 @@ class VisionPipeline:
                 previous.normalised[first], frame.normalised[second_in_frame],
                 previous.depth[first], self.dt, frame.depth[second_in_frame]
                 if s.jacobian == "mean" else None, jacobian=s.jacobian, robust=s.robust,
-                rng=self._rng, sampling="vectorised")
+                rng=self._rng, sampling="vectorised",
+                rotation_prior=None if self._gyro is None else (self._gyro, s.gyro_std))
             twist_rect, valid, reason = estimate.twist, estimate.valid, estimate.reason
             n_pairs, n_inliers = len(first), estimate.n_inliers
             if valid and n_inliers < s.min_inliers:
@@ -483,6 +506,8 @@ class VisionPipeline:
         points = tracking.to_half(state.rect)
         enough = max(motion.MIN_POINTS, s.min_inliers, len(points) // 3)
         guess = self._predict(state)
+        if guess is None and s.shift_guess:
+            guess = self._shift_guess(state.small, small_left, points)
         window, levels = s.klt_window, s.klt_levels
         if guess is not None and np.median(np.abs(guess - points).max(axis=1)) > FAST_MOTION_PX:
             # fast image motion (close to the bottom): the patch changes more between frames
@@ -505,6 +530,18 @@ class VisionPipeline:
         count, half, ok = max(tried, key=lambda t: t[0])
         return half, ok, "" if count >= enough else f"tracking lost: {count} of {len(points)} " \
                                                      f"points followed"
+
+    def _shift_guess(self, before: np.ndarray, after: np.ndarray, points: np.ndarray):
+        """The points moved by the whole image's shift between two half-resolution left images
+        (phase correlation, Kuglin & Hines 1975; ``_image_row_offset``): the guess when no twist
+        predicts the motion (first frames, after a loss). Over a repeating floor (tiles, a pool's
+        grid) LK from no guess locks onto the pattern one period off, and its twist then predicts
+        the next frames just as wrong; the image's shift as a whole is not fooled so."""
+        shift, response = cv2.phaseCorrelate(np.float32(before), np.float32(after),
+                                             self._hanning_half)
+        if not (response > 0.05 and np.isfinite(shift).all()):
+            return None
+        return (points + np.float32(shift)).astype(np.float32)
 
     def _predict(self, state: _Tracks):
         """Half-resolution positions the last twist moves the points to (eq. 13), or None."""
@@ -550,6 +587,9 @@ class VisionPipeline:
             row_offset = self._row_offset(dy[candidate])
             same_row = np.abs(dy - (row_offset or 0.0)) <= s.epipolar_px
             disparity[index[ok]] = np.where(same_row & candidate, d, np.nan)
+            if s.refine_stereo:
+                disparity = self._refine_rows(small_left, small_right, rect, disparity,
+                                              row_offset or 0.0)
         # Enough for the plane and the solve: searching the rows as well would not find more
         # where the bottom is too close for the right camera to see most of the left image.
         if has.all() and np.isfinite(disparity).sum() >= min(2 * MIN_PLANE_POINTS, n):
@@ -568,6 +608,32 @@ class VisionPipeline:
                              self.disparity_range, window=s.window)
         disparity[missing] = np.where(found.valid, found.disparity, np.nan)
         return disparity, row_offset or 0.0
+
+    def _refine_rows(self, small_left, small_right, rect, disparity, row_offset):
+        """LK's disparities (rectified px, NaN where none) refined by the row template search
+        of §2.3.3 on the half-resolution rectified pair, within ``REFINE_HALF_PX`` of each, on
+        the row moved by the common offset; NaN where the search finds no distinct match there.
+
+        LK solves for both image coordinates; on a soft, blurry bottom its y is off by most of a
+        pixel and, through the aperture problem, so is its x (development split, 0.2 m over
+        EUVP photographs: disparity error 1.1 px robust sigma); searched along the row alone the
+        same points give 0.13-0.28 px, and the plane's depths and the twist inherit that."""
+        has = np.isfinite(disparity)
+        if not has.any():
+            return disparity
+        right = small_right
+        if abs(row_offset) > 0.1:  # the right image moved back onto the left one's rows
+            right = cv2.warpAffine(small_right, np.float64([[1, 0, 0], [0, 1, -row_offset / 2]]),
+                                   small_right.shape[::-1], flags=cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE)
+        guess = disparity[has] / 2  # half-resolution px
+        found = stereo.match(small_left, right, tracking.to_half(rect[has]),
+                             self.settings.match_method,
+                             np.column_stack([guess - REFINE_HALF_PX, guess + REFINE_HALF_PX]),
+                             window=REFINE_WINDOW)
+        refined = disparity.copy()
+        refined[has] = np.where(found.valid, 2 * found.disparity, np.nan)
+        return refined
 
     def _row_offset(self, dy: np.ndarray) -> float | None:
         """The common row offset y_right - y_left (rectified px) of stereo candidates, or None
@@ -602,9 +668,11 @@ class VisionPipeline:
     @staticmethod
     def _flat(plane: np.ndarray, rect: np.ndarray, disparity: np.ndarray) -> bool:
         """Whether the matched points lie on their disparity plane (robust scale of the
-        residuals <= ``PLANE_FLAT_PX``): a flat bottom, whose plane can stand in for stereo."""
+        residuals <= ``PLANE_FLAT_PX`` or ``PLANE_FLAT_SHARE`` of the disparity): a flat bottom,
+        whose plane can stand in for stereo."""
         residual = np.column_stack([rect, np.ones(len(rect))]) @ plane - disparity
-        return 1.4826 * float(np.median(np.abs(residual))) <= PLANE_FLAT_PX
+        limit = max(PLANE_FLAT_PX, PLANE_FLAT_SHARE * float(np.median(disparity)))
+        return 1.4826 * float(np.median(np.abs(residual))) <= limit
 
     def _plane(self, rect: np.ndarray, disparity: np.ndarray):
         """(a, b, c) with disparity ≈ a x + b y + c (rectified px): exact for a flat bottom, where

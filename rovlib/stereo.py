@@ -199,8 +199,9 @@ def match(left_rect: np.ndarray, right_rect: np.ndarray, points, method: str = "
 
     ``left_rect``, ``right_rect``: rectified 8-bit grey images of one size. ``points``: N x 2 pixel
     positions (x, y) in the left image (e.g. ``Features.points``); each is matched at its nearest
-    pixel. ``disparity_range``: (d_min, d_max) in px, e.g. from ``disparity_range()``; None searches
-    the whole row (0 <= d <= x). ``window``: odd template side >= 3. ``score_threshold``: the
+    pixel. ``disparity_range``: (d_min, d_max) in px, e.g. from ``disparity_range()``, or an
+    N x 2 array of one such range per point (a refinement about a guess); None searches the whole
+    row (0 <= d <= x). ``window``: odd template side >= 3. ``score_threshold``: the
     weakest accepted best score in the method's own units (a maximum for sqdiff, a minimum for ccorr
     and ccoeff); default from ``MAX_COST``. ``ratio``, ``min_separation``, ``min_std``: the
     ambiguity and flat-texture rules. ``cross_check``: also match each accepted right window back
@@ -223,9 +224,8 @@ def match(left_rect: np.ndarray, right_rect: np.ndarray, points, method: str = "
     min_std = require_non_negative("min_std", min_std)
     if not isinstance(cross_check, (bool, np.bool_)):
         raise RovlibError(f"cross_check must be True or False, got {cross_check!r}")
-    d_range = _range(disparity_range)
-
     n = len(pts)
+    d_range = _range(disparity_range, n)
     height, width = left.shape
     half = window // 2
     reason = np.full(n, OK, np.int8)
@@ -245,6 +245,8 @@ def match(left_rect: np.ndarray, right_rect: np.ndarray, points, method: str = "
     else:
         lo = np.maximum(lo, d_range[0])
         hi = np.minimum(hi, d_range[1])
+        if isinstance(d_range[0], np.ndarray):  # per point: the back search is not limited
+            d_range = None
     inside &= hi - lo >= 2
     reason[~inside] = BORDER
     if not inside.any():
@@ -443,9 +445,18 @@ def _max_cost(method: str, threshold) -> float:
     return 1.0 - value
 
 
-def _range(disparity_range_) -> tuple[int, int] | None:
+def _range(disparity_range_, n: int | None = None):
+    """(lo, hi) in whole px, or None; for an N x 2 array of per-point ranges, (lo, hi) arrays."""
     if disparity_range_ is None:
         return None
+    if np.ndim(disparity_range_) == 2:
+        ranges = np.asarray(disparity_range_, float)
+        if ranges.shape != (n, 2) or not np.isfinite(ranges).all():
+            raise RovlibError(f"per-point disparity ranges must be finite, one (d_min, d_max) "
+                              f"per point ({n} x 2), got shape {ranges.shape}")
+        limit = 1 << 40
+        return (np.floor(ranges[:, 0]).clip(-limit, limit).astype(np.int64),
+                np.ceil(ranges[:, 1]).clip(-limit, limit).astype(np.int64))
     try:
         lo, hi = (float(v) for v in disparity_range_)
     except (TypeError, ValueError):
