@@ -231,6 +231,11 @@ class Rectifier:
         return (cv2.remap(left, *self._left, cv2.INTER_LINEAR),
                 cv2.remap(right, *self._right, cv2.INTER_LINEAR))
 
+    @property
+    def maps(self):
+        """The left and right maps, as ``cv2.remap`` takes them."""
+        return self._left, self._right
+
     def rectify_left(self, image: np.ndarray) -> np.ndarray:
         """The left image alone, undistorted and rectified with the left map (monocular methods)."""
         self._check_size("left", image)

@@ -108,7 +108,7 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
     paper's view), so the error of v follows Z times that of p; the prior pins p down. The
     consensus is then found on the translation alone (two-point sets, ω at the prior) and the
     refinement is the maximum a posteriori twist: the flow rows and three prior rows weighted by
-    the flow's robust scale over σ (a visual-inertial solve; ``pipeline.FAST_GYRO``).
+    the flow's robust scale over σ (a visual-inertial solve, ``pipeline.FAST_GYRO``).
     """
     dt = require_positive("dt", dt)
     if jacobian not in ("current", "mean"):
@@ -245,7 +245,8 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
     n = L.shape[0] // 2
     per_point = L.reshape(n, 2, 6), sdot.reshape(n, 2)
     best_inliers, best_count = None, -1
-    size = 3 if prior is None else 2
+    fixed = prior is not None  # the consensus on the translation alone, ω at the prior
+    size = 2 if fixed else 3
     if vectorised:  # distinct indices per set: the smallest of n uniform keys
         samples = np.argpartition(rng.random((RANSAC_ITERATIONS, n)), size - 1, axis=1)[:, :size] \
             if n > size else np.tile(np.arange(n), (RANSAC_ITERATIONS, 1))
@@ -253,7 +254,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         samples = np.array([rng.choice(n, size, replace=False) for _ in range(RANSAC_ITERATIONS)])
     A = per_point[0][samples].reshape(RANSAC_ITERATIONS, 2 * size, 6)
     b = per_point[1][samples].reshape(RANSAC_ITERATIONS, 2 * size)
-    if prior is not None:  # four equations in (u, v, w): their normal equations
+    if fixed:  # four equations in (u, v, w): their normal equations
         b = b - A[..., 3:] @ prior[0]
         A = A[..., :3]
         b = np.einsum("kij,ki->kj", A, b)
@@ -261,7 +262,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
     solvable = np.linalg.cond(A) < 1e8  # a degenerate set (collinear points) says nothing
     if solvable.any():
         twists = np.linalg.solve(A[solvable], b[solvable][..., None])[..., 0]
-        if prior is not None:
+        if fixed:
             twists = np.column_stack([twists, np.tile(prior[0], (len(twists), 1))])
         errors = np.linalg.norm((L @ twists.T).T.reshape(-1, n, 2) - per_point[1], axis=2)
         counts = (errors < threshold).sum(axis=1)

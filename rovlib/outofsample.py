@@ -45,7 +45,7 @@ import numpy as np
 from rovlib import config, envelope, kinematics, orbslam3, pipeline, stats
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
-from rovlib.sim import photo_floor
+from rovlib.sim import photo_floor, sensors
 from rovlib.sim.camera import simulated_calibration
 
 FRAMES = 301  # 300 intervals a cell
@@ -58,6 +58,7 @@ WRONG_SPEED_M_S, WRONG_SPEED_SHARE = 0.020, 0.10  # translation: max(20 mm/s, 10
 WRONG_YAW_RAD_S = 0.020
 WRONG_DISTANCE = 0.02
 PEER = "orbslam3 stereo"
+GYRO_BIAS, GYRO_NOISE_DENSITY = sensors.GYRO_TURN_ON_BIAS_STD, sensors.GYRO_NOISE_DENSITY
 #: the paper's configuration, and each single departure from its literal reading alone
 ABLATION = {
     "paper + mean Jacobian": dataclasses.replace(pipeline.PAPER, jacobian="mean"),
@@ -239,9 +240,23 @@ def metrics(estimates, flight: Flight, cpu_ms) -> dict:
             "cpu_ms": float(np.median(cpu_ms[1:])) if len(cpu_ms) > 1 else float("nan")}
 
 
+def gyro_rates(flight: Flight, seed: int) -> np.ndarray:
+    """The left camera's rates (intervals x 3, rad/s, its own axes) as a low-cost MEMS gyro gives
+    them over each interval: the true mean rate, a turn-on bias drawn once per flight (``GYRO_BIAS``
+    per axis) and white noise of density ``GYRO_NOISE_DENSITY`` averaged over the interval (the
+    gyro assumed by ``rovlib.sim.sensors.InertialUnit``, and by ``pipeline.GYRO_STD_RAD_S``)."""
+    rng = np.random.default_rng([seed, 7])
+    dt = np.diff(flight.times)[:, None]
+    bias = rng.normal(0.0, GYRO_BIAS, 3)
+    return flight.truth[:, 3:] + bias + rng.normal(0.0, 1.0, flight.truth[:, 3:].shape) * \
+        GYRO_NOISE_DENSITY / np.sqrt(dt)
+
+
 def methods(calibration, ablation: bool = False, peer_runs: int = 0) -> dict:
-    """{name: a fresh estimator} for a flight: ``fast``, ``paper``, the ablation, the peer runs."""
-    chosen = {"fast": pipeline.FAST, "paper": pipeline.PAPER, **(ABLATION if ablation else {})}
+    """{name: a fresh estimator} for a flight: ``fast``, ``fast-gyro`` (given ``gyro_rates``),
+    ``paper``, the ablation, the peer runs."""
+    chosen = {"fast": pipeline.FAST, "fast-gyro": pipeline.FAST_GYRO, "paper": pipeline.PAPER,
+              **(ABLATION if ablation else {})}
     out = {name: pipeline.VisionPipeline(calibration, settings) for name, settings in
            chosen.items()}
     if peer_runs:
@@ -253,17 +268,25 @@ def methods(calibration, ablation: bool = False, peer_runs: int = 0) -> dict:
     return out
 
 
-def replay(flight: Flight, estimators: dict) -> dict:
+def replay(flight: Flight, estimators: dict, seed: int = 0) -> dict:
     """{method: metrics} of ``flight``, every method fed each frame in turn, the order rotating
-    from frame to frame (the machine's load hits them alike); peers are closed at the end."""
+    from frame to frame (the machine's load hits them alike), those that take a gyro fed
+    ``gyro_rates(flight, seed)``; peers are closed at the end."""
     names = list(estimators)
     found = {name: [] for name in names}
     cpu = {name: [] for name in names}
+    gyro = gyro_rates(flight, seed)
+    inertial = {name for name, e in estimators.items()
+                if getattr(getattr(e, "settings", None), "gyro_std", 0) > 0}
     try:
         for k, pair in enumerate(flight.images):
             for name in names[k % len(names):] + names[:k % len(names)]:
                 start = time.process_time()
-                found[name].append(estimators[name].process(*pair))
+                if name in inertial:
+                    rates = gyro[k - 1] if k else None
+                    found[name].append(estimators[name].process(*pair, gyro=rates))
+                else:
+                    found[name].append(estimators[name].process(*pair))
                 spent = (time.process_time() - start) * 1e3
                 if isinstance(estimators[name], orbslam3.OrbSlam3Stereo):
                     spent += estimators[name].frames[-1].cpu_ms
@@ -298,7 +321,7 @@ def run(split: str, specs=CELLS, frames: int = FRAMES, ablation: bool = False,
     for spec in specs:
         flight = render(spec, split, frames)
         estimators = methods(flight.calibration, ablation and spec in CLOSE, peer_runs)
-        result[spec.name] = replay(flight, estimators)
+        result[spec.name] = replay(flight, estimators, SEEDS[split] + CELLS.index(spec))
         del flight
         if progress:
             progress(spec.name, result[spec.name])

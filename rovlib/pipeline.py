@@ -39,6 +39,8 @@ zeros in place of the numbers, and the reason.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -62,7 +64,10 @@ PLANE_FLAT_PX = 0.25
 # 430 px (0.2 m) is matched to 0.13-0.28 px over a flat floor (``_refine_rows``), which is 0.05 %
 # of the depth (development split of the out-of-sample study)
 PLANE_FLAT_SHARE = 0.001
-REFINE_HALF_PX, REFINE_WINDOW = 3, 11  # klt refine_stereo: search +-3 half-res px, 11 px template
+# klt refine_stereo: LK matches within REFINE_ROW_PX of their row are searched again along it,
+# +-4 px about LK's disparity with a 15 px template
+REFINE_ROW_PX, REFINE_PX, REFINE_WINDOW = 2.0, 4, 15
+PREDICTION_SLACK_PX = 8.0  # klt shift_guess: how far (half-res px) a point may land off its prediction
 TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
@@ -113,8 +118,15 @@ class PipelineConfig:
     # klt: without a twist to predict from, guess the points' motion by the images' shift as a
     # whole (``_shift_guess``) instead of no motion
     shift_guess: bool = False
+    # klt: a twist turning faster than this (rad/s) about the camera's x or y axis is invalid
+    # (0: no test): the body's pitch and roll rates for the downward rig, which a stable
+    # vehicle keeps to a few degrees a second; a strip of points can be fitted by a pitch rate of
+    # 60°/s in place of the surge (development split, 0.2 m: 0.2 m/s read as 0.01 m/s)
+    max_tilt_rate: float = 0.0
     # klt: refine each LK disparity by the row search about it (``_refine_rows``)
     refine_stereo: bool = False
+    # klt: the distance from the stereo points in the twist's consensus, when there are enough
+    consensus_distance: bool = False
 
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
@@ -134,10 +146,29 @@ DESCRIPTOR = PipelineConfig()
 # flat-bottom rule for the plane's depths relief 0.2 m from 3.3/7.2 to 1.3/3.0 mm/s. The test of the
 # twist's own standard error (max_speed_std, 10 mm/s) took the valid-but-wrong intervals of relief
 # 0.2 m at 0.3 m/s from 12 % to 0 (valid 92 -> 72 %); no cell of the 42-cell study has one now.
+# Out of sample (docs/design.md § Out of sample: the development split, 60 intervals a cell,
+# measured one option at a time; results/outofsample.md): the search range from the calibration
+# (None: the whole row, then about the last bottom) instead of 0.15-1.2 m took the cells at 1.5
+# and 2 m from 23 and 0 % valid to 98 and 72 %; the row refinement of LK's disparities (1.1 ->
+# 0.2 px at 0.2 m) lets the plane stand in for stereo over a flat floor close up; the guess from
+# the images' shift, the check of LK against its prediction, the distance from the twist's
+# consensus and the tilt-rate test remove the valid-but-wrong intervals of a pool's grid and of
+# a strip of points (seabed 0.2 m: 15 -> 5 %).
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
                           klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0,
-                          max_speed_std=0.01)
+                          max_speed_std=0.01, distance_range_m=None, shift_guess=True,
+                          refine_stereo=True, consensus_distance=True, max_tilt_rate=0.5,
+                          klt_stereo_window=9)
 FAST = TRACKING
+# The gyro's standard error over one 0.2 s interval: a residual turn-on bias of 0.2 °/s and a noise
+# density of 0.03 °/s/√Hz (the low-cost MEMS gyro assumed by rovlib.sim.sensors.InertialUnit; a
+# user's datasheet gives theirs): sqrt(0.2² + 0.03² x 5) °/s = 3.7 mrad/s.
+GYRO_STD_RAD_S = math.radians(math.hypot(0.2, 0.03 * math.sqrt(config.FRAME_RATE_HZ)))
+# fast with the rotation from the gyro (``process(..., gyro=)``): visual-inertial, its own name.
+# The surge's error over a flat bottom is Z times the pitch rate's (``motion.solve_velocity``),
+# which the gyro pins; with three unknowns left, 8 consensus points are as many equations per
+# unknown as 12 were for six.
+FAST_GYRO = dataclasses.replace(FAST, gyro_std=GYRO_STD_RAD_S, min_inliers=8)
 TRACKERS = ("descriptor", "klt")
 
 
@@ -225,6 +256,7 @@ class VisionPipeline:
         self.R1 = np.asarray(calibration.R1, float)
         self._previous: _Frame | None = None
         self._gyro = None  # this pair's gyro rates in the rectified frame (``process``)
+        self._float_maps = None  # the rectification maps as floats, for ``_refine_rows``
         self._rng = np.random.default_rng(0)
         if settings.tracker not in TRACKERS:
             raise RovlibError(f"unknown tracker {settings.tracker!r}; known: {', '.join(TRACKERS)}")
@@ -392,14 +424,14 @@ class VisionPipeline:
         s = self.settings
         # enhanced at half resolution, where LK works: a quarter of the pixels (CLAHE ~1 ms)
         reduced = tracking.reduce(left), tracking.reduce(right)
-        half_left, half_right = self.enhance(reduced[0]), self.enhance(reduced[1])
+        half_left = self.enhance(reduced[0])  # only the left image is tracked in time
         lap("enhance")
-        small_left, small_right = self._half.remap(half_left, 0), self._half.remap(half_right, 1)
+        small_left = self._half.remap(half_left, 0)
         # left to right on the images as they are: each camera's CLAHE maps its own tiles, which
         # the other view frames differently, and that bias in the disparity doubled the distance
         # error (7 -> 12 um over a variable-distance run); in time, one camera, it is harmless
-        plain_left, plain_right = (small_left, small_right) if s.enhancement == "none" else \
-            (self._half.remap(reduced[0], 0), self._half.remap(reduced[1], 1))
+        plain_left = small_left if s.enhancement == "none" else self._half.remap(reduced[0], 0)
+        plain_right = self._half.remap(reduced[1], 1)
         lap("rectify")
         state, self._klt = self._klt, None
         prev_index = np.empty(0, int)
@@ -467,6 +499,18 @@ class VisionPipeline:
                 rotation_prior=None if self._gyro is None else (self._gyro, s.gyro_std))
             twist_rect, valid, reason = estimate.twist, estimate.valid, estimate.reason
             n_pairs, n_inliers = len(first), estimate.n_inliers
+            if valid and s.consensus_distance:
+                # the distance from the stereo points the motion agrees with: a point matched to
+                # the wrong repeat of a pattern (a pool's grid) has the wrong depth, so its flow
+                # disagrees with the twist's by far more than the consensus threshold
+                agreed = np.flatnonzero(good)[second_in_frame[estimate.inliers]]
+                agreed = agreed[matched[agreed]]
+                if len(agreed) >= MIN_PLANE_POINTS:
+                    distance, altitude, distance_ok = self._distance(xyz[agreed])
+            if valid and s.max_tilt_rate > 0 and \
+                    np.abs(self.R1.T @ estimate.twist[3:])[:2].max() > s.max_tilt_rate:
+                valid, reason = False, (f"implausible rate about the camera's x or y axis "
+                                        f"(over {s.max_tilt_rate:g} rad/s)")
             if valid and n_inliers < s.min_inliers:
                 valid, reason = False, f"{n_inliers} consensus points, {s.min_inliers} needed"
             if valid and s.max_speed_std > 0 and estimate.speed_std > s.max_speed_std:
@@ -499,9 +543,10 @@ class VisionPipeline:
         """The last points in this (half-resolution) left image: (positions, ok, note).
 
         First from where the last twist predicts them; if too few survive the forward–backward
-        check, from no prediction with two pyramid levels more (the vehicle may have just
-        started or stopped turning); if still too few, from a similarity transform fitted to ORB
-        matches between the two images (a jump too large for LK's pyramid)."""
+        check, from the images' shift (``shift_guess``) or no prediction, with two pyramid levels
+        more (the vehicle may have just started or stopped turning); if still too few, from a
+        similarity transform fitted to ORB matches between the two images (a jump too large for
+        LK's pyramid)."""
         s = self.settings
         points = tracking.to_half(state.rect)
         enough = max(motion.MIN_POINTS, s.min_inliers, len(points) // 3)
@@ -515,10 +560,21 @@ class VisionPipeline:
             window, levels = s.klt_fast_window or window + 4, levels + 1
         half, ok = tracking.track_fb(state.small, small_left, points, guess, window, levels,
                                      s.fb_px)
+        if guess is not None and s.shift_guess:
+            # LK may leave the prediction for the camera's own vignetting, which at the coarse
+            # pyramid levels of a soft bottom outweighs the texture: a point far from where the
+            # twist put it is not the point (half-resolution px: the prediction misses a change
+            # of motion by less than half of the motion, plus a few px)
+            moved = np.linalg.norm(guess - points, axis=1)
+            ok &= np.linalg.norm(half - guess, axis=1) <= PREDICTION_SLACK_PX + 0.5 * moved
         if ok.sum() >= enough:
             return half, ok, ""
         tried = [(int(ok.sum()), half, ok)]
-        half, ok = tracking.track_fb(state.small, small_left, points, None, s.klt_window,
+        # then from the images' shift (``shift_guess``), else from no motion: on a soft bottom
+        # a search from no motion can settle on the camera's own vignetting and report a
+        # standstill that more points agree on than on the true motion
+        shifted = self._shift_guess(state.small, small_left, points) if s.shift_guess else None
+        half, ok = tracking.track_fb(state.small, small_left, points, shifted, s.klt_window,
                                      s.klt_levels + 2, s.fb_px)
         tried.append((int(ok.sum()), half, ok))
         if ok.sum() < enough:
@@ -580,16 +636,22 @@ class VisionPipeline:
             d = rect[index[ok], 0] - right_rect[:, 0]
             dy = right_rect[:, 1] - rect[index[ok], 1]
             # the match check LK lacks (§2.3.3's correlation coefficient): on noise, blur or a
-            # blank frame LK converges somewhere all the same, near the guessed disparity
-            alike = tracking.patch_ncc(small_left, small_right, tracking.to_half(rect[index[ok]]),
-                                       half[ok], s.klt_stereo_window) >= s.min_ncc
+            # blank frame LK converges somewhere all the same, near the guessed disparity; the
+            # row refinement makes that check itself, on the row
+            alike = np.ones(len(d), bool) if s.refine_stereo else tracking.patch_ncc(
+                small_left, small_right, tracking.to_half(rect[index[ok]]), half[ok],
+                s.klt_stereo_window) >= s.min_ncc
             candidate = alike & (d >= lo) & (d <= hi)
             row_offset = self._row_offset(dy[candidate])
-            same_row = np.abs(dy - (row_offset or 0.0)) <= s.epipolar_px
+            # refined along the row, LK's own row need only be near it (on a soft bottom its y
+            # is off by most of a pixel)
+            tolerance = REFINE_ROW_PX if s.refine_stereo else s.epipolar_px
+            same_row = np.abs(dy - (row_offset or 0.0)) <= tolerance
             disparity[index[ok]] = np.where(same_row & candidate, d, np.nan)
             if s.refine_stereo:
-                disparity = self._refine_rows(small_left, small_right, rect, disparity,
-                                              row_offset or 0.0)
+                which = np.flatnonzero(np.isfinite(disparity))
+                disparity[which] = self._refine_rows(left, right, rect[which], disparity[which],
+                                                     row_offset or 0.0)
         # Enough for the plane and the solve: searching the rows as well would not find more
         # where the bottom is too close for the right camera to see most of the left image.
         if has.all() and np.isfinite(disparity).sum() >= min(2 * MIN_PLANE_POINTS, n):
@@ -605,35 +667,43 @@ class VisionPipeline:
                                         gray_right.shape[::-1], flags=cv2.INTER_LINEAR,
                                         borderMode=cv2.BORDER_REPLICATE)
         found = stereo.match(gray_left, gray_right, rect[missing], s.match_method,
-                             self.disparity_range, window=s.window)
+                             self._near_last(guess), window=s.window)
         disparity[missing] = np.where(found.valid, found.disparity, np.nan)
         return disparity, row_offset or 0.0
 
-    def _refine_rows(self, small_left, small_right, rect, disparity, row_offset):
-        """LK's disparities (rectified px, NaN where none) refined by the row template search
-        of §2.3.3 on the half-resolution rectified pair, within ``REFINE_HALF_PX`` of each, on
-        the row moved by the common offset; NaN where the search finds no distinct match there.
+    def _near_last(self, guess: np.ndarray):
+        """The row search's disparity range: about the last bottom (its points' disparities
+        2nd-98th percentile, +-30 % in depth), within the configured range; the configured range
+        (None: the whole row) when there is no last bottom. ``PAPER``'s adaptive range, for the
+        tracking front end, so that a range from the calibration alone costs a whole-row search
+        only on the first frame and after a loss."""
+        known = guess[np.isfinite(guess) & (guess > 0)]
+        if len(known) < MIN_PLANE_POINTS:
+            return self.disparity_range
+        low, high = np.percentile(known, [2, 98])
+        lo, hi = stereo.disparity_range(self.f, self.baseline, (self.f * self.baseline / high / 1.3,
+                                        self.f * self.baseline / low * 1.3), margin=0)
+        if self.disparity_range:
+            lo, hi = max(lo, self.disparity_range[0]), min(hi, self.disparity_range[1])
+        return (lo, hi) if hi - lo >= 4 else self.disparity_range
 
-        LK solves for both image coordinates; on a soft, blurry bottom its y is off by most of a
-        pixel and, through the aperture problem, so is its x (development split, 0.2 m over
-        EUVP photographs: disparity error 1.1 px robust sigma); searched along the row alone the
-        same points give 0.13-0.28 px, and the plane's depths and the twist inherit that."""
-        has = np.isfinite(disparity)
-        if not has.any():
-            return disparity
-        right = small_right
-        if abs(row_offset) > 0.1:  # the right image moved back onto the left one's rows
-            right = cv2.warpAffine(small_right, np.float64([[1, 0, 0], [0, 1, -row_offset / 2]]),
-                                   small_right.shape[::-1], flags=cv2.INTER_LINEAR,
-                                   borderMode=cv2.BORDER_REPLICATE)
-        guess = disparity[has] / 2  # half-resolution px
-        found = stereo.match(small_left, right, tracking.to_half(rect[has]),
-                             self.settings.match_method,
-                             np.column_stack([guess - REFINE_HALF_PX, guess + REFINE_HALF_PX]),
-                             window=REFINE_WINDOW)
-        refined = disparity.copy()
-        refined[has] = np.where(found.valid, 2 * found.disparity, np.nan)
-        return refined
+    def _refine_rows(self, left, right, rect, disparity, row_offset):
+        """Disparities ``disparity`` of points ``rect`` (rectified px) refined by the row
+        template search of §2.3.3 about each, within ``REFINE_PX``, on the row moved by the
+        common offset (``tracking.row_search``, on the raw images through the rectification maps:
+        only the patches are rectified); NaN where it finds no match.
+
+        LK solves for both image coordinates at half resolution; on a soft, blurry bottom its y
+        is off by most of a pixel and, through the aperture problem, so is its x (development
+        split, 0.2 m over EUVP photographs: disparity error 1.1 px robust sigma, 0.13-0.28 px
+        searched along the row); the plane's depths and the twist inherit that. Over a sharp
+        bottom the refinement changes little (the survey window of tests/test_pipeline.py:
+        distance error median 9 -> 5 um)."""
+        if self._float_maps is None:
+            self._float_maps = tuple(tracking.float_maps(m) for m in self.rectifier.maps)
+        found, ok = tracking.row_search(left, right, rect, disparity, row_offset, REFINE_PX,
+                                        REFINE_WINDOW, self._float_maps)
+        return np.where(ok, found, np.nan)
 
     def _row_offset(self, dy: np.ndarray) -> float | None:
         """The common row offset y_right - y_left (rectified px) of stereo candidates, or None

@@ -123,6 +123,83 @@ def patch_ncc(first: np.ndarray, second: np.ndarray, a: np.ndarray, b: np.ndarra
     return np.where(flat, 0.0, score)
 
 
+def row_search(left: np.ndarray, right: np.ndarray, points: np.ndarray, guess: np.ndarray,
+               row_offset: float, radius: int, window: int,
+               maps=None) -> tuple[np.ndarray, np.ndarray]:
+    """(disparity, ok): each left point's disparity (N, px of these images) found along its row
+    of ``right`` (moved by ``row_offset``) within ``radius`` px of ``guess`` by the correlation
+    coefficient of ``window`` x ``window`` patches (§2.3.3's row template search, about a guess:
+    ``radius`` = 3 is 7 positions), refined by a parabola through the best and its neighbours.
+    Patches are sampled at the points' sub-pixel positions (bilinear), all at once. ``ok`` is
+    False where the best score is below ``MIN_NCC``, at the ends of the range (the match may lie
+    beyond it) or a patch has no contrast (``MIN_PATCH_STD``). With ``maps`` (each camera's
+    float rectification maps, ``float_maps``) ``left`` and ``right`` are the raw images and only
+    the patches are rectified: the points are in rectified coordinates all the same."""
+    n = len(points)
+    if n == 0:
+        return np.zeros(0), np.zeros(0, bool)
+    half = (window - 1) / 2.0
+    offsets = np.arange(window, dtype=np.float32) - np.float32(half)
+    shifts = np.arange(-radius, radius + 1, dtype=np.float32)
+    points = np.asarray(points, np.float32)
+    guess = np.asarray(guess, np.float32)
+    ox, oy = np.meshgrid(offsets, offsets)
+    map_x = (points[:, 0, None, None] + ox).reshape(n * window, window)
+    map_y = (points[:, 1, None, None] + oy).reshape(n * window, window)
+    patch = _sample(left, map_x, map_y, None if maps is None else maps[0])
+    patch = patch.reshape(n, window, window).astype(np.float32)
+    # the right strip: the template's columns at every shift, on the offset row
+    wide = np.arange(-radius, window + radius, dtype=np.float32) - np.float32(half)
+    sx, sy = np.meshgrid(wide, offsets)
+    strip_x = (points[:, 0, None, None] - guess[:, None, None] + sx).reshape(n * window, -1)
+    strip_y = (points[:, 1, None, None] + np.float32(row_offset) + sy).reshape(n * window, -1)
+    strip = _sample(right, strip_x, strip_y, None if maps is None else maps[1])
+    strip = strip.reshape(n, window, window + 2 * radius).astype(np.float32)
+    # the correlation coefficient at every shift, from sliding sums: the right window starting
+    # at strip column j has disparity guess + radius - j (a larger disparity lies further left)
+    p = patch - patch.mean(axis=(1, 2), keepdims=True)
+    norm_p = np.sqrt((p * p).sum(axis=(1, 2)))
+    views = np.lib.stride_tricks.sliding_window_view(strip, window, axis=2)  # n, w, 2r+1, w
+    cross = np.einsum("nrc,nrjc->nj", p, views)  # Σ p c: p has zero mean
+    columns, squares = strip.sum(axis=1), (strip * strip).sum(axis=1)
+    area = float(window * window)
+    sums = np.lib.stride_tricks.sliding_window_view(columns, window, axis=1).sum(axis=2)
+    sums2 = np.lib.stride_tricks.sliding_window_view(squares, window, axis=1).sum(axis=2)
+    norm_q = np.sqrt(np.maximum(sums2 - sums * sums / area, 0.0))
+    score = (cross / np.maximum(norm_p[:, None] * norm_q, 1e-6))[:, ::-1]  # ascending disparity
+    norm_q = norm_q[:, ::-1]
+    best = np.argmax(score, axis=1)
+    rows = np.arange(n)
+    inner = (best > 0) & (best < 2 * radius)
+    c0 = score[rows, best]
+    cm = score[rows, np.clip(best - 1, 0, 2 * radius)]
+    cp = score[rows, np.clip(best + 1, 0, 2 * radius)]
+    curvature = cm - 2 * c0 + cp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        delta = np.where(inner & (curvature < 0), 0.5 * (cm - cp) / curvature, 0.0)
+    delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
+    disparity = guess + shifts[best] + delta
+    flat = (norm_p < MIN_PATCH_STD * window) | (norm_q[rows, best] < MIN_PATCH_STD * window)
+    return disparity.astype(np.float64), inner & (c0 >= MIN_NCC) & ~flat
+
+
+def float_maps(maps) -> tuple[np.ndarray, np.ndarray]:
+    """A camera's rectification maps (as ``cv2.remap`` takes them) as two float32 arrays: the
+    raw pixel (x, y) of every rectified pixel, to be interpolated at sub-pixel positions."""
+    first, second = maps
+    if first.dtype == np.float32 and first.ndim == 2:
+        return first, second
+    return cv2.convertMaps(first, second, cv2.CV_32FC1)
+
+
+def _sample(image, x, y, maps):
+    """``image`` at (x, y) (bilinear); with ``maps``, (x, y) are rectified and ``image`` raw."""
+    if maps is not None:
+        x, y = (cv2.remap(m, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                for m in maps)
+    return cv2.remap(image, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 def track_fb(first, second, points, guess, window, levels, fb_px):
     """LK forward, then back; a point is kept if it returns within ``fb_px`` of its start."""
     forward, ok = lk(first, second, points, guess, window, levels)

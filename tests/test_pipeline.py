@@ -413,21 +413,27 @@ def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
 
 
 def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
-    # issue 16: at 0.2 m over rocks at 0.3 m/s the right camera sees a strip of the left image
-    # and few points agree; some intervals came out valid but 20-45 mm/s wrong (12 % of the
-    # envelope cell). Their own standard error (motion.speed_std) was 11-23 mm/s, that of the
-    # good ones at most 8.5: above 10 mm/s the twist is called invalid
+    # At 0.2 m over rocks at 0.3 m/s the right camera sees a strip of the left image and few
+    # points agree; without the test of the twist's own standard error (motion.speed_std) some
+    # intervals came out valid and 20-45 mm/s off. Wrong is beyond max(20 mm/s, 10 % of the
+    # speed) = 30 mm/s here (docs/design.md § Out of sample); the intervals the test calls
+    # invalid are the worse ones
     camera = recording.build_camera(recording.Rig(condition="relief"))
     flight = recording.fly_window(scenarios.envelope(0.2, 0.3), 5.0, 26, camera=camera)
-    errors, reasons = {}, {}
+    truth = recording.truth_rows(flight)
+    errors, valid, reasons = {}, {}, {}
     for name, settings in (("fast", pipeline.FAST),
                            ("no test", dataclasses.replace(pipeline.FAST, max_speed_std=0.0))):
         vision = pipeline.VisionPipeline(camera.calibration, settings)
-        estimates = [vision.process(*frame.images) for frame in flight]
-        truth = recording.truth_rows(flight)
-        errors[name] = [np.linalg.norm(e.twist[:3] - [t[c] for c in "uvw"]) * 1e3
-                        for e, t in zip(estimates[1:], truth) if e.valid]
-        reasons[name] = [e.reason for e in estimates[1:] if not e.valid]
-    assert max(errors["no test"]) > 20  # the failure this guards against
-    assert max(errors["fast"]) < 20 and len(errors["fast"]) >= 15, (errors, reasons["fast"])
+        estimates = [vision.process(*frame.images) for frame in flight][1:]
+        # the untested twist of an interval the test calls invalid: from the same solve
+        errors[name] = np.array([np.linalg.norm(e.twist[:3] - [t[c] for c in "uvw"]) * 1e3
+                                 for e, t in zip(estimates, truth)])
+        valid[name] = np.array([e.valid for e in estimates])
+        reasons[name] = [e.reason for e in estimates if not e.valid]
+    assert valid["fast"].sum() >= 15, reasons["fast"]
+    assert errors["fast"][valid["fast"]].max() < 30, (errors, reasons["fast"])
+    rejected = valid["no test"] & ~valid["fast"]
+    assert rejected.any()
+    assert np.median(errors["no test"][rejected]) > np.median(errors["fast"][valid["fast"]])
     assert any(r.startswith("speed uncertain") for r in reasons["fast"]), reasons["fast"]
