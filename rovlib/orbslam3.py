@@ -38,8 +38,8 @@ points is taken along the real left optical axis, R1 e_z in rectified coordinate
 **What comes back** is a ``rovlib.pipeline.Estimate`` per frame, like the vision pipeline's: the
 left camera's mean twist since the previous frame in its own frame (u, v, w, p, q, r; the SE(3)
 logarithm of the relative pose over Δt, the convention of ``truth.csv``, ``rovlib.sim.recording``)
-and the distance from the bottom (the median depth of the tracked map points along the left
-optical axis: on a flat bottom the axis distance). A frame is invalid, with finite zeros and a
+and the distance from the bottom (where the left optical axis meets the plane fitted robustly to
+the tracked map points, ``rovlib.pipeline.bottom_distance``, as for rovlib's own methods). A frame is invalid, with finite zeros and a
 reason, when ORB-SLAM3 is not tracking (``state``), when the previous frame had no pose (a new map
 after a loss has a new world frame, so a loss always costs the next interval too), when the map
 changed under the previous pose (``map_changed``), when the peer replies with an error, or when the peer process has exited, crashed or not answered within
@@ -75,7 +75,7 @@ import numpy as np
 from rovlib import config, kinematics
 from rovlib.calibration import StereoCalibration, require_pinhole
 from rovlib.errors import RovlibError, require_positive
-from rovlib.pipeline import Estimate
+from rovlib.pipeline import Estimate, bottom_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 PEER_DIR = ROOT / "peers" / "orbslam3"
@@ -305,10 +305,13 @@ class OrbSlam3Stereo:
 
     def _scale(self, rect_left: np.ndarray, reply: dict, tracked: bool):
         """(metres per map unit or None when unknown, distance from the bottom (m), its validity,
-        why not): stereo maps are metric; the distance is the tracked points' median depth."""
-        depth = reply.get("median_depth_m")
-        ok = tracked and depth is not None and np.isfinite(depth) and depth > 0
-        return 1.0, float(depth) if ok else 0.0, bool(ok), "" if ok else "no tracked map points"
+        why not): stereo maps are metric; the distance is where the left optical axis meets the
+        plane fitted to the tracked map points, the fit rovlib's own methods use
+        (``rovlib.pipeline.bottom_distance``), so that both are scored alike."""
+        points = np.asarray(reply.get("points_c") or [], float).reshape(-1, 3)
+        points = points[np.isfinite(points).all(axis=1)] @ np.asarray(self.R1, float)
+        distance, _, ok = bottom_distance(points) if tracked else (0.0, 0.0, False)
+        return 1.0, float(distance), bool(ok), "" if ok else "no plane of tracked map points"
     # -- the pipe -----------------------------------------------------------------------------
 
     def _request(self, header: dict, payload: bytes = b"", timeout_s: float | None = None):

@@ -38,6 +38,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -328,13 +329,13 @@ def run(split: str, specs=CELLS, frames: int = FRAMES, ablation: bool = False,
     return result
 
 
-def done_when(result: dict) -> list[str]:
-    """The cells where ``fast`` misses the bounds it is held to (docs/design.md § Out of sample):
-    valid >= 98 %, valid but wrong <= 1 %, surge error median <= 3 mm/s and p90 <= 8 mm/s up to
-    0.6 m, <= 2 % and 5 % of the speed beyond. One line per miss."""
+def done_when(result: dict, method: str = "fast") -> list[str]:
+    """The cells where ``method`` misses the bounds it is held to
+    (docs/design.md § Out of sample): valid >= 98 %, valid but wrong <= 1 %, surge error median <= 3 mm/s and p90 <= 8 mm/s
+    up to 0.6 m, <= 2 % and 5 % of the speed beyond. One line per miss."""
     misses = []
     for name, by_method in result.items():
-        m = by_method["fast"]
+        m = by_method[method]
         spec = cell(name)
         near = max(spec.altitude_m) <= 0.6
         med_bound, p90_bound = (3.0, 8.0) if near else (20 * spec.speed, 50 * spec.speed)
@@ -346,6 +347,55 @@ def done_when(result: dict) -> list[str]:
             if not ok:
                 misses.append(f"{name}: {what} {value:.3g} (bound {bound:g})")
     return misses
+
+
+def against_peer(result: dict, method: str = "fast") -> list[tuple[str, str]]:
+    """(cell, verdict) where the peer tracks (its median run over ``envelope.TRACKS`` % valid):
+    ``method``'s surge median against the peer's runs. "better" when the whole 95 % interval of
+    ``method``'s median lies below the best of the peer's run medians, "worse" when it lies above
+    the worst, else "not shown to differ" (the runs' spread is the peer's own uncertainty)."""
+    verdicts = []
+    for name, by_method in result.items():
+        peer, mine = by_method.get(PEER), by_method.get(method)
+        if peer is None or mine is None or not peer["valid"][0] > envelope.TRACKS:
+            continue
+        runs = [m["surge_med"][0] for k, m in by_method.items() if k.startswith(PEER + " #")
+                and m["valid"][0] > envelope.TRACKS]
+        _, low, high = mine["surge_med"]
+        verdict = "better" if runs and high < min(runs) else \
+            "worse" if runs and low > max(runs) else "not shown to differ"
+        verdicts.append((name, verdict))
+    return verdicts
+
+
+def page(test: dict, development: dict | None = None, note: str = "") -> str:
+    """The study as Markdown (``results/outofsample.md``): the test split, the bounds, ``fast``
+    against ORB-SLAM3, the paper's ablation, and the development split beside it."""
+    parts = [f"# Out of sample: `fast`, `fast-gyro`, `paper` and ORB-SLAM3 stereo on flights "
+             f"nobody tuned on\n\n{__doc__.split(chr(10) + chr(10))[1]}\n\n"
+             f"Splits, scoring and how often the test split was looked at: "
+             f"docs/design.md § Out of sample.\n\nEvery share with its Wilson 95 % interval, every "
+             f"median and 90th percentile with its bootstrap interval, [low, high]. "
+             f"{note}".rstrip()]
+    for split, result in (("test", test), ("development", development)):
+        if not result:
+            continue
+        lines = [f"## The {split} split\n", table(result), ""]
+        for method in ("fast", "fast-gyro"):
+            if all(method in r for r in result.values()):
+                misses = done_when(result, method)
+                lines.append(f"**`{method}` against its bounds** (valid ≥ 98 %, wrong ≤ 1 %, surge "
+                             f"median ≤ 3 and p90 ≤ 8 mm/s to 0.6 m, ≤ 2 % and 5 % of the speed "
+                             f"beyond): " + ("every cell within them." if not misses else
+                                             f"{len(misses)} misses: " + "; ".join(misses) + "."))
+                lines.append("")
+        verdicts = against_peer(result)
+        if verdicts:
+            lines.append("**`fast` against ORB-SLAM3 stereo** (surge median; where the peer "
+                         "tracks): " + "; ".join(f"{c}: {v}" for c, v in verdicts) + ".")
+            lines.append("")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts) + "\n"
 
 
 def _fmt(values, digits=1):
@@ -386,9 +436,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-peer", action="store_true", help="leave ORB-SLAM3 out")
     parser.add_argument("--ablation", action="store_true", help="the paper's departures, close")
     parser.add_argument("--json", help="write the results here")
-    parser.add_argument("--markdown", help="write the table here")
+    parser.add_argument("--markdown", help="write the study's page here (``page``)")
+    parser.add_argument("--development", help="a development split's --json, shown beside")
+    parser.add_argument("--note", default="", help="the page's line on when and with which code")
     args = parser.parse_args(argv)
     try:
+        development = None
+        if args.development:  # read before hours of flights, not after
+            try:
+                development = json.loads(Path(args.development).read_text())
+            except (OSError, ValueError) as error:
+                raise RovlibError(f"--development {args.development}: not a study's JSON "
+                                  f"({error})") from None
         specs = [cell(n.strip()) for n in args.cells.split(";")] if args.cells else CELLS
         peer_runs = 0 if args.no_peer else args.peer_runs
         if peer_runs:
@@ -404,12 +463,14 @@ def main(argv: list[str] | None = None) -> int:
     except RovlibError as error:
         parser.exit(2, f"rovlib.outofsample: {error}\n")
     print(table(result))
-    misses = done_when(result)
-    print("fast within every bound" if not misses else "fast misses:\n" + "\n".join(misses))
+    for method in ("fast", "fast-gyro"):
+        misses = done_when(result, method)
+        print(f"{method} within every bound" if not misses else
+              f"{method} misses:\n" + "\n".join(misses))
     if args.json:
         envelope._write(args.json, json.dumps(result, indent=1) + "\n")
     if args.markdown:
-        envelope._write(args.markdown, table(result) + "\n")
+        envelope._write(args.markdown, page(result, development, args.note))
     return 0
 
 

@@ -127,6 +127,9 @@ class PipelineConfig:
     refine_stereo: bool = False
     # klt: the distance from the stereo points in the twist's consensus, when there are enough
     consensus_distance: bool = False
+    # klt: a distance that changed by more than this share since the last frame is invalid, and
+    # the stereo matches are searched afresh (0: no test)
+    max_distance_jump: float = 0.0
 
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
@@ -152,13 +155,14 @@ DESCRIPTOR = PipelineConfig()
 # and 2 m from 23 and 0 % valid to 98 and 72 %; the row refinement of LK's disparities (1.1 ->
 # 0.2 px at 0.2 m) lets the plane stand in for stereo over a flat floor close up; the guess from
 # the images' shift, the check of LK against its prediction, the distance from the twist's
-# consensus and the tilt-rate test remove the valid-but-wrong intervals of a pool's grid and of
-# a strip of points (seabed 0.2 m: 15 -> 5 %).
+# consensus, the tilt-rate test and the distance-jump test remove most valid-but-wrong
+# intervals of a pool's grid and of a strip of points. Mean valid share over the twelve cells
+# 45 -> 80 %; the cells close up stay short of it (the surge-pitch ambiguity, see FAST_GYRO).
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
                           klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0,
                           max_speed_std=0.01, distance_range_m=None, shift_guess=True,
                           refine_stereo=True, consensus_distance=True, max_tilt_rate=0.5,
-                          klt_stereo_window=9)
+                          max_distance_jump=0.15)
 FAST = TRACKING
 # The gyro's standard error over one 0.2 s interval: a residual turn-on bias of 0.2 °/s and a noise
 # density of 0.03 °/s/√Hz (the low-cost MEMS gyro assumed by rovlib.sim.sensors.InertialUnit; a
@@ -215,6 +219,36 @@ class _Tracks:
     row_offset: float = 0.0  # y_right - y_left of the last frame's stereo matches (rectified px)
 
 
+def bottom_distance(points: np.ndarray) -> tuple[float, float, bool]:
+    """(distance along the optical axis, altitude, valid) of the bottom seen as ``points``
+    (N x 3, finite, in the camera's own frame): where the axis meets a plane fitted robustly to
+    them (module docstring); the altitude is the plane's distance along its normal. ORB-SLAM3's
+    client scores its tracked map points with the same fit (``rovlib.orbslam3``)."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    if len(points) < MIN_PLANE_POINTS:
+        return 0.0, 0.0, False
+    # Start from the points near the median depth: a wrong disparity puts a point far off
+    # the bottom and would tilt a first least-squares plane through all of them.
+    z = points[:, 2]
+    keep = np.abs(z - np.median(z)) <= 3 * 1.4826 * np.median(np.abs(z - np.median(z))) + 1e-3
+    if keep.sum() < MIN_PLANE_POINTS:
+        return 0.0, 0.0, False
+    for _ in range(3):  # fit, drop points far off the plane (3 MAD), refit
+        centre = points[keep].mean(axis=0)
+        normal = np.linalg.svd(points[keep] - centre, full_matrices=False)[2][2]
+        if normal[2] < 0:
+            normal = -normal
+        offset = (points - centre) @ normal
+        spread = 1.4826 * np.median(np.abs(offset[keep])) + 1e-4
+        keep = np.abs(offset) < 3 * spread
+        if keep.sum() < MIN_PLANE_POINTS:
+            return 0.0, 0.0, False
+    altitude = float(centre @ normal)
+    if not (normal[2] > 0.2 and altitude > 0):  # plane seen edge-on or behind the camera
+        return 0.0, 0.0, False
+    return altitude / float(normal[2]), altitude, True
+
+
 def stage_clock():
     """(timings, lap): ``lap(stage)`` adds the milliseconds since the previous lap to
     ``timings[stage]`` (a stage may run in pieces: its times add up)."""
@@ -256,6 +290,7 @@ class VisionPipeline:
         self.R1 = np.asarray(calibration.R1, float)
         self._previous: _Frame | None = None
         self._gyro = None  # this pair's gyro rates in the rectified frame (``process``)
+        self._last_distance = None  # the last frame's distance (klt ``max_distance_jump``)
         self._float_maps = None  # the rectification maps as floats, for ``_refine_rows``
         self._rng = np.random.default_rng(0)
         if settings.tracker not in TRACKERS:
@@ -275,6 +310,7 @@ class VisionPipeline:
     def reset(self) -> None:
         self._previous = None
         self._klt = None
+        self._last_distance = None
 
     def process(self, left: np.ndarray, right: np.ndarray, gyro=None) -> Estimate:
         """One loop on a raw (distorted) stereo pair of the calibration's size. ``gyro``: the left
@@ -380,30 +416,10 @@ class VisionPipeline:
 
     def _distance(self, xyz_rect: np.ndarray) -> tuple[float, float, bool]:
         """(distance along the left optical axis, altitude, valid) from a robust plane fit."""
-        good = np.isfinite(xyz_rect).all(axis=1) if len(xyz_rect) else np.zeros(0, bool)
-        if good.sum() < MIN_PLANE_POINTS:
+        if not len(xyz_rect):
             return 0.0, 0.0, False
-        points = xyz_rect[good] @ self.R1  # rectified -> real left camera frame (R1ᵀ P)
-        # Start from the points near the median depth: a wrong disparity puts a point far off
-        # the bottom and would tilt a first least-squares plane through all of them.
-        z = points[:, 2]
-        keep = np.abs(z - np.median(z)) <= 3 * 1.4826 * np.median(np.abs(z - np.median(z))) + 1e-3
-        if keep.sum() < MIN_PLANE_POINTS:
-            return 0.0, 0.0, False
-        for _ in range(3):  # fit, drop points far off the plane (3 MAD), refit
-            centre = points[keep].mean(axis=0)
-            normal = np.linalg.svd(points[keep] - centre, full_matrices=False)[2][2]
-            if normal[2] < 0:
-                normal = -normal
-            offset = (points - centre) @ normal
-            spread = 1.4826 * np.median(np.abs(offset[keep])) + 1e-4
-            keep = np.abs(offset) < 3 * spread
-            if keep.sum() < MIN_PLANE_POINTS:
-                return 0.0, 0.0, False
-        altitude = float(centre @ normal)
-        if not (normal[2] > 0.2 and altitude > 0):  # plane seen edge-on or behind the camera
-            return 0.0, 0.0, False
-        return altitude / float(normal[2]), altitude, True
+        good = np.isfinite(xyz_rect).all(axis=1)
+        return bottom_distance(xyz_rect[good] @ self.R1)  # rectified -> real left frame (R1ᵀ P)
 
     # --- the klt front end (rovlib.tracking) --------------------------------------------------
 
@@ -525,6 +541,19 @@ class VisionPipeline:
                 valid, reason = False, "no distance from this frame's stereo matches"
             if not valid and note:
                 reason = f"{reason} ({note})"
+        jumped = False
+        if s.max_distance_jump > 0 and distance_ok:
+            last = self._last_distance
+            if last is not None and abs(distance - last) > s.max_distance_jump * last:
+                # Over a repeating floor (a pool's grid) the stereo step can lock onto the next
+                # repeat, and each frame's guess (the last disparity) keeps it there: the depth
+                # comes out 25-100 % long, the twist scaled with it, both self-consistent. The
+                # bottom does not move by that much in one frame: this frame says nothing, and the
+                # next searches its rows afresh (no disparity is carried over) and is believed.
+                jumped = True
+                valid, distance_ok = False, False
+                reason = f"distance jumped from {last:.3f} to {distance:.3f} m"
+            self._last_distance = None if jumped else distance
         # The prediction keeps the last valid twist through a few lost frames: the vehicle does
         # not stop because the camera lost its points, and the prediction is what finds them again.
         if valid:
@@ -533,8 +562,12 @@ class VisionPipeline:
             last_twist, age = state.twist, state.twist_age + 1
         else:
             last_twist, age = None, 0
-        self._klt = _Tracks(small_left, rect[good], disparity[good], last_twist, age, plane_now,
-                            row_offset)
+        if jumped:  # carry the points, not their disparities: the rows are searched again
+            self._klt = _Tracks(small_left, np.empty((0, 2), np.float32), np.empty(0), last_twist,
+                                age, None, row_offset)
+        else:
+            self._klt = _Tracks(small_left, rect[good], disparity[good], last_twist, age,
+                                plane_now, row_offset)
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
         return self._result(twist, valid, reason, int(len(rect)), int(matched.sum()), n_pairs,
                             n_inliers, distance, altitude, distance_ok, timings, lap)

@@ -176,3 +176,31 @@ def test_inertial_rates_match_fossens_J():
     roll, pitch, heading = 0.1, -0.2, 2.5
     eta = np.array([1, 2, 3, roll, pitch, heading])
     assert np.allclose(motion.inertial_rates(nu, roll, pitch, heading), kinematics_J(eta) @ nu)
+
+
+def test_a_gyro_prior_pins_the_pitch_rate_that_a_flat_floor_confuses_with_surge():
+    # a narrow view of a flat floor: v / Z and p move the points alike (ẏ = -v/Z + (1 + y²) p),
+    # so flow noise moves v by Z times what it moves p; the gyro's rate fixes p, and the surge
+    # error then follows the gyro's error times Z, not the flow's noise (exact rigid motion)
+    rng = np.random.default_rng(5)
+    xy = rng.uniform([-0.44, -0.33], [0.44, 0.33], (120, 2))
+    Z = np.full(120, 1.5)
+    P = np.column_stack([xy * Z[:, None], Z])
+    twist = np.array([0.01, -0.3, 0.005, 0.03, -0.02, 0.1])
+    after = move(P, twist, 0.2)
+    errors = {"vision": [], "gyro": [], "biased gyro": []}
+    for trial in range(40):
+        s2 = project(after) + rng.normal(0, 0.15 / 864, (120, 2))  # 0.15 px of flow noise
+        for name, prior in (("vision", None), ("gyro", (twist[3:], 0.0005)),
+                            ("biased gyro", (twist[3:] + [0.004, 0, 0], 0.0005))):
+            e = motion.solve_velocity(project(P), s2, Z, 0.2, after[:, 2], rotation_prior=prior,
+                                      rng=np.random.default_rng(trial))
+            assert e.valid
+            errors[name].append(e.twist[1] - twist[1])
+    vision, gyro, biased = (np.abs(errors[k]) for k in ("vision", "gyro", "biased gyro"))
+    assert np.median(gyro) < 0.3 * np.median(vision), (np.median(gyro), np.median(vision))
+    # a trusted pitch-rate bias b moves the surge by about Z b: ẏ = -v/Z + (1 + y²) p
+    assert 0.7 * 1.5 * 0.004 < np.mean(errors["biased gyro"]) < 1.2 * 1.5 * 0.004
+    with pytest.raises(RovlibError, match="rotation prior"):
+        motion.solve_velocity(project(P), project(after), Z, 0.2, after[:, 2],
+                              rotation_prior=([0, np.nan, 0], 0.01))

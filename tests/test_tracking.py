@@ -175,3 +175,27 @@ def test_lk_drops_points_that_land_within_half_a_window_of_the_border():
     moved, ok = tracking.lk(first, second, start, None, window, 2)
     assert np.allclose(moved[:2], start[:2] + [0, 6], atol=0.05)
     assert ok.tolist() == [True, True, False, False]
+
+
+def test_row_search_finds_a_known_sub_pixel_disparity_on_an_offset_row():
+    # a textured image and its copy moved left by 37.3 px and down by 0.4 px: the search about a
+    # guess 1.3 px off finds the disparity within a tenth of a pixel, on raw images through maps
+    # as on rectified ones
+    rng = np.random.default_rng(0)
+    image = cv2.GaussianBlur((rng.random((300, 400)) * 255).astype(np.float32), (0, 0), 2)
+    image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    right = cv2.warpAffine(image, np.float64([[1, 0, -37.3], [0, 1, 0.4]]), (400, 300),
+                           flags=cv2.INTER_CUBIC)
+    points = np.column_stack([rng.uniform(80, 380, 50), rng.uniform(30, 270, 50)])
+    found, ok = tracking.row_search(image, right, points, np.full(50, 36.0), 0.4, 3, 11)
+    assert ok.all() and np.abs(found - 37.3).max() < 0.15
+    identity = tuple(np.float32(np.meshgrid(np.arange(400), np.arange(300))[k])
+                     for k in (0, 1))
+    through, ok2 = tracking.row_search(image, right, points, np.full(50, 36.0), 0.4, 3, 11,
+                                       (identity, identity))
+    assert ok2.all() and np.abs(through - found).max() < 1e-3
+    # beyond the range, or on a blank patch: no match
+    _, far = tracking.row_search(image, right, points, np.full(50, 30.0), 0.4, 3, 11)
+    assert not far.any()
+    blank = np.full_like(image, 90)
+    assert not tracking.row_search(blank, blank, points, np.full(50, 36.0), 0.0, 3, 11)[1].any()

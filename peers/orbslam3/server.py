@@ -15,7 +15,9 @@ Replies carry ``ok`` (false with ``error`` when the request failed; the process 
 ORB-SLAM3 itself exits) and, for ``track``: ``t``, ``state`` (ORB-SLAM3's tracking state by name),
 ``pose_cw`` (the camera's 4x4 world-to-camera pose, row-major, or null when ORB-SLAM3 has none),
 ``n_tracked`` (map points tracked in this frame), ``median_depth_m`` (the median, over those map
-points, of their depth along ``axis`` in the camera frame; null without points), ``map_changed``
+points, of their depth along ``axis`` in the camera frame; null without points), ``points_c``
+(those map points in the camera frame, N x 3 in metres of the map, to 10 µm; null without),
+``map_changed``
 (a loop closure, map merge or global bundle adjustment since the last reply: the world frame may
 have moved), ``imu_initialized`` (ORB-SLAM3's inertial initialisation is done: from then on a
 monocular-inertial map has metric scale), ``track_ms`` (wall time of the track call) and ``cpu_s`` (this process's CPU time so
@@ -98,15 +100,17 @@ class Peer:
             result = self.slam.track_monocular(images[0], t, imu=imu)
         track_ms = (time.perf_counter() - start) * 1e3
         pose = result.pose_cw if result.pose_valid else None
-        depth = None
+        depth, in_camera = None, None
         if pose is not None and result.num_tracked_points > 0:
             points = np.asarray(self.slam.tracked_map_points(), float).reshape(-1, 3)
             if len(points):
                 camera = points @ pose[:3, :3].T + pose[:3, 3]
                 depth = float(np.median(camera @ self.axis))
+                in_camera = np.round(camera, 5).tolist()
         return {"ok": True, "t": t, "state": result.state.name,
                 "pose_cw": None if pose is None else np.asarray(pose, float).ravel().tolist(),
                 "n_tracked": int(result.num_tracked_points), "median_depth_m": depth,
+                "points_c": in_camera,
                 "map_changed": bool(self.slam.map_changed()),
                 "imu_initialized": bool(self.slam.imu_initialized()),
                 "imu_init_s": float(self.slam.time_from_imu_init()) if self.slam.inertial else 0.0,

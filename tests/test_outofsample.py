@@ -1,0 +1,71 @@
+"""The out-of-sample study's flights, scoring and command line (rovlib.outofsample)."""
+
+import numpy as np
+import pytest
+
+from rovlib import outofsample, pipeline
+from rovlib.errors import RovlibError
+
+
+def test_a_flight_flies_what_its_cell_says():
+    # the poses' own finite differences: speed over the ground, height, heading rate
+    spec = outofsample.cell("seabed 0.25 m 0.2 m/s turning skew-10ms")
+    times, lefts, late = outofsample.trajectory(spec, seed=3, frames=61)
+    p = np.array([pose[1] for pose in lefts])
+    speed = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1) / np.diff(times)
+    assert 0.17 < np.median(speed) < 0.23
+    height = outofsample.DEPTH_M - p[:, 2]
+    assert np.all(np.abs(height - 0.25) < 0.02)
+    heading = np.unwrap([np.arctan2(R[1, 1], R[0, 1]) for R, _ in lefts])  # camera y = -body x
+    assert np.abs(np.diff(heading) / np.diff(times)).max() > np.radians(25)  # turning
+    # the right camera 10 ms late: where the left one is 10 ms later
+    later = outofsample.trajectory(spec, seed=3, frames=61, rate=100.0)[1]
+    np.testing.assert_allclose(late[0][1], later[1][1], atol=1e-9)
+
+
+def test_the_score_counts_wrong_as_the_design_says():
+    spec = outofsample.cell("pool 1 m 0.3 m/s")  # wrong beyond max(20, 30) = 30 mm/s
+    truth = np.zeros((4, 6))
+    truth[:, 1] = -0.3
+    flight = outofsample.Flight(spec, np.arange(5) * 0.2, [None] * 5, truth, np.ones(5), None)
+
+    def estimate(v, r=0.0, distance=1.0, valid=True, distance_valid=True):
+        twist = np.array([0, v, 0, 0, 0, r])
+        return pipeline.Estimate(twist, valid, "ok" if valid else "lost", 0, 0, 0, 0, distance,
+                                 distance, distance_valid, {})
+    estimates = [estimate(0), estimate(-0.325), estimate(-0.335), estimate(-0.3, r=0.03),
+                 estimate(-0.3, distance=1.03, valid=False)]
+    m = outofsample.metrics(estimates, flight, [1.0] * 5)
+    assert m["valid"][0] == 75
+    assert m["wrong_kinds"] == {"translation": 1, "yaw rate": 1, "distance": 1}
+    assert m["wrong"][0] == 75 and round(m["wrong_of_valid"][0]) == 67
+    assert m["wrong"][1] < 75 < m["wrong"][2]  # with its Wilson interval
+    assert m["invalid_reasons"] == {"lost": 1}
+
+
+def test_gyro_rates_carry_the_assumed_bias_and_noise():
+    spec = outofsample.cell("pool 0.45 m 0.2 m/s")
+    times, lefts, _ = outofsample.trajectory(spec, 0, 11)
+    truth = np.array([outofsample.kinematics.interval_twist(*a, *b, 0.2)
+                      for a, b in zip(lefts, lefts[1:])])
+    flight = outofsample.Flight(spec, times, [], truth, np.ones(11), None)
+    errors = np.array([outofsample.gyro_rates(flight, seed) - truth[:, 3:]
+                       for seed in range(300)])
+    per_flight = errors.mean(axis=1)  # the bias, drawn once a flight
+    np.testing.assert_allclose(per_flight.std(), outofsample.GYRO_BIAS, rtol=0.15)
+    white = (errors - per_flight[:, None, :]).std() * np.sqrt(10 / 9)
+    np.testing.assert_allclose(white, outofsample.GYRO_NOISE_DENSITY / np.sqrt(0.2), rtol=0.1)
+    assert pipeline.GYRO_STD_RAD_S == pytest.approx(
+        np.hypot(outofsample.GYRO_BIAS, outofsample.GYRO_NOISE_DENSITY / np.sqrt(0.2)))
+
+
+def test_a_short_run_scores_every_method_and_bad_names_are_refused(capsys):
+    result = outofsample.run("development", [outofsample.cell("pool 0.45 m 0.2 m/s")], frames=4)
+    cell = result["pool 0.45 m 0.2 m/s"]
+    assert set(cell) == {"fast", "fast-gyro", "paper"}
+    assert all(m["intervals"] == 3 for m in cell.values())
+    with pytest.raises(SystemExit) as stop:
+        outofsample.main(["--cells", "pool 9 m 0.2 m/s", "--no-peer"])
+    assert stop.value.code == 2 and "no cell 'pool 9 m 0.2 m/s'" in capsys.readouterr().err
+    with pytest.raises(RovlibError, match="unknown split"):
+        outofsample.render(outofsample.CELLS[0], "validation", 3)
