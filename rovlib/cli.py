@@ -180,10 +180,14 @@ def _build_parser() -> argparse.ArgumentParser:
                                "after a loss), so the three give nearly the same output, except "
                                "that sqdiff, not gain-invariant, finds no seed when the cameras' "
                                "exposures differ")
-    odometry.add_argument("--config", choices=("fast", "paper"), default="fast",
-                          help="fast: rovlib's pipeline (KLT tracking); paper: ORB in every "
+    odometry.add_argument("--config", choices=("fast", "fast-gyro", "paper"), default="fast",
+                          help="fast: rovlib's pipeline (KLT tracking); fast-gyro: the same with "
+                               "the rotation from the gyro of --imu; paper: ORB in every "
                                "frame, whole-row search, Jacobian at the first frame "
                                "(default %(default)s)")
+    odometry.add_argument("--imu", metavar="CSV",
+                          help="the inertial unit's samples (imu.csv: t,gx,gy,gz,ax,ay,az, body "
+                               "axes, the frames' clock t = k / rate), for --config fast-gyro")
     odometry.add_argument("--tilt-deg", type=float, default=0.0,
                           help="camera tilt forward on the vehicle, degrees, for the surge "
                                "speed (default %(default)s)")
@@ -489,11 +493,25 @@ def _run_odometry(args: argparse.Namespace) -> int:
     pairs = pair_files(args.left, args.right)
     if len(pairs) < 2:
         raise RovlibError(f"{len(pairs)} stereo pair: odometry needs at least two")
-    settings = pipeline.PAPER if args.config == "paper" else pipeline.FAST
+    settings = {"paper": pipeline.PAPER, "fast": pipeline.FAST,
+                "fast-gyro": pipeline.FAST_GYRO}[args.config]
     settings = dataclasses.replace(settings, match_method=args.match)
+    gyro = None
+    if args.config == "fast-gyro":
+        if not args.imu:
+            raise RovlibError("--config fast-gyro needs the gyro's samples: give --imu imu.csv")
+        from rovlib.sim.recording import read_imu
+
+        gyro = odometry.interval_gyro(read_imu(args.imu), len(pairs), args.rate,
+                                      math.radians(args.tilt_deg))
+        if not np.isfinite(gyro).all(axis=1).any():
+            raise RovlibError(f"{args.imu}: no gyro sample falls within the frames' "
+                              f"{len(pairs) / args.rate:g} s (t = k / rate)")
+    elif args.imu:
+        raise RovlibError(f"--imu is for --config fast-gyro, not {args.config}")
     rows = odometry.run(pairs, calibration, args.rate, settings, math.radians(args.tilt_deg),
                         progress=sys.stderr.isatty(), total=len(pairs),
-                        on_skip=lambda message: print(message, file=sys.stderr))
+                        on_skip=lambda message: print(message, file=sys.stderr), gyro=gyro)
     odometry.write(rows, out)
     if args.tum:
         from rovlib import trajectory

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 from rovlib import config, filters, motion, tables
 from rovlib.calibration import StereoCalibration
 from rovlib.errors import RovlibError, require_positive
+from rovlib.geometry import mount_rotation
 from rovlib.images import read_gray
 from rovlib.pipeline import FAST, STAGES, PipelineConfig, VisionPipeline
 
@@ -31,11 +32,13 @@ EXTRA = ("surge_m_s", "distance_valid", "altitude_m", "n_features", "n_stereo", 
 
 def run(pairs: Iterable, calibration: StereoCalibration, rate: float = config.FRAME_RATE_HZ,
         settings: PipelineConfig = FAST, tilt_rad: float = 0.0, progress: bool = False,
-        on_skip: Callable[[str], None] | None = None, total: int | None = None) -> list[dict]:
+        on_skip: Callable[[str], None] | None = None, total: int | None = None,
+        gyro: np.ndarray | None = None) -> list[dict]:
     """Rows (see the module docstring) for stereo ``pairs``: (left, right) arrays or file paths.
 
     An unreadable file is reported through ``on_skip`` and its frame counts as one without an
-    estimate (the filters predict across it).
+    estimate (the filters predict across it). ``gyro``: the left camera's mean rate over each
+    interval (``interval_gyro``), for a configuration that takes one (``pipeline.FAST_GYRO``).
     """
     rate = require_positive("rate", rate)
     pipeline = VisionPipeline(calibration, settings, rate)
@@ -48,7 +51,8 @@ def run(pairs: Iterable, calibration: StereoCalibration, rate: float = config.FR
         try:
             if not isinstance(left, np.ndarray):
                 left, right = read_gray(left), read_gray(right)
-            estimate = pipeline.process(left, right)
+            rates = gyro[k - 1] if gyro is not None and 0 < k <= len(gyro) else None
+            estimate = pipeline.process(left, right, gyro=rates)
         except RovlibError as error:
             note(f"frame {k}: {error}")
             pipeline.reset()
@@ -58,6 +62,26 @@ def run(pairs: Iterable, calibration: StereoCalibration, rate: float = config.FR
                              distance_filter))
         previous = estimate
     return rows
+
+
+def interval_gyro(imu: np.ndarray, frames: int, rate: float, tilt_rad: float = 0.0) -> np.ndarray:
+    """The left camera's mean angular rate over each interval k -> k+1 (frames - 1 rows, rad/s, in
+    its own axes) from gyro samples ``imu`` (rows t, gx, gy, gz in body axes on the frames' clock,
+    t = k / rate: imu.csv, ``rovlib.sim.recording.IMU_COLUMNS``): the mean of the samples within
+    the interval, turned through the mount (ω_c = R_bcᵀ ω_b, eq. 17); NaN (vision alone) where
+    an interval has none."""
+    imu = np.asarray(imu, float)
+    if imu.ndim != 2 or imu.shape[1] < 4 or not np.isfinite(imu[:, :4]).all():
+        raise RovlibError("gyro samples must be finite rows (t, gx, gy, gz, ...)")
+    R_bc = mount_rotation(tilt_rad)
+    edges = np.arange(frames) / require_positive("rate", rate)
+    which = np.searchsorted(edges, imu[:, 0], side="right") - 1
+    out = np.full((max(frames - 1, 0), 3), np.nan)
+    for k in range(frames - 1):
+        inside = imu[which == k, 1:4]
+        if len(inside):
+            out[k] = R_bc.T @ inside.mean(axis=0)
+    return out
 
 
 def _row(k, rate, first, second, tilt_rad, surge_filter, distance_filter):

@@ -14,6 +14,7 @@ from rovlib.baselines.stereo_vo import StereoOdometry
 from rovlib.calibration import StereoCalibration, pair_files
 from rovlib.cli import main
 from rovlib.errors import RovlibError
+from rovlib.geometry import mount_rotation
 from rovlib.sim import recording, scenarios
 from rovlib.sim.camera import simulated_calibration
 
@@ -437,3 +438,45 @@ def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
     assert rejected.any()
     assert np.median(errors["no test"][rejected]) > np.median(errors["fast"][valid["fast"]])
     assert any(r.startswith("speed uncertain") for r in reasons["fast"]), reasons["fast"]
+
+
+def test_odometry_with_the_gyro_of_imu_csv(tmp_path, capsys):
+    # a recording with its inertial unit (imu.csv, 100 Hz, body axes): fast-gyro takes the
+    # camera's rates from it, vision the rest; scored against the recording's truth
+    folder = recording.simulate(scenarios.scenario("survey", 0.2), tmp_path / "rec", duration=3.0,
+                                progress=False)
+    truth = recording.read_truth(folder / "truth.csv")
+    common = ["odometry", "--left", str(folder / "left/*.png"), "--right",
+              str(folder / "right/*.png"), "--calib", str(folder / "calib.yaml")]
+    errors = {}
+    for config in ("fast", "fast-gyro"):
+        out = tmp_path / f"{config}.csv"
+        extra = ["--imu", str(folder / "imu.csv")] if config == "fast-gyro" else []
+        assert main(common + ["--out", str(out), "--config", config] + extra) == 0
+        rows = list(csv.DictReader(open(out)))
+        valid = np.array([r["valid"] == "1" for r in rows])
+        v = np.array([float(r["v"]) for r in rows])
+        assert valid.mean() >= 0.9, config
+        errors[config] = np.abs(v - truth["v"][:len(v)])[valid]
+    assert np.median(errors["fast-gyro"]) < 3e-3 and np.median(errors["fast"]) < 3e-3
+    for extra, message in (([], "needs the gyro's samples"),
+                           (["--imu", str(folder / "truth.csv")], "is no imu.csv")):
+        assert main(common + ["--out", str(tmp_path / "x.csv"), "--config", "fast-gyro"]
+                    + extra) == 2
+        assert message in capsys.readouterr().err
+    assert main(common + ["--out", str(tmp_path / "x.csv"), "--imu", str(folder / "imu.csv")]) == 2
+    assert "--imu is for --config fast-gyro" in capsys.readouterr().err
+
+
+def test_interval_gyro_is_the_mean_body_rate_turned_into_the_camera():
+    # 100 Hz samples of a body rate (0.1, -0.2, 0.3) rad/s; the camera tilted 30° forward
+    t = np.arange(0, 1.0, 0.01)
+    imu = np.column_stack([t, np.full_like(t, 0.1), np.full_like(t, -0.2), np.full_like(t, 0.3),
+                           np.zeros((len(t), 3))])
+    tilt = np.radians(30)
+    rates = odometry.interval_gyro(imu, 7, 5.0, tilt)  # six intervals, the last after 1 s
+    expected = mount_rotation(tilt).T @ np.array([0.1, -0.2, 0.3])
+    np.testing.assert_allclose(rates[:5], np.tile(expected, (5, 1)), atol=1e-12)
+    assert np.isnan(rates[5]).all()  # beyond the samples: vision alone
+    with pytest.raises(RovlibError, match="finite rows"):
+        odometry.interval_gyro(imu[:, :2], 6, 5.0)
