@@ -69,3 +69,31 @@ def test_a_short_run_scores_every_method_and_bad_names_are_refused(capsys):
     assert stop.value.code == 2 and "no cell 'pool 9 m 0.2 m/s'" in capsys.readouterr().err
     with pytest.raises(RovlibError, match="unknown split"):
         outofsample.render(outofsample.CELLS[0], "validation", 3)
+
+
+def test_rovlib_odometry_at_1_5_m_with_the_default_options(tmp_path, capsys):
+    # a sequence 1.5 m over the held-out pool photographs, written as a recording folder: the
+    # default front end (no depth range given) measures it; fixed 0.15-1.2 m bounds refused it
+    import cv2
+
+    from rovlib.cli import main
+
+    spec = outofsample.FlightSpec("pool", (1.5, 1.5), 0.3)
+    flight = outofsample.render(spec, "test", frames=8, seed=1010)
+    for side in ("left", "right"):
+        (tmp_path / side).mkdir()
+    for k, pair in enumerate(flight.images):
+        for side, image in zip(("left", "right"), pair):
+            assert cv2.imwrite(str(tmp_path / side / f"{k:04d}.png"), image)
+    flight.calibration.save(tmp_path / "calib.yaml")
+    out = tmp_path / "odometry.csv"
+    assert main(["odometry", "--left", str(tmp_path / "left/*.png"), "--right",
+                 str(tmp_path / "right/*.png"), "--calib", str(tmp_path / "calib.yaml"),
+                 "--out", str(out)]) == 0
+    rows = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding=None)
+    valid = rows["valid"] == 1
+    assert valid.mean() >= 6 / 7, rows["reason"]
+    surge_error = np.abs(rows["v"] - flight.truth[:, 1])[valid]
+    assert np.median(surge_error) < 0.01  # 3 % of the speed
+    distance_error = np.abs(rows["distance_m"] - flight.distances[:-1])[rows["distance_valid"] == 1]
+    assert np.median(distance_error) < 0.015  # 1 %
