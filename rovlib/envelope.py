@@ -32,7 +32,8 @@ percentile over the valid intervals, mm/s; the yaw-rate error median (|r - r_tru
 rate about its z axis, which is the body's z, the vehicle's yaw rate, for the downward rig) over
 the valid intervals, mrad/s; the distance error median and p90 as % of the true distance over
 frames with a valid distance; the share of all intervals that are valid but wrong
-(|(u, v, w) - truth| > ``WRONG_MM_S``); the CPU time per frame (median, ms; for ORB-SLAM3 the
+(|(u, v, w) - truth| > max(``WRONG_MM_S``, ``WRONG_SHARE`` of the cell's speed), the threshold
+of the out-of-sample study, docs/design.md § Out of sample); the CPU time per frame (median, ms; for ORB-SLAM3 the
 peer's threads plus the client's). ``heatmap`` draws the matrix cell x method, ``speed_grid`` one
 metric as distance x speed per condition and method; ``failure`` picks the worst interval of
 ``fast`` in a cell (a frame and its tracks, for the notebook).
@@ -67,7 +68,9 @@ START_S = 5.0  # s into the flight: at the cell's distance and speed
 # interval and then holds the 0 -> 90 deg turn from its onset through its peak (~55 deg/s at
 # 6.4-6.8 s) to its settling (~9.8 s); 26 frames at 5 Hz end at 10.8 s, before the next step (12 s).
 YAW_START_S = scenarios.ENVELOPE_STEP_S - 1.0 / config.FRAME_RATE_HZ
-WRONG_MM_S = 20.0  # a valid interval whose translational error exceeds this is "wrong"
+# a valid interval whose translational error exceeds the larger of these is "wrong": what the
+# surge controller would act on (docs/design.md § Out of sample)
+WRONG_MM_S, WRONG_SHARE = 20.0, 0.10
 METRICS = ("valid", "surge_med", "surge_p90", "yaw_med", "dist_med_pct", "dist_p90_pct", "wrong",
            "cpu_ms")
 LABELS = {"valid": "valid %", "surge_med": "surge med\nmm/s", "surge_p90": "surge p90\nmm/s",
@@ -199,14 +202,16 @@ def replay(cell: Cell, use_peer: bool = True, keep: bool = False) -> dict:
             peer.close()
     truth = recording.truth_rows(cell.frames)
     distances = np.array([f.distance_m for f in cell.frames])
-    out = {name: metrics(found, truth, distances, cpu[name]) for name, found in estimates.items()}
+    out = {name: metrics(found, truth, distances, cpu[name], cell.spec.speed)
+           for name, found in estimates.items()}
     if keep:
         out["_estimates"], out["_tracks"] = estimates, tracks
     return out
 
 
-def metrics(estimates, truth, distances, cpu_ms) -> dict:
-    """The cell's numbers for one method (module docstring); NaN where nothing was valid."""
+def metrics(estimates, truth, distances, cpu_ms, speed: float = 0.0) -> dict:
+    """The cell's numbers for one method (module docstring); NaN where nothing was valid.
+    ``speed`` (m/s): the cell's, for the threshold of "wrong"."""
     n = len(truth)
     later = estimates[1:n + 1]
     valid = np.array([e.valid for e in later])
@@ -225,7 +230,8 @@ def metrics(estimates, truth, distances, cpu_ms) -> dict:
             "surge_p90": pct(surge[valid], 90), "yaw_med": pct(yaw[valid], 50),
             "dist_med_pct": pct(d_err[has_d], 50),
             "dist_p90_pct": pct(d_err[has_d], 90),
-            "wrong": float((valid & (error > WRONG_MM_S)).mean() * 100),
+            "wrong": float((valid & (error > max(WRONG_MM_S, WRONG_SHARE * speed * 1e3)))
+                           .mean() * 100),
             "cpu_ms": float(np.median(cpu_ms[1:])) if len(cpu_ms) > 1 else float("nan"),
             "intervals": int(n), "distance_valid": float(has_d.mean() * 100)}
 
@@ -421,7 +427,8 @@ def page(result: dict, previous: dict | None = None, note: str = "") -> str:
              f"(`python -m rovlib.envelope`; notebook 08 at full size). Surge error |v − v_true| "
              f"and yaw-rate error |r − r_true| over the valid intervals; distance error in % of "
              f"the distance; valid but wrong: a valid interval with a translational error above "
-             f"{WRONG_MM_S:g} mm/s; CPU: process time per frame (all threads; ORB-SLAM3: its "
+             f"max({WRONG_MM_S:g} mm/s, {WRONG_SHARE:.0%} of the speed); CPU: process time "
+             f"per frame (all threads; ORB-SLAM3: its "
              f"threads plus the client's). {note}".rstrip(),
              "## Every cell\n\n" + table(result)]
     rows = against(result)

@@ -350,7 +350,8 @@ def done_when(result: dict, method: str = "fast") -> list[str]:
 
 
 def against_peer(result: dict, method: str = "fast") -> list[tuple[str, str]]:
-    """(cell, verdict) where the peer tracks (its median run over ``envelope.TRACKS`` % valid):
+    """(cell, verdict with the numbers) where the peer tracks (its median run over
+    ``envelope.TRACKS`` % valid):
     ``method``'s surge median against the peer's runs. "better" when the whole 95 % interval of
     ``method``'s median lies below the best of the peer's run medians, "worse" when it lies above
     the worst, else "not shown to differ" (the runs' spread is the peer's own uncertainty)."""
@@ -361,10 +362,11 @@ def against_peer(result: dict, method: str = "fast") -> list[tuple[str, str]]:
             continue
         runs = [m["surge_med"][0] for k, m in by_method.items() if k.startswith(PEER + " #")
                 and m["valid"][0] > envelope.TRACKS]
-        _, low, high = mine["surge_med"]
+        value, low, high = mine["surge_med"]
         verdict = "better" if runs and high < min(runs) else \
             "worse" if runs and low > max(runs) else "not shown to differ"
-        verdicts.append((name, verdict))
+        verdicts.append((name, f"{verdict} ({method} {value:.2f} [{low:.2f}, {high:.2f}] mm/s, "
+                               f"ORB-SLAM3 runs {', '.join(f'{r:.2f}' for r in runs)})"))
     return verdicts
 
 
@@ -389,11 +391,13 @@ def page(test: dict, development: dict | None = None, note: str = "") -> str:
                              f"beyond): " + ("every cell within them." if not misses else
                                              f"{len(misses)} misses: " + "; ".join(misses) + "."))
                 lines.append("")
-        verdicts = against_peer(result)
-        if verdicts:
-            lines.append("**`fast` against ORB-SLAM3 stereo** (surge median; where the peer "
-                         "tracks): " + "; ".join(f"{c}: {v}" for c, v in verdicts) + ".")
-            lines.append("")
+        for method in ("fast", "fast-gyro"):
+            verdicts = against_peer(result, method)
+            if verdicts:
+                lines.append(f"**`{method}` against ORB-SLAM3 stereo** (surge median, where the "
+                             f"peer tracks; better or worse only beyond the spread of its runs): "
+                             + "; ".join(f"{c}: {v}" for c, v in verdicts) + ".")
+                lines.append("")
         parts.append("\n".join(lines))
     return "\n\n".join(parts) + "\n"
 
@@ -424,6 +428,16 @@ def table(result: dict) -> str:
                          f"{_fmt(m['wrong'], 1)} | {_fmt(m['wrong_of_valid'], 1)} | "
                          f"{m['cpu_ms']:.1f} |")
     return "\n".join(lines)
+
+
+def published(split: str) -> dict:
+    """The study of ``split`` as committed (``results/outofsample_SPLIT.json``, written by
+    ``--json``), for notebook 08."""
+    path = envelope.TOP / "results" / f"outofsample_{split}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise RovlibError(f"{path}: no published out-of-sample study ({error})") from None
 
 
 def main(argv: list[str] | None = None) -> int:
