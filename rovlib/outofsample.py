@@ -370,11 +370,25 @@ def against_peer(result: dict, method: str = "fast") -> list[tuple[str, str]]:
     return verdicts
 
 
+INTRO = ("Twelve cells of 300 intervals each (5 Hz), flown over mosaics of real photographs by "
+         "`rovlib.sim.photo_floor`, a renderer that shares no code with the simulator `fast` was "
+         "developed on, along trajectories drawn from each cell's seed (surge swell, sway, a 2° "
+         "roll and pitch wobble, an altitude swell, a wandering or sweeping heading), every method "
+         "fed the same frames in rotating order (`python -m rovlib.outofsample`). `fast` is "
+         "vision alone; `fast-gyro` is `fast` with its rotation from a low-cost MEMS gyro "
+         "(0.2 °/s turn-on bias, 0.03 °/s/√Hz, drawn per flight); `paper` is the paper's "
+         "configuration as described, beside it at 0.2–0.25 m each single departure from that "
+         "literal reading (the mean Jacobian, a 0.15–1.2 m disparity bound); ORB-SLAM3 stereo is "
+         "flown three times on the same frames. Valid but wrong: a valid translation off by more "
+         "than max(20 mm/s, 10 % of the speed), a yaw rate by more than 20 mrad/s, or a valid "
+         "distance by more than 2 %.")
+
+
 def page(test: dict, development: dict | None = None, note: str = "") -> str:
     """The study as Markdown (``results/outofsample.md``): the test split, the bounds, ``fast``
     against ORB-SLAM3, the paper's ablation, and the development split beside it."""
     parts = [f"# Out of sample: `fast`, `fast-gyro`, `paper` and ORB-SLAM3 stereo on flights "
-             f"nobody tuned on\n\n{__doc__.split(chr(10) + chr(10))[1]}\n\n"
+             f"nobody tuned on\n\n{INTRO}\n\n"
              f"Splits, scoring and how often the test split was looked at: "
              f"docs/design.md § Out of sample.\n\nEvery share with its Wilson 95 % interval, every "
              f"median and 90th percentile with its bootstrap interval, [low, high]. "
@@ -382,7 +396,8 @@ def page(test: dict, development: dict | None = None, note: str = "") -> str:
     for split, result in (("test", test), ("development", development)):
         if not result:
             continue
-        lines = [f"## The {split} split\n", table(result), ""]
+        lines = [f"## The {split} split\n", "At a glance:\n", summary(result), "",
+                 "Every cell and method:\n", table(result), ""]
         for method in ("fast", "fast-gyro"):
             if all(method in r for r in result.values()):
                 misses = done_when(result, method)
@@ -427,6 +442,22 @@ def table(result: dict) -> str:
                          f"{m['yaw_med']:.2f} | {m['dist_med_pct']:.2f} | "
                          f"{_fmt(m['wrong'], 1)} | {_fmt(m['wrong_of_valid'], 1)} | "
                          f"{m['cpu_ms']:.1f} |")
+    return "\n".join(lines)
+
+
+def summary(result: dict, methods=("fast", "fast-gyro", "paper", PEER)) -> str:
+    """Markdown: one row per cell, per method its valid share (with the Wilson lower bound),
+    surge error median and valid-but-wrong share: the study at a glance."""
+    shown = [m for m in methods if any(m in r for r in result.values())]
+    lines = ["| cell | " + " | ".join(f"{m} valid % (low) · surge med mm/s · wrong %"
+                                     for m in shown) + " |", "|---|" + "---|" * len(shown)]
+    for name, by_method in result.items():
+        cells = []
+        for m in shown:
+            r = by_method.get(m)
+            cells.append("–" if r is None else f"{r['valid'][0]:.0f} ({r['valid'][1]:.0f}) · "
+                         f"{r['surge_med'][0]:.2f} · {r['wrong'][0]:.1f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -60,8 +60,9 @@ def test_gyro_rates_carry_the_assumed_bias_and_noise():
 
 
 def test_a_short_run_scores_every_method_and_bad_names_are_refused(capsys):
-    result = outofsample.run("development", [outofsample.cell("pool 0.45 m 0.2 m/s")], frames=4)
-    cell = result["pool 0.45 m 0.2 m/s"]
+    # "pool 1 m 0.3 m/s": seed 8, the mosaic tests/test_photo_floor.py builds too (seed 8 % 4)
+    result = outofsample.run("development", [outofsample.cell("pool 1 m 0.3 m/s")], frames=4)
+    cell = result["pool 1 m 0.3 m/s"]
     assert set(cell) == {"fast", "fast-gyro", "paper"}
     assert all(m["intervals"] == 3 for m in cell.values())
     with pytest.raises(SystemExit) as stop:
@@ -79,7 +80,7 @@ def test_rovlib_odometry_at_1_5_m_with_the_default_options(tmp_path, capsys):
     from rovlib.cli import main
 
     spec = outofsample.FlightSpec("pool", (1.5, 1.5), 0.3)
-    flight = outofsample.render(spec, "test", frames=8, seed=1010)
+    flight = outofsample.render(spec, "test", frames=8, seed=1008)
     for side in ("left", "right"):
         (tmp_path / side).mkdir()
     for k, pair in enumerate(flight.images):
