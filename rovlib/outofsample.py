@@ -446,10 +446,12 @@ def table(result: dict) -> str:
 
 
 def summary(result: dict, methods=("fast", "fast-gyro", "paper", PEER)) -> str:
-    """Markdown: one row per cell, per method its valid share (with the Wilson lower bound),
-    surge error median and valid-but-wrong share: the study at a glance."""
+    """Markdown: one row per cell, per method its valid share (with the Wilson lower bound; for
+    the peer, the least of its runs), surge error median and valid-but-wrong share (the peer's:
+    the median of its runs): the study at a glance."""
     shown = [m for m in methods if any(m in r for r in result.values())]
-    lines = ["| cell | " + " | ".join(f"{m} valid % (low) · surge med mm/s · wrong %"
+    low = {m: "least run" if m == PEER else "Wilson low" for m in shown}
+    lines = ["| cell | " + " | ".join(f"{m} valid % ({low[m]}) · surge med mm/s · wrong %"
                                      for m in shown) + " |", "|---|" + "---|" * len(shown)]
     for name, by_method in result.items():
         cells = []
