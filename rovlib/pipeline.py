@@ -138,7 +138,7 @@ DESCRIPTOR = PipelineConfig()
 # Close to the bottom (0.2 m: ~170 px of image motion a frame, the right camera sees under half
 # of the left image) the larger LK window and the plane's depths took the surge error of the
 # envelope cell 0.2 m, 0.2 m/s from 9.6/26 to 2.9/9.9 mm/s (median/p90) and its valid share from
-# 92 % to 100 %; from 0.3 m on neither changes an estimate (issue 16). CLAHE (enhanced at half
+# 92 % to 100 %; from 0.3 m on neither changes an estimate. CLAHE (enhanced at half
 # resolution, ~1 ms) gives LK local contrast where the lamps' hot spots, sand or a dim pool floor
 # leave little: envelope study (26 frames a cell, 0.2 m/s), surge error median/p90 before -> after:
 # pool 0.2 m 2.8/9.9 -> 0.9/3.0 mm/s, relief 0.2 m 4.1/12 -> 3.5/7.2, lamps 15/29 -> 4.1/7.7 (valid
@@ -583,9 +583,9 @@ class VisionPipeline:
         s = self.settings
         points = tracking.to_half(state.rect)
         enough = max(motion.MIN_POINTS, s.min_inliers, len(points) // 3)
-        guess = self._predict(state)
+        guess, shifted = self._predict(state), None
         if guess is None and s.shift_guess:
-            guess = self._shift_guess(state.small, small_left, points)
+            guess = shifted = self._shift_guess(state.small, small_left, points)
         window, levels = s.klt_window, s.klt_levels
         if guess is not None and np.median(np.abs(guess - points).max(axis=1)) > FAST_MOTION_PX:
             # fast image motion (close to the bottom): the patch changes more between frames
@@ -606,7 +606,8 @@ class VisionPipeline:
         # then from the images' shift (``shift_guess``), else from no motion: on a soft bottom
         # a search from no motion can settle on the camera's own vignetting and report a
         # standstill that more points agree on than on the true motion
-        shifted = self._shift_guess(state.small, small_left, points) if s.shift_guess else None
+        if shifted is None and s.shift_guess:  # once a frame: the images do not change
+            shifted = self._shift_guess(state.small, small_left, points)
         half, ok = tracking.track_fb(state.small, small_left, points, shifted, s.klt_window,
                                      s.klt_levels + 2, s.fb_px)
         tried.append((int(ok.sum()), half, ok))
