@@ -14,7 +14,7 @@ With ``--rounds R`` the three take turns R times, each round in a rotated order,
 per engine is reported. The flights are seeded and flown in lockstep, so the IAEs of every engine
 must be identical, to the bit; the loop times are measured and differ.
 
-The issue's comparison (issue 19) is three seeds of Tables 2-5 with stereo vision at full length:
+The comparison is three seeds of Tables 2-5 with stereo vision at full length:
 the defaults. Run it on an otherwise idle machine; ``--duration 2 --tables 5 --seeds 1`` is a
 check that the script works.
 """

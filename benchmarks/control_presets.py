@@ -1,4 +1,4 @@
-"""The paper's controllers against the rovlib preset (issue 17), flight by flight, over seeds.
+"""The paper's controllers against the rovlib preset, flight by flight, over seeds.
 
     python benchmarks/control_presets.py [--seeds 0,1,2,3,4] [--measurement stereo|truth]
         [--rate 5] [--jobs 2] [--only step-heading,...] [--out flights.jsonl]

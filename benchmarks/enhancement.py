@@ -1,4 +1,4 @@
-"""Time the enhancement methods and ORB on real 768 x 576 underwater frames (issue 4's targets).
+"""Time the enhancement methods and ORB on real 768 x 576 underwater frames (targets: README.md).
 
     python benchmarks/enhancement.py [--repeats N] [--json out.json]
 

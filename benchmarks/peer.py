@@ -2,7 +2,7 @@
 
     python benchmarks/peer.py [--frames N] [--scenario NAME] [--start S] [--json out.json]
 
-The speed and accuracy reference of issue 15: rovlib ``fast`` (KLT tracking), ``paper`` (ORB every
+The speed and accuracy reference: rovlib ``fast`` (KLT tracking), ``paper`` (ORB every
 frame, whole-row search) and ORB-SLAM3 stereo (the external peer, ``rovlib.orbslam3``; needs
 ``make peers``) run on the same 768 x 576 pairs, rendered before any timing. They are interleaved:
 each frame goes to each method in turn, the order rotating from frame to frame, so load on the

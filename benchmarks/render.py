@@ -6,8 +6,8 @@
 (From a checkout whose rovlib is not the installed one, run ``PYTHONPATH=. python benchmarks/...``.)
 The vehicle flies a lawn-mower-like path at 0.2-0.6 m over the pool floor with the ``pool`` optics
 (lamps, attenuation, backscatter, blur, noise, auto exposure): every pair is a new pose, so the
-texture lookups are not cached from the previous frame. Target (issue 5): median <= 30 ms per pair;
-issue 16: the relief scene too. Then the simulated conditions (``rovlib.sim.conditions``, the
+texture lookups are not cached from the previous frame. Target: median <= 30 ms per pair;
+The relief scene too. Then the simulated conditions (``rovlib.sim.conditions``, the
 rigs ``rovlib simulate --condition`` builds, over the 2 m pool floor; the timed ones with a body
 twist of 0.2 m/s surge and 0.3 rad/s yaw). All rigs render their pose i in turn, the order rotating
 from pose to pose, so a machine whose load changes during the run slows them alike and their

@@ -1,4 +1,4 @@
-"""The operating-envelope study (issue 16): every condition x distance x speed cell, steady and with
+"""The operating-envelope study: every condition x distance x speed cell, steady and with
 fast yaw, replayed through rovlib ``fast``, rovlib ``paper`` and ORB-SLAM3 stereo on the same
 rendered frames.
 
@@ -420,7 +420,7 @@ def page(result: dict, previous: dict | None = None, note: str = "") -> str:
     method (``table``), ``fast`` against ORB-SLAM3 stereo where it tracks (``against``) and,
     given ``previous``, ``fast`` before and after (``before_after``). Every number comes from
     ``result``; ``note`` says when, on what and with which code."""
-    parts = [f"# The operating envelope (issue 16): `fast`, `paper` and ORB-SLAM3 stereo on the "
+    parts = [f"# The operating envelope: `fast`, `paper` and ORB-SLAM3 stereo on the "
              f"same frames\n\nEach cell rendered once ({START_S:g} s into the `envelope` "
              f"scenario at the cell's distance and speed; fast-yaw cells from {YAW_START_S:g} s of "
              f"`envelope-yaw`) and replayed through the methods in rotating order "

@@ -65,7 +65,7 @@ from rovlib.sim.vehicle import PARAMETER_SETS
 from rovlib.vehicles import DryRunVehicle, Readings, VehicleInterface
 
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
-# methods run by an external peer process (issue 15): the real ORB-SLAM3 stereo, the paper's
+# methods run by an external peer process: the real ORB-SLAM3 stereo, the paper's
 # "SLAM stereo" itself (``rovlib.orbslam3``; needs ``make peers``), beside the analogue stereo-vo
 PEER_METHODS = ("orbslam3-stereo", "orbslam3-mono-laser", "orbslam3-mono-imu")
 # methods whose vehicle carries the two laser pointers, and those fed the accelerometer and gyro

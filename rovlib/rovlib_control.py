@@ -1,4 +1,4 @@
-"""rovlib's controller preset, beyond the paper's three fuzzy PD controllers (issue 17).
+"""rovlib's controller preset, beyond the paper's three fuzzy PD controllers.
 
 ``LoopSettings(controller="rovlib")`` flies this; ``controller="paper"`` (the default) flies the
 paper's controllers exactly as before (``rovlib.loop``). The same Table 1 and Fig. 14 map F

@@ -6,7 +6,7 @@ rendering, so a response takes a second or two), and its IAE. Sweeps go through 
 response is kept in the result cache (``rovlib.cache.run``), so a rerun is read back.
 
 ``least_iae`` is the floor no controller can go below on a scenario: each setpoint step chased at
-the vehicle's top rate from the instant it is asked (issue 17: a 90° step cannot beat the yaw-rate
+the vehicle's top rate from the instant it is asked (a 90° step cannot beat the yaw-rate
 limit).
 """
 

@@ -24,7 +24,7 @@ is dominated by the controller's response; they are assumptions and are listed i
 ``survey`` is rovlib's own, not the paper's: a steady inspection pass with small heading and
 distance changes, the test sequence for the velocity estimator (notebook 04).
 
-The operating envelope (issue 16), also rovlib's own: ``envelope`` holds one cell of the grid
+The operating envelope, also rovlib's own: ``envelope`` holds one cell of the grid
 distance (``ENVELOPE_DISTANCES_M``: 0.2, 0.3, 0.45, 0.6 m) x speed (``ENVELOPE_SPEEDS``: 0.1, 0.2,
 0.3 m/s) for 30 s, heading 0°; ``envelope-yaw`` adds fast yaw, heading steps 0, 90, 0, -90, 0°
 every 6 s (the autopilot turns at up to about 50°/s). ``scenario("envelope", speed,
