@@ -78,6 +78,10 @@ class VelocityEstimate:
     # standard error of (u, v, w), m/s: sqrt of the trace of that block of the least-squares
     # covariance s^2 (L^T L)^-1 over the inliers, s^2 their residual variance (``speed_std``)
     speed_std: float = np.inf
+    # with a rotation prior: the rotation (p, q, r) the inliers' flow gives alone, and its
+    # information matrix (3 x 3, (rad/s)^-2), for learning the gyro's bias (``rotation_alone``)
+    rotation_alone: np.ndarray | None = None
+    rotation_information: np.ndarray | None = None
 
     @staticmethod
     def invalid(n_points: int, reason: str, condition: float = np.inf) -> VelocityEstimate:
@@ -160,11 +164,32 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
     if condition_inliers > MAX_CONDITION:
         return _padded(VelocityEstimate.invalid(n, f"inliers ill-conditioned (condition "
                                                    f"{condition_inliers:.3g})", condition), good)
+    alone = (None, None) if prior is None else rotation_alone(L[rows], sdot[rows], residual)
     estimate = VelocityEstimate(twist, True, n, int(inliers.sum()),
                                 float(np.sqrt(np.mean(residual ** 2))), condition_inliers, "ok",
                                 inliers, speed_std(L[rows], residual, None if prior is None
-                                                   else prior[1]))
+                                                   else prior[1]), *alone)
     return _padded(estimate, good)
+
+
+def rotation_alone(L: np.ndarray, sdot: np.ndarray, residual: np.ndarray):
+    """(ω, information): the rotation the rows ``L``, ``sdot`` give without any prior (least
+    squares, eq. 16) and the inverse of its covariance s² [(LᵀL)⁻¹]_ωω, s² from ``residual``
+    (as ``speed_std``); (None, None) if the rows cannot tell it. What vision says of the rates
+    on its own, against which a gyro's bias shows (``pipeline.GyroBias``)."""
+    rows = len(residual)
+    if rows <= 6:
+        return None, None
+    variance = max(float(residual @ residual) / (rows - 6), 1e-18)
+    try:
+        covariance = variance * np.linalg.inv(L.T @ L)
+        information = np.linalg.inv(covariance[3:, 3:])
+    except np.linalg.LinAlgError:
+        return None, None
+    omega = np.linalg.lstsq(L, sdot, rcond=None)[0][3:]
+    if not (np.isfinite(omega).all() and np.isfinite(information).all()):
+        return None, None
+    return omega, information
 
 
 def speed_std(L: np.ndarray, residual: np.ndarray, prior_std: float | None = None) -> float:
@@ -196,7 +221,8 @@ def _padded(estimate: VelocityEstimate, good: np.ndarray) -> VelocityEstimate:
     full[np.flatnonzero(good)[:len(estimate.inliers)]] = estimate.inliers
     return VelocityEstimate(estimate.twist, estimate.valid, estimate.n_points, estimate.n_inliers,
                             estimate.residual_rms, estimate.condition, estimate.reason, full,
-                            estimate.speed_std)
+                            estimate.speed_std, estimate.rotation_alone,
+                            estimate.rotation_information)
 
 
 def _condition(L: np.ndarray) -> float:

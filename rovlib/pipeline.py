@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from rovlib import config, enhance, features, motion, stereo, tracking
+from rovlib import config, enhance, features, gyro as gyro_bias, motion, stereo, tracking
 from rovlib.calibration import StereoCalibration
 from rovlib.errors import RovlibError, require_positive
 from rovlib.images import check_image
@@ -67,7 +67,11 @@ PLANE_FLAT_SHARE = 0.001
 # klt refine_stereo: LK matches within REFINE_ROW_PX of their row are searched again along it,
 # +-4 px about LK's disparity with a 15 px template
 REFINE_ROW_PX, REFINE_PX, REFINE_WINDOW = 2.0, 4, 15
+# klt refine_stereo: where LK fails, the row search +-12 px about the guess, its best match
+# ahead of any other by 0.1 in correlation
+GUESS_SEARCH_PX, GUESS_DISTINCT = 12, 0.1
 PREDICTION_SLACK_PX = 8.0  # klt shift_guess: how far (half-res px) a point may land off its prediction
+STEREO_MARGIN_PX = 32  # klt stereo_detect: new points this far (px) inside the right camera's view
 TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
@@ -115,6 +119,9 @@ class PipelineConfig:
     # klt: the standard error (rad/s) of the gyro rates ``process`` may be given, for the prior
     # on the rotation (``motion.solve_velocity``'s rotation_prior; 0: the gyro is not used)
     gyro_std: float = 0.0
+    # klt: the part of gyro_std that is white noise over one interval (rad/s); if > 0 the rest,
+    # the gyro's bias, is learned against vision (``rovlib.gyro.GyroBias``) and taken off
+    gyro_noise_std: float = 0.0
     # klt: without a twist to predict from, guess the points' motion by the images' shift as a
     # whole (``_shift_guess``) instead of no motion
     shift_guess: bool = False
@@ -130,6 +137,12 @@ class PipelineConfig:
     # klt: a distance that changed by more than this share since the last frame is invalid, and
     # the stereo matches are searched afresh (0: no test)
     max_distance_jump: float = 0.0
+    # klt: new points only where the last frame's disparity plane says the right camera sees
+    # them (``_stereo_visible``), packed as densely as the whole image would be
+    stereo_detect: bool = False
+    # klt refine_stereo: where LK finds no match, the row search about the guess
+    # (``GUESS_SEARCH_PX``, a match that stands out by ``GUESS_DISTINCT``)
+    rescue_stereo: bool = False
 
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
@@ -166,13 +179,17 @@ TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
 FAST = TRACKING
 # The gyro's standard error over one 0.2 s interval: a residual turn-on bias of 0.2 °/s and a noise
 # density of 0.03 °/s/√Hz (the low-cost MEMS gyro assumed by rovlib.sim.sensors.InertialUnit; a
-# user's datasheet gives theirs): sqrt(0.2² + 0.03² x 5) °/s = 3.7 mrad/s.
-GYRO_STD_RAD_S = math.radians(math.hypot(0.2, 0.03 * math.sqrt(config.FRAME_RATE_HZ)))
+# user's datasheet gives theirs): sqrt(0.2² + 0.03² x 5) °/s = 3.7 mrad/s, of which the noise is
+# 0.03 x √5 °/s = 1.2 mrad/s.
+GYRO_NOISE_STD_RAD_S = math.radians(0.03 * math.sqrt(config.FRAME_RATE_HZ))
+GYRO_STD_RAD_S = math.hypot(math.radians(0.2), GYRO_NOISE_STD_RAD_S)
 # fast with the rotation from the gyro (``process(..., gyro=)``): visual-inertial, its own name.
 # The surge's error over a flat bottom is Z times the pitch rate's (``motion.solve_velocity``),
 # which the gyro pins; with three unknowns left, 8 consensus points are as many equations per
 # unknown as 12 were for six.
-FAST_GYRO = dataclasses.replace(FAST, gyro_std=GYRO_STD_RAD_S, min_inliers=8)
+FAST_GYRO = dataclasses.replace(FAST, gyro_std=GYRO_STD_RAD_S, min_inliers=8,
+                                gyro_noise_std=GYRO_NOISE_STD_RAD_S, stereo_detect=True,
+                                rescue_stereo=True)
 TRACKERS = ("descriptor", "klt")
 
 
@@ -290,6 +307,14 @@ class VisionPipeline:
         self.R1 = np.asarray(calibration.R1, float)
         self._previous: _Frame | None = None
         self._gyro = None  # this pair's gyro rates in the rectified frame (``process``)
+        self._bias = None  # the gyro's bias, learned against vision (``gyro_noise_std``)
+        if settings.gyro_std > 0 and settings.gyro_noise_std > 0:
+            if not settings.gyro_std > settings.gyro_noise_std:
+                raise RovlibError(f"gyro_std ({settings.gyro_std:g} rad/s) must exceed its white "
+                                  f"noise part gyro_noise_std ({settings.gyro_noise_std:g})")
+            self._bias = gyro_bias.GyroBias(
+                math.sqrt(settings.gyro_std ** 2 - settings.gyro_noise_std ** 2),
+                settings.gyro_noise_std)
         self._last_distance = None  # the last frame's distance (klt ``max_distance_jump``)
         self._float_maps = None  # the rectification maps as floats, for ``_refine_rows``
         self._rng = np.random.default_rng(0)
@@ -462,8 +487,12 @@ class VisionPipeline:
         lap("track")
         wanted = s.max_features - len(rect)
         if len(rect) < s.refill * s.max_features:
+            cell, where = self._cell, None
+            if s.stereo_detect and state is not None and state.plane is not None:
+                cell, where = self._stereo_visible(state.plane)
             new, self._fast_threshold = tracking.detect(
-                small_left, tracking.to_half(rect), self._cell / 2, wanted, self._fast_threshold)
+                small_left, tracking.to_half(rect), cell / 2, wanted, self._fast_threshold,
+                where=where)
             rect = np.vstack([rect, tracking.to_full(new)]).astype(np.float32)
         lap("detect")
         plane = state.plane if state is not None else None
@@ -512,9 +541,11 @@ class VisionPipeline:
                 previous.depth[first], self.dt, frame.depth[second_in_frame]
                 if s.jacobian == "mean" else None, jacobian=s.jacobian, robust=s.robust,
                 rng=self._rng, sampling="vectorised",
-                rotation_prior=None if self._gyro is None else (self._gyro, s.gyro_std))
+                rotation_prior=None if self._gyro is None else self._bias.prior(self._gyro)
+                if self._bias is not None else (self._gyro, s.gyro_std))
             twist_rect, valid, reason = estimate.twist, estimate.valid, estimate.reason
             n_pairs, n_inliers = len(first), estimate.n_inliers
+            alone = (estimate.rotation_alone, estimate.rotation_information)
             if valid and s.consensus_distance:
                 # the distance from the stereo points the motion agrees with: a point matched to
                 # the wrong repeat of a pattern (a pool's grid) has the wrong depth, so its flow
@@ -554,6 +585,8 @@ class VisionPipeline:
                 valid, distance_ok = False, False
                 reason = f"distance jumped from {last:.3f} to {distance:.3f} m"
             self._last_distance = None if jumped else distance
+        if valid and self._bias is not None and self._gyro is not None and alone[0] is not None:
+            self._bias.update(self._gyro, *alone)
         # The prediction keeps the last valid twist through a few lost frames: the vehicle does
         # not stop because the camera lost its points, and the prediction is what finds them again.
         if valid:
@@ -571,6 +604,25 @@ class VisionPipeline:
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
         return self._result(twist, valid, reason, int(len(rect)), int(matched.sum()), n_pairs,
                             n_inliers, distance, altitude, distance_ok, timings, lap)
+
+    def _stereo_visible(self, plane: np.ndarray):
+        """(grid cell, mask of half-resolution points) for new points where the right camera
+        sees the bottom by the disparity plane d = a x + b y + c (rectified px): x - d >= a
+        margin. Close to the bottom the right camera sees a strip of the left image (0.2 m:
+        disparity ~430 of 768 px), and points beside it have a depth only from the plane, which
+        only a flat bottom gives; the cell shrinks with the strip so that as many points fit."""
+        width, height = self.calibration.image_size
+        a, b, c = plane
+        gx, gy = np.meshgrid(np.linspace(0, width, 33), np.linspace(0, height, 25))
+        share = float(np.mean(gx - (a * gx + b * gy + c) >= STEREO_MARGIN_PX))
+        if share <= 0.05:
+            return self._cell, None
+        cell = max(8, int(np.sqrt(share * width * height / (1.5 * self.settings.max_features))))
+
+        def where(half):
+            full = tracking.to_full(half)
+            return full[:, 0] - (a * full[:, 0] + b * full[:, 1] + c) >= STEREO_MARGIN_PX
+        return cell, where
 
     def _follow(self, state: _Tracks, small_left: np.ndarray):
         """The last points in this (half-resolution) left image: (positions, ok, note).
@@ -686,6 +738,15 @@ class VisionPipeline:
                 which = np.flatnonzero(np.isfinite(disparity))
                 disparity[which] = self._refine_rows(left, right, rect[which], disparity[which],
                                                      row_offset or 0.0)
+            if s.refine_stereo and s.rescue_stereo:
+                # where LK lost its way (weak texture, the patch at the right image's edge), the
+                # row search about the guess itself: the guess (the last disparity, the plane's)
+                # is within a few px of the match over a bottom that moved little in depth
+                lost = np.flatnonzero(has & ~np.isfinite(disparity))
+                disparity[lost] = self._refine_rows(left, right, rect[lost],
+                                                    np.clip(guess[lost], lo, hi),
+                                                    row_offset or 0.0, GUESS_SEARCH_PX,
+                                                    GUESS_DISTINCT)
         # Enough for the plane and the solve: searching the rows as well would not find more
         # where the bottom is too close for the right camera to see most of the left image.
         if has.all() and np.isfinite(disparity).sum() >= min(2 * MIN_PLANE_POINTS, n):
@@ -721,7 +782,8 @@ class VisionPipeline:
             lo, hi = max(lo, self.disparity_range[0]), min(hi, self.disparity_range[1])
         return (lo, hi) if hi - lo >= 4 else self.disparity_range
 
-    def _refine_rows(self, left, right, rect, disparity, row_offset):
+    def _refine_rows(self, left, right, rect, disparity, row_offset, radius=REFINE_PX,
+                     distinct=0.0):
         """Disparities ``disparity`` of points ``rect`` (rectified px) refined by the row
         template search of §2.3.3 about each, within ``REFINE_PX``, on the row moved by the
         common offset (``tracking.row_search``, on the raw images through the rectification maps:
@@ -735,8 +797,8 @@ class VisionPipeline:
         distance error median 9 -> 5 um)."""
         if self._float_maps is None:
             self._float_maps = tuple(tracking.float_maps(m) for m in self.rectifier.maps)
-        found, ok = tracking.row_search(left, right, rect, disparity, row_offset, REFINE_PX,
-                                        REFINE_WINDOW, self._float_maps)
+        found, ok = tracking.row_search(left, right, rect, disparity, row_offset, radius,
+                                        REFINE_WINDOW, self._float_maps, distinct)
         return np.where(ok, found, np.nan)
 
     def _row_offset(self, dy: np.ndarray) -> float | None:

@@ -125,7 +125,7 @@ def patch_ncc(first: np.ndarray, second: np.ndarray, a: np.ndarray, b: np.ndarra
 
 def row_search(left: np.ndarray, right: np.ndarray, points: np.ndarray, guess: np.ndarray,
                row_offset: float, radius: int, window: int,
-               maps=None) -> tuple[np.ndarray, np.ndarray]:
+               maps=None, distinct: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(disparity, ok): each left point's disparity (N, px of these images) found along its row
     of ``right`` (moved by ``row_offset``) within ``radius`` px of ``guess`` by the correlation
     coefficient of ``window`` x ``window`` patches (§2.3.3's row template search, about a guess:
@@ -134,7 +134,10 @@ def row_search(left: np.ndarray, right: np.ndarray, points: np.ndarray, guess: n
     False where the best score is below ``MIN_NCC``, at the ends of the range (the match may lie
     beyond it) or a patch has no contrast (``MIN_PATCH_STD``). With ``maps`` (each camera's
     float rectification maps, ``float_maps``) ``left`` and ``right`` are the raw images and only
-    the patches are rectified: the points are in rectified coordinates all the same."""
+    the patches are rectified: the points are in rectified coordinates all the same. With
+    ``distinct`` > 0, ``ok`` is also False where another peak of the score, two or more shifts
+    from the best, comes within ``distinct`` of it: over a repeating floor (a pool's grid) or along an edge the row has
+    more than one match, and a wide search about a guess would take the wrong one."""
     n = len(points)
     if n == 0:
         return np.zeros(0), np.zeros(0, bool)
@@ -180,7 +183,13 @@ def row_search(left: np.ndarray, right: np.ndarray, points: np.ndarray, guess: n
     delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
     disparity = guess + shifts[best] + delta
     flat = (norm_p < MIN_PATCH_STD * window) | (norm_q[rows, best] < MIN_PATCH_STD * window)
-    return disparity.astype(np.float64), inner & (c0 >= MIN_NCC) & ~flat
+    ok = inner & (c0 >= MIN_NCC) & ~flat
+    if distinct > 0:  # the best other peak (a local maximum), not the best one's own slope
+        padded = np.pad(score, ((0, 0), (1, 1)), constant_values=-np.inf)
+        peak = (score >= padded[:, :-2]) & (score >= padded[:, 2:])
+        away = np.abs(np.arange(2 * radius + 1)[None, :] - best[:, None]) >= 2
+        ok &= c0 - np.where(peak & away, score, -np.inf).max(axis=1) >= distinct
+    return disparity.astype(np.float64), ok
 
 
 def float_maps(maps) -> tuple[np.ndarray, np.ndarray]:
@@ -214,28 +223,32 @@ def track_fb(first, second, points, guess, window, levels, fb_px):
 
 
 def detect(image: np.ndarray, occupied: np.ndarray, cell: float, wanted: int,
-           threshold: int = 20, border: int = 8) -> tuple[np.ndarray, int]:
+           threshold: int = 20, border: int = 8, where=None) -> tuple[np.ndarray, int]:
     """Up to ``wanted`` FAST corners (M x 2 float32), the strongest per empty ``cell`` x ``cell``
-    square; ``occupied`` (K x 2) are points already held, whose cells are skipped. Also returns
+    square; ``occupied`` (K x 2) are points already held, whose cells are skipped; ``where``, if
+    given, maps the corners (M x 2) to a mask of those worth keeping. Also returns
     the threshold for the next call: FAST's cost and count grow as its threshold falls, and the
     contrast that gives enough corners differs from scene to scene, so it follows the count
     (between ``FAST_LIMITS``)."""
     if wanted <= 0:
         return np.empty((0, 2), np.float32), threshold
     keypoints = cv2.FastFeatureDetector_create(int(threshold), True).detect(image)
-    found = len(keypoints)
-    if found < 4 * wanted:
-        threshold = max(FAST_LIMITS[0], int(threshold * 0.7))
-    elif found > 20 * wanted:
-        threshold = min(FAST_LIMITS[1], int(threshold * 1.3) + 1)
-    if not keypoints:
-        return np.empty((0, 2), np.float32), threshold
-    points = cv2.KeyPoint_convert(keypoints).reshape(-1, 2)
+    points = np.asarray(cv2.KeyPoint_convert(keypoints), np.float32).reshape(-1, 2)
     response = np.array([k.response for k in keypoints], np.float32)
     height, width = image.shape[:2]
     inside = (points[:, 0] >= border) & (points[:, 0] < width - border) & \
              (points[:, 1] >= border) & (points[:, 1] < height - border)
+    found = len(points)
+    if where is not None and len(points):
+        inside &= where(points)
+        found = int(inside.sum())  # where they are wanted: a corner elsewhere does not count
     points, response = points[inside], response[inside]
+    if found < 4 * wanted:
+        threshold = max(FAST_LIMITS[0], int(threshold * 0.7))
+    elif found > 20 * wanted:
+        threshold = min(FAST_LIMITS[1], int(threshold * 1.3) + 1)
+    if not found:
+        return np.empty((0, 2), np.float32), threshold
     columns = int(np.ceil(width / cell))
     cells = (points[:, 1] // cell).astype(np.int64) * columns + (points[:, 0] // cell).astype(
         np.int64)

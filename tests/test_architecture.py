@@ -25,7 +25,7 @@ REAL_VEHICLE_MODULES = sorted(
                                    "calibration_io",
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
-                                   "errors", "geometry", "config", "images",
+                                   "errors", "geometry", "config", "images", "gyro",
                                    # the ORB-SLAM3 peer's clients (issue 15), ArduSub over
                                    # MAVLink (issue 18)
                                    "orbslam3", "orbslam3_mono", "mavlink")]

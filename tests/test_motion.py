@@ -204,3 +204,31 @@ def test_a_gyro_prior_pins_the_pitch_rate_that_a_flat_floor_confuses_with_surge(
     with pytest.raises(RovlibError, match="rotation prior"):
         motion.solve_velocity(project(P), project(after), Z, 0.2, after[:, 2],
                               rotation_prior=([0, np.nan, 0], 0.01))
+
+
+def test_rotation_alone_information_is_the_inverse_spread_of_the_flows_own_rotation():
+    # the rotation the flow gives without the prior, and its information: over repeated image
+    # noise the rates' sample covariance is the inverse of the stated information (within the
+    # sampling error of 300 draws), and the rates are unbiased
+    rng = np.random.default_rng(11)
+    xy = rng.uniform([-0.44, -0.33], [0.44, 0.33], (80, 2))
+    Z = np.full(80, 1.0)
+    P = np.column_stack([xy * Z[:, None], Z])
+    twist = np.array([0.02, -0.2, 0.01, 0.02, -0.01, 0.05])
+    after = move(P, twist, 0.2)
+    found, informations = [], []
+    for trial in range(300):
+        s2 = project(after) + rng.normal(0, 0.2 / 864, (80, 2))
+        e = motion.solve_velocity(project(P), s2, Z, 0.2, after[:, 2], robust=False,
+                                  rotation_prior=(twist[3:], 0.05))
+        found.append(e.rotation_alone)
+        informations.append(e.rotation_information)
+    found = np.array(found)
+    stated = np.linalg.inv(np.mean(informations, axis=0))
+    sample = np.cov(found.T)
+    assert np.allclose(np.diag(sample), np.diag(stated), rtol=0.25), (np.diag(sample),
+                                                                      np.diag(stated))
+    assert np.all(np.abs(found.mean(axis=0) - twist[3:]) < 4 * np.sqrt(np.diag(stated) / 300))
+    # without a prior nothing is computed for it
+    plain = motion.solve_velocity(project(P), project(after), Z, 0.2, after[:, 2])
+    assert plain.rotation_alone is None and plain.rotation_information is None

@@ -199,3 +199,38 @@ def test_row_search_finds_a_known_sub_pixel_disparity_on_an_offset_row():
     assert not far.any()
     blank = np.full_like(image, 90)
     assert not tracking.row_search(blank, blank, points, np.full(50, 36.0), 0.0, 3, 11)[1].any()
+
+
+def test_detect_keeps_corners_only_where_asked_and_counts_those_for_its_threshold():
+    image = texture((576, 768))
+    right_half = lambda points: points[:, 0] >= 384  # noqa: E731
+    points, _ = tracking.detect(image, np.empty((0, 2)), 12.0, 150, threshold=20, where=right_half)
+    assert len(points) == 150 and (points[:, 0] >= 384).all()
+    # where almost no corner is wanted, the count that sets the threshold is of those there
+    found = len(cv2.FastFeatureDetector_create(20, True).detect(image))
+    tiny = lambda points: points[:, 0] >= 760  # noqa: E731
+    wanted = found // 25  # plenty over the image, too few in the strip: lower it
+    assert tracking.detect(image, np.empty((0, 2)), 24.0, wanted, threshold=20)[1] == 27
+    assert tracking.detect(image, np.empty((0, 2)), 24.0, wanted, threshold=20, where=tiny)[1] == 14
+
+
+def test_row_search_refuses_a_match_that_another_peak_nearly_equals():
+    # a floor that repeats every 8 px along the row: within +-10 px of the guess three shifts
+    # match alike, and with ``distinct`` the search says so instead of taking one
+    rng = np.random.default_rng(1)
+    tile = cv2.GaussianBlur((rng.random((300, 8)) * 255).astype(np.float32), (0, 0), 1.0)
+    image = cv2.normalize(np.tile(tile, (1, 51)), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    right = cv2.warpAffine(image, np.float64([[1, 0, -30.0], [0, 1, 0]]), image.shape[::-1])
+    points = np.column_stack([rng.uniform(100, 380, 40), rng.uniform(30, 270, 40)])
+    _, ok = tracking.row_search(image, right, points, np.full(40, 30.0), 0.0, 10, 11)
+    assert ok.mean() > 0.9  # one of the repeats, taken
+    _, ok = tracking.row_search(image, right, points, np.full(40, 30.0), 0.0, 10, 11,
+                                distinct=0.1)
+    assert not ok.any()
+    # a texture that does not repeat passes the same test
+    plain = cv2.GaussianBlur((rng.random((300, 408)) * 255).astype(np.float32), (0, 0), 1.5)
+    plain = cv2.normalize(plain, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    shifted = cv2.warpAffine(plain, np.float64([[1, 0, -30.0], [0, 1, 0]]), plain.shape[::-1])
+    found, ok = tracking.row_search(plain, shifted, points, np.full(40, 31.5), 0.0, 10, 11,
+                                    distinct=0.1)
+    assert ok.mean() > 0.9 and np.abs(found[ok] - 30.0).max() < 0.15
