@@ -230,7 +230,14 @@ _ROS_MODELS = {"plumb_bob": "pinhole", "equidistant": "fisheye"}
 def _ros_camera(path: Path) -> dict:
     if not path.is_file():
         raise RovlibError(f"ROS camera_info file {path} does not exist")
-    data = _yaml(path, path.read_text())
+    return camera_info(path, _yaml(path, path.read_text()))
+
+
+def camera_info(path, data: dict) -> dict:
+    """One camera of a ROS camera_info mapping ``data`` (the YAML form: image_width,
+    image_height, distortion_model, and camera_matrix, distortion_coefficients,
+    rectification_matrix, projection_matrix each with ``data``), checked, as the dict that
+    ``camera_info_pair`` takes; ``path`` names the file (or bag topic) in errors."""
     model = _key(path, data, "the camera_info", "distortion_model")
     if model not in _ROS_MODELS:
         raise RovlibError(f"calibration file {path}: distortion_model {model!r}; rovlib reads "
@@ -252,10 +259,15 @@ def _ros_camera(path: Path) -> dict:
 
 def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
     """The calibration held by a left and a right ROS camera_info file (module docstring)."""
+    left, right = Path(left), Path(right)
+    return camera_info_pair(_ros_camera(left), _ros_camera(right), left, right)
+
+
+def camera_info_pair(first: dict, second: dict, left, right):
+    """The calibration held by two cameras' ``camera_info`` dicts (module docstring), ``left``
+    and ``right`` naming where they came from (files, bag topics) in errors."""
     from rovlib.calibration import StereoCalibration, essential_and_fundamental
 
-    left, right = Path(left), Path(right)
-    first, second = _ros_camera(left), _ros_camera(right)
     if first["size"] != second["size"]:
         raise RovlibError(f"ROS camera_info files {left} and {right} have different image sizes")
     if first["model"] != second["model"]:
@@ -279,4 +291,4 @@ def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
                              E, F, R1, R2, P1, P2, Q, math.nan, first["model"])
 
 
-__all__ = ["ROS_NAMES", "load", "load_ros_pair"]
+__all__ = ["ROS_NAMES", "camera_info", "camera_info_pair", "load", "load_ros_pair"]

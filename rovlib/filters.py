@@ -54,15 +54,21 @@ class PaperFilter:
         self.spec = spec
         self.dt = require_positive("filter dt", dt)
         kf = KalmanFilter(dim_x=3, dim_z=1)
-        kf.F = transition(self.dt)
         kf.H = np.zeros((1, 3))
         kf.H[0, spec.measured] = 1.0
-        # Q is the paper's per 0.2 s loop; another loop rate scales it with Δt (white noise of
-        # the same intensity; exactly the paper's at 5 Hz)
-        kf.Q = spec.q_mm * MM2 * np.eye(3) * (self.dt / PAPER_DT_S)
         kf.R = np.array([[spec.r_mm * MM2]])
         self.kf = kf
+        self.retime(self.dt)
         self.started = False
+
+    def retime(self, dt: float) -> None:
+        """Make the next ``step`` predict over ``dt`` seconds: a recording's real frame
+        intervals (``rovlib.odometry.run`` with ``times``) are not all one period."""
+        self.dt = require_positive("filter dt", dt)
+        self.kf.F = transition(self.dt)
+        # Q is the paper's per 0.2 s loop; another loop rate scales it with Δt (white noise of
+        # the same intensity; exactly the paper's at 5 Hz)
+        self.kf.Q = self.spec.q_mm * MM2 * np.eye(3) * (self.dt / PAPER_DT_S)
 
     @property
     def rate(self) -> float:
