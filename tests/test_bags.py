@@ -118,7 +118,8 @@ def write_messages(bag, messages):
         for side, stamp, recorded, image in messages:
             message = bags._image_message(store.types, bags._header(store.types, int(stamp), True),
                                           image, "mono8")
-            writer.write(connections[side], int(recorded), store.serialize_ros1(message, bags.IMAGE))
+            writer.write(connections[side], int(recorded),
+                         store.serialize_ros1(message, bags.IMAGE))
     return bag
 
 
