@@ -3,7 +3,7 @@
 # OpenCV comes from PyPI (the opencv-contrib-python-headless wheel the pip environment uses), so
 # both environments run the same OpenCV build; so does Cosmic Ray (the `mutation` extra, for
 # `python mutation/run.py run`), at the exact version whose mutants mutation/sample.txt names; and
-# pymavlink, evo and selenium (the browser test of notebook 05's sliders), pinned as in
+# pymavlink, evo, rosbags and selenium (the browser test of notebook 05's sliders), pinned as in
 # requirements.lock; and dask and distributed, the same wheels as the pip environment (conda-forge's
 # dask is a metapackage that brings pandas, pyarrow and bokeh, which rovlib does not use).
 # tests/test_environment.py keeps this file in step with pyproject.toml and requirements.lock.
@@ -34,6 +34,7 @@ dependencies:
       - cosmic-ray==8.7.0
       - pymavlink==2.4.50
       - evo==1.38.1
+      - rosbags==0.11.9
       - selenium==4.51.0
       - dask==2026.11.0
       - distributed==2026.11.0

@@ -626,7 +626,7 @@ def _sequence(args):
         from rovlib import datasets
 
         sequence = datasets.read(args.dataset)
-        rig = "--calib" if calibration else "the dataset's own rig"
+        rig = "--calib" if calibration else "the dataset's own calibration files"
         sequence.calibration = calibration or sequence.calibration
         if (args.truth_out or args.truth_tum) and sequence.poses is None:
             raise RovlibError(f"{sequence.source} has no ground truth for --truth-out / "

@@ -145,31 +145,23 @@ def test_frames_without_a_partner_are_skipped_and_counted(flight, tmp_path, caps
     assert [float(r["dt"]) for r in read_rows(out)][3] == pytest.approx(0.4)
 
 
-def one_line_error(capsys, args):
-    assert main(args) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rovlib: error:"), captured.err
-    return lines[0]
-
-
-def test_a_wrong_topic_or_no_camera_info_is_refused_in_one_line(flight, tmp_path, capsys):
+def test_a_wrong_topic_or_no_camera_info_is_refused_in_one_line(flight, tmp_path, refused):
     bag = bags.write(tmp_path / "plain.bag", flight["pairs"][:3], flight["stamps"][:3])
     args = ["odometry", "--bag", str(bag), "--left-topic", LEFT, "--right-topic", RIGHT,
             "--out", str(tmp_path / "est.csv")]
-    assert "/stereo/left/camera_info" in one_line_error(capsys, args)
-    assert "give the rig's --calib" in one_line_error(capsys, args)
+    assert "/stereo/left/camera_info" in refused(args)
+    assert "give the rig's --calib" in refused(args)
     wrong = list(args)
     wrong[wrong.index(RIGHT)] = "/cam1/image_raw"
-    message = one_line_error(capsys, wrong + ["--calib", str(flight["folder"] / "calib.yaml")])
+    message = refused(wrong + ["--calib", str(flight["folder"] / "calib.yaml")])
     assert "no topic /cam1/image_raw" in message and RIGHT in message
-    assert "does not exist" in one_line_error(capsys, ["odometry", "--bag", str(tmp_path / "x.bag"),
+    assert "does not exist" in refused(["odometry", "--bag", str(tmp_path / "x.bag"),
                                                        "--left-topic", LEFT, "--right-topic",
                                                        RIGHT, "--out", str(tmp_path / "e.csv")])
     (tmp_path / "junk.bag").write_bytes(b"not a bag at all")
-    assert "cannot read bag" in one_line_error(capsys, [*args[:2], str(tmp_path / "junk.bag"),
+    assert "cannot read bag" in refused([*args[:2], str(tmp_path / "junk.bag"),
                                                         *args[3:]])
-    assert "--left-topic" in one_line_error(capsys, ["odometry", "--bag", str(bag), "--out",
+    assert "--left-topic" in refused(["odometry", "--bag", str(bag), "--out",
                                                      str(tmp_path / "e.csv")])
 
 

@@ -48,14 +48,6 @@ def kitti_folder(flight, folder):
                                 relative)
 
 
-def one_line_error(capsys, args):
-    assert main(args) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rovlib: error:"), captured.err
-    return lines[0]
-
-
 def test_kitti_truth_out_is_the_simulators_truth_in_the_rectified_frame(flight, tmp_path,
                                                                          capsys):
     folder = kitti_folder(flight, tmp_path / "06")
@@ -63,7 +55,7 @@ def test_kitti_truth_out_is_the_simulators_truth_in_the_rectified_frame(flight, 
     assert main(["odometry", "--dataset", f"kitti:{folder}", "--out", str(out), "--truth-out",
                  str(truth), "--tum", str(tum), "--truth-tum", str(ref)]) == 0
     printed = capsys.readouterr().out
-    assert "the dataset's own rig" in printed and str(truth) in printed
+    assert "the dataset's own calibration files" in printed and str(truth) in printed
     got = read_rows(truth)
     assert len(got) == FRAMES - 1
     R1 = flight["calibration"].R1
@@ -98,28 +90,28 @@ def test_kitti_truth_out_is_the_simulators_truth_in_the_rectified_frame(flight, 
     ("P0: " + " ".join(["1"] * 12) + "\n", "has no P1"),
     ("no colon here\n", "line 1: not NAME: twelve numbers"),
 ])
-def test_a_malformed_calib_txt_is_refused_in_one_line(flight, tmp_path, capsys, calib, message):
+def test_a_malformed_calib_txt_is_refused_in_one_line(flight, tmp_path, refused, calib, message):
     folder = datasets.write_kitti(tmp_path / "seq", flight["pairs"][:2], flight["stamps"][:2],
                                   flight["calibration"])
     (folder / "calib.txt").write_text(calib)
-    line = one_line_error(capsys, ["odometry", "--dataset", f"kitti:{folder}", "--out",
+    line = refused(["odometry", "--dataset", f"kitti:{folder}", "--out",
                                    str(tmp_path / "est.csv")])
     assert "calib.txt" in line and message in line, line
 
 
-def test_kitti_times_images_and_poses_must_agree(flight, tmp_path, capsys):
+def test_kitti_times_images_and_poses_must_agree(flight, tmp_path, refused):
     folder = kitti_folder(flight, tmp_path / "seq")
     args = ["odometry", "--dataset", f"kitti:{folder}", "--out", str(tmp_path / "est.csv")]
     times = (folder / "times.txt").read_text()
     (folder / "times.txt").write_text("\n".join(times.splitlines()[:3]))
-    assert "times.txt has 3 times for 8 frames" in one_line_error(capsys, args)
+    assert "times.txt has 3 times for 8 frames" in refused(args)
     (folder / "times.txt").write_text(times)
     (folder / "image_1" / "000005.png").unlink()
-    assert "000005.png is in one of image_0/, image_1/" in one_line_error(capsys, args)
+    assert "000005.png is in one of image_0/, image_1/" in refused(args)
     (folder / "image_0" / "000005.png").unlink()
     (folder / "poses.txt").write_text((folder / "poses.txt").read_text().replace("e", "x", 1))
-    assert "poses.txt line 1: not numbers" in one_line_error(capsys, args)
-    assert "kitti, euroc" in one_line_error(capsys, ["odometry", "--dataset", f"tum:{folder}",
+    assert "poses.txt line 1: not numbers" in refused(args)
+    assert "kitti, euroc" in refused(["odometry", "--dataset", f"tum:{folder}",
                                                      "--out", str(tmp_path / "est.csv")])
 
 
@@ -195,25 +187,25 @@ def test_euroc_ground_truth_outside_the_frames_is_nan_not_a_shifted_row(flight, 
     (lambda text: text.replace("radial-tangential", "fov"), "distortion_model 'fov'"),
     (lambda text: "just a string", "is not a YAML mapping"),
 ])
-def test_a_malformed_sensor_yaml_is_refused_in_one_line(flight, tmp_path, capsys, edit, message):
+def test_a_malformed_sensor_yaml_is_refused_in_one_line(flight, tmp_path, refused, edit, message):
     folder = euroc_folder(flight, tmp_path / "seq")
     sensor = folder / "mav0" / "cam1" / "sensor.yaml"
     sensor.write_text(edit(sensor.read_text()))
-    line = one_line_error(capsys, ["odometry", "--dataset", f"euroc:{folder}", "--out",
+    line = refused(["odometry", "--dataset", f"euroc:{folder}", "--out",
                                    str(tmp_path / "est.csv")])
     assert "cam1/sensor.yaml" in line and message in line, line
 
 
-def test_options_that_do_not_go_together_are_refused(flight, tmp_path, capsys):
+def test_options_that_do_not_go_together_are_refused(flight, tmp_path, refused):
     folder = datasets.write_kitti(tmp_path / "seq", flight["pairs"][:2], flight["stamps"][:2],
                                   flight["calibration"])  # no poses.txt
     out = str(tmp_path / "est.csv")
     base = ["odometry", "--dataset", f"kitti:{folder}", "--out", out]
-    assert "no ground truth" in one_line_error(capsys, base + ["--truth-out",
+    assert "no ground truth" in refused(base + ["--truth-out",
                                                                 str(tmp_path / "t.csv")])
-    assert "--rate is for --left/--right" in one_line_error(capsys, base + ["--rate", "10"])
-    assert "fast-gyro" in one_line_error(capsys, base + ["--config", "fast-gyro"])
-    assert "one way" in one_line_error(capsys, base + ["--bag", str(tmp_path)])
-    assert "one way" in one_line_error(capsys, ["odometry", "--out", out])
+    assert "--rate is for --left/--right" in refused(base + ["--rate", "10"])
+    assert "fast-gyro" in refused(base + ["--config", "fast-gyro"])
+    assert "one way" in refused(base + ["--bag", str(tmp_path)])
+    assert "one way" in refused(["odometry", "--out", out])
     with pytest.raises(RovlibError, match="does not exist"):
         datasets.read(f"euroc:{tmp_path / 'none'}")
