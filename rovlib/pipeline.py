@@ -505,7 +505,9 @@ class VisionPipeline:
         lap("stereo")
         xyz = stereo.triangulate(rect, disparity, self.f, self.cx, self.cy, self.baseline) \
             if len(rect) else np.empty((0, 3))
-        distance, altitude, distance_ok = self._distance(xyz)  # the stereo points only
+        # the distance from the stereo points (``_distance``), unless the twist's consensus gives
+        # it (below): fitted once, when known which
+        distance = None
         matched = np.isfinite(disparity)
         plane_now = self._plane(rect[matched], disparity[matched])
         if s.plane_depth and plane_now is not None and matched.sum() < PLANE_FILL * len(rect) \
@@ -554,6 +556,8 @@ class VisionPipeline:
                 agreed = agreed[matched[agreed]]
                 if len(agreed) >= MIN_PLANE_POINTS:
                     distance, altitude, distance_ok = self._distance(xyz[agreed])
+            if distance is None:  # the stereo points (the plane's fill is not theirs)
+                distance, altitude, distance_ok = self._distance(xyz[matched])
             if valid and s.max_tilt_rate > 0 and \
                     np.abs(self.R1.T @ estimate.twist[3:])[:2].max() > s.max_tilt_rate:
                 valid, reason = False, (f"implausible rate about the camera's x or y axis "
@@ -572,6 +576,8 @@ class VisionPipeline:
                 valid, reason = False, "no distance from this frame's stereo matches"
             if not valid and note:
                 reason = f"{reason} ({note})"
+        if distance is None:
+            distance, altitude, distance_ok = self._distance(xyz[matched])
         jumped = False
         if s.max_distance_jump > 0 and distance_ok:
             last = self._last_distance
