@@ -27,7 +27,10 @@
   it: x_r = R2ᵀ (R1 x_l + t′) with t′ = (P2[0,3], P2[1,3], 0) / f, so R = R2ᵀ R1 and T = R2ᵀ t′,
   and Q is OpenCV's for that rectification.
 
-A missing or malformed key is named in the error (``RovlibError``), with the file.
+A missing or malformed key is named in the error (``RovlibError``), with the file, and so is a
+value no real rig can have (``rovlib.calibration_checks``: image size, focal lengths, principal
+points, distortion, rotations, baseline), checked before anything is sized by it. A number
+written as a string is refused, not converted.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rovlib import calibration_checks as checks
 from rovlib.errors import RovlibError
 
 ROS_NAMES = ("left.yaml", "right.yaml")
@@ -84,7 +88,10 @@ def _yaml(path: Path, text: str) -> dict:
 
 def _matrix(path, name, value, shape) -> np.ndarray:
     """``value`` as a finite float array of ``shape`` (any nesting of the same numbers), else a
-    RovlibError naming ``name`` in ``path``."""
+    RovlibError naming ``name`` in ``path``. A number written as a string ("535.0") is refused:
+    YAML reads it as text, and numpy would quietly turn it back into a number."""
+    if not _numbers_only(value):
+        raise RovlibError(f"calibration file {path}: {name} is not numbers")
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -95,6 +102,16 @@ def _matrix(path, name, value, shape) -> np.ndarray:
     return array.reshape(shape)
 
 
+def _numbers_only(value) -> bool:
+    """Whether ``value`` is a number or a (nested) list of numbers, booleans and text excluded."""
+    if isinstance(value, (list, tuple)):
+        return all(_numbers_only(item) for item in value)
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf"
+    return isinstance(value, (int, float, np.integer, np.floating)) and \
+        not isinstance(value, (bool, np.bool_))
+
+
 def _size(path, name, value) -> tuple[int, int]:
     size = _matrix(path, name, value, (2,))
     if not (size > 0).all() or not np.all(size == np.round(size)):
@@ -102,42 +119,89 @@ def _size(path, name, value) -> tuple[int, int]:
     return int(size[0]), int(size[1])
 
 
-def _load_filestorage(path: Path):
-    from rovlib.calibration import _MATRICES, MODELS, StereoCalibration, rectified
+# A matrix node's element types (OpenCV's dt letters, one channel): every calibration matrix.
+_STORAGE_TYPES = "ucwsifdh"
+_STORAGE_SHAPES = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3), "T": (3, 1), "E": (3, 3),
+                   "F": (3, 3), "R1": (3, 3), "R2": (3, 3), "P1": (3, 4), "P2": (3, 4),
+                   "Q": (4, 4)}
 
+
+def _storage_matrix(path, name, node) -> np.ndarray:
+    """A ``!!opencv-matrix`` node read field by field (rows, cols, dt, data). ``FileNode.mat()``
+    is never called: it trusts rows and cols, and on a node whose data disagrees with them
+    (a dropped ``cols:`` line) it writes past its buffer and corrupts the heap."""
+    if not node.isMap():
+        raise RovlibError(f"calibration file {path}: {name} is not an OpenCV matrix")
+    rows, cols, dt, data = (node.getNode(key) for key in ("rows", "cols", "dt", "data"))
+    for key, field in (("rows", rows), ("cols", cols)):
+        if not field.isInt() or not 1 <= int(field.real()) <= 64:
+            raise RovlibError(f"calibration file {path}: {name}'s {key} must be a whole number "
+                              f"from 1 to 64")
+    if not dt.isString() or dt.string() not in tuple(_STORAGE_TYPES):
+        raise RovlibError(f"calibration file {path}: {name}'s dt must be one of OpenCV's "
+                          f"one-channel types ({', '.join(_STORAGE_TYPES)})")
+    count = int(rows.real()) * int(cols.real())
+    if not data.isSeq() or data.size() != count:
+        raise RovlibError(f"calibration file {path}: {name}'s data must be {count} numbers "
+                          f"(rows x cols), got {data.size() if data.isSeq() else 'no list'}")
+    items = [data.at(i) for i in range(count)]
+    if not all(item.isInt() or item.isReal() for item in items):
+        raise RovlibError(f"calibration file {path}: {name}'s data is not numbers")
+    matrix = np.array([item.real() for item in items], float).reshape(int(rows.real()),
+                                                                      int(cols.real()))
+    if name in _STORAGE_SHAPES:
+        return _matrix(path, name, matrix, _STORAGE_SHAPES[name])
+    return _matrix(path, name, matrix, matrix.shape)  # D1, D2: their count is _distortion's
+
+
+def _storage_number(path, name, node) -> float:
+    if not (node.isInt() or node.isReal()):
+        raise RovlibError(f"calibration file {path}: {name} must be a number")
+    return node.real()
+
+
+def _load_filestorage(path: Path):
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error:
+    except (cv2.error, SystemError):  # a YAML error escapes the binding as SystemError
         raise RovlibError(f"calibration file {path} is not OpenCV FileStorage YAML") from None
     try:
-        def node(*names):
-            for name in names:
-                found = storage.getNode(name)
-                if not found.empty():
-                    return found
-            return None
-
-        values = {}
-        for name in _MATRICES:
-            found = node(name, {"K1": "M1", "K2": "M2"}.get(name, name))
-            matrix = found.mat() if found is not None and found.isMap() else None
-            if found is not None and matrix is None:
-                raise RovlibError(f"calibration file {path}: {name} is not an OpenCV matrix")
-            if matrix is not None:
-                values[name] = matrix
-        width, height = (node(k) for k in ("image_width", "image_height"))
-        if width is not None and height is not None:
-            size = (width.real(), height.real())
-        else:
-            found = node("image_size", "imageSize")
-            size = found.mat() if found is not None and found.isMap() else \
-                [found.at(i).real() for i in range(found.size())] if found is not None else None
-        rms = node("rms")
-        rms = rms.real() if rms is not None else math.nan
-        found = node("model")
-        model = "pinhole" if found is None else found.string() if found.isString() else None
+        return _read_filestorage(path, storage)
+    except (cv2.error, SystemError):
+        raise RovlibError(f"calibration file {path} is not OpenCV FileStorage YAML") from None
     finally:
         storage.release()
+
+
+def _read_filestorage(path: Path, storage):
+    from rovlib.calibration import _MATRICES, MODELS, StereoCalibration, rectified
+
+    def node(*names):
+        for name in names:
+            found = storage.getNode(name)
+            if not found.empty():
+                return found
+        return None
+
+    values = {}
+    for name in _MATRICES:
+        found = node(name, {"K1": "M1", "K2": "M2"}.get(name, name))
+        if found is not None:
+            values[name] = _storage_matrix(path, name, found)
+    width, height = (node(k) for k in ("image_width", "image_height"))
+    if width is not None and height is not None:
+        size = (_storage_number(path, "image_width", width),
+                _storage_number(path, "image_height", height))
+    else:
+        found = node("image_size", "imageSize")
+        size = None if found is None else \
+            _storage_matrix(path, "image_size", found) if found.isMap() else \
+            [_storage_number(path, "image_size", found.at(i)) for i in range(found.size())] \
+            if found.isSeq() else _storage_number(path, "image_size", found)
+    rms = node("rms")
+    rms = _storage_number(path, "rms", rms) if rms is not None else math.nan
+    found = node("model")
+    model = "pinhole" if found is None else found.string() if found.isString() else None
     if size is None:
         raise RovlibError(f"calibration file {path} has no image size (image_width and "
                           f"image_height, or image_size)")
@@ -149,24 +213,23 @@ def _load_filestorage(path: Path):
     if missing:
         raise RovlibError(f"calibration file {path} has no matrix {missing[0]!r}")
     rig = {n: values[n] for n in ("K1", "D1", "K2", "D2", "R", "T")}
+    rig.update((n, _distortion(path, n, values[n], model)) for n in ("D1", "D2"))
+    checks.rig(f"calibration file {path}", size, model, **rig)
     derived = [n for n in _MATRICES if n not in rig]
     if all(n in values for n in derived):  # rovlib's own file: kept as written
-        for name in ("D1", "D2") if model == "fisheye" else ():
-            _distortion(path, name, values[name], model)  # the file named in the error
-        return StereoCalibration(image_size=size, rms=float(rms), model=model, **values)
+        return checks.rectification(f"calibration file {path}", StereoCalibration(
+            image_size=size, rms=float(rms), model=model, **values))
     partial = [n for n in derived if n not in values]
     if len(partial) < len(derived):  # a rectification in part is a damaged file, not a minimal one
         raise RovlibError(f"calibration file {path} has no matrix {partial[0]!r} (it holds a "
                           f"rectification in part; a minimal file has only K1 D1 K2 D2 R T)")
-    return rectified(size, _matrix(path, "K1", rig["K1"], (3, 3)),
-                     _distortion(path, "D1", rig["D1"], model),
-                     _matrix(path, "K2", rig["K2"], (3, 3)),
-                     _distortion(path, "D2", rig["D2"], model),
-                     _matrix(path, "R", rig["R"], (3, 3)),
-                     _matrix(path, "T", rig["T"], (3, 1)), rms=float(rms), model=model)
+    return checks.rectification(f"calibration file {path}",
+                                rectified(size, rms=float(rms), model=model, **rig))
 
 
 def _distortion(path, name, value, model: str = "pinhole") -> np.ndarray:
+    if not _numbers_only(value):
+        raise RovlibError(f"calibration file {path}: {name} is not numbers")
     array = np.asarray(value, float).ravel()
     if model == "fisheye":
         if array.size != 4 or not np.all(np.isfinite(array)):
@@ -190,7 +253,7 @@ def _load_kalibr(path: Path, data: dict):
     cameras = []
     for name in ("cam0", "cam1"):
         camera = _key(path, data, "the camchain", name)
-        model = str(camera.get("camera_model", "pinhole")) if isinstance(camera, dict) else ""
+        model = str(_key(path, camera, name, "camera_model"))  # Kalibr always writes it
         distortion = str(_key(path, camera, name, "distortion_model"))
         fu, fv, pu, pv = _matrix(path, f"{name}.intrinsics",
                                  _key(path, camera, name, "intrinsics"), (4,))
@@ -218,9 +281,15 @@ def _load_kalibr(path: Path, data: dict):
                           f"rovlib needs one lens model for both cameras")
     transform = _matrix(path, "cam1.T_cn_cnm1", _key(path, data["cam1"], "cam1", "T_cn_cnm1"),
                         (4, 4))
+    if not np.array_equal(transform[3], (0, 0, 0, 1)):
+        raise RovlibError(f"calibration file {path}: cam1.T_cn_cnm1 is not a rigid transform "
+                          f"(its last row must be [0, 0, 0, 1], got {transform[3].tolist()})")
     (K1, D1, size, model), (K2, D2, _, _) = cameras
-    return rectified(size, K1, D1, K2, D2, transform[:3, :3].copy(),
-                     transform[:3, 3:4].copy(), rms=math.nan, model=model)
+    rig = {"K1": K1, "D1": D1, "K2": K2, "D2": D2, "R": transform[:3, :3].copy(),
+           "T": transform[:3, 3:4].copy()}
+    checks.rig(f"calibration file {path}", size, model, **rig)
+    return checks.rectification(f"calibration file {path}",
+                                rectified(size, rms=math.nan, model=model, **rig))
 
 
 _KALIBR = {"pinhole": "radtan", "fisheye": "equi"}
@@ -230,7 +299,12 @@ _ROS_MODELS = {"plumb_bob": "pinhole", "equidistant": "fisheye"}
 def _ros_camera(path: Path) -> dict:
     if not path.is_file():
         raise RovlibError(f"ROS camera_info file {path} does not exist")
-    data = _yaml(path, path.read_text())
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as error:
+        raise RovlibError(f"ROS camera_info file {path} cannot be read as text: {error}") \
+            from None
+    data = _yaml(path, text)
     model = _key(path, data, "the camera_info", "distortion_model")
     if model not in _ROS_MODELS:
         raise RovlibError(f"calibration file {path}: distortion_model {model!r}; rovlib reads "
@@ -243,11 +317,26 @@ def _ros_camera(path: Path) -> dict:
                              ("P", "projection_matrix", (3, 4))):
         entry = _key(path, data, "the camera_info", name)
         result[key] = _matrix(path, f"{name}.data", _key(path, entry, name, "data"), shape)
+        _ros_shape(path, name, entry, shape)
     entry = _key(path, data, "the camera_info", "distortion_coefficients")
     result["D"] = _distortion(path, "distortion_coefficients.data",
                               _key(path, entry, "distortion_coefficients", "data"),
                               result["model"])
+    _ros_shape(path, "distortion_coefficients", entry, result["D"].shape)
+    where = f"calibration file {path}"
+    checks.check_size(where, result["size"])
+    checks.check_camera(where, "camera_matrix", result["K"], result["D"], result["size"])
+    checks.check_rotation(where, "rectification_matrix", result["R"])
     return result
+
+
+def _ros_shape(path, name, entry: dict, shape) -> None:
+    """A camera_info matrix's ``rows`` and ``cols``, which ROS's parser requires, must be its
+    data's shape: a file that disagrees with itself is damaged, whichever of the two is right."""
+    written = (_key(path, entry, name, "rows"), _key(path, entry, name, "cols"))
+    if not all(_numbers_only(v) for v in written) or tuple(written) != tuple(shape):
+        raise RovlibError(f"calibration file {path}: {name} has rows and cols {written[0]!r} "
+                          f"x {written[1]!r}, its data {shape[0]} x {shape[1]}")
 
 
 def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
@@ -262,6 +351,9 @@ def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
         raise RovlibError(f"ROS camera_info files {left} and {right} have different distortion "
                           f"models: rovlib needs one lens model for both cameras")
     P1, P2, R1, R2 = first["P"], second["P"], first["R"], second["R"]
+    if P1[0, 3] != 0 or P1[1, 3] != 0:
+        raise RovlibError(f"ROS camera_info file {left}: projection_matrix of the left camera "
+                          f"must have P[0,3] = P[1,3] = 0 (the baseline is the right camera's)")
     f = P2[0, 0]
     vertical = abs(P2[1, 3]) > abs(P2[0, 3])
     if not f > 0 or (P2[0, 3] == 0 and P2[1, 3] == 0):
@@ -275,8 +367,11 @@ def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
     Q = np.array([[1.0, 0.0, 0.0, -cx1], [0.0, 1.0, 0.0, -cy1], [0.0, 0.0, 0.0, P1[0, 0]],
                   [0.0, 0.0, -1.0 / t, ((cy1 - cy2) if vertical else (cx1 - cx2)) / t]])
     E, F = essential_and_fundamental(first["K"], second["K"], R, T)
-    return StereoCalibration(first["size"], first["K"], first["D"], second["K"], second["D"], R, T,
-                             E, F, R1, R2, P1, P2, Q, math.nan, first["model"])
+    where = f"ROS camera_info files {left} and {right}"
+    checks.check_baseline(where, "T", float(np.linalg.norm(T)))
+    return checks.rectification(where, StereoCalibration(
+        first["size"], first["K"], first["D"], second["K"], second["D"], R, T, E, F, R1, R2, P1,
+        P2, Q, math.nan, first["model"]))
 
 
 __all__ = ["ROS_NAMES", "load", "load_ros_pair"]

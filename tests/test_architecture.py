@@ -22,7 +22,7 @@ REAL_VEHICLE_MODULES = sorted(
     [f"rovlib.{name}" for name in ("motion", "stereo", "tracking", "pipeline", "filters", "fuzzy",
                                    "control", "rovlib_control", "odometry", "features", "enhance",
                                    "calibration",
-                                   "calibration_io",
+                                   "calibration_io", "calibration_checks",
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
                                    "errors", "geometry", "config", "images",
