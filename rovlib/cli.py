@@ -2,6 +2,12 @@
 
 A user's mistake (bad argument, impossible configuration) prints one line, ``rovlib: error: ...``,
 and exits with status 2; only a bug in rovlib shows a traceback.
+
+A standard output closed by its reader (``rovlib odometry ... | head -1``) ends the command
+quietly with status 141, the status a shell reports for any Unix tool stopped by SIGPIPE
+(``seq 1000000 | head -1``): no traceback, and a pipeline under ``set -o pipefail`` learns that
+the output was not all delivered, as it would from ``cat`` or ``seq``. Output files are written
+(aside and renamed) before the summary lines are printed, so they are complete either way.
 """
 
 from __future__ import annotations
@@ -18,7 +24,24 @@ from rovlib.feature_comparison import CHANGES, DEFAULT_TOLERANCE_PX
 from rovlib.errors import RovlibError
 
 
+PIPE_CLOSED = 128 + 13  # 128 + SIGPIPE: what the shell shows for a tool killed by a closed pipe
+
+
 def main(argv: list[str] | None = None) -> int:
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # through a pipe the last lines are buffered: a closed one fails here
+        return code
+    except BrokenPipeError:
+        # The Python docs' recipe (library/signal, "Note on SIGPIPE"): point the descriptor at
+        # /dev/null, so that the interpreter's own flush at exit does not fail a second time.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return PIPE_CLOSED
+
+
+def _main(argv: list[str] | None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "run"):
@@ -378,6 +401,8 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     report = calibrate_files(args.left, args.right, args.pattern, args.square,
                              reject_outliers=not args.keep_outliers)
     c = report.calibration
+    c.save(out)  # before the report: a closed standard output must not cost the calibration
+    written = [out, *(c.save_ros_camera_info(args.ros) if args.ros else ())]
     for line in report.views.skipped:
         print(f"skipped {line}")
     for name in report.rejected:
@@ -391,11 +416,8 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     print(f"focal lengths [px]: left fx {c.K1[0, 0]:.2f} fy {c.K1[1, 1]:.2f}, "
           f"right fx {c.K2[0, 0]:.2f} fy {c.K2[1, 1]:.2f}, rectified {c.rectified_focal_px:.2f}")
     print(f"baseline: {c.baseline * 1e3:.2f} mm  (T = {np.round(c.T.ravel() * 1e3, 2).tolist()} mm)")
-    c.save(out)
-    print(f"wrote {out}")
-    if args.ros:
-        for path in c.save_ros_camera_info(args.ros):
-            print(f"wrote {path}")
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
@@ -759,6 +781,7 @@ def _run_bench(args: argparse.Namespace) -> int:
     from rovlib import bench, timing
 
     result = bench.run(args.frames, args.scenario, progress=sys.stderr.isatty())
+    timing.save_json(result, args.json)  # before the table: see _run_calibrate
     print(f"{result['frames']} rendered {result['image_size'][0]}x{result['image_size'][1]} "
           f"stereo pairs ({result['scenario']}), {result['machine']}; rendering excluded")
     print(bench.table(result))
@@ -766,7 +789,6 @@ def _run_bench(args: argparse.Namespace) -> int:
         print(f"paper / fast whole loop: median {result['ratio_median']:.1f}x, p99 "
               f"{result['ratio_p99']:.1f}x (paper's Table 6: {bench.PAPER_TABLE6_MS:g} ms on an "
               f"i7-6700HQ)")
-    timing.save_json(result, args.json)
     if args.json:
         print(f"wrote {args.json}")
     return 0
