@@ -9,8 +9,15 @@ BlueROV2's companion computer sends (the part after ``mavlink:`` is a pymavlink 
 
 What the connection does:
 
-- **Heartbeats both ways.** It refuses to start until the vehicle's HEARTBEAT arrives (and the
-  vehicle is a submarine); it sends its own HEARTBEAT at 1 Hz from a thread of its own, so that a
+- **Which vehicle.** A link often carries several systems and components (a companion computer,
+  cameras, a second ground station, another vehicle). Heartbeats of ground stations and of
+  components without an autopilot are never taken for the vehicle. The vehicle is the system
+  named in the connection string, ``mavlink:udpin:0.0.0.0:14550?system=1`` (it must be a
+  submarine), else the one submarine on ArduPilot (MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA)
+  heard within ``discovery_s`` of the first heartbeat (a little over one 1 Hz beat, so that every
+  vehicle on the link has been heard once); none, or several, is a refusal naming what was heard.
+  From then on every message from another system is ignored, and nothing is ever sent to one.
+- **Heartbeats both ways.** It refuses to start until the vehicle's HEARTBEAT arrives; it sends its own HEARTBEAT at 1 Hz from a thread of its own, so that a
   slow loop never looks like a lost ground station to ArduSub's GCS failsafe (FS_GCS_ENABLE,
   FS_GCS_TIMEOUT). No vehicle heartbeat for ``link_timeout_s`` (3 s: three missed 1 Hz beats) is
   a lost link: it stops commanding, for the rest of the run, and says so (``status``, the run
@@ -24,7 +31,12 @@ What the connection does:
   NaN, which the loop treats as a missing reading. Depth is (p − p_surface) / (ρ g) from
   SCALED_PRESSURE2 (defaults: 1013.25 hPa, fresh water 997 kg/m³; the loop only holds depth
   *differences*, so the surface pressure's offset does not matter to it), else −VFR_HUD.alt.
-  Heading is ATTITUDE.yaw wrapped into [0, 2π) (the compass convention). Samples: an
+  Heading is ATTITUDE.yaw wrapped into [0, 2π) (the compass convention). An ATTITUDE whose
+  angles are not finite or beyond ±π (pitch ±π/2), or whose rates are not finite or beyond
+  ``MAX_RATE_RAD_S``, a pressure not finite or outside ``PRESSURE_HPA``, a VFR_HUD altitude
+  beyond ``MAX_DEPTH_M``, is counted (``rejected``, by message) and never passed on: its
+  readings are NaN (a missing reading, which the loop holds over, as for a NaN from the
+  vehicle), and it gives no sample. Samples: an
   ``ImuSample`` per ATTITUDE, an ``InertialSample`` per RAW_IMU (specific force = accelerometer ×
   9.80665e-3 m/s² per mG, body FRD axes as rovlib's; gyro mrad/s × 1e-3), timed by the vehicle's
   own clock (time since boot, s), so that their spacing is the vehicle's.
@@ -86,6 +98,11 @@ MODES = {"STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "CIRC
 MODE_NAMES = {number: name for name, number in MODES.items()}
 STANDARD_GRAVITY = 9.80665  # m/s², ArduPilot's GRAVITY_MSS (RAW_IMU's mG)
 SAMPLE_BUFFER = 2000  # samples kept between two loops at most (20 s of a 100 Hz IMU)
+DISCOVERY_S = 1.5  # listening for other vehicles after the first heartbeat: one 1 Hz beat + 50 %
+MAX_RATE_RAD_S = math.radians(2000.0)  # the widest range of a MEMS gyro (±2000 °/s)
+PRESSURE_HPA = (1.0, 100_000.0)  # absolute pressure a depth sensor can read: to 1000 m of water
+MAX_DEPTH_M = 11_000.0  # VFR_HUD's altitude: no sea is deeper
+SYSTEM_OPTION = "?system="  # mavlink:CONNECTION?system=N: the vehicle's MAVLink system id
 
 
 @dataclass(frozen=True)
@@ -119,19 +136,31 @@ def manual_control(surge: float, yaw: float, heave: float) -> ManualControl:
 
 
 def parse_vehicle(spec: str) -> str:
-    """The pymavlink connection string of ``mavlink:CONNECTION``, or a RovlibError saying what a
-    vehicle is written as."""
+    """The pymavlink connection string of ``mavlink:CONNECTION`` (with its ``?system=N``, if
+    any), or a RovlibError saying what a vehicle is written as."""
     if not spec.startswith(PREFIX):
         raise RovlibError(f"unknown vehicle {spec!r}: give mavlink:CONNECTION, e.g. "
                           f"mavlink:udpin:0.0.0.0:14550")
-    device = spec[len(PREFIX):]
+    device, system = split_connection(spec[len(PREFIX):], spec)
     if not device.startswith(SCHEMES) or device.count(":") != 2 or \
             not device.rsplit(":", 1)[1].isdigit():
         raise RovlibError(f"vehicle {spec!r}: the connection must be one of "
-                          f"{', '.join(s + 'HOST:PORT' for s in SCHEMES)} (serial links need "
-                          f"pyserial, which rovlib does not install: use the companion "
-                          f"computer's UDP endpoint)")
-    return device
+                          f"{', '.join(s + 'HOST:PORT' for s in SCHEMES)}, optionally followed "
+                          f"by {SYSTEM_OPTION}N (serial links need pyserial, which rovlib does "
+                          f"not install: use the companion computer's UDP endpoint)")
+    return spec[len(PREFIX):]
+
+
+def split_connection(connection: str, spec: str | None = None) -> tuple[str, int | None]:
+    """``(pymavlink connection string, system id or None)`` of ``HOST:PORT?system=N``; a bad
+    id is a RovlibError naming ``spec`` (the user's text, default the connection)."""
+    device, option, system = connection.partition(SYSTEM_OPTION)
+    if not option:
+        return connection, None
+    if not system.isdigit() or not 1 <= int(system) <= 255:
+        raise RovlibError(f"vehicle {spec or connection!r}: {SYSTEM_OPTION}N wants a MAVLink "
+                          f"system id from 1 to 255, got {system!r}")
+    return device, int(system)
 
 
 def _mavlink():
@@ -158,8 +187,9 @@ class MavlinkVehicle:
     def __init__(self, connection: str, *, arm: bool = False, heartbeat_timeout_s: float = 5.0,
                  link_timeout_s: float = 3.0, max_age_s: float = 1.0, mode_timeout_s: float = 3.0,
                  surface_hpa: float = 1013.25, water_density_kg_m3: float = 997.0,
-                 on_event=None):
+                 discovery_s: float = DISCOVERY_S, on_event=None):
         self.connection = connection
+        device, self.system = split_connection(connection)
         self.arm_allowed = bool(arm)
         self.link_timeout_s = require_positive("link timeout", link_timeout_s)
         self.max_age_s = require_positive("reading age limit", max_age_s)
@@ -174,6 +204,10 @@ class MavlinkVehicle:
         self._t0 = time.monotonic()
         self._target: tuple[int, int] | None = None
         self._heartbeat: tuple[object, float] | None = None  # (message, local time)
+        self._vehicles: dict[tuple[int, int], object] = {}  # every vehicle heard: its heartbeat
+        self._vehicles_at: dict[tuple[int, int], float] = {}  # and when it arrived
+        self.rejected: collections.Counter = collections.Counter()  # messages out of range
+        self._bad: set[str] = set()  # kinds whose latest message was out of range
         self._latest: dict[str, tuple[object, float]] = {}
         self._samples: collections.deque = collections.deque(maxlen=SAMPLE_BUFFER)
         self._acks: dict[int, tuple[int, float]] = {}
@@ -188,23 +222,76 @@ class MavlinkVehicle:
         self._wanted_mode = "MANUAL"
         self._mode_requested_at = 0.0
         self._link_lost_said = False
-        self._link = self._open(connection)
+        self._link = self._open(device)
         self._threads = [threading.Thread(target=self._receive, name="mavlink-receive",
                                           daemon=True),
                          threading.Thread(target=self._beat, name="mavlink-heartbeat",
                                           daemon=True)]
         for thread in self._threads:
             thread.start()
-        if not self._heard.wait(require_positive("heartbeat timeout", heartbeat_timeout_s)):
+        timeout = require_positive("heartbeat timeout", heartbeat_timeout_s)
+        if not self._heard.wait(timeout):
             self.close()
             raise RovlibError(f"no heartbeat from a vehicle on {connection} within "
                               f"{heartbeat_timeout_s:g} s: is it powered, and is this where its "
                               f"MAVLink is sent? (nothing was sent to it)")
-        kind = self._heartbeat[0].type
-        if kind != _mavlink().MAV_TYPE_SUBMARINE:
+        try:
+            self._choose(timeout, require_positive("discovery time", discovery_s))
+        except RovlibError:
             self.close()
-            raise RovlibError(f"the vehicle on {connection} is MAV_TYPE {kind}, not a submarine "
-                              f"(ArduSub): rovlib's modes and stick mapping are ArduSub's")
+            raise
+
+    def _choose(self, timeout_s: float, discovery_s: float) -> None:
+        """Take the vehicle (the module docstring, "Which vehicle"), or a RovlibError naming
+        what was heard."""
+        m = _mavlink()
+        deadline = time.monotonic() + (timeout_s if self.system is not None else discovery_s)
+        while time.monotonic() < deadline:
+            if self.system is not None and self._candidates(self.system):
+                break
+            time.sleep(0.02)
+        heard = self._heard_list()
+        if self.system is not None:
+            chosen = self._candidates(self.system)
+            if not chosen:
+                raise RovlibError(f"no heartbeat from system {self.system} on {self.connection} "
+                                  f"within {timeout_s:g} s; heard {heard}")
+        else:
+            chosen = [s for s in self._candidates() if self._vehicles[s].type ==
+                      m.MAV_TYPE_SUBMARINE and self._vehicles[s].autopilot ==
+                      m.MAV_AUTOPILOT_ARDUPILOTMEGA]
+            systems = sorted({source[0] for source in chosen})
+            if len(systems) > 1:
+                raise RovlibError(f"{len(systems)} submarines on {self.connection} (systems "
+                                  f"{', '.join(map(str, systems))}): name one, e.g. "
+                                  f"{PREFIX}{self.connection}{SYSTEM_OPTION}{systems[0]}")
+            if not chosen:
+                raise RovlibError(f"no ArduSub submarine on {self.connection}: heard {heard} "
+                                  f"(rovlib's modes and stick mapping are ArduSub's)")
+        target = chosen[0]
+        kind = self._vehicles[target].type
+        if kind != m.MAV_TYPE_SUBMARINE:
+            raise RovlibError(f"the vehicle on {self.connection} is {_type_name(kind)}, not a "
+                              f"submarine (ArduSub): rovlib's modes and stick mapping are "
+                              f"ArduSub's")
+        with self._lock:
+            self._target = target
+            self._heartbeat = (self._vehicles[target], self._vehicles_at[target])
+
+    def _candidates(self, system: int | None = None) -> list[tuple[int, int]]:
+        """The vehicles heard (of ``system``), autopilots on ArduPilot first, by source."""
+        m = _mavlink()
+        with self._lock:
+            found = [s for s in self._vehicles if system is None or s[0] == system]
+            return sorted(found, key=lambda s: (self._vehicles[s].autopilot !=
+                                                m.MAV_AUTOPILOT_ARDUPILOTMEGA, s))
+
+    def _heard_list(self) -> str:
+        with self._lock:
+            vehicles = dict(self._vehicles)
+        return "; ".join(f"system {s} component {c}: {_type_name(h.type)} on "
+                         f"{_autopilot_name(h.autopilot)}" for (s, c), h in
+                         sorted(vehicles.items())) or "no vehicle"
 
     # -- the link ---------------------------------------------------------------------------
 
@@ -256,18 +343,23 @@ class MavlinkVehicle:
             if message.type == m.MAV_TYPE_GCS or message.autopilot == m.MAV_AUTOPILOT_INVALID:
                 return  # another ground station, a camera, ...: not the vehicle
             with self._lock:
-                if self._target is None:
-                    self._target = source
+                self._vehicles[source] = message
+                self._vehicles_at[source] = now
                 if source == self._target:
                     self._heartbeat = (message, now)
-            if source == self._target:
-                self._heard.set()
+            self._heard.set()
             return
         if self._target is None or source[0] != self._target[0]:
-            return
+            return  # another system's, or before the vehicle is known
         with self._lock:
             if kind in ("ATTITUDE", "SCALED_PRESSURE2", "VFR_HUD", "RAW_IMU"):
                 self._latest[kind] = (message, now)
+                if _in_range(message):
+                    self._bad.discard(kind)
+                else:  # kept for telemetry(); readings() and the samples never see it
+                    self._bad.add(kind)
+                    self.rejected[kind] += 1
+                    return
             if kind == "ATTITUDE":
                 self._samples.append(ImuSample(message.time_boot_ms * 1e-3, message.roll,
                                                message.pitch, message.yawspeed))
@@ -321,7 +413,8 @@ class MavlinkVehicle:
     def readings(self) -> Readings:
         now = time.monotonic()
         with self._lock:
-            fresh = {k: m for k, (m, at) in self._latest.items() if now - at <= self.max_age_s}
+            fresh = {k: m for k, (m, at) in self._latest.items()
+                     if now - at <= self.max_age_s and k not in self._bad}
             samples = tuple(self._samples)
             self._samples.clear()
         heading = roll = pitch = depth = math.nan
@@ -485,9 +578,11 @@ class MavlinkVehicle:
     def report(self) -> dict:
         """The vehicle's part of the run's summary (``rovlib.loop.fly``)."""
         armed, mode, age = self._state()
+        rejected = [f"{n} {kind} out of range, not passed on"
+                    for kind, n in sorted(self.rejected.items())]
         return {"vehicle": self.connection, "vehicle_commands_sent": self.sent,
                 "vehicle_not_sent": len(self.not_sent), "vehicle_dry_run": not self.arm_allowed,
-                "vehicle_events": [text for _, text in self.events],
+                "vehicle_events": [text for _, text in self.events] + rejected,
                 "vehicle_mode": mode, "vehicle_armed": armed}
 
     def close(self) -> None:
@@ -511,4 +606,33 @@ class MavlinkVehicle:
         self.close()
 
 
-__all__ = ["MavlinkVehicle", "ManualControl", "NEUTRAL", "manual_control", "parse_vehicle"]
+def _in_range(message) -> bool:
+    """Whether a reading message's values can be true (the module docstring, "Readings")."""
+    kind = message.get_type()
+    if kind == "ATTITUDE":
+        angles = (message.roll, message.pitch, message.yaw)
+        rates = (message.rollspeed, message.pitchspeed, message.yawspeed)
+        return all(math.isfinite(v) for v in (*angles, *rates)) and \
+            max(abs(message.roll), abs(message.yaw)) <= math.pi + 1e-6 and \
+            abs(message.pitch) <= math.pi / 2 + 1e-6 and \
+            max(abs(v) for v in rates) <= MAX_RATE_RAD_S
+    if kind == "SCALED_PRESSURE2":
+        return math.isfinite(message.press_abs) and \
+            PRESSURE_HPA[0] <= message.press_abs <= PRESSURE_HPA[1]
+    if kind == "VFR_HUD":
+        return math.isfinite(message.alt) and abs(message.alt) <= MAX_DEPTH_M
+    return True  # RAW_IMU: integers on the wire
+
+
+def _type_name(number: int) -> str:
+    entry = _mavlink().enums["MAV_TYPE"].get(number)
+    return entry.name if entry is not None else f"MAV_TYPE {number}"
+
+
+def _autopilot_name(number: int) -> str:
+    entry = _mavlink().enums["MAV_AUTOPILOT"].get(number)
+    return entry.name if entry is not None else f"MAV_AUTOPILOT {number}"
+
+
+__all__ = ["MavlinkVehicle", "ManualControl", "NEUTRAL", "manual_control", "parse_vehicle",
+           "split_connection"]

@@ -69,8 +69,9 @@ def link():
             made.append(stub)
             return stub
 
-        def vehicle(self, **options):
-            vehicle = MavlinkVehicle(f"udpin:127.0.0.1:{self.port}", **options)
+        def vehicle(self, suffix="", **options):
+            options.setdefault("discovery_s", 0.3)  # one and a half of the stub's 5 Hz beats
+            vehicle = MavlinkVehicle(f"udpin:127.0.0.1:{self.port}{suffix}", **options)
             made.append(vehicle)
             return vehicle
 

@@ -10,7 +10,9 @@ ground station, as far as rovlib uses it, and records everything it receives:
   typical of the stream rates a BlueROV2's companion computer requests, an assumption); it
   sends to ``127.0.0.1:PORT`` as a companion computer sends to the ground station;
 - honours COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM and MAV_CMD_DO_SET_MODE and the SET_MODE
-  message (answering with COMMAND_ACK; ``refuse_arming`` makes it refuse, with a STATUSTEXT);
+  message aimed at its system (answering with COMMAND_ACK; ``refuse_arming`` makes it refuse,
+  with a STATUSTEXT); ``vehicle_type`` (a MAV_TYPE name, default SUBMARINE) makes it another
+  vehicle, e.g. a QUADROTOR beside the submarine on a crowded link;
 - takes MANUAL_CONTROL from system 255 aimed at it only (ArduSub's SYSID_MYGCS rule); every one
   received is recorded (``received``, with the state at its arrival and whether it was taken);
 - has ArduSub's two failsafes on a silent ground station, with its defaults: no GCS heartbeat
@@ -85,7 +87,7 @@ class ArduSubStub:
     """The endpoint (the module docstring), sending to ``host:port``; ``start()`` it."""
 
     def __init__(self, port: int, host: str = "127.0.0.1", *, system: int = 1,
-                 gcs_timeout_s: float = 5.0, pilot_timeout_s: float = 3.0,
+                 vehicle_type: str = "SUBMARINE", gcs_timeout_s: float = 5.0, pilot_timeout_s: float = 3.0,
                  refuse_arming: str | None = None, rates_hz: dict | None = None,
                  heading_deg: float = 90.0, depth_m: float = 1.0):
         try:
@@ -97,6 +99,7 @@ class ArduSubStub:
                               f"{host!r}")
         self.address = (host, int(port))
         self.system = system
+        self.vehicle_type = vehicle_type  # MAV_TYPE_...: another vehicle on a crowded link
         self.gcs_timeout_s = gcs_timeout_s
         self.pilot_timeout_s = pilot_timeout_s
         self.refuse_arming = refuse_arming
@@ -261,11 +264,15 @@ class ArduSubStub:
                 s.control = (message.x, message.y, message.z, message.r)
                 s.last_pilot_s = s.last_gcs_s = now  # ArduSub counts it as a GCS heartbeat too
         elif kind == "COMMAND_LONG":
-            result = self._command(message, now, m)
-            if not self._silent.is_set():
-                self._link.mav.command_ack_send(message.command, result)
+            taken = message.target_system in (0, self.system)  # 0: every system (broadcast)
+            if taken:
+                result = self._command(message, now, m)
+                if not self._silent.is_set():
+                    self._link.mav.command_ack_send(message.command, result)
         elif kind == "SET_MODE":
-            self._set_mode(int(message.custom_mode))
+            taken = message.target_system == self.system
+            if taken:
+                self._set_mode(int(message.custom_mode))
         self.received.append(Received(now, kind, fields, s.armed, s.mode, taken))
 
     def _command(self, message, now: float, m) -> int:
@@ -312,7 +319,8 @@ class ArduSubStub:
                 m.MAV_MODE_FLAG_STABILIZE_ENABLED | (m.MAV_MODE_FLAG_SAFETY_ARMED if s.armed else 0)
             status = m.MAV_STATE_CRITICAL if s.failsafe else \
                 m.MAV_STATE_ACTIVE if s.armed else m.MAV_STATE_STANDBY
-            mav.heartbeat_send(m.MAV_TYPE_SUBMARINE, m.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+            mav.heartbeat_send(getattr(m, f"MAV_TYPE_{self.vehicle_type}"),
+                               m.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                MODES[s.mode], status)
         elif kind == "ATTITUDE":
             yaw = (s.heading_rad + math.pi) % (2 * math.pi) - math.pi  # ArduPilot's ±π
