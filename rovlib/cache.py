@@ -33,6 +33,7 @@ import json
 import math
 import os
 import tempfile
+import warnings
 import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -41,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from rovlib import loop
+from rovlib.errors import RovlibError
 
 FORMAT = 1  # of an entry; part of every description, so a new format misses the old entries
 ENVIRONMENT = "ROVLIB_CACHE"
@@ -59,7 +61,11 @@ def folder() -> Path | None:
     if configured.lower() in OFF:
         return None
     if configured:
-        return Path(configured).expanduser()
+        chosen = Path(configured).expanduser()
+        if chosen.exists() and not chosen.is_dir():
+            raise RovlibError(f"{ENVIRONMENT}={configured}: that is a file, not a folder for the "
+                              f"result cache (off or 0 turns the cache off)")
+        return chosen
     if (TOP / "pyproject.toml").is_file() and (TOP / "rovlib").is_dir():
         return TOP / "build" / "cache"
     home = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
@@ -168,12 +174,22 @@ def write_npz(path: Path, arrays: dict) -> None:
 
 
 def read_npz(path: Path) -> dict | None:
-    """Every array of the ``.npz`` at ``path``, or None if it cannot be read whole."""
+    """Every array of the ``.npz`` at ``path``, or None if it cannot be read whole; a file that
+    is there but cannot be read (torn, corrupt) is also a warning naming it, since it will be
+    computed again, and that takes time someone may wonder about."""
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
+        if Path(path).is_file():
+            warnings.warn(f"result cache entry {path} cannot be read ({type(error).__name__}: "
+                          f"{error}): not trusted, computed again", CorruptEntryWarning,
+                          stacklevel=2)
         return None
+
+
+class CorruptEntryWarning(RuntimeWarning):
+    """A result-cache entry that is there but cannot be read: it is a miss (``read_npz``)."""
 
 
 def entries(root: Path | None = None, kinds=KINDS) -> list[Path]:

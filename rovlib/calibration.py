@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 
 from rovlib.errors import RovlibError, require_positive
-from rovlib.images import read_gray
+from rovlib.images import check_pair_numbers, read_gray
 
 MIN_PAIRS = 5  # Zhang's method needs three views; five keep the stereo estimate well conditioned
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
@@ -283,6 +283,7 @@ def pair_files(left_pattern: str, right_pattern: str) -> list[tuple[str, str]]:
     if len(left) != len(right):
         raise RovlibError(f"{len(left)} left images ({left_pattern!r}) but {len(right)} right "
                           f"images ({right_pattern!r}): they must pair up one to one")
+    check_pair_numbers(left, right)
     return list(zip(left, right))
 
 

@@ -508,6 +508,7 @@ def _run_odometry(args: argparse.Namespace) -> int:
 
     from rovlib import odometry, pipeline, tables
     from rovlib.calibration import StereoCalibration, pair_files
+    from rovlib.images import numbering_gap
 
     out = tables.check_csv_path(args.out, "estimates file")
     _check_tum(args.tum)
@@ -515,6 +516,10 @@ def _run_odometry(args: argparse.Namespace) -> int:
     pairs = pair_files(args.left, args.right)
     if len(pairs) < 2:
         raise RovlibError(f"{len(pairs)} stereo pair: odometry needs at least two")
+    _check_first_pair(pairs[0], calibration, args.calib)
+    gap = numbering_gap([left for left, _ in pairs])
+    if gap:
+        print(f"warning: {gap}", file=sys.stderr)
     settings = {"paper": pipeline.PAPER, "fast": pipeline.FAST,
                 "fast-gyro": pipeline.FAST_GYRO}[args.config]
     settings = dataclasses.replace(settings, match_method=args.match)
@@ -552,9 +557,10 @@ def _run_odometry(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
-    from rovlib import experiments, loop, tables
+    from rovlib import cache, experiments, loop, tables
 
     out = tables.check_csv_path(args.out)
+    cache.folder()  # a ROVLIB_CACHE that cannot be one fails now, not after the flights
     numbers = list(experiments.TABLES) if args.table == "all" else [int(args.table)]
     methods = experiments.parse_methods(args.method)
     flights_path = args.flights or out.with_name(out.stem + "_flights.csv")
@@ -728,6 +734,8 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     try:
         if args.recording:
             source = sources.RecordingSource(*args.recording)
+            if source.first_pair is not None:
+                _check_first_pair(source.first_pair, calibration, args.calib)
         else:
             devices = [int(d) if d.isdigit() else d for d in args.cameras]
             source = sources.ThreadedSource(sources.CameraSource(
@@ -761,6 +769,19 @@ def _sensor_faults(items, period):
                 from None
         faults.setdefault(sensor, []).append(round(t / period) * period)
     return faults
+
+
+def _check_first_pair(pair, calibration, calib_path) -> None:
+    """Before a run: the first pair must be readable and of the calibration's size, else one
+    line naming the file (later frames that are not are rows without an estimate, with why)."""
+    from rovlib.images import read_gray
+
+    for side, path in zip(("left", "right"), pair):
+        height, width = read_gray(path).shape
+        if (width, height) != tuple(calibration.image_size):
+            raise RovlibError(f"{side} image {path} is {width}x{height}, but the calibration "
+                              f"{calib_path} is for {calibration.image_size[0]}x"
+                              f"{calibration.image_size[1]}")
 
 
 def _check_tum(path) -> None:

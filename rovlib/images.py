@@ -1,14 +1,19 @@
 """Reading image files and checking image arrays, with errors that name the file or the array.
 
 Files are decoded with Pillow in full (a truncated JPEG fails here, with its name, not later inside
-OpenCV). Arrays follow OpenCV's layout: H x W grey or H x W x 3 BGR, 8-bit.
+OpenCV). Arrays follow OpenCV's layout: H x W grey or H x W x 3 BGR, 8-bit. A 16-bit grey file
+(a machine-vision camera's PNG or TIFF) is scaled to 8 bits over its full range (v / 257):
+Pillow's own conversion clips it, so that all but the darkest pixels would read 255. A 32-bit
+integer or floating-point file is refused, named: its range is not known.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -38,13 +43,61 @@ def check_image(image: np.ndarray, name: str = "image") -> np.ndarray:
     return image
 
 
+SIXTEEN_BIT_MODES = ("I;16", "I;16L", "I;16B", "I;16N")  # Pillow's 16-bit grey
+
+
 def _read(path: str | os.PathLike, mode: str) -> np.ndarray:
     try:
         with Image.open(path) as image:
             image.load()  # decodes fully: a truncated file fails here, not later
+            if image.mode in SIXTEEN_BIT_MODES:
+                grey = np.asarray(image).astype(np.uint32)
+                grey = ((grey * 255 + 32767) // 65535).astype(np.uint8)  # v / 257, rounded
+                return grey if mode == "L" else np.repeat(grey[:, :, None], 3, axis=2)
+            if image.mode in ("I", "F"):
+                kind = "floating-point" if image.mode == "F" else "32-bit"
+                raise RovlibError(f"cannot read image {path}: it is {kind} grey; rovlib reads "
+                                  f"8- and 16-bit images")
             return np.asarray(image.convert(mode))
     except (OSError, SyntaxError, ValueError) as error:
+        if isinstance(error, RovlibError):
+            raise
         raise RovlibError(f"cannot read image {path}: {error}") from None
+
+
+def frame_number(path: str | os.PathLike) -> int | None:
+    """The last run of digits in a file's name without its suffix (``left/0012.png``: 12,
+    ``left01.jpg``: 1), or None if it has none."""
+    found = re.findall(r"\d+", Path(path).stem)
+    return int(found[-1]) if found else None
+
+
+def check_pair_numbers(left, right) -> None:
+    """A RovlibError naming the first pair, in name order, whose left and right files are both
+    numbered but differently: a frame missing on one side pairs every later frame wrongly."""
+    for left_path, right_path in zip(left, right):
+        numbers = frame_number(left_path), frame_number(right_path)
+        if None not in numbers and numbers[0] != numbers[1]:
+            raise RovlibError(f"left image {left_path} is paired with right image {right_path} "
+                              f"(they come at the same place in name order) but they are "
+                              f"numbered {numbers[0]} and {numbers[1]}: a frame is missing on "
+                              f"one side")
+
+
+def numbering_gap(paths) -> str:
+    """'' if the files are numbered one by one (or not numbered); else a line naming the first
+    jump, for a warning: a stereo sequence's intervals are taken as one frame period each."""
+    numbers = [frame_number(p) for p in paths]
+    if len(numbers) < 3 or None in numbers:
+        return ""
+    steps = np.diff(numbers)
+    usual = int(np.median(steps))
+    if usual < 1 or (steps == usual).all():
+        return ""
+    at = int(np.flatnonzero(steps != usual)[0])
+    return (f"frame numbers jump from {Path(paths[at]).name} to {Path(paths[at + 1]).name} "
+            f"({int((steps != usual).sum())} such jumps; the usual step is {usual}): a frame "
+            f"missing? each interval is taken as one frame period")
 
 
 @dataclass(frozen=True, eq=False)

@@ -37,7 +37,7 @@ import numpy as np
 
 from rovlib import config
 from rovlib.errors import RovlibError, require_positive
-from rovlib.images import read_gray
+from rovlib.images import check_pair_numbers, read_gray
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 SIDES = ("left", "right")
@@ -219,6 +219,7 @@ class RecordingSource(StereoSource):
                 raise RovlibError(f"{len(self._files[0])} left images ({left}) but "
                                   f"{len(self._files[1])} right images ({right}): they must pair "
                                   f"up one to one")
+            check_pair_numbers(*self._files)
             self.length = len(self._files[0])
             fps = 0.0
             folder = Path(self._files[0][0]).parent
@@ -230,6 +231,12 @@ class RecordingSource(StereoSource):
                 self.rate_hz = float(fps)
             else:
                 self.rate_hz = config.FRAME_RATE_HZ
+
+    @property
+    def first_pair(self) -> tuple[str, str] | None:
+        """The first left and right image files (None for videos): what a caller checks against
+        the calibration before a run."""
+        return None if self._captures is not None else (self._files[0][0], self._files[1][0])
 
     def _load_truth(self, truth, folder: Path):
         from rovlib.sim.recording import read_truth

@@ -284,16 +284,36 @@ def read_imu(path: str | os.PathLike) -> np.ndarray:
         if header != IMU_COLUMNS:
             raise RovlibError(f"{path} is no imu.csv: its header is {','.join(header)!r}, not "
                               f"{','.join(IMU_COLUMNS)!r}")
-        return np.array([[float(v) for v in row] for row in reader], float).reshape(-1, 7)
+        rows = []
+        for number, row in enumerate(reader, start=2):
+            rows.append(_numbers(path, number, row, len(IMU_COLUMNS)))
+        return np.array(rows, float).reshape(-1, 7)
+
+
+def _numbers(path, number: int, row: list[str], count: int) -> list[float]:
+    """A CSV row of ``count`` numbers, else a RovlibError naming the line."""
+    if len(row) != count:
+        raise RovlibError(f"{path} line {number}: {len(row)} values for {count} columns "
+                          f"(a torn last line?)")
+    try:
+        return [float(v) for v in row]
+    except ValueError as error:
+        raise RovlibError(f"{path} line {number}: {error}") from None
 
 
 def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """truth.csv as columns of floats."""
     with open(path, newline="") as file:
-        rows = list(csv.DictReader(file))
+        reader = csv.reader(file)
+        header = next(reader, [])
+        rows = [_numbers(path, number, row, len(header))
+                for number, row in enumerate(reader, start=2)]
     if not rows:
         raise RovlibError(f"{path} has no rows")
-    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+    if len(set(header)) != len(header) or not all(header):
+        raise RovlibError(f"{path} line 1: the header {','.join(header)!r} has blank or "
+                          f"repeated column names")
+    return {key: np.array([row[k] for row in rows]) for k, key in enumerate(header)}
 
 
 def fly_window(scenario: Scenario, start_s: float, frames: int,
