@@ -344,8 +344,10 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--calib", metavar="YAML", help="rig calibration for --recording/--cameras")
     live.add_argument("--vehicle", metavar="mavlink:CONNECTION",
                       help="with --cameras or --recording: a real vehicle on MAVLink (ArduSub), "
-                           "e.g. mavlink:udpin:0.0.0.0:14550; without --arm a dry run (it reads "
-                           "the vehicle's sensors and sends only heartbeats)")
+                           "e.g. mavlink:udpin:0.0.0.0:14550, the one submarine on the link, or "
+                           "mavlink:udpin:0.0.0.0:14550?system=1 to name its system id; without "
+                           "--arm a dry run (it reads the vehicle's sensors and sends only "
+                           "heartbeats)")
     live.add_argument("--arm", action="store_true",
                       help="with --vehicle: set MANUAL, arm, and send the loop's commands "
                            "(MANUAL_CONTROL; ALT_HOLD in the safe state); disarm at the end")
