@@ -8,6 +8,11 @@ quietly with status 141, the status a shell reports for any Unix tool stopped by
 (``seq 1000000 | head -1``): no traceback, and a pipeline under ``set -o pipefail`` learns that
 the output was not all delivered, as it would from ``cat`` or ``seq``. Output files are written
 (aside and renamed) before the summary lines are printed, so they are complete either way.
+
+Ctrl-C (SIGINT) and SIGTERM end a command as cleanly: every ``finally`` runs (a vehicle gets
+neutral sticks and is disarmed, cameras and peers are closed, the run log is closed after its
+last whole loop, a file being written aside is removed), then one line, ``rovlib: interrupted``
+or ``rovlib: terminated``, and the shell's status for that signal, 130 or 143.
 """
 
 from __future__ import annotations
@@ -25,9 +30,26 @@ from rovlib.errors import RovlibError
 
 
 PIPE_CLOSED = 128 + 13  # 128 + SIGPIPE: what the shell shows for a tool killed by a closed pipe
+INTERRUPTED = 128 + 2  # 128 + SIGINT
+TERMINATED = 128 + 15  # 128 + SIGTERM
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised where the main thread is, so that it unwinds as Ctrl-C does (a
+    BaseException: no ``except Exception`` on the way takes it for an error of its own)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # signals reach the main one
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         code = _main(argv)
         sys.stdout.flush()  # through a pipe the last lines are buffered: a closed one fails here
@@ -39,6 +61,15 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
         return PIPE_CLOSED
+    except KeyboardInterrupt:
+        print("rovlib: interrupted", file=sys.stderr)
+        return INTERRUPTED
+    except Terminated:
+        print("rovlib: terminated", file=sys.stderr)
+        return TERMINATED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _main(argv: list[str] | None) -> int:
