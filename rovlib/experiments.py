@@ -314,6 +314,7 @@ def _read_flights(path: Path, code: str, keys: dict[tuple, str] | None = None
     flown exactly so: a row flown with other settings is not this campaign's."""
     if not path.exists():
         return {}
+    _check_flights_header(path)
     flown_as = _read_keys(path) if keys is not None else {}
     done = {}
     with open(path, newline="") as file:
@@ -334,6 +335,23 @@ def _read_flights(path: Path, code: str, keys: dict[tuple, str] | None = None
                 continue
             done[key] = {**row, **values}
     return done
+
+
+def _check_flights_header(path: Path) -> None:
+    """A RovlibError naming ``path`` unless it is empty or a flights file (its header has every
+    column but the optional ones, as older code wrote them): flights are appended to it, and a
+    foreign CSV given as --flights (a truth.csv, another study's table) must not be written into."""
+    try:
+        with open(path, newline="") as file:
+            header = next(csv.reader(file), None)
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise RovlibError(f"flights file {path} cannot be read: {error}") from None
+    required = [c for c in FLIGHT_COLUMNS if c not in OPTIONAL_FLIGHT_COLUMNS]
+    missing = [c for c in required if header is not None and c not in header]
+    if missing:
+        raise RovlibError(f"{path} is not a flights file: its header lacks "
+                          f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''} "
+                          f"(give a new --flights file, or one rovlib experiment wrote)")
 
 
 class _FlightsFile:

@@ -171,3 +171,15 @@ def test_environment_variables_that_cannot_be_are_one_line(tmp_path, monkeypatch
     assert len(err) == 2 and all("ROVLIB_CACHE" in line and "not a folder" in line
                                  for line in err)
     assert not (tmp_path / "t.csv").exists()
+
+
+def test_a_foreign_csv_given_as_the_flights_file_is_not_written_into(rendered, tmp_path,
+                                                                     capsys):
+    foreign = tmp_path / "truth.csv"
+    shutil.copy(rendered / "truth.csv", foreign)
+    before = foreign.read_bytes()
+    assert main(["experiment", "--table", "2", "--duration", "0.2", "--out",
+                 str(tmp_path / "t.csv"), "--flights", str(foreign)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{foreign} is not a flights file" in err
+    assert foreign.read_bytes() == before and not (tmp_path / "t.csv").exists()
