@@ -26,7 +26,7 @@ import numpy as np
 
 from rovlib import config, enhance, features
 from rovlib.feature_comparison import CHANGES, DEFAULT_TOLERANCE_PX
-from rovlib.errors import RovlibError
+from rovlib.errors import RovlibError, as_finite
 
 
 PIPE_CLOSED = 128 + 13  # 128 + SIGPIPE: what the shell shows for a tool killed by a closed pipe
@@ -173,7 +173,7 @@ def _build_parser() -> argparse.ArgumentParser:
                            help="keypoints kept per image, strongest first (default %(default)s)")
     detectors.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE_PX,
                            help="a match is correct within this many pixels (default %(default)s)")
-    detectors.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    detectors.add_argument("--seed", type=_seed, default=0, help="seed of the noise (default 0)")
     detectors.add_argument("--list", action="store_true",
                            help="list the methods, their detector and descriptor, and which this "
                                 "OpenCV build lacks, then stop")
@@ -201,7 +201,7 @@ def _build_parser() -> argparse.ArgumentParser:
                           help="camera tilt forward, degrees (default %(default)s)")
     simulate.add_argument("--water", choices=("clear", "pool", "turbid"), default="pool",
                           help="underwater optics preset (default %(default)s)")
-    simulate.add_argument("--seed", type=int, default=0, help="seed of texture, noise, tether")
+    simulate.add_argument("--seed", type=_seed, default=0, help="seed of texture, noise, tether")
     simulate.add_argument("--condition", default="pool", metavar="NAME",
                           help="simulated condition of the operating envelope, e.g. relief, "
                                "turbid, lamps, blur-10ms, wrong-focal, skew-10ms, sand, tiles; "
@@ -335,7 +335,7 @@ def _build_parser() -> argparse.ArgumentParser:
                            "ORB-SLAM3 (needs make peers): orbslam3-stereo, orbslam3-mono-laser, "
                            "orbslam3-mono-imu (default stereo)")
     live.add_argument("--speed", type=float, default=0.2, help="scenario speed, m/s (default 0.2)")
-    live.add_argument("--seed", type=int, default=0)
+    live.add_argument("--seed", type=_seed, default=0)
     live.add_argument("--condition", default="pool", metavar="NAME",
                       help="simulated condition (rovlib simulate --list), e.g. relief, blur-10ms "
                            "(default %(default)s)")
@@ -544,6 +544,7 @@ def _run_odometry(args: argparse.Namespace) -> int:
     from rovlib.images import numbering_gap
 
     out = tables.check_csv_path(args.out, "estimates file")
+    as_finite("--tilt-deg", args.tilt_deg)  # NaN would make every surge NaN without a word
     _check_tum(args.tum)
     calibration = StereoCalibration.load(args.calib)
     pairs = pair_files(args.left, args.right)
@@ -688,6 +689,18 @@ def _size(text: str) -> tuple[int, int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT in pixels") from None
     return width, height
+
+
+def _seed(text: str) -> int:
+    """A random seed: numpy's generators take whole numbers from 0 (a negative one raised deep
+    inside them)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: a seed is a whole number from 0")
+    return seed
 
 
 def _box(text: str) -> tuple[int, int, int, int]:

@@ -183,3 +183,25 @@ def test_a_foreign_csv_given_as_the_flights_file_is_not_written_into(rendered, t
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{foreign} is not a flights file" in err
     assert foreign.read_bytes() == before and not (tmp_path / "t.csv").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["simulate", "--scenario", "survey", "--rate", "nan"], "rate must be finite"),
+    (["simulate", "--scenario", "survey", "--seed", "-1"], "a seed is a whole number from 0"),
+    (["live", "--scenario", "survey", "--seed", "-3"], "a seed is a whole number from 0"),
+    (["odometry", "--tilt-deg", "nan"], "--tilt-deg must be finite"),
+])
+def test_command_line_values_that_raised_deep_inside_are_one_line(rendered, tmp_path, capsys,
+                                                                  args, message):
+    where = {"simulate": ["--duration", "0.4", "--out", str(tmp_path / "new")],
+             "live": ["--duration", "0.4", "--log", str(tmp_path / "run.csv")],
+             "odometry": ["--left", str(rendered / "left" / "*.png"), "--right",
+                          str(rendered / "right" / "*.png"), "--calib",
+                          str(rendered / "calib.yaml"), "--out", str(tmp_path / "o.csv")]}
+    try:
+        code = main(args + where[args[0]])
+    except SystemExit as exit:  # argparse's refusals
+        code = exit.code
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and message in err
+    assert list(tmp_path.iterdir()) == []  # nothing written

@@ -226,6 +226,7 @@ def simulate(scenario: Scenario, out: str | os.PathLike, duration: float | None 
     """Fly ``scenario`` and write the recording folder ``out`` (see the module docstring)."""
     out = check_output_folder(out)
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
+    rate = require_positive("rate", rate)
     camera = build_camera(rig, seed)  # before the folder: a bad condition leaves nothing behind
     temporary = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
