@@ -92,7 +92,10 @@ def test_a_torn_or_corrupt_entry_is_flown_again_not_crashed_on(flown):
     entries[0].write_bytes(entries[0].read_bytes()[:len(entries[0].read_bytes()) // 2])  # torn
     entries[1].write_bytes(b"not an npz at all")
     entries[2].write_bytes(b"")
-    run(seeds=4)
+    with pytest.warns(cache.CorruptEntryWarning) as said:
+        run(seeds=4)
+    assert all(any(f"entry {e} cannot be read" in str(w.message) for w in said)
+               for e in entries[:3])  # each bad one named
     assert len(flown) == 7  # the three bad ones flown again, and rewritten
     run(seeds=4)
     assert len(flown) == 7
