@@ -818,12 +818,16 @@ def _sensor_faults(items, period):
 
 
 def _check_first_pair(pair, calibration, calib_path) -> None:
-    """Before a run: the first pair must be readable and of the calibration's size, else one
-    line naming the file (later frames that are not are rows without an estimate, with why)."""
+    """Before a run: the first pair, if it can be read, must be of the calibration's size, else
+    one line naming the file (a frame that cannot be read, or a later one of another size, is
+    a row without an estimate that says why, as in the run itself)."""
     from rovlib.images import read_gray
 
     for side, path in zip(("left", "right"), pair):
-        height, width = read_gray(path).shape
+        try:
+            height, width = read_gray(path).shape
+        except RovlibError:
+            continue
         if (width, height) != tuple(calibration.image_size):
             raise RovlibError(f"{side} image {path} is {width}x{height}, but the calibration "
                               f"{calib_path} is for {calibration.image_size[0]}x"

@@ -205,3 +205,9 @@ def test_command_line_values_that_raised_deep_inside_are_one_line(rendered, tmp_
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and message in err
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_an_unreadable_first_frame_is_skipped_not_fatal(copy, capsys):
+    (copy / "left" / "0000.png").write_bytes(b"")
+    code, err, out = odometry(copy, capsys)
+    assert code == 0 and out.is_file() and "frame 0: cannot read image" in err
