@@ -53,6 +53,11 @@ Direction = Literal["across", "along"]
 Measure = Literal["image", "ground"]
 
 
+# Fields of view the overlap geometry holds for: below 0.1 deg the footprint is too small for
+# floating point, above 170 deg the corner rays run along the bottom
+FIELD_OF_VIEW_DEG = (0.1, 170.0)
+
+
 @dataclass(frozen=True)
 class Camera:
     """A pinhole camera with square pixels and its principal point at the image centre."""
@@ -69,6 +74,15 @@ class Camera:
                 raise RovlibError(f"{name} must be a positive whole number of pixels, got {value!r}")
         require_positive("focal_length_m (focal length)", self.focal_length_m)
         require_positive("pixel_size_m (pixel size)", self.pixel_size_m)
+        low, high = FIELD_OF_VIEW_DEG
+        widest = math.degrees(2 * math.atan(max(self.width_px, self.height_px) / 2 / self.f_px))
+        narrowest = math.degrees(2 * math.atan(min(self.width_px, self.height_px) / 2 /
+                                                self.f_px))
+        if not (narrowest >= low and widest <= high):  # NaN too: an f_px of inf or 0
+            raise RovlibError(f"a focal length of {self.focal_length_m * 1e3:g} mm with "
+                              f"{self.pixel_size_m * 1e6:g} um pixels gives a field of view of "
+                              f"{narrowest:.3g}-{widest:.3g} deg; the overlaps are computed for "
+                              f"{low:g}-{high:g} deg")
 
     @property
     def f_px(self) -> float:
@@ -261,13 +275,19 @@ def _overlap_at_unit_distance(camera: Camera, ratio: float, direction: Direction
         raise RovlibError(f"direction must be 'across' or 'along', got {direction!r}")
     if measure not in ("image", "ground"):
         raise RovlibError(f"measure must be 'image' or 'ground', got {measure!r}")
+    if ratio == 0:  # a footprint and itself: cv2's intersection of coincident edges is unsure
+        return 1.0
     first = footprint(camera, 1.0, tilt_rad)
     offset = np.array([0.0, ratio]) if direction == "across" else np.array([ratio, 0.0])
-    area, shared = cv2.intersectConvexConvex(first.astype(np.float32),
-                                             (first + offset).astype(np.float32))
+    # in units of the footprint's size: cv2 intersects in float32, and a long lens's footprint
+    # (millimetres at unit distance) and its shift lose the digits that tell them apart
+    scale = float(np.ptp(first, axis=0).max())
+    area, shared = cv2.intersectConvexConvex((first / scale).astype(np.float32),
+                                             ((first + offset) / scale).astype(np.float32))
     if area <= 0 or shared is None:
         return 0.0
-    shared = shared.reshape(-1, 2).astype(float)
+    area *= scale ** 2
+    shared = shared.reshape(-1, 2).astype(float) * scale
     if measure == "ground":
         return float(area / _polygon_area(first))
     pixels = _project_to_image(camera, tilt_rad, shared, distance=1.0)

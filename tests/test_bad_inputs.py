@@ -3,6 +3,7 @@ variables as a careless user or a torn copy leaves them: each gives a result (wi
 saying what was skipped) or one line naming the file and what is wrong, a non-zero exit and no
 output file. Hand-written cases, one a failure; the generated ones are in test_fuzz_inputs."""
 
+import dataclasses
 import shutil
 import warnings
 
@@ -211,3 +212,15 @@ def test_an_unreadable_first_frame_is_skipped_not_fatal(copy, capsys):
     (copy / "left" / "0000.png").write_bytes(b"")
     code, err, out = odometry(copy, capsys)
     assert code == 0 and out.is_file() and "frame 0: cannot read image" in err
+
+
+def test_a_long_lens_is_designed_for_not_crashed_on():
+    """``rovlib geometry --focal-mm 1157`` raised scipy's "f(a) and f(b) must have different
+    signs": its footprint, millimetres at unit distance, lost its digits in cv2's float32
+    intersection. The largest baseline scales as 1 / f (the footprint does)."""
+    from rovlib.geometry import critical_ratio, paper_camera
+
+    short = paper_camera()
+    long = dataclasses.replace(short, focal_length_m=1.157)
+    ratio = critical_ratio(long, "across") / critical_ratio(short, "across")
+    assert ratio == pytest.approx(short.focal_length_m / 1.157, rel=1e-6)
