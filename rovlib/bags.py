@@ -185,13 +185,18 @@ def _field(message, name: str):
 
 
 def _info_dict(message) -> dict:
-    """A CameraInfo message in the camera_info YAML form ``calibration_io.camera_info`` reads."""
+    """A CameraInfo message in the camera_info YAML form ``calibration_io.camera_info`` reads,
+    with each matrix's rows and cols as the message defines them (K and R 3 x 3, D 1 x n, P
+    3 x 4)."""
+    def matrix(name, rows, cols=None):
+        data = _field(message, name)
+        return {"rows": rows, "cols": cols if cols is not None else len(data),
+                "data": data.tolist()}
+
     return {"image_width": int(message.width), "image_height": int(message.height),
             "distortion_model": str(message.distortion_model),
-            "camera_matrix": {"data": _field(message, "k").tolist()},
-            "distortion_coefficients": {"data": _field(message, "d").tolist()},
-            "rectification_matrix": {"data": _field(message, "r").tolist()},
-            "projection_matrix": {"data": _field(message, "p").tolist()}}
+            "camera_matrix": matrix("k", 3, 3), "distortion_coefficients": matrix("d", 1),
+            "rectification_matrix": matrix("r", 3, 3), "projection_matrix": matrix("p", 3, 4)}
 
 
 def write(path: str | os.PathLike, pairs, stamps_ns, calibration=None,

@@ -2,6 +2,17 @@
 
 A user's mistake (bad argument, impossible configuration) prints one line, ``rovlib: error: ...``,
 and exits with status 2; only a bug in rovlib shows a traceback.
+
+A standard output closed by its reader (``rovlib odometry ... | head -1``) ends the command
+quietly with status 141, the status a shell reports for any Unix tool stopped by SIGPIPE
+(``seq 1000000 | head -1``): no traceback, and a pipeline under ``set -o pipefail`` learns that
+the output was not all delivered, as it would from ``cat`` or ``seq``. Output files are written
+(aside and renamed) before the summary lines are printed, so they are complete either way.
+
+Ctrl-C (SIGINT) and SIGTERM end a command as cleanly: every ``finally`` runs (a vehicle gets
+neutral sticks and is disarmed, cameras and peers are closed, the run log is closed after its
+last whole loop, a file being written aside is removed), then one line, ``rovlib: interrupted``
+or ``rovlib: terminated``, and the shell's status for that signal, 130 or 143.
 """
 
 from __future__ import annotations
@@ -15,10 +26,53 @@ import numpy as np
 
 from rovlib import config, enhance, features
 from rovlib.feature_comparison import CHANGES, DEFAULT_TOLERANCE_PX
-from rovlib.errors import RovlibError
+from rovlib.errors import RovlibError, as_finite
+
+
+PIPE_CLOSED = 128 + 13  # 128 + SIGPIPE: what the shell shows for a tool killed by a closed pipe
+INTERRUPTED = 128 + 2  # 128 + SIGINT
+TERMINATED = 128 + 15  # 128 + SIGTERM
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised where the main thread is, so that it unwinds as Ctrl-C does (a
+    BaseException: no ``except Exception`` on the way takes it for an error of its own)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # signals reach the main one
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # through a pipe the last lines are buffered: a closed one fails here
+        return code
+    except BrokenPipeError:
+        # The Python docs' recipe (library/signal, "Note on SIGPIPE"): point the descriptor at
+        # /dev/null, so that the interpreter's own flush at exit does not fail a second time.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return PIPE_CLOSED
+    except KeyboardInterrupt:
+        print("rovlib: interrupted", file=sys.stderr)
+        return INTERRUPTED
+    except Terminated:
+        print("rovlib: terminated", file=sys.stderr)
+        return TERMINATED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "run"):
@@ -119,7 +173,7 @@ def _build_parser() -> argparse.ArgumentParser:
                            help="keypoints kept per image, strongest first (default %(default)s)")
     detectors.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE_PX,
                            help="a match is correct within this many pixels (default %(default)s)")
-    detectors.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    detectors.add_argument("--seed", type=_seed, default=0, help="seed of the noise (default 0)")
     detectors.add_argument("--list", action="store_true",
                            help="list the methods, their detector and descriptor, and which this "
                                 "OpenCV build lacks, then stop")
@@ -147,7 +201,7 @@ def _build_parser() -> argparse.ArgumentParser:
                           help="camera tilt forward, degrees (default %(default)s)")
     simulate.add_argument("--water", choices=("clear", "pool", "turbid"), default="pool",
                           help="underwater optics preset (default %(default)s)")
-    simulate.add_argument("--seed", type=int, default=0, help="seed of texture, noise, tether")
+    simulate.add_argument("--seed", type=_seed, default=0, help="seed of texture, noise, tether")
     simulate.add_argument("--condition", default="pool", metavar="NAME",
                           help="simulated condition of the operating envelope, e.g. relief, "
                                "turbid, lamps, blur-10ms, wrong-focal, skew-10ms, sand, tiles; "
@@ -311,7 +365,7 @@ def _build_parser() -> argparse.ArgumentParser:
                            "ORB-SLAM3 (needs make peers): orbslam3-stereo, orbslam3-mono-laser, "
                            "orbslam3-mono-imu (default stereo)")
     live.add_argument("--speed", type=float, default=0.2, help="scenario speed, m/s (default 0.2)")
-    live.add_argument("--seed", type=int, default=0)
+    live.add_argument("--seed", type=_seed, default=0)
     live.add_argument("--condition", default="pool", metavar="NAME",
                       help="simulated condition (rovlib simulate --list), e.g. relief, blur-10ms "
                            "(default %(default)s)")
@@ -351,8 +405,10 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--calib", metavar="YAML", help="rig calibration for --recording/--cameras")
     live.add_argument("--vehicle", metavar="mavlink:CONNECTION",
                       help="with --cameras or --recording: a real vehicle on MAVLink (ArduSub), "
-                           "e.g. mavlink:udpin:0.0.0.0:14550; without --arm a dry run (it reads "
-                           "the vehicle's sensors and sends only heartbeats)")
+                           "e.g. mavlink:udpin:0.0.0.0:14550, the one submarine on the link, or "
+                           "mavlink:udpin:0.0.0.0:14550?system=1 to name its system id; without "
+                           "--arm a dry run (it reads the vehicle's sensors and sends only "
+                           "heartbeats)")
     live.add_argument("--arm", action="store_true",
                       help="with --vehicle: set MANUAL, arm, and send the loop's commands "
                            "(MANUAL_CONTROL; ALT_HOLD in the safe state); disarm at the end")
@@ -408,6 +464,8 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     report = calibrate_files(args.left, args.right, args.pattern, args.square,
                              reject_outliers=not args.keep_outliers)
     c = report.calibration
+    c.save(out)  # before the report: a closed standard output must not cost the calibration
+    written = [out, *(c.save_ros_camera_info(args.ros) if args.ros else ())]
     for line in report.views.skipped:
         print(f"skipped {line}")
     for name in report.rejected:
@@ -421,11 +479,8 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     print(f"focal lengths [px]: left fx {c.K1[0, 0]:.2f} fy {c.K1[1, 1]:.2f}, "
           f"right fx {c.K2[0, 0]:.2f} fy {c.K2[1, 1]:.2f}, rectified {c.rectified_focal_px:.2f}")
     print(f"baseline: {c.baseline * 1e3:.2f} mm  (T = {np.round(c.T.ravel() * 1e3, 2).tolist()} mm)")
-    c.save(out)
-    print(f"wrote {out}")
-    if args.ros:
-        for path in c.save_ros_camera_info(args.ros):
-            print(f"wrote {path}")
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
@@ -517,6 +572,7 @@ def _run_odometry(args: argparse.Namespace) -> int:
     from rovlib import odometry, pipeline, tables
 
     out = tables.check_csv_path(args.out, "estimates file")
+    as_finite("--tilt-deg", args.tilt_deg)  # NaN would make every surge NaN without a word
     _check_tum(args.tum)
     _check_tum(args.truth_tum)
     settings = {"paper": pipeline.PAPER, "fast": pipeline.FAST,
@@ -558,6 +614,7 @@ def _folder_odometry(args, settings):
     """``rovlib odometry`` on two image folders at a fixed --rate (rows, pairs)."""
     from rovlib import odometry
     from rovlib.calibration import StereoCalibration, pair_files
+    from rovlib.images import numbering_gap
 
     for option in ("left", "right", "calib"):
         if not getattr(args, option):
@@ -568,6 +625,10 @@ def _folder_odometry(args, settings):
     pairs = pair_files(args.left, args.right)
     if len(pairs) < 2:
         raise RovlibError(f"{len(pairs)} stereo pair: odometry needs at least two")
+    _check_first_pair(pairs[0], calibration, args.calib)
+    gap = numbering_gap([left for left, _ in pairs])
+    if gap:
+        print(f"warning: {gap}", file=sys.stderr)
     gyro = None
     if args.config == "fast-gyro":
         if not args.imu:
@@ -656,9 +717,10 @@ def _write_truth(args, sequence) -> list[str]:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
-    from rovlib import experiments, loop, tables
+    from rovlib import cache, experiments, loop, tables
 
     out = tables.check_csv_path(args.out)
+    cache.folder()  # a ROVLIB_CACHE that cannot be one fails now, not after the flights
     numbers = list(experiments.TABLES) if args.table == "all" else [int(args.table)]
     methods = experiments.parse_methods(args.method)
     flights_path = args.flights or out.with_name(out.stem + "_flights.csv")
@@ -755,6 +817,18 @@ def _size(text: str) -> tuple[int, int]:
     return width, height
 
 
+def _seed(text: str) -> int:
+    """A random seed: numpy's generators take whole numbers from 0 (a negative one raised deep
+    inside them)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: a seed is a whole number from 0")
+    return seed
+
+
 def _box(text: str) -> tuple[int, int, int, int]:
     try:
         x, y, w, h = (int(p) for p in text.split(","))
@@ -832,6 +906,8 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     try:
         if args.recording:
             source = sources.RecordingSource(*args.recording)
+            if source.first_pair is not None:
+                _check_first_pair(source.first_pair, calibration, args.calib)
         else:
             devices = [int(d) if d.isdigit() else d for d in args.cameras]
             source = sources.ThreadedSource(sources.CameraSource(
@@ -867,6 +943,23 @@ def _sensor_faults(items, period):
     return faults
 
 
+def _check_first_pair(pair, calibration, calib_path) -> None:
+    """Before a run: the first pair, if it can be read, must be of the calibration's size, else
+    one line naming the file (a frame that cannot be read, or a later one of another size, is
+    a row without an estimate that says why, as in the run itself)."""
+    from rovlib.images import read_gray
+
+    for side, path in zip(("left", "right"), pair):
+        try:
+            height, width = read_gray(path).shape
+        except RovlibError:
+            continue
+        if (width, height) != tuple(calibration.image_size):
+            raise RovlibError(f"{side} image {path} is {width}x{height}, but the calibration "
+                              f"{calib_path} is for {calibration.image_size[0]}x"
+                              f"{calibration.image_size[1]}")
+
+
 def _check_tum(path) -> None:
     """Before a run: a TUM trajectory's folder must exist."""
     from pathlib import Path
@@ -885,6 +978,7 @@ def _run_bench(args: argparse.Namespace) -> int:
     from rovlib import bench, timing
 
     result = bench.run(args.frames, args.scenario, progress=sys.stderr.isatty())
+    timing.save_json(result, args.json)  # before the table: see _run_calibrate
     print(f"{result['frames']} rendered {result['image_size'][0]}x{result['image_size'][1]} "
           f"stereo pairs ({result['scenario']}), {result['machine']}; rendering excluded")
     print(bench.table(result))
@@ -892,7 +986,6 @@ def _run_bench(args: argparse.Namespace) -> int:
         print(f"paper / fast whole loop: median {result['ratio_median']:.1f}x, p99 "
               f"{result['ratio_p99']:.1f}x (paper's Table 6: {bench.PAPER_TABLE6_MS:g} ms on an "
               f"i7-6700HQ)")
-    timing.save_json(result, args.json)
     if args.json:
         print(f"wrote {args.json}")
     return 0
