@@ -313,7 +313,7 @@ def camera_info(path, data: dict) -> dict:
     rectification_matrix, projection_matrix each with ``data``), checked, as the dict that
     ``camera_info_pair`` takes; ``path`` names the file (or bag topic) in errors."""
     model = _key(path, data, "the camera_info", "distortion_model")
-    if model not in _ROS_MODELS:
+    if not isinstance(model, str) or model not in _ROS_MODELS:  # a list would not even hash
         raise RovlibError(f"calibration file {path}: distortion_model {model!r}; rovlib reads "
                           f"plumb_bob (OpenCV's k1, k2, p1, p2, k3) and equidistant (k1..k4)")
     result = {"model": _ROS_MODELS[model], "size": _size(path, "image_width/image_height",
