@@ -78,9 +78,12 @@ browser:
 	  fi; \
 	fi
 
+# On both cores (pytest-xdist), a test file to a worker: a notebook's cells share one kernel, and a
+# file's tests share its fixtures (865 tests: pytest 15 min 12 s in one process, 7 min 21 s in two).
 test: $(STAMP) $(PEERS_STAMP) browser
 	ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures \
-	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider
+	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider \
+	  -n 2 --dist loadfile
 
 # A notebook run at full size into build/executed/ (a cell may take hours: notebook 07's campaign).
 EXECUTE := $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \

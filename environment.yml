@@ -26,6 +26,7 @@ dependencies:
   - ipywidgets=8.1.9
   - nbconvert=7.18.0
   - pytest=9.2.0
+  - pytest-xdist=3.8.0
   - hypothesis=6.177.1
   - nbval=0.11.0
   - pyyaml=6.0.4
