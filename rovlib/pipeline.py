@@ -532,6 +532,7 @@ class VisionPipeline:
         frame = _Frame(normalised[good], None, xyz[good, 2], xyz[good])
         lap("triangulate")
         previous, self._previous = self._previous, frame
+        alone = (None, None)  # the rotation the flow gives alone, for the gyro's bias
         if state is None or previous is None:
             twist_rect, valid, reason, n_pairs, n_inliers = np.zeros(6), False, "first frame", 0, 0
         else:
@@ -543,8 +544,7 @@ class VisionPipeline:
                 previous.depth[first], self.dt, frame.depth[second_in_frame]
                 if s.jacobian == "mean" else None, jacobian=s.jacobian, robust=s.robust,
                 rng=self._rng, sampling="vectorised",
-                rotation_prior=None if self._gyro is None else self._bias.prior(self._gyro)
-                if self._bias is not None else (self._gyro, s.gyro_std))
+                rotation_prior=self._rotation_prior())
             twist_rect, valid, reason = estimate.twist, estimate.valid, estimate.reason
             n_pairs, n_inliers = len(first), estimate.n_inliers
             alone = (estimate.rotation_alone, estimate.rotation_information)
@@ -591,7 +591,7 @@ class VisionPipeline:
                 valid, distance_ok = False, False
                 reason = f"distance jumped from {last:.3f} to {distance:.3f} m"
             self._last_distance = None if jumped else distance
-        if valid and self._bias is not None and self._gyro is not None and alone[0] is not None:
+        if valid and self._bias is not None and alone[0] is not None:
             self._bias.update(self._gyro, *alone)
         # The prediction keeps the last valid twist through a few lost frames: the vehicle does
         # not stop because the camera lost its points, and the prediction is what finds them again.
@@ -610,6 +610,15 @@ class VisionPipeline:
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
         return self._result(twist, valid, reason, int(len(rect)), int(matched.sum()), n_pairs,
                             n_inliers, distance, altitude, distance_ok, timings, lap)
+
+    def _rotation_prior(self):
+        """This pair's rotation prior for ``motion.solve_velocity``: the gyro's rates, less the
+        bias learned so far (``gyro_noise_std``) or with ``gyro_std``; None without a gyro."""
+        if self._gyro is None:
+            return None
+        if self._bias is not None:
+            return self._bias.prior(self._gyro)
+        return self._gyro, self.settings.gyro_std
 
     def _stereo_visible(self, plane: np.ndarray):
         """(grid cell, mask of half-resolution points) for new points where the right camera

@@ -178,16 +178,22 @@ def test_inertial_rates_match_fossens_J():
     assert np.allclose(motion.inertial_rates(nu, roll, pitch, heading), kinematics_J(eta) @ nu)
 
 
+def flat_floor(rng, n, distance, twist, dt=0.2):
+    """(points, depths, points after ``dt`` of ``twist``): ``n`` points of a flat floor at
+    ``distance`` filling the paper's narrow view (±0.44 x ±0.33 in normalised coordinates)."""
+    xy = rng.uniform([-0.44, -0.33], [0.44, 0.33], (n, 2))
+    Z = np.full(n, float(distance))
+    P = np.column_stack([xy * Z[:, None], Z])
+    return P, Z, move(P, twist, dt)
+
+
 def test_a_gyro_prior_pins_the_pitch_rate_that_a_flat_floor_confuses_with_surge():
     # a narrow view of a flat floor: v / Z and p move the points alike (ẏ = -v/Z + (1 + y²) p),
     # so flow noise moves v by Z times what it moves p; the gyro's rate fixes p, and the surge
     # error then follows the gyro's error times Z, not the flow's noise (exact rigid motion)
     rng = np.random.default_rng(5)
-    xy = rng.uniform([-0.44, -0.33], [0.44, 0.33], (120, 2))
-    Z = np.full(120, 1.5)
-    P = np.column_stack([xy * Z[:, None], Z])
     twist = np.array([0.01, -0.3, 0.005, 0.03, -0.02, 0.1])
-    after = move(P, twist, 0.2)
+    P, Z, after = flat_floor(rng, 120, 1.5, twist)
     errors = {"vision": [], "gyro": [], "biased gyro": []}
     for trial in range(40):
         s2 = project(after) + rng.normal(0, 0.15 / 864, (120, 2))  # 0.15 px of flow noise
@@ -211,11 +217,8 @@ def test_rotation_alone_information_is_the_inverse_spread_of_the_flows_own_rotat
     # noise the rates' sample covariance is the inverse of the stated information (within the
     # sampling error of 300 draws), and the rates are unbiased
     rng = np.random.default_rng(11)
-    xy = rng.uniform([-0.44, -0.33], [0.44, 0.33], (80, 2))
-    Z = np.full(80, 1.0)
-    P = np.column_stack([xy * Z[:, None], Z])
     twist = np.array([0.02, -0.2, 0.01, 0.02, -0.01, 0.05])
-    after = move(P, twist, 0.2)
+    P, Z, after = flat_floor(rng, 80, 1.0, twist)
     found, informations = [], []
     for trial in range(300):
         s2 = project(after) + rng.normal(0, 0.2 / 864, (80, 2))
