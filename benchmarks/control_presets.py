@@ -4,7 +4,7 @@
         [--rate 5] [--jobs 2] [--only step-heading,...] [--out flights.jsonl]
 
 Every flight of Tables 2-5 (one constant flight per speed: the constant rows share it,
-``rovlib.sim.scenarios.SAME_FLIGHT``) and the three steps of notebook 05 (90° heading, 0 -> 0.2
+``rovlib.missions.SAME_FLIGHT``) and the three steps of notebook 05 (90° heading, 0 -> 0.2
 m/s, 0.4 -> 0.25 m, 40 s) are flown at full length under both presets with the same seed, stereo
 vision in the loop by default (``--measurement truth``: perfect surge and distance). One JSON line
 per flight goes to ``--out`` as it lands (a rerun skips what the file has). The report, per row:
@@ -25,7 +25,7 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from rovlib import experiments, loop, tuning
-from rovlib.sim import scenarios
+from rovlib import missions
 
 QUANTITY = {"variable-heading": "heading", "constant-heading": "heading",
             "variable-surge": "surge", "constant-surge": "surge",
@@ -36,7 +36,7 @@ COMMANDS = ("yaw", "surge", "heave")
 
 
 def flights() -> list[tuple[str, float]]:
-    flown = {(scenarios.flown_as(r.scenario), r.speed) for t in experiments.TABLES
+    flown = {(missions.flown_as(r.scenario), r.speed) for t in experiments.TABLES
              for r in experiments.TABLES[t]}
     return sorted(flown) + [(f"step-{q}", 0.1) for q in tuning.STEPS]
 
@@ -64,7 +64,7 @@ def fly(name: str, speed: float, preset: str, seed: int, measurement: str, rate:
     settings = loop.LoopSettings(measurement=measurement, controller=preset, seed=seed,
                                  period_s=1.0 / rate)
     flight = tuning.step_scenario(name[5:], 40.0) if name.startswith("step-") else \
-        scenarios.scenario(name, speed)
+        missions.scenario(name, speed)
     log = loop.run(flight, None, settings)
     return {"flight": name, "speed": speed, "preset": preset, "seed": seed,
             "measurement": measurement, "rate_hz": rate, **metrics(log)}

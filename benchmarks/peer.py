@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from rovlib import orbslam3, pipeline, timing
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.vocabulary_frames import training_images
 
 TOP = Path(__file__).resolve().parents[1]
@@ -64,7 +65,7 @@ def run(frames: int = 60, scenario: str = "survey", start_s: float | None = None
     speed, default_start = SCENARIOS[scenario]
     start_s = default_start if start_s is None else start_s
     camera = recording.build_camera()
-    flight = recording.fly_window(scenarios.scenario(scenario, speed), start_s, frames,
+    flight = recording.fly_window(missions.scenario(scenario, speed), start_s, frames,
                                   camera=camera)
     truth = recording.truth_rows(flight)
     folder = TOP / "build" / "peers"

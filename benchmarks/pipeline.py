@@ -25,7 +25,8 @@ import sys
 import numpy as np
 
 from rovlib import pipeline, timing
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.timing import summary_ms
 
 CONFIGS = {
@@ -47,7 +48,7 @@ def run(frames: int = 60, scenario: str = "survey", start_s: float | None = None
     start_s = default_start if start_s is None else start_s
     configs = CONFIGS if configs is None else {name: CONFIGS[name] for name in configs}
     camera = recording.build_camera()
-    flight = recording.fly_window(scenarios.scenario(scenario, speed), start_s, frames,
+    flight = recording.fly_window(missions.scenario(scenario, speed), start_s, frames,
                                   camera=camera)
     truth = recording.truth_rows(flight)
     pipelines = {name: pipeline.VisionPipeline(camera.calibration, c) for name, c in configs.items()}

@@ -65,7 +65,8 @@ RENDERING_CONDITIONS = ("pool", "relief", "turbid", "lamps", "blur-5ms", "blur-2
 def rigs_for(scene_names, condition_names, pairs: int) -> dict:
     """name -> (rig, poses): the scenes over the 3 m deep floor, the conditions' rigs
     (``rovlib simulate --condition``) over the 2 m pool floor."""
-    from rovlib.sim import recording, scenarios
+    from rovlib import missions
+    from rovlib.sim import recording
 
     rigs = {}
     for name in scene_names:
@@ -73,7 +74,7 @@ def rigs_for(scene_names, condition_names, pairs: int) -> dict:
                       path(pairs, np.random.default_rng(0)))
     for name in condition_names:
         rigs[f"condition {name}"] = (recording.build_camera(recording.Rig(condition=name), seed=0),
-                                     path(pairs, np.random.default_rng(0), scenarios.POOL_DEPTH_M))
+                                     path(pairs, np.random.default_rng(0), recording.POOL_DEPTH_M))
     return rigs
 
 

@@ -26,7 +26,8 @@ import numpy as np
 
 from rovlib import loop, motion, pipeline, sources
 from rovlib.errors import RovlibError
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.vehicle import PARAMETER_SETS
 from rovlib.timing import summary_ms
 
@@ -41,7 +42,7 @@ MIN_FRAMES = 5
 def flight(frames: int, scenario: str = "survey", speed: float = 0.15, seed: int = 0):
     """``frames`` rendered frames of ``scenario`` at the loop's 5 Hz, with their camera."""
     camera = recording.build_camera(recording.Rig(), seed)
-    s = scenarios.scenario(scenario, speed)
+    s = missions.scenario(scenario, speed)
     return camera, list(recording.fly(s, duration=(frames - 1) * 0.2, camera=camera, seed=seed))
 
 

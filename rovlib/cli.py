@@ -536,15 +536,16 @@ def _run_detectors(args: argparse.Namespace) -> int:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    from rovlib.sim import recording, scenarios
+    from rovlib import missions
+    from rovlib.sim import recording
 
     from rovlib.sim import conditions
 
     if args.list:
-        for s in scenarios.all_scenarios(args.speed):
+        for s in missions.all_scenarios(args.speed):
             print(s.describe())
-        for name in scenarios.ENVELOPE_NAMES:
-            print(scenarios.scenario(name, args.speed, args.distance).describe())
+        for name in missions.ENVELOPE_NAMES:
+            print(missions.scenario(name, args.speed, args.distance).describe())
         print("conditions (--condition, join several with +):")
         for line in conditions.describe():
             print(f"  {line}")
@@ -552,7 +553,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     for option in ("scenario", "out"):
         if not getattr(args, option):
             raise RovlibError(f"--{option} is required (or --list)")
-    scenario = scenarios.scenario(args.scenario, args.speed, args.distance)
+    scenario = missions.scenario(args.scenario, args.speed, args.distance)
     condition = conditions.condition(args.condition)  # a bad name fails before anything runs
     out = recording.check_output_folder(args.out)
     rig = recording.Rig(baseline_m=args.baseline, tilt_rad=math.radians(args.tilt_deg),
@@ -841,11 +842,11 @@ def _box(text: str) -> tuple[int, int, int, int]:
 
 def _run_live(args: argparse.Namespace) -> int:
     from rovlib import loop, pipeline, runlog
-    from rovlib.sim import scenarios
+    from rovlib import missions
 
     from rovlib.sim import conditions, recording
 
-    scenario = scenarios.scenario(args.scenario, args.speed)
+    scenario = missions.scenario(args.scenario, args.speed)
     condition = conditions.condition(args.condition).name
     log_path = runlog.check_log_path(args.log)
     _check_tum(args.tum)
@@ -858,7 +859,7 @@ def _run_live(args: argparse.Namespace) -> int:
         controller=args.controller)
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
-    changes = scenarios.with_changes(scenario, args.set)
+    changes = missions.with_changes(scenario, args.set)
     if args.arm and not args.vehicle:
         raise RovlibError("--arm needs a --vehicle to arm")
     if args.vehicle and not (args.recording or args.cameras):

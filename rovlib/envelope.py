@@ -9,7 +9,7 @@ rendered frames.
 A cell (``Spec``) is a simulated condition (``rovlib.sim.conditions``: ``pool``, ``relief``,
 ``turbid`` ...) flown at one distance and forward speed, as the ``envelope`` scenario (heading 0°)
 or with fast yaw as ``envelope-yaw`` (heading steps 0, 90, 0, -90, 0° every 6 s, turning at up to
-55°/s; ``rovlib.sim.scenarios.envelope``). Its name says all four: "pool 0.2 m 0.1 m/s",
+55°/s; ``rovlib.missions.envelope``). Its name says all four: "pool 0.2 m 0.1 m/s",
 "relief 0.45 m 0.2 m/s yaw". The study (``cells()``, 42 cells): pool and relief at every distance
 (0.2, 0.3, 0.45, 0.6 m) x every speed (0.1, 0.2, 0.3 m/s), both with fast yaw at 0.3 and 0.45 m and
 0.2 m/s, every other condition at 0.45 m and 0.2 m/s. Given ``--conditions``, ``--distances`` or
@@ -60,14 +60,15 @@ import numpy as np
 from rovlib import cache, config, orbslam3, pipeline
 from rovlib.errors import RovlibError
 from rovlib.sim import conditions as sim_conditions
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 
 TOP = Path(__file__).resolve().parents[1]
 START_S = 5.0  # s into the flight: at the cell's distance and speed
 # With fast yaw: one frame before the first heading step (6 s), so that the window opens on a steady
 # interval and then holds the 0 -> 90 deg turn from its onset through its peak (~55 deg/s at
 # 6.4-6.8 s) to its settling (~9.8 s); 26 frames at 5 Hz end at 10.8 s, before the next step (12 s).
-YAW_START_S = scenarios.ENVELOPE_STEP_S - 1.0 / config.FRAME_RATE_HZ
+YAW_START_S = missions.ENVELOPE_STEP_S - 1.0 / config.FRAME_RATE_HZ
 # a valid interval whose translational error exceeds the larger of these is "wrong": what the
 # surge controller would act on (docs/design.md § Out of sample)
 WRONG_MM_S, WRONG_SHARE = 20.0, 0.10
@@ -76,8 +77,8 @@ METRICS = ("valid", "surge_med", "surge_p90", "yaw_med", "dist_med_pct", "dist_p
 LABELS = {"valid": "valid %", "surge_med": "surge med\nmm/s", "surge_p90": "surge p90\nmm/s",
           "yaw_med": "yaw rate med\nmrad/s", "dist_med_pct": "dist med\n%",
           "dist_p90_pct": "dist p90\n%", "wrong": "valid but\nwrong %", "cpu_ms": "CPU\nms/frame"}
-FULL_DISTANCES_M = scenarios.ENVELOPE_DISTANCES_M
-FULL_SPEEDS = scenarios.ENVELOPE_SPEEDS
+FULL_DISTANCES_M = missions.ENVELOPE_DISTANCES_M
+FULL_SPEEDS = missions.ENVELOPE_SPEEDS
 FULL_CONDITIONS = ("pool", "relief")  # at every distance and speed; the others at 0.45 m 0.2 m/s
 YAW_DISTANCES_M, YAW_SPEEDS = (0.3, 0.45), (0.2,)  # the fast-yaw cells of pool and relief
 YAW_SUFFIX = " yaw"
@@ -100,8 +101,8 @@ class Spec(NamedTuple):
     def start_s(self) -> float:
         return YAW_START_S if self.fast_yaw else START_S
 
-    def scenario(self) -> scenarios.Scenario:
-        return scenarios.envelope(self.distance_m, self.speed, fast_yaw=self.fast_yaw)
+    def scenario(self) -> missions.Scenario:
+        return missions.envelope(self.distance_m, self.speed, fast_yaw=self.fast_yaw)
 
 
 _NAME = re.compile(r"(?P<condition>\S+) (?P<distance>\S+) m (?P<speed>\S+) m/s(?P<yaw> yaw)?")

@@ -1,6 +1,6 @@
 """The paper's pool experiments rerun in the simulator: Tables 2–6 (paper §3.1–3.4).
 
-Each row of a table is a scenario (``rovlib.sim.scenarios``) flown in closed loop
+Each row of a table is a scenario (``rovlib.missions``) flown in closed loop
 (``rovlib.loop``) with one of the paper's four measurement methods in the loop — its stereo
 vision, or the analogues of its "SLAM lasers", "SLAM stereo" and "SLAM IMU" set-ups
 (``rovlib.baselines``), or the real ORB-SLAM3 stereo as an external peer process (column
@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 from rovlib import cache, engine, loop, pipeline
 from rovlib import tables as tables_module
 from rovlib.errors import RovlibError, require_positive
-from rovlib.sim import scenarios
+from rovlib import missions
 
 METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four columns, in its order
 UNITS = {"heading": "deg s", "surge": "m", "distance": "m s"}
@@ -246,7 +246,7 @@ def flight_description(flight: Flight, settings: loop.LoopSettings, code: str,
     code version, the numeric libraries' versions (``environment_version``) and, for a peer
     column, the peer's (``peer_version``). The result cache's key (``rovlib.cache``)."""
     description = {  # the scenario flown: the constant rows of Tables 2-4 share one entry
-        "flight": {"scenario": scenarios.flown_as(flight.scenario),
+        "flight": {"scenario": missions.flown_as(flight.scenario),
                    "speed_m_s": float(flight.speed),
                    "column": flight.column, "seed": int(flight.seed),
                    "duration_s": None if flight.duration is None else float(flight.duration)},
@@ -258,7 +258,7 @@ def flight_description(flight: Flight, settings: loop.LoopSettings, code: str,
 
 
 def _fly(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log]:
-    s = scenarios.scenario(flight.scenario, flight.speed)
+    s = missions.scenario(flight.scenario, flight.speed)
     return flight, loop.run(s, flight.duration, flight_settings(flight, settings))
 
 
@@ -435,7 +435,7 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
     """Tables ``tables`` (2-5) for every column of ``columns`` over seeds 0..``seeds``-1.
 
     Every flight (scenario × speed × column × seed; Table 5's three rows share one flight, and
-    so do the constant rows of Tables 2-4 at a speed, ``scenarios.SAME_FLIGHT``) is one task,
+    so do the constant rows of Tables 2-4 at a speed, ``missions.SAME_FLIGHT``) is one task,
     all of them in one pool so that both cores stay busy: ``n_jobs`` joblib processes, or with ``scheduler`` a Dask cluster (``"local"``: a loopback ``LocalCluster`` of ``n_jobs``
     workers; ``"tcp://HOST:PORT"``: a running one; ``rovlib.engine``). A flight already in the
     result cache (``rovlib.cache``: keyed by the flight, every field of the settings it flies
@@ -478,9 +478,9 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
         resolved = loop.with_peer_vocabulary(dataclasses.replace(settings,
                                                                  method="orbslam3-stereo"))
         settings = dataclasses.replace(settings, vocabulary=resolved.vocabulary)
-    shared = {}  # one flight for the rows that share it (``scenarios.SAME_FLIGHT``)
+    shared = {}  # one flight for the rows that share it (``missions.SAME_FLIGHT``)
     for f in todo:
-        shared.setdefault(dataclasses.replace(f, scenario=scenarios.flown_as(f.scenario)),
+        shared.setdefault(dataclasses.replace(f, scenario=missions.flown_as(f.scenario)),
                           []).append(f)
     if progress:
         from_file = sum(f.key(code) in done and f not in todo for f in wanted)

@@ -57,7 +57,7 @@ from rovlib.rig import Lasers, Mount
 # its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
 from rovlib.measurements import InertialSample
 from rovlib.sim import conditions, recording
-from rovlib.sim.scenarios import Scenario, Setpoints
+from rovlib.missions import Scenario, Setpoints
 from rovlib.sim.sensors import InertialUnit
 from rovlib.sim.simulated_vehicle import BOTTOM_CLEARANCE_M, SimulatedVehicle
 from rovlib.sim.vehicle import PARAMETER_SETS

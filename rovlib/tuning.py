@@ -21,7 +21,7 @@ import numpy as np
 from rovlib import cache, control, fuzzy, loop
 from rovlib.errors import RovlibError
 from rovlib.sim import vehicle as vehicle_model
-from rovlib.sim.scenarios import Scenario
+from rovlib.missions import Scenario
 
 STEPS = {"heading": (0.0, 90.0), "surge": (0.0, 0.2), "distance": (0.4, 0.25)}
 STEP_AT_S = 2.0

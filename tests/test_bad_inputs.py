@@ -15,14 +15,15 @@ from rovlib import cache, runlog
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.images import numbering_gap, read_color, read_gray
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.recording import read_imu, read_truth
 
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     """Five rendered stereo pairs (0000..0004), their calib.yaml and truth.csv."""
-    return recording.simulate(scenarios.scenario("survey", 0.15),
+    return recording.simulate(missions.scenario("survey", 0.15),
                               tmp_path_factory.mktemp("bad-inputs") / "rec", 0.8)
 
 

@@ -14,7 +14,8 @@ from rovlib import bags, odometry, pipeline
 from rovlib.calibration import StereoCalibration
 from rovlib.cli import main
 from rovlib.errors import RovlibError
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 
 pytest.importorskip("rosbags")
 
@@ -27,7 +28,7 @@ def flight(tmp_path_factory):
     """Eight rendered frames of the survey at 5 frames/s (0.2 s apart, exact in ns), as a
     recording folder, and their stamps."""
     camera = recording.build_camera()
-    frames = recording.fly_window(scenarios.scenario("survey", 0.15), 29.6, FRAMES,
+    frames = recording.fly_window(missions.scenario("survey", 0.15), 29.6, FRAMES,
                                   camera=camera)
     out = tmp_path_factory.mktemp("flight")
     for side in ("left", "right"):

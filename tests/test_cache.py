@@ -8,7 +8,7 @@ import shutil
 import pytest
 
 from rovlib import cache, experiments, loop
-from rovlib.sim import scenarios
+from rovlib import missions
 from rovlib.cli import main
 
 DURATION = 1.0  # s: five loops, enough to have a row and a log
@@ -194,9 +194,9 @@ def test_a_flight_flown_by_other_code_or_libraries_is_refused_not_kept(monkeypat
 
 
 def test_the_scenarios_said_to_share_a_flight_ask_for_the_same_setpoints_all_along():
-    for name, same in scenarios.SAME_FLIGHT.items():
+    for name, same in missions.SAME_FLIGHT.items():
         for speed in (0.1, 0.2):
-            a, b = scenarios.scenario(name, speed), scenarios.scenario(same, speed)
+            a, b = missions.scenario(name, speed), missions.scenario(same, speed)
             assert a.duration_s == b.duration_s
             for t in [k * 0.1 for k in range(int(a.duration_s * 10) + 20)]:
                 assert a.setpoints(t) == b.setpoints(t), (name, speed, t)
@@ -213,7 +213,7 @@ def test_the_constant_rows_are_flown_once_and_score_as_each_flown_on_its_own(flo
                            ("constant-distance", "distance")):
         # the truth: the scenario flown on its own, by the loop, outside any campaign
         alone = experiments.Flight(name, 0.2, "stereo-fast", 0, DURATION)
-        log = loop.run(scenarios.scenario(name, 0.2), DURATION,
+        log = loop.run(missions.scenario(name, 0.2), DURATION,
                        experiments.flight_settings(alone, loop.LoopSettings()))
         row = next(f for f in flights if f["scenario"] == name and f["speed_m_s"] == 0.2)
         assert row[f"iae_{quantity}"] == loop.iae(log, quantity)

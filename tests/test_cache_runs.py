@@ -10,7 +10,7 @@ import pytest
 
 from rovlib import cache, envelope, experiments, feature_comparison, loop, tuning
 from rovlib.images import Frame
-from rovlib.sim import scenarios
+from rovlib import missions
 
 SECONDS = 1.0  # five loops
 
@@ -46,27 +46,27 @@ def same_log(a, b, timings=True):
 
 def test_a_run_is_flown_once_and_read_back_as_flown(flown):
     truth = loop.LoopSettings(measurement="truth")
-    first = cache.run(scenarios.scenario("combined", 0.2), SECONDS, truth)
-    again = cache.run(scenarios.scenario("combined", 0.2), SECONDS, truth)
+    first = cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
+    again = cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     assert len(flown) == 1 and same_log(first, again)
     # the independent truth: the same run flown anew, with no cache at all
-    assert same_log(again, loop.run(scenarios.scenario("combined", 0.2), SECONDS, truth),
+    assert same_log(again, loop.run(missions.scenario("combined", 0.2), SECONDS, truth),
                     timings=False)
 
 
 def test_anything_that_changes_a_run_flies_it_anew(flown):
     truth = loop.LoopSettings(measurement="truth")
-    cache.run(scenarios.scenario("combined", 0.2), SECONDS, truth)
-    changed = [(scenarios.scenario("combined", 0.1), SECONDS, truth),  # the scenario's speed
-               (scenarios.scenario("survey", 0.2), SECONDS, truth),  # another scenario
-               (scenarios.scenario("combined", 0.2), 2 * SECONDS, truth),  # the duration
-               (scenarios.scenario("combined", 0.2), SECONDS,  # a setting deep inside
+    cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
+    changed = [(missions.scenario("combined", 0.1), SECONDS, truth),  # the scenario's speed
+               (missions.scenario("survey", 0.2), SECONDS, truth),  # another scenario
+               (missions.scenario("combined", 0.2), 2 * SECONDS, truth),  # the duration
+               (missions.scenario("combined", 0.2), SECONDS,  # a setting deep inside
                 loop.LoopSettings(measurement="truth", gains={"surge_ki": 0.3},
                                   controller="rovlib")),
-               (scenarios.scenario("combined", 0.2), SECONDS,
+               (missions.scenario("combined", 0.2), SECONDS,
                 loop.LoopSettings(measurement="truth", seed=1)),
-               (scenarios.envelope(0.3, 0.2), SECONDS, truth),
-               (scenarios.envelope(0.3, 0.2, fast_yaw=True), SECONDS, truth),
+               (missions.envelope(0.3, 0.2), SECONDS, truth),
+               (missions.envelope(0.3, 0.2, fast_yaw=True), SECONDS, truth),
                (tuning.step_scenario("heading", SECONDS), SECONDS, truth)]
     for scenario, duration, settings in changed:
         cache.run(scenario, duration, settings)
@@ -78,20 +78,20 @@ def test_anything_that_changes_a_run_flies_it_anew(flown):
 
 def test_a_run_of_other_code_or_a_torn_entry_is_flown_again(flown, monkeypatch):
     truth = loop.LoopSettings(measurement="truth")
-    cache.run(scenarios.scenario("combined", 0.2), SECONDS, truth)
+    cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     [entry] = cache.entries(kinds=(cache.RUNS,))
     entry.write_bytes(entry.read_bytes()[:100])  # torn
-    cache.run(scenarios.scenario("combined", 0.2), SECONDS, truth)
+    cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     assert len(flown) == 2
     monkeypatch.setattr(experiments, "code_version", lambda: "0" * 16)
-    cache.run(scenarios.scenario("combined", 0.2), SECONDS, truth)
+    cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     assert len(flown) == 3
 
 
 def test_a_scenario_made_by_hand_or_the_cache_off_flies_every_time(flown, monkeypatch):
     truth = loop.LoopSettings(measurement="truth")
-    made = scenarios.scenario("combined", 0.2)
-    by_hand = scenarios.Scenario("mine", None, ("heading",), 0.1, 5.0, "", made._profile)
+    made = missions.scenario("combined", 0.2)
+    by_hand = missions.Scenario("mine", None, ("heading",), 0.1, 5.0, "", made._profile)
     cache.run(by_hand, SECONDS, truth)
     cache.run(by_hand, SECONDS, truth)
     assert len(flown) == 2 and cache.entries() == []
@@ -103,11 +103,11 @@ def test_a_scenario_made_by_hand_or_the_cache_off_flies_every_time(flown, monkey
 
 def test_equal_recipes_ask_equal_setpoints_and_different_profiles_have_different_recipes():
     """What makes a run's key sound: a recipe says everything that shapes the profile."""
-    made = [scenarios.scenario(n, s) for n in scenarios.NAMES for s in (0.1, 0.2)]
-    made += [scenarios.envelope(d, s, y, t) for d in (0.2, 0.45) for s in (0.1, 0.2)
+    made = [missions.scenario(n, s) for n in missions.NAMES for s in (0.1, 0.2)]
+    made += [missions.envelope(d, s, y, t) for d in (0.2, 0.45) for s in (0.1, 0.2)
              for y in (False, True) for t in (20.0, 30.0)]
     made += [tuning.step_scenario(c, t) for c in tuning.STEPS for t in (20.0, 25.0)]
-    made += [scenarios.scenario("envelope", 0.2, 0.45)]  # the same as envelope(0.45, 0.2)
+    made += [missions.scenario("envelope", 0.2, 0.45)]  # the same as envelope(0.45, 0.2)
 
     def profile(s):
         return s.duration_s, [tuple(vars(s.setpoints(k * 0.05)).values())

@@ -15,14 +15,15 @@ from rovlib.calibration import StereoCalibration, pair_files
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.images import read_gray
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 
 COLUMNS = ("u", "v", "w", "p", "q", "r", "distance_m", "surge_filtered_m_s")
 
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    folder = recording.simulate(scenarios.scenario("survey", 0.15),
+    folder = recording.simulate(missions.scenario("survey", 0.15),
                                 tmp_path_factory.mktemp("formats") / "rec", 1.2)
     return folder, StereoCalibration.load(folder / "calib.yaml")
 

@@ -14,7 +14,8 @@ import pytest
 
 from rovlib import runlog
 from rovlib.cli import INTERRUPTED, TERMINATED
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.ardusub import ArduSubStub
 from test_mavlink import free_port, wait_for
 
@@ -61,7 +62,7 @@ def test_a_signal_mid_run_ends_it_in_one_line_with_the_log_whole(tmp_path):
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    return recording.simulate(scenarios.scenario("constant-surge", 0.2),
+    return recording.simulate(missions.scenario("constant-surge", 0.2),
                               tmp_path_factory.mktemp("signals") / "rec", 1.0)
 
 

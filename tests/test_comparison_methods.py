@@ -7,7 +7,7 @@ import pytest
 from rovlib import experiments, loop
 from rovlib.baselines.imu_mono import ImuMonoOdometry
 from rovlib.cli import main
-from rovlib.sim import scenarios
+from rovlib import missions
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
 # |distance_raw - truth| (median, p90) in mm per method, over the whole 36 s run and over the 4 s
@@ -23,7 +23,7 @@ DISTANCE_TOLERANCE_MM = {
 
 @pytest.fixture(scope="module")
 def distance_runs():
-    s = scenarios.scenario("variable-distance", 0.1)
+    s = missions.scenario("variable-distance", 0.1)
     return {m: loop.run(s, 36.0, loop.LoopSettings(method=m)) for m in loop.VISION_METHODS}
 
 
@@ -77,7 +77,7 @@ def test_imu_mono_prior_is_not_the_start():
     from rovlib.baselines.imu_mono import PRIOR_DISTANCE_M
     from rovlib.sim import recording
 
-    s = scenarios.scenario("constant-surge", 0.2)
+    s = missions.scenario("constant-surge", 0.2)
     camera = recording.build_camera(recording.Rig(), 0)
     start = recording.axis_distance(camera, recording.start_pose(camera, s))
     pilot = loop.Pilot(loop.LoopSettings(method="imu"), camera.calibration,

@@ -14,7 +14,8 @@ import pytest
 from rovlib import datasets, trajectory
 from rovlib.cli import main
 from rovlib.errors import RovlibError
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 
 FRAMES = 8
 COMPONENTS = ("u", "v", "w", "p", "q", "r")
@@ -23,7 +24,7 @@ COMPONENTS = ("u", "v", "w", "p", "q", "r")
 @pytest.fixture(scope="module")
 def flight():
     camera = recording.build_camera()
-    frames = recording.fly_window(scenarios.scenario("survey", 0.15), 29.6, FRAMES,
+    frames = recording.fly_window(missions.scenario("survey", 0.15), 29.6, FRAMES,
                                   camera=camera)
     return {"frames": frames, "calibration": camera.calibration,
             "pairs": [f.images for f in frames],

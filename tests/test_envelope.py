@@ -15,7 +15,8 @@ import pytest
 
 from rovlib import envelope
 from rovlib.errors import RovlibError
-from rovlib.sim import conditions, scenarios
+from rovlib import missions
+from rovlib.sim import conditions
 from rovlib.sim.camera import camera_twist
 
 matplotlib.use("Agg")
@@ -27,8 +28,8 @@ def test_the_study_is_the_issue_grid_and_keeps_the_published_names():
     names = [s.name for s in specs]
     assert len(names) == len(set(names)) == 2 * 4 * 3 + 2 * 2 + (len(conditions.NAMES) - 2)
     for condition in ("pool", "relief"):
-        for d in scenarios.ENVELOPE_DISTANCES_M:
-            for v in scenarios.ENVELOPE_SPEEDS:
+        for d in missions.ENVELOPE_DISTANCES_M:
+            for v in missions.ENVELOPE_SPEEDS:
                 assert f"{condition} {d:g} m {v:g} m/s" in names
         assert {f"{condition} {d:g} m 0.2 m/s yaw" for d in (0.3, 0.45)} <= set(names)
     assert [n for n in names if n.endswith(" yaw")] == [

@@ -17,7 +17,8 @@ from rovlib.baselines.mono import MonoOdometry
 from rovlib.errors import RovlibError
 from rovlib.measurements import ImuSample
 from rovlib.rig import Lasers, Mount
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.camera import StereoCamera, simulated_calibration
 from rovlib.sim.recording import Rig, build_camera
 from rovlib.sim.scene import Seabed, uniform_texture
@@ -181,7 +182,7 @@ def test_the_twist_is_linear_in_the_axis_distance():
 def test_laser_mono_measures_the_camera_velocity_on_a_survey(tilt_deg):
     rig = Rig(lasers=True, tilt_rad=math.radians(tilt_deg))
     camera = build_camera(rig)
-    frames = list(recording.fly(scenarios.scenario("survey", 0.15), duration=3.0, rig=rig,
+    frames = list(recording.fly(missions.scenario("survey", 0.15), duration=3.0, rig=rig,
                                 camera=camera))
     odometry = LaserMonoOdometry(camera.calibration, tilt_rad=rig.tilt_rad)
     estimates = []
@@ -231,7 +232,7 @@ def test_bad_frames_give_invalid_estimates_with_reasons_and_no_nan(small):
 def test_without_dots_there_is_no_distance_and_no_velocity():
     rig = Rig(lasers=False)
     camera = build_camera(rig)
-    frames = list(recording.fly(scenarios.scenario("survey", 0.15), duration=0.6, rig=rig,
+    frames = list(recording.fly(missions.scenario("survey", 0.15), duration=0.6, rig=rig,
                                 camera=camera))
     odometry = LaserMonoOdometry(camera.calibration)
     for estimate in [odometry.process(*frame.images) for frame in frames][1:]:

@@ -15,14 +15,15 @@ import pytest
 from rovlib import control, loop, runlog, sources
 from rovlib.cli import main
 from rovlib.errors import RovlibError
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
 
 
 def test_run_log_is_written_as_the_loop_runs_and_matches_the_log(tmp_path):
     path = tmp_path / "run.csv"
-    log = loop.run(scenarios.scenario("constant-surge", 0.2), 3.0, log_path=path)
+    log = loop.run(missions.scenario("constant-surge", 0.2), 3.0, log_path=path)
     record = runlog.read_log(path)
     assert not record.truncated and len(record) == len(log) == 16
     assert record.metadata["scenario"] == "constant-surge"
@@ -30,7 +31,7 @@ def test_run_log_is_written_as_the_loop_runs_and_matches_the_log(tmp_path):
         assert np.allclose(record[column], log[column], equal_nan=True)
     assert loop.iae(record, "distance") == pytest.approx(loop.iae(log, "distance"))
     with pytest.raises(RovlibError, match="exists"):
-        loop.run(scenarios.scenario("constant-surge", 0.2), 1.0, log_path=path)
+        loop.run(missions.scenario("constant-surge", 0.2), 1.0, log_path=path)
     assert len(runlog.read_log(path)) == 16  # the refused run touched nothing
 
 
@@ -59,7 +60,7 @@ def test_killing_a_run_keeps_every_completed_loop(tmp_path):
 
 
 def test_injected_faults_are_counted_and_never_reach_a_thruster():
-    log = loop.run(scenarios.scenario("constant-surge", 0.2), 12.0,
+    log = loop.run(missions.scenario("constant-surge", 0.2), 12.0,
                    frame_faults={"drop": 0.1, "black": 0.1, "stuck": 0.1},
                    sensor_faults={"compass": [2.0, 2.2, 5.0], "depth": [3.0]})
     s = log.summary
@@ -78,7 +79,7 @@ def test_injected_faults_are_counted_and_never_reach_a_thruster():
 def test_lost_vision_holds_then_goes_safe_holding_depth_and_recovers():
     black = set(range(20, 45))  # frames 4.0-8.8 s black
     settings = loop.LoopSettings(vision_timeout_s=1.0)
-    log = loop.run(scenarios.scenario("constant-surge", 0.2), 14.0, settings,
+    log = loop.run(missions.scenario("constant-surge", 0.2), 14.0, settings,
                    frame_faults={"black": black})
     t, safe, status = log["t"], log["safe"] == 1, log["status"]
     lost = (t >= 4.0) & (t < 9.0)
@@ -94,8 +95,8 @@ def test_lost_vision_holds_then_goes_safe_holding_depth_and_recovers():
 
 
 def test_a_setpoint_change_mid_run_is_followed():
-    s = scenarios.scenario("constant-surge", 0.2)
-    changed = scenarios.with_changes(s, ["6:surge=0.1", "6:distance=0.3"])
+    s = missions.scenario("constant-surge", 0.2)
+    changed = missions.with_changes(s, ["6:surge=0.1", "6:distance=0.3"])
     log = loop.run(s, 20.0, loop.LoopSettings(measurement="truth"), setpoints=changed)
     t = log["t"]
     assert np.all(log["surge_setpoint_m_s"][t < 6] == 0.2)
@@ -105,7 +106,7 @@ def test_a_setpoint_change_mid_run_is_followed():
     assert np.abs(log["distance_m"][late] - 0.3).max() < 0.02
     for bad in (["6:roll=1"], ["x:surge=0.1"], ["6:surge=nan"]):
         with pytest.raises(RovlibError, match="setpoint change"):
-            scenarios.with_changes(s, bad)
+            missions.with_changes(s, bad)
 
 
 class _SlowVision:
@@ -126,22 +127,22 @@ def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypa
     original = loop.vision_method
     monkeypatch.setattr(loop, "vision_method",
                         lambda *args, **kwargs: _SlowVision(original(*args, **kwargs), 0.45))
-    log = loop.run(scenarios.scenario("constant-surge", 0.2), 1.0)
+    log = loop.run(missions.scenario("constant-surge", 0.2), 1.0)
     assert log.summary["overruns"] == len(log) == 6
     assert log["overrun"].all()
-    log = loop.run(scenarios.scenario("constant-surge", 0.2), 2.0, realtime=True)
+    log = loop.run(missions.scenario("constant-surge", 0.2), 2.0, realtime=True)
     # each loop takes > 2 periods: the next tick is gone by then and is skipped, never queued
     assert log.summary["missed_ticks"] >= 4 and len(log) <= 6
 
 
 def test_the_same_loop_runs_on_a_recording(tmp_path):
-    folder = recording.simulate(scenarios.scenario("survey", 0.15), tmp_path / "rec", 3.0)
+    folder = recording.simulate(missions.scenario("survey", 0.15), tmp_path / "rec", 3.0)
     source = sources.RecordingSource(folder / "left", folder / "right")
     from rovlib.calibration import StereoCalibration
 
     calibration = StereoCalibration.load(folder / "calib.yaml")
     vehicle = loop.DryRunVehicle()
-    s = scenarios.scenario("survey", 0.15)
+    s = missions.scenario("survey", 0.15)
     log = loop.fly(source, vehicle, s.setpoints, 3.0, loop.LoopSettings(), calibration)
     truth = recording.read_truth(folder / "truth.csv")
     valid = log["vision_valid"][1:-1] == 1
@@ -152,11 +153,11 @@ def test_the_same_loop_runs_on_a_recording(tmp_path):
 
 
 def test_a_camera_that_stops_delivering_ends_in_the_safe_state(tmp_path):
-    folder = recording.simulate(scenarios.scenario("constant-surge", 0.2), tmp_path / "rec", 2.0)
+    folder = recording.simulate(missions.scenario("constant-surge", 0.2), tmp_path / "rec", 2.0)
     from rovlib.calibration import StereoCalibration
 
     source = sources.RecordingSource(folder / "left", folder / "right")  # 11 frames, then none
-    log = loop.fly(source, loop.DryRunVehicle(), scenarios.scenario("constant-surge").setpoints,
+    log = loop.fly(source, loop.DryRunVehicle(), missions.scenario("constant-surge").setpoints,
                    6.0, loop.LoopSettings(vision_timeout_s=1.0),
                    StereoCalibration.load(folder / "calib.yaml"))
     t, status = log["t"], log["status"]
@@ -186,7 +187,7 @@ def test_live_command_summary_and_errors(tmp_path, capsys):
 
 
 def test_live_command_dry_run_on_a_recording(tmp_path, capsys):
-    folder = recording.simulate(scenarios.scenario("survey", 0.15), tmp_path / "rec", 2.0)
+    folder = recording.simulate(missions.scenario("survey", 0.15), tmp_path / "rec", 2.0)
     path = tmp_path / "dry.csv"
     assert main(["live", "--scenario", "survey", "--duration", "2", "--log", str(path),
                  "--recording", str(folder / "left"), str(folder / "right"), "--calib",
@@ -223,7 +224,7 @@ def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
 def test_the_bottom_stops_the_vehicle_and_the_touch_is_counted():
     settings = loop.LoopSettings()
     camera = recording.build_camera(settings.rig, 0)
-    eta = recording.start_pose(camera, scenarios.scenario("constant-distance"))
+    eta = recording.start_pose(camera, missions.scenario("constant-distance"))
     eta[2] += 0.4 - 0.07  # cameras 7 cm above the bottom
     vehicle = loop.SimulatedVehicle(settings, camera, eta)
     down = control.normalised_mix(vehicle.layout, 0.0, 0.0, 1.0)  # full thrust downwards
@@ -235,7 +236,7 @@ def test_the_bottom_stops_the_vehicle_and_the_touch_is_counted():
 
 
 def test_surge_integral_action_removes_the_pds_drag_offset():
-    s = scenarios.scenario("constant-surge", 0.2)
+    s = missions.scenario("constant-surge", 0.2)
 
     def offset(ki):
         log = loop.run(s, 40.0, loop.LoopSettings(measurement="truth", surge_integral=ki))

@@ -8,7 +8,7 @@ import pytest
 from rovlib import control, experiments, loop
 from rovlib.cli import main
 from rovlib.errors import RovlibError
-from rovlib.sim import scenarios
+from rovlib import missions
 from rovlib.sim.vehicle import VIDEORAY_PRO3
 
 LAYOUT = VIDEORAY_PRO3.thrusters
@@ -80,7 +80,7 @@ def test_iae_against_a_hand_computed_integral():
 
 
 def test_heading_step_settles_with_the_papers_factors():
-    log = loop.run(scenarios.scenario("variable-heading", 0.2), 58.0,
+    log = loop.run(missions.scenario("variable-heading", 0.2), 58.0,
                    loop.LoopSettings(measurement="truth"))
     late = (log["t"] > 50) & (log["t"] < 58)
     error = (log["heading_setpoint_deg"] - log["heading_deg"] + 180) % 360 - 180
@@ -90,7 +90,7 @@ def test_heading_step_settles_with_the_papers_factors():
 
 
 def test_stereo_in_the_loop_measures_and_commands_finite(monkeypatch):
-    log = loop.run(scenarios.scenario("constant-distance", 0.1), 6.0, loop.LoopSettings())
+    log = loop.run(missions.scenario("constant-distance", 0.1), 6.0, loop.LoopSettings())
     assert log["vision_valid"][1:].mean() > 0.9
     for column in ("yaw_command", "surge_command", "heave_command", "surge_filtered_m_s",
                    "distance_filtered_m"):
@@ -107,7 +107,7 @@ def test_blind_cameras_never_reach_the_thrusters_as_nan(monkeypatch):
         return image, image, None
 
     monkeypatch.setattr(StereoCamera, "render", black)
-    log = loop.run(scenarios.scenario("constant-surge", 0.2), 4.0, loop.LoopSettings())
+    log = loop.run(missions.scenario("constant-surge", 0.2), 4.0, loop.LoopSettings())
     assert not log["vision_valid"].any()
     for column in ("yaw_command", "surge_command", "heave_command"):
         assert np.all(np.isfinite(log[column]))
@@ -158,7 +158,7 @@ def test_the_loops_cpu_time_leaves_out_waiting_which_its_wall_time_counts(monkey
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # one thread: its CPU time cannot exceed the wall time it runs in
     try:
-        log = loop.run(scenarios.scenario("combined", 0.2), 1.0, loop.LoopSettings())
+        log = loop.run(missions.scenario("combined", 0.2), 1.0, loop.LoopSettings())
     finally:
         cv2.setNumThreads(threads)
     wall, cpu = np.asarray(log["loop_ms"]), np.asarray(log["loop_cpu_ms"])

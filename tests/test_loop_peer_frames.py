@@ -10,7 +10,8 @@ from rovlib.errors import RovlibError
 from rovlib.measurements import InertialSample
 from rovlib.orbslam3 import frames_per_loop
 from rovlib.pipeline import Estimate
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.simulated_vehicle import SimulatedVehicle
 from rovlib.sources import StereoFrame
 
@@ -67,7 +68,7 @@ class StandIn:
 def fly_stand_in(monkeypatch, duration=2.0):
     settings = loop.LoopSettings(method="orbslam3-mono-imu", vocabulary="unused")
     camera = recording.build_camera()
-    scenario = scenarios.scenario("constant-surge", 0.1)
+    scenario = missions.scenario("constant-surge", 0.1)
     vehicle = SimulatedVehicle(settings, camera, recording.start_pose(camera, scenario))
     method = StandIn(vehicle)
     monkeypatch.setattr(loop, "vision_method", lambda *args, **kwargs: method)

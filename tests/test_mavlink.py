@@ -19,7 +19,8 @@ from rovlib import runlog
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.mavlink import MavlinkVehicle, manual_control, parse_vehicle
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.ardusub import ArduSubStub
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -226,7 +227,7 @@ def test_a_refused_arming_is_named(link):
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    return recording.simulate(scenarios.scenario("constant-surge", 0.2),
+    return recording.simulate(missions.scenario("constant-surge", 0.2),
                               tmp_path_factory.mktemp("mavlink") / "rec", 1.0)
 
 

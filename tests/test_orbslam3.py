@@ -26,7 +26,7 @@ from rovlib.errors import RovlibError
 from rovlib.images import read_gray
 from rovlib.sim.camera import simulated_calibration
 from rovlib.sim.recording import Frame, interval_twist, read_truth, simulate
-from rovlib.sim.scenarios import scenario
+from rovlib.missions import scenario
 from rovlib.sim.vocabulary_frames import SEEDS, training_images
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -528,10 +528,10 @@ def assert_no_peer_left(watch):
 @needs_peer
 def test_orbslam3_stereo_in_the_closed_loop_measures_against_truth(vocabulary):
     from rovlib import loop
-    from rovlib.sim import scenarios
+    from rovlib import missions
 
     watch = PeerWatch()
-    log = loop.run(scenarios.scenario("variable-surge", 0.2), 8.0, peer_settings(vocabulary),
+    log = loop.run(missions.scenario("variable-surge", 0.2), 8.0, peer_settings(vocabulary),
                    on_loop=watch)
     assert_no_peer_left(watch)
     s = log.summary
@@ -562,14 +562,14 @@ def test_orbslam3_stereo_in_the_closed_loop_measures_against_truth(vocabulary):
 @pytest.mark.parametrize("fault", ["kill", "hang"])
 def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(vocabulary, fault):
     from rovlib import loop
-    from rovlib.sim import scenarios
+    from rovlib import missions
 
     def strike(t, process):
         if abs(t - 1.0) < 1e-6:
             os.kill(process.pid, signal.SIGKILL if fault == "kill" else signal.SIGSTOP)
 
     watch = PeerWatch(strike)
-    log = loop.run(scenarios.scenario("variable-surge", 0.2), 6.0, peer_settings(vocabulary),
+    log = loop.run(missions.scenario("variable-surge", 0.2), 6.0, peer_settings(vocabulary),
                    on_loop=watch)
     assert_no_peer_left(watch)
     t, status = log["t"], log["status"]
@@ -594,7 +594,7 @@ def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(voc
 @pytest.mark.parametrize("interruption", [KeyboardInterrupt, RuntimeError])
 def test_the_peer_ends_with_a_run_that_is_interrupted_or_fails(vocabulary, interruption):
     from rovlib import loop
-    from rovlib.sim import scenarios
+    from rovlib import missions
 
     def stop(t, process):
         if t >= 0.4:
@@ -602,7 +602,7 @@ def test_the_peer_ends_with_a_run_that_is_interrupted_or_fails(vocabulary, inter
 
     watch = PeerWatch(stop)
     with pytest.raises(interruption):
-        loop.run(scenarios.scenario("variable-surge", 0.2), 5.0, peer_settings(vocabulary),
+        loop.run(missions.scenario("variable-surge", 0.2), 5.0, peer_settings(vocabulary),
                  on_loop=watch)
     assert_no_peer_left(watch)
 

@@ -15,7 +15,8 @@ from rovlib.calibration import StereoCalibration, pair_files
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.camera import simulated_calibration
 
 # Rendered windows of flights (scenario, speed m/s, start s, frames), rendered once per module:
@@ -61,7 +62,7 @@ def camera():
 
 @pytest.fixture(scope="module")
 def windows(camera):
-    return {name: recording.fly_window(scenarios.scenario(s, speed), start, n, camera=camera)
+    return {name: recording.fly_window(missions.scenario(s, speed), start, n, camera=camera)
             for name, (s, speed, start, n) in WINDOWS.items()}
 
 
@@ -345,7 +346,7 @@ def test_fast_holds_at_close_range_against_the_rendered_truth(camera):
     # the envelope's closest cell (issue 16): 0.2 m at 0.2 m/s, ~170 px of image motion a frame,
     # the right camera sees under half of the left image; before: 1 in 8 intervals lost and the
     # surge error 9.6 / 26 mm/s (median / p90) over 40 intervals
-    flight = recording.fly_window(scenarios.envelope(0.2, 0.2), 5.0, 7, camera=camera)
+    flight = recording.fly_window(missions.envelope(0.2, 0.2), 5.0, 7, camera=camera)
     truth = recording.truth_rows(flight)
     vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
     estimates = [vision.process(*frame.images) for frame in flight]
@@ -369,7 +370,7 @@ def test_fast_follows_a_right_camera_that_fires_late():
     # between the two exposures (0.2 m/s at 0.45 m); the same-row test rejected every LK match
     # and the row search found wrong ones: 8 % of the intervals valid, all of them ~200 mm/s off
     camera = recording.build_camera(recording.Rig(condition="skew-10ms"))
-    flight = recording.fly_window(scenarios.envelope(0.45, 0.2), 5.0, 6, camera=camera)
+    flight = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 6, camera=camera)
     estimates, surge = _surge_errors(flight, pipeline.FAST, camera.calibration)
     assert all(e.valid for e in estimates[1:]), [e.reason for e in estimates]
     assert max(surge) < 5, surge  # envelope cell, 25 intervals: 0.46 / 1.04 mm/s median / p90
@@ -385,7 +386,7 @@ def test_fast_follows_a_right_camera_that_fires_late():
 
 
 def test_phase_correlation_finds_a_known_row_shift(camera):
-    frame = recording.fly_window(scenarios.envelope(0.45, 0.2), 5.0, 1, camera=camera)[0]
+    frame = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 1, camera=camera)[0]
     vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
     left = vision.rectifier.rectify(*frame.images)[0]
     for shift in (-3.0, 1.0, 1.5, 5.0):  # rectified px; the right image moved by a known warp
@@ -401,7 +402,7 @@ def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
     # disparity plane of the matched points gave the rest depths off by centimetres on the
     # rocks, and the surge error was 3.3 / 7.2 mm/s (median / p90) over the envelope cell
     camera = recording.build_camera(recording.Rig(condition="relief"))
-    flight = recording.fly_window(scenarios.envelope(0.2, 0.2), 5.0, 9, camera=camera)
+    flight = recording.fly_window(missions.envelope(0.2, 0.2), 5.0, 9, camera=camera)
     estimates, surge = _surge_errors(flight, pipeline.FAST, camera.calibration)
     assert all(e.valid for e in estimates[1:]), [e.reason for e in estimates]
     assert np.median(surge) < 2.5, surge  # envelope cell, 25 intervals: 1.34 / 2.97 mm/s
@@ -420,7 +421,7 @@ def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
     # speed) = 30 mm/s here (docs/design.md § Out of sample); the intervals the test calls
     # invalid are the worse ones
     camera = recording.build_camera(recording.Rig(condition="relief"))
-    flight = recording.fly_window(scenarios.envelope(0.2, 0.3), 5.0, 26, camera=camera)
+    flight = recording.fly_window(missions.envelope(0.2, 0.3), 5.0, 26, camera=camera)
     truth = recording.truth_rows(flight)
     errors, valid, reasons = {}, {}, {}
     for name, settings in (("fast", pipeline.FAST),
@@ -443,7 +444,7 @@ def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
 def test_odometry_with_the_gyro_of_imu_csv(tmp_path, capsys):
     # a recording with its inertial unit (imu.csv, 100 Hz, body axes): fast-gyro takes the
     # camera's rates from it, vision the rest; scored against the recording's truth
-    folder = recording.simulate(scenarios.scenario("survey", 0.2), tmp_path / "rec", duration=3.0,
+    folder = recording.simulate(missions.scenario("survey", 0.2), tmp_path / "rec", duration=3.0,
                                 progress=False)
     truth = recording.read_truth(folder / "truth.csv")
     common = ["odometry", "--left", str(folder / "left/*.png"), "--right",

@@ -9,7 +9,7 @@ import pytest
 from rovlib import loop, rovlib_control, tuning
 from rovlib.errors import RovlibError
 from rovlib.measurements import ImuSample
-from rovlib.sim import scenarios
+from rovlib import missions
 from rovlib.vehicles import Readings
 
 
@@ -80,7 +80,7 @@ def test_nan_gyro_and_compass_never_reach_a_thruster():
 
 
 def test_rovlib_preset_holds_surge_and_heading_on_the_true_state():
-    log = loop.run(scenarios.scenario("constant-surge", 0.2), 24.0,
+    log = loop.run(missions.scenario("constant-surge", 0.2), 24.0,
                    loop.LoopSettings(measurement="truth", controller="rovlib"))
     late = log["t"] > 12
     surge_error = log["surge_m_s"][late] - 0.2
@@ -144,7 +144,7 @@ def test_distance_reference_ramps_and_brakes_without_integrating():
 
 
 def test_the_least_iae_of_a_step_is_the_triangle_a_rate_limited_chase_leaves():
-    from rovlib.sim.scenarios import Scenario
+    from rovlib.missions import Scenario
 
     rates = {"heading": 45.0}
     step = tuning.step_scenario("heading", 40.0)  # 0 -> 90 deg at 2 s

@@ -15,7 +15,8 @@ from rovlib import kinematics, loop
 from rovlib.calibration import StereoCalibration, rotation_angle_deg
 from rovlib.cli import main
 from rovlib.errors import RovlibError
-from rovlib.sim import conditions, recording, scenarios
+from rovlib import missions
+from rovlib.sim import conditions, recording
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import CLEAR_WATER, POOL, StereoCamera
 from rovlib.sim.scene import Box, Seabed, uniform_texture
@@ -72,13 +73,13 @@ def test_pool_is_the_default(pool):
 
 
 def test_envelope_scenarios_hold_a_cell_and_step_the_heading():
-    cell = scenarios.scenario("envelope", 0.3, distance=0.2)
-    assert cell.setpoints(12.0) == scenarios.Setpoints(0.0, 0.3, 0.2)
-    yaw = scenarios.envelope(0.6, 0.1, fast_yaw=True)
+    cell = missions.scenario("envelope", 0.3, distance=0.2)
+    assert cell.setpoints(12.0) == missions.Setpoints(0.0, 0.3, 0.2)
+    yaw = missions.envelope(0.6, 0.1, fast_yaw=True)
     headings = [math.degrees(yaw.setpoints(t).heading_rad) for t in (1, 7, 13, 19, 25)]
     assert headings == pytest.approx([0, 90, 0, -90, 0]) and yaw.name == "envelope-yaw"
     with pytest.raises(RovlibError, match="own distance profile"):
-        scenarios.scenario("survey", distance=0.3)
+        missions.scenario("survey", distance=0.3)
 
 
 # --- timing: trigger skew and exposure ------------------------------------------------------------
@@ -94,7 +95,7 @@ def test_advance_is_the_screw_motion_and_close_to_the_physics():
     # constant-twist pose is within 0.1 mm and 0.05 deg of the integrated one.
     vehicle = Vehicle(PARAMETER_SETS["videoray"], dt=recording.PHYSICS_DT_S,
                       eta0=np.array([0, 0, 1.5, 0, 0, 0.0]), nu0=np.array([0.2, 0, 0, 0, 0, 0.5]))
-    demands = Autopilot().demands(scenarios.Setpoints(math.radians(90), 0.3, 0.4), 0.0, 0.5, 0.2,
+    demands = Autopilot().demands(missions.Setpoints(math.radians(90), 0.3, 0.4), 0.0, 0.5, 0.2,
                                   0.5, 0.0, 0.2)
     commands = vehicle.layout.mix(surge=demands[0], yaw=demands[1], heave=demands[2])
     eta, nu = vehicle.eta.copy(), vehicle.nu.copy()
@@ -298,7 +299,7 @@ def test_closed_loop_flies_a_condition_with_its_calibration_and_skew(monkeypatch
 
     monkeypatch.setattr(loop, "vision_method", spy)
     rig = recording.Rig(condition="wrong-baseline+skew-10ms")
-    log = loop.run(scenarios.envelope(0.3, 0.2), duration=0.4, settings=loop.LoopSettings(rig=rig),
+    log = loop.run(missions.envelope(0.3, 0.2), duration=0.4, settings=loop.LoopSettings(rig=rig),
                    on_loop=lambda row, frame, pilot: frames.append(frame))
     assert frames[-1].skew_s == pytest.approx(0.01) and len(log) == 3
     true = recording.build_camera(recording.Rig(), 0).calibration

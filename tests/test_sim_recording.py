@@ -10,15 +10,16 @@ from rovlib.calibration import StereoCalibration
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
-from rovlib.sim import conditions, recording, scenarios
+from rovlib import missions
+from rovlib.sim import conditions, recording
 from rovlib.sim.sensors import InertialUnit
 from rovlib.kinematics import rotation_matrix
 
 
 def test_scenarios_span_the_papers_ranges():
-    for name in scenarios.NAMES:
-        s = scenarios.scenario(name, 0.1)
-        series = scenarios.setpoint_series(s, np.arange(0, s.duration_s, 1.0))
+    for name in missions.NAMES:
+        s = missions.scenario(name, 0.1)
+        series = missions.setpoint_series(s, np.arange(0, s.duration_s, 1.0))
         heading, surge, distance = np.degrees(series[:, 0]), series[:, 1], series[:, 2]
         assert distance.min() >= 0.2 - 1e-12 and distance.max() <= 0.6 + 1e-12
         assert surge.min() >= 0 and surge.max() <= 0.1 + 1e-12
@@ -28,26 +29,26 @@ def test_scenarios_span_the_papers_ranges():
             assert distance.min() == pytest.approx(0.2) and distance.max() == pytest.approx(0.6)
         if name.startswith("constant"):
             assert np.ptp(series, axis=0).max() == 0
-    assert scenarios.scenario("combined").table == 5
+    assert missions.scenario("combined").table == 5
 
 
 def test_setpoints_hold_after_the_end_and_bad_names_are_listed():
-    s = scenarios.scenario("variable-heading")
+    s = missions.scenario("variable-heading")
     assert s.setpoints(1e6) == s.setpoints(s.duration_s)
     with pytest.raises(RovlibError, match="known: variable-heading, constant-heading"):
-        scenarios.scenario("zigzag")
+        missions.scenario("zigzag")
     with pytest.raises(RovlibError, match="speed must be positive"):
-        scenarios.scenario("combined", speed=0)
+        missions.scenario("combined", speed=0)
     with pytest.raises(RovlibError, match="envelope"):
-        scenarios.scenario("combined", speed=3)
+        missions.scenario("combined", speed=3)
 
 
 def test_autopilot_settles_each_step_of_a_distance_and_a_heading_scenario():
     for name, index, tolerance in (("variable-distance", 2, 0.01), ("variable-heading", 0, 2.0)):
-        s = scenarios.scenario(name, 0.2)
-        frames = list(recording.fly(s, duration=3 * scenarios.STEP_S, render=False))
+        s = missions.scenario(name, 0.2)
+        frames = list(recording.fly(s, duration=3 * missions.STEP_S, render=False))
         for step in range(3):
-            end = next(f for f in frames if f.t >= (step + 1) * scenarios.STEP_S - 0.5)
+            end = next(f for f in frames if f.t >= (step + 1) * missions.STEP_S - 0.5)
             if name == "variable-distance":
                 error = end.distance_m - end.setpoints.distance_m
             else:
@@ -60,7 +61,7 @@ def test_autopilot_settles_each_step_of_a_distance_and_a_heading_scenario():
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     out = tmp_path_factory.mktemp("sim") / "run"
-    recording.simulate(scenarios.scenario("variable-heading", 0.2), out, duration=2.0,
+    recording.simulate(missions.scenario("variable-heading", 0.2), out, duration=2.0,
                        progress=False)
     return out
 
@@ -102,7 +103,7 @@ def test_the_inertial_stream_follows_a_heading_step():
     kept for tests) is taken out: measured 1.9° apart before, 0.02° after."""
     unit = InertialUnit(seed=3)
     frames, samples = [], []
-    for frame in recording.fly(scenarios.scenario("variable-heading", 0.2), 40.0, render=False,
+    for frame in recording.fly(missions.scenario("variable-heading", 0.2), 40.0, render=False,
                                inertial=unit):
         frames.append(frame)
         samples += unit.drain()
@@ -169,7 +170,7 @@ def test_an_interrupted_recording_leaves_nothing_behind(tmp_path, monkeypatch):
 
     monkeypatch.setattr(recording.StereoCamera, "render", failing)
     with pytest.raises(KeyboardInterrupt):
-        recording.simulate(scenarios.scenario("combined"), tmp_path / "run", duration=2.0,
+        recording.simulate(missions.scenario("combined"), tmp_path / "run", duration=2.0,
                            progress=False)
     assert list(tmp_path.iterdir()) == []
 
@@ -178,7 +179,7 @@ def test_cli_lists_scenarios_and_refuses_bad_input(tmp_path, capsys):
     assert main(["simulate", "--list"]) == 0
     listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
     # the paper's scenarios and the envelope's, then the conditions (rovlib.sim.conditions)
-    names = list(scenarios.NAMES + scenarios.ENVELOPE_NAMES)
+    names = list(missions.NAMES + missions.ENVELOPE_NAMES)
     assert listed[:len(names)] == names and listed[len(names)] == "conditions"
     assert listed[len(names) + 1:] == list(conditions.NAMES)
     (tmp_path / "full").mkdir()
@@ -200,7 +201,7 @@ def test_interval_twist_held_constant_carries_camera_k_to_camera_k_plus_1():
     """The truth twist, integrated numerically as a constant body twist over Δt, must land on the
     next frame's pose; the 0 -> 90 deg heading step turns at up to 52 deg/s, where the mean
     velocity in camera k's axes (R_kᵀ Δp / Δt) would miss by ~6 mm per frame."""
-    frames = list(recording.fly(scenarios.scenario("combined", 0.2), 31.0, render=False))
+    frames = list(recording.fly(missions.scenario("combined", 0.2), 31.0, render=False))
     turning = [(a, b) for a, b in zip(frames, frames[1:]) if a.t >= 30.0]
     assert max(abs(recording.interval_twist(a, b)[5]) for a, b in turning) > 0.8  # rad/s
     for a, b in turning:

@@ -8,7 +8,8 @@ import pytest
 
 from rovlib.errors import RovlibError
 from rovlib.images import read_gray
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib import sources
 from rovlib.sources import (CameraSource, FaultySource, RecordingSource, SimulatedSource,
                             StereoFrame, StereoSource)
@@ -17,7 +18,7 @@ from rovlib.sources import (CameraSource, FaultySource, RecordingSource, Simulat
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec") / "run"
-    recording.simulate(scenarios.scenario("combined"), out, duration=2.0, rate=5.0,
+    recording.simulate(missions.scenario("combined"), out, duration=2.0, rate=5.0,
                        progress=False)
     return out
 
@@ -216,7 +217,7 @@ def test_faulty_source_injects_and_counts():
 
 def test_simulated_source_renders_at_the_pose_it_is_given():
     camera = recording.build_camera()
-    eta = recording.start_pose(camera, scenarios.scenario("combined"))
+    eta = recording.start_pose(camera, missions.scenario("combined"))
     poses = iter([eta, eta + [0.05, 0, 0, 0, 0, 0]])
     with SimulatedSource(camera, lambda: next(poses)) as source:
         first, second = source.read(), source.read()

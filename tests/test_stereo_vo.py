@@ -7,14 +7,15 @@ from rovlib import experiments, loop
 from rovlib.baselines.stereo_vo import StereoOdometry
 from rovlib.calibration import StereoCalibration, pair_files
 from rovlib.images import read_gray
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 from rovlib.sim.camera import simulated_calibration
 
 
 @pytest.fixture(scope="module")
 def survey(tmp_path_factory):
     out = tmp_path_factory.mktemp("vo") / "run"
-    recording.simulate(scenarios.scenario("survey", 0.15), out, duration=6.0, progress=False)
+    recording.simulate(missions.scenario("survey", 0.15), out, duration=6.0, progress=False)
     return out
 
 
@@ -51,4 +52,4 @@ def test_experiments_accept_the_stereo_vo_method():
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4
     assert all(np.isfinite(r["iae"]) and r["loop_ms_mean"] > 0 for r in rows)
     with pytest.raises(Exception, match="unknown method"):
-        loop.run(scenarios.scenario("combined"), 1.0, loop.LoopSettings(method="mono"))
+        loop.run(missions.scenario("combined"), 1.0, loop.LoopSettings(method="mono"))

@@ -12,7 +12,8 @@ import pytest
 from rovlib import pipeline, tracking
 from rovlib.baselines.stereo_vo import StereoOdometry
 from rovlib.errors import RovlibError
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +57,7 @@ def check_no_worse_than_paper(camera, frames, limit_m_s):
 
 
 def test_survey_velocity_and_distance_no_worse_than_paper(camera):
-    frames = recording.fly_window(scenarios.scenario("survey", 0.15), 0.0, 20, camera=camera)
+    frames = recording.fly_window(missions.scenario("survey", 0.15), 0.0, 20, camera=camera)
     fast = check_no_worse_than_paper(camera, frames, 0.005)
     assert set(fast[1].timings_ms) == {*pipeline.STAGES, "total"}
     assert fast[1].n_tracked >= 50 and fast[1].n_inliers >= 50
@@ -64,7 +65,7 @@ def test_survey_velocity_and_distance_no_worse_than_paper(camera):
 
 def test_heading_step_at_50_deg_per_s_keeps_valid_estimates(camera):
     # the 0 -> 90 deg step at 30 s: yaw rate 0 to ~52 deg/s within one frame, then decaying
-    frames = recording.fly_window(scenarios.scenario("variable-heading", 0.2), 29.6, 14,
+    frames = recording.fly_window(missions.scenario("variable-heading", 0.2), 29.6, 14,
                                   camera=camera)
     assert max(abs(f.nu[5]) for f in frames) > np.radians(45)
     # while it turns, lateral speed and pitch rate trade off (eq. 13: the same image motion),
@@ -74,7 +75,7 @@ def test_heading_step_at_50_deg_per_s_keeps_valid_estimates(camera):
 
 
 def test_bad_frames_are_invalid_with_a_reason_and_recovered_from(camera):
-    frames = recording.fly_window(scenarios.scenario("survey", 0.15), 0.0, 22, camera=camera)
+    frames = recording.fly_window(missions.scenario("survey", 0.15), 0.0, 22, camera=camera)
     rng = np.random.default_rng(3)
     height, width = frames[0].images[0].shape
     elsewhere = frames[8].eta + np.array([2.5, -1.5, 0.0, 0.0, 0.0, 2.0])  # a jump (teleport)
@@ -130,7 +131,7 @@ def texture(shape=(288, 384), seed=4):
 
 
 def test_detect_keeps_the_strongest_fast_corner_of_each_free_cell(camera):
-    image = recording.fly_window(scenarios.scenario("survey", 0.15), 0.0, 1, camera=camera)[0].images[0]
+    image = recording.fly_window(missions.scenario("survey", 0.15), 0.0, 1, camera=camera)[0].images[0]
     cell, wanted, border = 24.0, 120, 8
     occupied = np.array([[100.0, 100.0], [300.5, 250.0]])
     points, _ = tracking.detect(image, occupied, cell, wanted, threshold=20, border=border)

@@ -10,7 +10,8 @@ from scipy.linalg import expm
 from rovlib import runlog, trajectory
 from rovlib.cli import main
 from rovlib.errors import RovlibError
-from rovlib.sim import recording, scenarios
+from rovlib import missions
+from rovlib.sim import recording
 
 evo_metrics = pytest.importorskip("evo.core.metrics")
 from evo.core import sync  # noqa: E402
@@ -32,7 +33,7 @@ def true_poses(truth, rate):
 
 
 def test_odometry_tum_scored_by_evo_equals_rovlibs_own_scoring(tmp_path, capsys):
-    folder = recording.simulate(scenarios.scenario("variable-heading", 0.15), tmp_path / "rec",
+    folder = recording.simulate(missions.scenario("variable-heading", 0.15), tmp_path / "rec",
                                 3.0)
     tum = tmp_path / "est.txt"
     assert main(["odometry", "--left", str(folder / "left" / "*.png"), "--right",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rovlib.sim.scenarios import Setpoints
+from rovlib.missions import Setpoints
 
 
 def wrap_pi(angle: float) -> float:

@@ -17,7 +17,7 @@ Use a name (or several joined by ``+``, applied left to right, e.g. ``relief+tur
 * a camera of your own: ``rovlib.sim.recording.build_camera(Rig(condition=...), seed)``.
 
 Conditions are orthogonal to the flight: the distance x speed grid and the fast yaw of the
-envelope are scenarios (``rovlib.sim.scenarios.envelope``), so any condition can be flown in any
+envelope are scenarios (``rovlib.missions.envelope``), so any condition can be flown in any
 cell. Whatever the condition, ``truth.csv`` and the loop's truth are those of the left camera at
 the frame's instant (the middle of the exposure; the right camera may fire late, the left never
 does), and the images are rendered with the true rig; only ``calib.yaml`` / the loop's

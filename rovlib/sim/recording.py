@@ -45,16 +45,19 @@ from tqdm.auto import tqdm
 
 from rovlib import config, kinematics
 from rovlib.errors import RovlibError, require_non_negative, require_positive
+from rovlib.missions import Scenario
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoCamera,
                                simulated_calibration)
 from rovlib.sim.disturbances import TetherDrag
-from rovlib.sim.scenarios import POOL_DEPTH_M, Scenario
 from rovlib.sim.scene import Seabed, euvp_texture
 from rovlib.sim.sensors import InertialUnit
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 
 PHYSICS_DT_S = 0.01
+# the pool: a flat bottom 2.0 m below the surface (the paper's pool depth is not given; any depth
+# deeper than the vehicle's envelope behaves the same for a downward camera)
+POOL_DEPTH_M = 2.0
 WATER = {"clear": CLEAR_WATER, "pool": POOL, "turbid": TURBID}
 TRUTH_COLUMNS = ("t", "u", "v", "w", "p", "q", "r", "distance_m")
 IMU_COLUMNS = ("t", "gx", "gy", "gz", "ax", "ay", "az")

@@ -505,7 +505,7 @@ def obstacle_field(seed: int = 0, north=(-8.0, 62.0), east=(-10.0, 10.0), pitch:
 
     Rocks have radius 4-15 cm, boxes are 10-30 x 6-20 cm at any yaw with 1.5 cm edges; heights
     within ``height``. The default region holds every paper scenario flown from the origin at up
-    to 0.3 m/s (rovlib.sim.scenarios); outside it the bottom is free of obstacles.
+    to 0.3 m/s (rovlib.missions); outside it the bottom is free of obstacles.
     """
     require_positive("pitch", pitch)
     rng = np.random.default_rng(seed)

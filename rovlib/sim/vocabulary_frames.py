@@ -28,7 +28,7 @@ import cv2
 from rovlib import config, data
 from rovlib.errors import RovlibError
 from rovlib.sim.recording import build_camera, fly
-from rovlib.sim.scenarios import scenario
+from rovlib.missions import scenario
 
 SEEDS = (100, 101, 102)
 SCENARIO = "combined"

@@ -1,4 +1,8 @@
-"""The paper's pool experiments as named, repeatable scenarios (paper §3.1–3.3, Tables 2–5).
+"""The paper's pool experiments as named, repeatable missions (paper §3.1–3.3, Tables 2–5).
+
+A mission is a setpoint profile, not simulator code: the simulator flies it (``rovlib.loop.run``)
+and so does a real vehicle (``rovlib live --vehicle``, where the headings are relative to the
+heading at arming).
 
 Each scenario gives the setpoints of the three controlled quantities — heading ψ (compass), surge
 speed u and distance from the bottom d — as functions of time, and the forward speed where the paper
@@ -33,9 +37,6 @@ distance=0.3)`` or ``envelope(0.3, speed)``; any simulated condition
 
 The constant rows of Tables 2-4 are one flight (``SAME_FLIGHT``): same setpoints, same length,
 scored on heading, surge or distance; campaigns fly it once per speed, column and seed.
-
-The pool: a flat bottom 2.0 m below the surface (the paper's pool depth is not given; any depth
-deeper than the vehicle's envelope behaves the same for a downward camera).
 """
 
 from __future__ import annotations
@@ -49,7 +50,6 @@ import numpy as np
 
 from rovlib.errors import RovlibError, require_positive
 
-POOL_DEPTH_M = 2.0
 STEP_S = 30.0
 PAPER_SPEEDS = (0.1, 0.2)
 DISTANCE_RANGE_M = (0.2, 0.6)
