@@ -313,6 +313,29 @@ BLUEROV2 = _bluerov2()
 PARAMETER_SETS = {"videoray": VIDEORAY_PRO3, "bluerov2": BLUEROV2}
 
 
+def plant_model(params: VehicleParams):
+    """The simulated hull as the controller's axis models (``rovlib.vehicle_model``): the truth
+    an identification is scored against, never what a controller is given. Inertia is the
+    rigid-body plus added term (m − X_u̇, I_z − N_ṙ, m − Z_ẇ); the heave bias is W − B (+ sinks);
+    the thrust at full demand is the layout's (``rovlib.control.capacity``). The tether and the
+    couplings between axes are not in it: they are what an identified model absorbs."""
+    from rovlib import control
+    from rovlib.vehicle_model import AxisModel, VehicleModel
+
+    limits = control.capacity(params.thrusters)
+    inertia = np.asarray(params.inertia, float)
+    izz = float(inertia[2, 2] if inertia.ndim == 2 else inertia[2])
+    axes = {}
+    for axis, dof, rigid in (("surge", 0, params.mass), ("yaw", 5, izz), ("heave", 2, params.mass)):
+        low, high = limits[axis]
+        axes[axis] = AxisModel(inertia=rigid - params.added_mass[dof],
+                               linear=-params.linear_damping[dof],
+                               quadratic=-params.quadratic_damping[dof],
+                               bias=params.weight - params.buoyancy if axis == "heave" else 0.0,
+                               forward=high, reverse=-low)
+    return VehicleModel(**axes, name=params.name, source="the simulator's parameter set")
+
+
 # ---------------------------------------------------------------------------------------------
 # The vehicle
 # ---------------------------------------------------------------------------------------------
@@ -635,4 +658,4 @@ KNOT = 1852.0 / 3600.0  # m/s
 
 __all__ = ["BLUEROV2", "DEFAULT_DT", "KNOT", "PARAMETER_SETS", "StepResponse", "Trajectory",
            "VIDEORAY_PRO3", "Vehicle", "VehicleCharacteristics", "VehicleParams", "characterise",
-           "coriolis_from_mass"]
+           "coriolis_from_mass", "plant_model"]
