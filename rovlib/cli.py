@@ -374,6 +374,13 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--controller", choices=("paper", "rovlib"), default="paper",
                       help="controller preset: the paper's fuzzy PD controllers, or rovlib's "
                            "(rovlib.rovlib_control) (default %(default)s)")
+    live.add_argument("--model", metavar="YAML",
+                      help="the vehicle's plant model for the rovlib preset (rovlib identify "
+                           "writes one): its gains and feedforwards come from it; without one, "
+                           "the default gains and no feedforward")
+    live.add_argument("--sim-vehicle", choices=("videoray", "bluerov2"), default="videoray",
+                      help="the simulated hull (the controller is not told which; default "
+                           "%(default)s)")
     live.add_argument("--surge-integral", type=float, default=0.0, metavar="KI",
                       help="integral action on surge, command per metre of accumulated error "
                            "(beyond the paper, whose controllers are PD; default 0)")
@@ -856,7 +863,7 @@ def _run_live(args: argparse.Namespace) -> int:
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
         vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral,
-        controller=args.controller)
+        controller=args.controller, vehicle=args.sim_vehicle, model=_model(args))
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = missions.with_changes(scenario, args.set)
@@ -929,6 +936,18 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     finally:
         if hasattr(vehicle, "close"):
             vehicle.close()
+
+
+def _model(args):
+    """The --model file, or None; the rovlib preset is the one that uses it."""
+    if not args.model:
+        return None
+    if args.controller != "rovlib":
+        raise RovlibError("--model is for the rovlib preset (--controller rovlib); the paper's "
+                          "controllers take no plant model")
+    from rovlib import vehicle_model
+
+    return vehicle_model.load(args.model)
 
 
 def _sensor_faults(items, period):

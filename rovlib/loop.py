@@ -115,6 +115,10 @@ class LoopSettings:
     # gyro-aided heading, fuzzy PD + I with feedforward, no setpoint kicks (rovlib.rovlib_control)
     controller: str = "paper"
     gains: dict = field(default_factory=dict)  # rovlib preset: rovlib_control.Gains overrides
+    # rovlib preset: the plant model it is given (rovlib.vehicle_model.VehicleModel, the user's
+    # file): its gains and feedforwards come from it; None: default gains, no feedforward.
+    # Never the simulator's own parameters: ``vehicle`` names the simulated hull only.
+    model: object = None
 
     def check(self) -> "LoopSettings":
         require_positive("period", self.period_s)
@@ -123,6 +127,8 @@ class LoopSettings:
                               f"{', '.join(rovlib_control.PRESETS)}")
         if self.controller == "rovlib":
             rovlib_control.gains(self.gains)
+        if self.model is not None:
+            self.model.check()
         require_non_negative("vision timeout", self.vision_timeout_s)
         require_non_negative("surge integral gain", self.surge_integral)
         for name, value, known in (("measurement", self.measurement, ("stereo", "truth")),
@@ -202,10 +208,8 @@ class Pilot:
         self._processed_t = None
         self._integral = 0.0  # ∫ surge error dt, for the optional integral action
         self._last_inertial_t = None  # the last inertial sample's time (rovlib preset's heading)
-        params = PARAMETER_SETS[settings.vehicle]  # the surge feedforward's damping
-        self.rovlib = rovlib_control.RovlibController(
-            settings.period_s, settings.gains, layout=layout,
-            surge_damping=(params.linear_damping[0], params.quadratic_damping[0])) \
+        self.rovlib = rovlib_control.RovlibController(settings.period_s, settings.gains,
+                                                      model=settings.model) \
             if settings.controller == "rovlib" else None
 
     def close(self) -> None:
@@ -774,6 +778,8 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
                 "period_s": settings.period_s, "method": settings.method,
                 "measurement": settings.measurement, "vehicle": settings.vehicle,
                 "seed": settings.seed, "fuzzy": settings.fuzzy}
+    if settings.controller == "rovlib":  # what the controller was told of the vehicle
+        metadata["model"] = settings.model.source if settings.model is not None else "none"
     condition = conditions.condition(rig.condition).name
     if condition != "pool":  # (the default's log stays as it was)
         metadata["condition"] = condition

@@ -22,10 +22,16 @@ and what is added to it:
   integral term removes the offset a PD must leave against the drag, with anti-windup: it is
   clamped to ±``integral_limit`` of the command, does not integrate while the command is
   saturated in the direction the error pushes it, nor outside a band about the setpoint
-  (``surge_band_m_s``, ``distance_band_m``: conditional integration). Surge also has a
-  feedforward, the command that holds the setpoint's speed against the vehicle's linear and
-  quadratic damping (its parameter set), so that the integral only trims what the model lacks
-  (the tether) and a setpoint step does not wait for it. Its derivative factor is 1, not the
+  (``distance_band_m``: conditional integration); surge's integral, beyond its band
+  (``surge_band_m_s``), integrates while the error is not closing (e·ė ≥ 0), so an approach to a
+  new speed winds nothing up yet an offset the PD leaves beyond the band (no feedforward, or a
+  wrong one) is still removed: integrating nothing there left the VideoRay 20 mm/s slow at
+  0.2 m/s without a feedforward. Given a plant model
+  (``rovlib.vehicle_model``: the user's file, e.g. from ``rovlib identify``), surge also has a
+  feedforward, the demand that holds the setpoint's speed against the model's linear and
+  quadratic damping, so that the integral only trims what the model lacks (the tether) and a
+  setpoint step does not wait for it; heave likewise holds the model's net buoyancy. Without a
+  model there is no feedforward: the integral does it all. Its derivative factor is 1, not the
   paper's 3: with stereo vision in the loop the Kalman filter's lag at 5 Hz made 3 limit-cycle
   at ~1 Hz (docs/design.md, § Methods).
 * **Ramped setpoints.** The heading setpoint the controller chases moves towards a new one at
@@ -41,6 +47,13 @@ and what is added to it:
   surge oscillation 4.0 mm/s RMS under the paper's controllers, 0.5 mm/s once the heading is
   quiet). ``mix`` adds an optional cap, ``yaw_share`` of the yaw capacity (default 1: none),
   that keeps surge thrust in reserve for a vehicle flown near its limits.
+
+* **Gains from the model** (``derived_gains``). The default ``Gains`` were tuned by hand in
+  the simulator on the VideoRay Pro III. With a model, each axis's gains come from its
+  inertia, damping and thrust instead: the closed loop the defaults give on the VideoRay (its
+  natural frequency and damping ratio, ``DESIGN``) is placed on the model's plant, so a hull
+  with 60 times the yaw authority gets 60 times smaller heading gains. The bandwidths are the
+  loop's (5 Hz, the Kalman filters' lag, the thrusters'), not the hull's, and stay fixed.
 
 Units as ``rovlib.fuzzy``: heading in degrees, surge in m/s, distance in m; outputs are
 normalised demands in [−1, 1] (heave: + = up, away from the bottom, as the paper's distance
@@ -80,7 +93,7 @@ class Gains:
     surge_integral_limit: float = 0.3
     surge_feedforward: bool = True
     surge_ramp_m_s2: float = 0.0  # 0: no ramp, the step itself
-    surge_band_m_s: float = 0.02  # the surge integral integrates only this close
+    surge_band_m_s: float = 0.02  # beyond this, the surge integral waits while closing
     distance_scaling: tuple = (1.75, 3.5, 1.1)
     distance_ki: float = 1.0
     distance_integral_limit: float = 0.3
@@ -124,6 +137,78 @@ def gains(overrides: dict | None) -> Gains:
     return replace(Gains(), **overrides).check()
 
 
+#: The closed loop each axis is designed for: (natural frequency rad/s, damping ratio, third
+#: term) at the loop delay ``TUNED_DELAY_S``; a slower loop (thrusters with more lag, a longer
+#: period) gets ω × TUNED_DELAY_S / delay, so that the delay costs each axis the same phase at
+#: its bandwidth (≈ ω·delay rad) as where the defaults were tuned. Heading and distance are PD + I on a position with the plant
+#: J ẍ + D ẋ = u (J = inertia / thrust, D = damping slope / thrust, per unit demand):
+#: Kp = ω² J, Kd = 2ζωJ − D, Ki = (third) · Kp. Surge is PI on a velocity with a derivative on
+#: the measured rate Kd = (third) · J: Ki = ω² (J + Kd), Kp = 2ζω (J + Kd) − D, D at
+#: ``DESIGN_SPEED_M_S``. The numbers are what the hand-tuned defaults give on the VideoRay Pro
+#: III's parameter set, so there the rule returns the defaults (to 1 %).
+DESIGN = {"heading": (4.24, 1.11, 0.77), "surge": (0.667, 1.06, 1.37),
+          "distance": (0.851, 1.14, 0.40)}
+DESIGN_SPEED_M_S = 0.2
+#: The delay the defaults were tuned at: the VideoRay's thruster lag (0.1 s) + the 0.2 s loop.
+TUNED_DELAY_S = 0.3
+#: The slope of Fig. 14's map F near the origin that the conversion to scaling factors assumes
+#: (F(x, 0)/x is 1.46 at 0.01, 1.21 at 0.1): only the ratio of two hulls' gains matters, as
+#: long as one slope is used both ways.
+FUZZY_SLOPE = 1.3
+#: The fastest heading ramp the vision follows (about 10° between frames at 5 Hz).
+VISION_TURN_LIMIT_DEG_S = 50.0
+
+
+def derived_gains(model, dt: float = 0.2, overrides: dict | None = None) -> Gains:
+    """The rovlib preset's gains from a plant model (``rovlib.vehicle_model.VehicleModel``) for
+    a loop of period ``dt``: the closed loops of ``DESIGN`` placed on the model's axes (see
+    ``DESIGN``), slowed for the axis's delay (thruster lag + dt), the fuzzy maps' output factors
+    k_u kept, k_e, k_d and the integral gains computed; the heading ramp at 0.9 of the model's
+    top yaw rate, at most ``VISION_TURN_LIMIT_DEG_S``. ``overrides`` win."""
+    base = Gains()
+    derived = {}
+    per_degree = math.pi / 180.0
+    for axis, name, unit in (("yaw", "heading", per_degree), ("heave", "distance", 1.0)):
+        plant = model.axis(axis)
+        thrust = 0.5 * (plant.forward + plant.reverse)
+        J, D = plant.inertia / thrust, plant.slope(0.0) / thrust
+        omega, zeta, integral = _design(name, plant, dt)
+        # a hull damped more than the loop asks for still gets a little derivative action
+        kp, kd = omega ** 2 * J, max(2 * zeta * omega * J - D, 0.1 * zeta * omega * J)
+        ku = getattr(base, f"{name}_scaling")[2]
+        derived[f"{name}_scaling"] = (kp * unit / (ku * FUZZY_SLOPE),
+                                      kd * unit / (ku * FUZZY_SLOPE), ku)
+        derived[f"{name}_ki"] = integral * kp * unit
+    plant = model.surge
+    J = plant.inertia / plant.forward
+    D = plant.slope(DESIGN_SPEED_M_S) / plant.forward
+    omega, zeta, rate = _design("surge", plant, dt)
+    kd = rate * J
+    kp = max(2 * zeta * omega * (J + kd) - D, 0.1 * zeta * omega * (J + kd))
+    ku = base.surge_scaling[2]
+    derived.update(surge_scaling=(kp / (ku * FUZZY_SLOPE), kd / (ku * FUZZY_SLOPE), ku),
+                   surge_ki=omega ** 2 * (J + kd))
+
+    derived["heading_ramp_deg_s"] = min(VISION_TURN_LIMIT_DEG_S,
+                                        0.9 * math.degrees(_top_speed(model.yaw)))
+    derived.update(overrides or {})
+    return gains(derived)
+
+
+def _design(name: str, plant, dt: float) -> tuple[float, float, float]:
+    """``DESIGN[name]`` with its frequency slowed for the axis's delay (see ``DESIGN``)."""
+    omega, zeta, third = DESIGN[name]
+    return omega * min(1.0, TUNED_DELAY_S / (plant.lag + dt)), zeta, third
+
+
+def _top_speed(plant) -> float:
+    """The steady velocity at full forward demand: forward + bias = linear x + quadratic x²."""
+    a, b, c = plant.quadratic, plant.linear, -(plant.forward + plant.bias)
+    if a <= 0:
+        return -c / b
+    return (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
+
+
 class FuzzyPDI:
     """u = clip(ff + k_u·F(k_e·e, k_d·ė) + k_i·∫e dt, ±1), ė given (a measured rate).
 
@@ -165,9 +250,12 @@ class FuzzyPDI:
         return -(measurement - previous) / (age * self.dt)
 
     def command(self, setpoint: float, error: float | None, rate: float | None,
-                feedforward: float = 0.0, integrate: bool = True) -> float:
+                feedforward: float = 0.0, integrate: bool = True,
+                band: float = math.inf, beyond: bool = False) -> float:
         """``error`` = setpoint − measurement (None when there is none), ``rate`` its time
-        derivative (None: 0); ``integrate=False`` holds the integral this loop."""
+        derivative (None: 0); ``integrate=False`` holds the integral this loop; beyond ±``band``
+        the integral waits (or, with ``beyond``, integrates while the error is not closing,
+        e·ė ≥ 0)."""
         target = as_finite(f"{self.name} setpoint", setpoint)
         limits = self.setpoint_range
         if limits is not None and not limits[0] <= target <= limits[1]:
@@ -186,7 +274,10 @@ class FuzzyPDI:
             bound = self.integral_limit / self.ki
             trial = feedforward + pd + self.ki * self.integral
             saturated = (trial >= 1.0 and error > 0) or (trial <= -1.0 and error < 0)
-            if not saturated:
+            # outside the band: never (conditional integration), or with ``beyond`` while the
+            # error is not closing
+            outside = abs(error) > band and (not beyond or error * rate < 0)
+            if not saturated and not outside:
                 self.integral = min(bound, max(-bound, self.integral + error * self.dt))
         u = feedforward + pd + self.ki * self.integral
         u = min(1.0, max(-1.0, u)) if math.isfinite(u) else 0.0
@@ -257,12 +348,13 @@ class Output:
 class RovlibController:
     """The three controllers of the rovlib preset and their state (module docstring)."""
 
-    def __init__(self, dt: float, overrides: dict | None = None, *, layout=None,
-                 surge_damping: tuple[float, float] = (0.0, 0.0)):
-        """``layout`` (a ``rovlib.allocation.ThrusterLayout``) and ``surge_damping`` (X_u,
-        X_uu, SNAME signs, <= 0: the vehicle's parameter set) give the surge feedforward;
-        without a layout there is none."""
-        self.gains = g = gains(overrides)
+    def __init__(self, dt: float, overrides: dict | None = None, *, model=None):
+        """``model`` (a ``rovlib.vehicle_model.VehicleModel``, the user's file) gives the gains
+        (``derived_gains``) and the surge and heave feedforwards; without one the default gains
+        and no feedforward. ``overrides`` win over either."""
+        self.model = model
+        self.gains = g = derived_gains(model, dt, overrides) if model is not None else \
+            gains(overrides)
         self.dt = dt
         self.heading = FuzzyPDI("heading", g.heading_scaling, g.heading_ki,
                                 g.heading_integral_limit, dt)
@@ -274,8 +366,9 @@ class RovlibController:
         self._reference = None  # the ramped heading setpoint, degrees
         self._distance_reference = None  # the ramped distance setpoint, m
         self._surge_reference = None  # the ramped surge setpoint, m/s
-        self._drag = _surge_drag(layout, surge_damping) if layout is not None else \
-            (lambda speed: 0.0)
+        self._drag = model.surge.holding_demand if model is not None else (lambda speed: 0.0)
+        # the up demand (+ away from the bottom) that holds the model's net buoyancy at rest
+        self._buoyancy = -model.heave.holding_demand(0.0) if model is not None else 0.0
 
     def reset_surge_distance(self) -> None:
         self.surge.reset()
@@ -323,8 +416,8 @@ class RovlibController:
         if g.surge_ramp_m_s2 <= 0:
             ff = self._drag(target) if g.surge_feedforward else 0.0
             error = None if speed is None else target - speed
-            return self.surge.command(target, error, measured_rate, ff, integrate=error is None
-                                      or abs(error) < g.surge_band_m_s)
+            return self.surge.command(target, error, measured_rate, ff, band=g.surge_band_m_s,
+                                      beyond=True)
         if self._surge_reference is None:
             self._surge_reference = target if speed is None else float(speed)
         # the speed the controller chases changes at most at the ramp's acceleration, and the
@@ -337,15 +430,15 @@ class RovlibController:
             return self.surge.command(target, None, None, ff)
         error = self._surge_reference - speed
         rate = move / self.dt + (0.0 if measured_rate is None else measured_rate)
-        return self.surge.command(target, error, rate, ff, integrate=abs(move) < 1e-12
-                                  and abs(error) < g.surge_band_m_s)
+        return self.surge.command(target, error, rate, ff, integrate=abs(move) < 1e-12,
+                                  band=g.surge_band_m_s, beyond=True)
 
     def up_command(self, setpoint: float, distance: float | None) -> float:
         measured_rate = self.distance.measured_rate(distance)
         ramp = self.gains.distance_ramp_m_s
         if ramp <= 0:
             error = None if distance is None else setpoint - distance
-            return self.distance.command(setpoint, error, measured_rate)
+            return self.distance.command(setpoint, error, measured_rate, self._buoyancy)
         target = as_finite("distance setpoint", setpoint)
         if self._distance_reference is None:
             self._distance_reference = target if distance is None else float(distance)
@@ -362,20 +455,9 @@ class RovlibController:
             return self.distance.command(target, None, None)
         rate = move / self.dt + (0.0 if measured_rate is None else measured_rate)
         error = self._distance_reference - distance
-        return self.distance.command(target, error, rate, integrate=abs(move) < 1e-12
-                                     and abs(error) < self.gains.distance_band_m)
-
-
-def _surge_drag(layout, damping: tuple[float, float]):
-    """speed -> the normalised surge command that holds it against the damping X_u u + X_uu
-    u|u| (``rovlib.control.capacity`` for full thrust ahead and astern)."""
-    lin, quad = -float(damping[0]), -float(damping[1])
-    astern, ahead = control.capacity(layout)["surge"]
-
-    def command(speed: float) -> float:
-        force = lin * speed + quad * speed * abs(speed)
-        return force / ahead if force >= 0 else force / -astern
-    return command
+        return self.distance.command(target, error, rate, self._buoyancy,
+                                     integrate=abs(move) < 1e-12,
+                                     band=self.gains.distance_band_m)
 
 
 def mix(layout, surge: float, yaw: float, heave: float, yaw_share: float = 1.0) -> np.ndarray:
@@ -385,4 +467,5 @@ def mix(layout, surge: float, yaw: float, heave: float, yaw_share: float = 1.0) 
     return control.normalised_mix(layout, surge, max(-yaw_share, min(yaw_share, yaw)), heave)
 
 
-__all__ = ["FuzzyPDI", "Gains", "HeadingEstimate", "PRESETS", "RovlibController", "gains", "mix"]
+__all__ = ["DESIGN", "FuzzyPDI", "Gains", "HeadingEstimate", "PRESETS", "RovlibController",
+           "derived_gains", "gains", "mix"]

@@ -20,7 +20,7 @@ import numpy as np
 
 from rovlib import cache, control, fuzzy, loop
 from rovlib.errors import RovlibError
-from rovlib.sim import vehicle as vehicle_model
+from rovlib.sim import vehicle as simulated_hull
 from rovlib.missions import Scenario
 
 STEPS = {"heading": (0.0, 90.0), "surge": (0.0, 0.2), "distance": (0.4, 0.25)}
@@ -68,7 +68,7 @@ def sweep(controller: str, grid, duration: float = 40.0, n_jobs: int = 1) -> lis
 _RATES = {}  # top_rates by parameter-set name: characterising takes seconds
 
 
-def top_rates(params=vehicle_model.VIDEORAY_PRO3) -> dict:
+def top_rates(params=simulated_hull.VIDEORAY_PRO3) -> dict:
     """The fastest each controlled quantity can change on the vehicle ``params``: heading (deg/s,
     the top yaw rate), distance up and down (m/s, the top rise and dive speeds, buoyancy
     included), surge speeding up and slowing down (m/s², full thrust ahead or astern over the
@@ -76,7 +76,7 @@ def top_rates(params=vehicle_model.VIDEORAY_PRO3) -> dict:
     drag at the top speed). From ``rovlib.sim.vehicle.characterise``'s full-thrust steps."""
     if params.name in _RATES:
         return dict(_RATES[params.name])
-    c = vehicle_model.characterise(params)
+    c = simulated_hull.characterise(params)
     astern, ahead = control.capacity(params.thrusters)["surge"]
     surge_mass = params.mass - params.added_mass[0]
     top = c.surge.steady

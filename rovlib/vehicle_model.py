@@ -13,7 +13,9 @@ added mass (m − X_u̇, I_z − N_ṙ, m − Z_ẇ; Fossen, *Handbook of Marine
 Motion Control*, Wiley 2011, §6.4), linear and quadratic the damping (−X_u, −X_|u|u, …; §6.4.2), and
 bias a steady force at zero demand (heave: weight − buoyancy, + sinking; surge or yaw: a tether's
 steady pull). Roll, pitch and sway are left to the vehicle's own stability, as the paper's
-three-thruster VideoRay leaves them.
+three-thruster VideoRay leaves them. ``lag`` is the thrusters' first-order time constant (s): the
+propellers follow a demand with it (the datasheet's, or identified; 0 when unknown), and it sets
+how fast a controller may be (``rovlib.rovlib_control.derived_gains``).
 
 Where the thrust at full demand is not known (an autopilot that mixes its own thrusters), the file
 says ``thrust_known: false``, forward = reverse = 1 and every other term is per unit of demand:
@@ -25,8 +27,8 @@ The file (YAML), as ``save`` writes it::
     rovlib_vehicle_model: 1
     name: my BlueROV2
     thrust_known: true
-    surge: {inertia: 17.0, linear: 4.03, quadratic: 18.18, bias: 0.0, forward: 78.0,
-            reverse: 62.0, uncertainty: {inertia: 0.4, ...}, residual_rms: 0.004}
+    surge: {inertia: 17.0, linear: 4.03, quadratic: 18.18, bias: 0.0, forward: 108.8,
+            reverse: 108.8, lag: 0.43, uncertainty: {inertia: 0.4, ...}, residual_rms: 0.004}
     yaw: {...}
     heave: {...}
 
@@ -62,6 +64,7 @@ class AxisModel:
     bias: float = 0.0
     forward: float = 1.0
     reverse: float = 1.0
+    lag: float = 0.0
     uncertainty: dict = field(default_factory=dict)
     residual_rms: float = math.nan
 
@@ -72,6 +75,9 @@ class AxisModel:
         as_finite(f"{axis} bias", self.bias)
         require_positive(f"{axis} forward thrust", self.forward)
         require_positive(f"{axis} reverse thrust", self.reverse)
+        if require_non_negative(f"{axis} thruster lag", self.lag) > 5.0:
+            raise RovlibError(f"{axis} thruster lag {self.lag:g} s is beyond 5 s: a time "
+                              "constant, not a delay in milliseconds?")
         if self.linear == 0 and self.quadratic == 0:
             raise RovlibError(f"{axis} has no damping (linear and quadratic both 0): the axis "
                               "would have no steady speed")

@@ -30,7 +30,10 @@ REAL_VEHICLE_MODULES = sorted(
                                    # MAVLink (issue 18)
                                    "orbslam3", "orbslam3_mono", "mavlink",
                                    # real recordings in: bags, KITTI and EuRoC folders
-                                   "bags", "datasets", "sequences")]
+                                   "bags", "datasets", "sequences",
+                                   # the plant model a controller is given, the missions a
+                                   # real vehicle flies (issue 29)
+                                   "vehicle_model", "missions", "tables")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])
 

@@ -323,16 +323,19 @@ def plant_model(params: VehicleParams):
     from rovlib.vehicle_model import AxisModel, VehicleModel
 
     limits = control.capacity(params.thrusters)
+    # the slowest propeller that acts on the axis (an axis's column of the allocation matrix)
+    acting = np.abs(params.thrusters.allocation_matrix) > 1e-9
     inertia = np.asarray(params.inertia, float)
     izz = float(inertia[2, 2] if inertia.ndim == 2 else inertia[2])
     axes = {}
     for axis, dof, rigid in (("surge", 0, params.mass), ("yaw", 5, izz), ("heave", 2, params.mass)):
         low, high = limits[axis]
+        lag = float(np.max(params.thrusters.time_constants[acting[dof]], initial=0.0))
         axes[axis] = AxisModel(inertia=rigid - params.added_mass[dof],
                                linear=-params.linear_damping[dof],
                                quadratic=-params.quadratic_damping[dof],
                                bias=params.weight - params.buoyancy if axis == "heave" else 0.0,
-                               forward=high, reverse=-low)
+                               forward=high, reverse=-low, lag=lag)
     return VehicleModel(**axes, name=params.name, source="the simulator's parameter set")
 
 

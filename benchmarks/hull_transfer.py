@@ -1,0 +1,150 @@
+"""Controllers on a hull they were not told about: the issue-29 study.
+
+    python benchmarks/hull_transfer.py [--seeds 1,2,3] [--hulls bluerov2,videoray]
+        [--models DIR] [--out build/hull_transfer.jsonl] [--md results/hull_transfer.md]
+
+Each flight: the constant-heading mission (``rovlib.missions``) at 0.2 m/s for 60 s, stereo vision
+in the loop, on the simulated hull ``--hulls`` names. Scored on the simulator's truth after 10 s:
+heading RMS (°), surge error mean and RMS (mm/s), distance error RMS (mm), vision valid share.
+
+Controllers, the same seed each:
+
+* ``paper``: the paper's fuzzy PD controllers (Table 1 factors), as the paper gives them;
+* ``rovlib, no model``: the rovlib preset's default gains (hand-tuned on the VideoRay), no
+  feedforward;
+* ``rovlib, identified``: the rovlib preset given the model ``rovlib identify`` fitted on an
+  identification flight of that hull (``DIR/<hull>.yaml``), its gains derived from the model
+  (``rovlib_control.derived_gains``);
+* ``rovlib, identified x0.5`` / ``x1.5``: that model with every fitted term 50 % off;
+* ``rovlib, simulator's parameters``: the oracle (``sim.vehicle.plant_model``), for reference only
+  — what a controller is never given.
+
+One JSON line per flight goes to ``--out`` as it lands; a rerun skips what is there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from joblib import Parallel, delayed
+
+from rovlib import loop, missions, vehicle_model
+from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
+
+SETTLE_S = 10.0
+DURATION_S = 60.0
+SPEED_M_S = 0.2
+CONTROLLERS = ("paper", "rovlib, no model", "rovlib, identified", "rovlib, identified x0.5",
+               "rovlib, identified x1.5", "rovlib, simulator's parameters")
+
+
+def model_for(controller: str, hull: str, models: Path | None):
+    if controller in ("paper", "rovlib, no model"):
+        return None
+    if controller == "rovlib, simulator's parameters":
+        return plant_model(PARAMETER_SETS[hull])
+    if models is None:
+        raise SystemExit(f"{controller} needs --models DIR with {hull}.yaml")
+    model = vehicle_model.load(models / f"{hull}.yaml")
+    for factor in (0.5, 1.5):
+        if controller.endswith(f"x{factor:g}"):
+            return model.scaled(factor)
+    return model
+
+
+def metrics(log) -> dict:
+    t = np.asarray(log["t"], float)
+    late = t > SETTLE_S
+    heading = (np.asarray(log["heading_setpoint_deg"]) - np.asarray(log["heading_deg"]) + 180) \
+        % 360 - 180
+    surge = np.asarray(log["surge_m_s"]) - np.asarray(log["surge_setpoint_m_s"])
+    distance = np.asarray(log["distance_m"]) - np.asarray(log["distance_setpoint_m"])
+    return dict(heading_rms_deg=float(np.sqrt(np.mean(heading[late] ** 2))),
+                surge_mean_mm_s=float(1e3 * surge[late].mean()),
+                surge_rms_mm_s=float(1e3 * np.sqrt(np.mean(surge[late] ** 2))),
+                distance_rms_mm=float(1e3 * np.sqrt(np.mean(distance[late] ** 2))),
+                valid=float(log.summary.get("vision_valid_fraction", 1.0)),
+                loops=len(log))
+
+
+def fly(hull: str, controller: str, seed: int, models: Path | None) -> dict:
+    settings = loop.LoopSettings(vehicle=hull, seed=seed,
+                                 controller="paper" if controller == "paper" else "rovlib",
+                                 model=model_for(controller, hull, models))
+    record = {"hull": hull, "controller": controller, "seed": seed}
+    try:
+        log = loop.run(missions.scenario("constant-heading", SPEED_M_S), DURATION_S, settings)
+    except Exception as exc:  # a vehicle flown out of the water ends the run: that is a result
+        return {**record, "failed": str(exc).splitlines()[0]}
+    return {**record, **metrics(log)}
+
+
+def report(records: list[dict], hulls, seeds) -> str:
+    lines = ["| hull | controller | heading RMS ° | surge mean mm/s | surge RMS mm/s | "
+             "distance RMS mm | valid | flights |", "|---|---|---|---|---|---|---|---|"]
+    for hull in hulls:
+        for controller in CONTROLLERS:
+            rows = [r for r in records if r["hull"] == hull and r["controller"] == controller
+                    and r["seed"] in seeds]
+            if not rows:
+                continue
+            failed = [r for r in rows if "failed" in r]
+            good = [r for r in rows if "failed" not in r]
+
+            def cell(key, digits):
+                values = np.array([r[key] for r in good])
+                if not len(values):
+                    return "–"
+                return (f"{np.median(values):.{digits}f} ({values.min():.{digits}f}–"
+                        f"{values.max():.{digits}f})")
+            note = f"{len(good)}" + (f", {len(failed)} failed: {failed[0]['failed']}"
+                                     if failed else "")
+            lines.append(f"| {hull} | {controller} | {cell('heading_rms_deg', 2)} | "
+                         f"{cell('surge_mean_mm_s', 2)} | {cell('surge_rms_mm_s', 2)} | "
+                         f"{cell('distance_rms_mm', 1)} | {cell('valid', 3)} | {note} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="1,2,3")
+    parser.add_argument("--hulls", default="bluerov2,videoray")
+    parser.add_argument("--controllers", default=";".join(CONTROLLERS),
+                        help="separated by ';', from: " + "; ".join(CONTROLLERS))
+    parser.add_argument("--models", type=Path, help="folder with <hull>.yaml identified models")
+    parser.add_argument("--out", type=Path, default=Path("build/hull_transfer.jsonl"))
+    parser.add_argument("--md", type=Path, help="also write the table here")
+    parser.add_argument("--jobs", type=int, default=1)
+    args = parser.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    hulls = args.hulls.split(",")
+    wanted = [c.strip() for c in args.controllers.split(";") if c.strip()]
+    unknown = set(wanted) - set(CONTROLLERS)
+    if unknown:
+        parser.error(f"unknown controller {sorted(unknown)[0]!r}")
+    done = []
+    if args.out.exists():
+        done = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()]
+    have = {(r["hull"], r["controller"], r["seed"]) for r in done}
+    todo = [(h, c, s) for h in hulls for c in wanted for s in seeds if (h, c, s) not in have]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    with args.out.open("a") as out:
+        for record in Parallel(n_jobs=args.jobs, return_as="generator")(
+                delayed(fly)(h, c, s, args.models) for h, c, s in todo):
+            out.write(json.dumps(record) + "\n")
+            out.flush()
+            done.append(record)
+            print(record, file=sys.stderr)
+    table = report(done, hulls, seeds)
+    print(table)
+    if args.md:
+        args.md.write_text(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
