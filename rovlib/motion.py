@@ -82,6 +82,9 @@ class VelocityEstimate:
     # information matrix (3 x 3, (rad/s)^-2), for learning the gyro's bias (``rotation_alone``)
     rotation_alone: np.ndarray | None = None
     rotation_information: np.ndarray | None = None
+    # the least-squares covariance of the whole twist (6 x 6, (m/s, rad/s)^2, the points' frame)
+    # whose translational trace ``speed_std`` is: None where it cannot be had (``twist_covariance``)
+    covariance: np.ndarray | None = None
 
     @staticmethod
     def invalid(n_points: int, reason: str, condition: float = np.inf) -> VelocityEstimate:
@@ -165,10 +168,12 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
         return _padded(VelocityEstimate.invalid(n, f"inliers ill-conditioned (condition "
                                                    f"{condition_inliers:.3g})", condition), good)
     alone = (None, None) if prior is None else rotation_alone(L[rows], sdot[rows], residual)
+    covariance = twist_covariance(L[rows], residual, None if prior is None else prior[1])
     estimate = VelocityEstimate(twist, True, n, int(inliers.sum()),
                                 float(np.sqrt(np.mean(residual ** 2))), condition_inliers, "ok",
-                                inliers, speed_std(L[rows], residual, None if prior is None
-                                                   else prior[1]), *alone)
+                                inliers, _trace_std(covariance), *alone,
+                                covariance if covariance is not None and
+                                np.isfinite(covariance).all() else None)
     return _padded(estimate, good)
 
 
@@ -195,22 +200,37 @@ def rotation_alone(L: np.ndarray, sdot: np.ndarray, residual: np.ndarray):
 def speed_std(L: np.ndarray, residual: np.ndarray, prior_std: float | None = None) -> float:
     """The standard error (m/s) of the translational velocity (u, v, w) solved from the stacked
     rows ``L`` with ``residual`` = L twist - ṡ: sqrt(trace of the (u, v, w) block of
-    s² (LᵀL)⁻¹), s² = |residual|² / (rows - 6), the least-squares covariance under independent
-    errors of equal variance (Å. Björck, *Numerical Methods for Least Squares Problems*, SIAM
-    1996, §1.1). Image noise, mismatches that fit and a depth wrong by a little all show in the
-    residuals; few points, or points that tell a surge from a pitch poorly, in (LᵀL)⁻¹. With a
-    rotation prior of standard error ``prior_std`` the information of (p, q, r) gains 1/σ²:
-    s² (LᵀL + s²/σ² diag(0, 0, 0, 1, 1, 1))⁻¹."""
+    ``twist_covariance``), inf where it has none."""
+    return _trace_std(twist_covariance(L, residual, prior_std))
+
+
+def twist_covariance(L: np.ndarray, residual: np.ndarray,
+                     prior_std: float | None = None) -> np.ndarray | None:
+    """The covariance (6 x 6) of the twist solved from the stacked rows ``L`` (2N x 6) with
+    ``residual`` = L twist - ṡ: s² (LᵀL)⁻¹, s² = |residual|² / (rows - 6), the least-squares
+    covariance under independent errors of equal variance (Å. Björck, *Numerical Methods for Least
+    Squares Problems*, SIAM 1996, §1.1). Image noise, mismatches that fit and a depth wrong by a
+    little all show in the residuals; few points, or points that tell a surge from a pitch
+    poorly, in (LᵀL)⁻¹. With a rotation prior of standard error ``prior_std`` the information of
+    (p, q, r) gains 1/σ²: s² (LᵀL + s²/σ² diag(0, 0, 0, 1, 1, 1))⁻¹. None with six rows or fewer
+    (no residual variance) or a singular LᵀL. How far it can be trusted on rendered flights:
+    docs/ardusub.md (its coverage of the true errors)."""
     rows = len(residual)
     if rows <= 6:
-        return float("inf")
+        return None
     variance = float(residual @ residual) / (rows - 6)
     information = L.T @ L
     if prior_std is not None:
         information[3:, 3:] += np.eye(3) * variance / prior_std ** 2
     try:
-        covariance = variance * np.linalg.inv(information)
+        return variance * np.linalg.inv(information)
     except np.linalg.LinAlgError:
+        return None
+
+
+def _trace_std(covariance: np.ndarray | None) -> float:
+    """sqrt of the trace of the (u, v, w) block of ``covariance``; inf for None."""
+    if covariance is None:
         return float("inf")
     return float(np.sqrt(max(np.trace(covariance[:3, :3]), 0.0)))
 
@@ -222,7 +242,7 @@ def _padded(estimate: VelocityEstimate, good: np.ndarray) -> VelocityEstimate:
     return VelocityEstimate(estimate.twist, estimate.valid, estimate.n_points, estimate.n_inliers,
                             estimate.residual_rms, estimate.condition, estimate.reason, full,
                             estimate.speed_std, estimate.rotation_alone,
-                            estimate.rotation_information)
+                            estimate.rotation_information, estimate.covariance)
 
 
 def _condition(L: np.ndarray) -> float:
@@ -331,6 +351,19 @@ def body_twist(camera_twist, tilt_rad: float = 0.0, lever_arm_m=(0.0, 0.0, 0.0))
     omega_b = R_bc @ twist[3:]
     v_b = R_bc @ twist[:3] - np.cross(omega_b, np.asarray(lever_arm_m, float))
     return np.concatenate([v_b, omega_b])
+
+
+def body_covariance(camera_covariance, tilt_rad: float = 0.0,
+                    lever_arm_m=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The covariance (6 x 6) of ``body_twist`` from that of the camera's twist: J Σ Jᵀ, J the
+    linear map of ``body_twist``, [[R_bc, [r_bc]× R_bc], [0, R_bc]] (v_b = R_bc v_c + r_bc × ω_b)."""
+    R_bc = mount_rotation(tilt_rad)
+    r = np.asarray(lever_arm_m, float)
+    cross = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    J = np.zeros((6, 6))
+    J[:3, :3] = J[3:, 3:] = R_bc
+    J[:3, 3:] = cross @ R_bc
+    return J @ np.asarray(camera_covariance, float) @ J.T
 
 
 def inertial_rates(nu, roll: float, pitch: float, heading: float) -> np.ndarray:

@@ -213,6 +213,12 @@ class Estimate:
     altitude_m: float
     distance_valid: bool
     timings_ms: dict = field(default_factory=dict)
+    # What a sensor for an autopilot needs beyond the numbers above (``rovlib.mavlink_sensor``):
+    # the twist's least-squares covariance (6 x 6, (m/s, rad/s)^2, the left camera's own frame;
+    # ``motion.twist_covariance`` rotated by R1ᵀ) where the method has one and the twist is valid,
+    # and the bottom's plane (``BottomPlane``, the left camera's frame) where the distance is valid
+    covariance: np.ndarray | None = None
+    bottom: "BottomPlane | None" = None
 
 
 @dataclass
@@ -236,21 +242,67 @@ class _Tracks:
     row_offset: float = 0.0  # y_right - y_left of the last frame's stereo matches (rectified px)
 
 
+@dataclass(frozen=True)
+class BottomPlane:
+    """The bottom as the plane n·P = ``altitude`` fitted to the stereo points (``bottom_plane``),
+    in the frame of the points (the left camera's own): ``normal`` the unit normal away from the
+    camera, ``distance`` where the optical axis meets it, and ``coefficients`` the covariance
+    (3 x 3, m², m, 1) of the plane written as Z = c0 + c1 X + c2 Y, from the fit's own residuals:
+    s_z² (AᵀA)⁻¹ over the points kept, A = [1, X, Y], s_z the residual spread along Z (the
+    least-squares covariance, Björck 1996, §1.1, as ``motion.twist_covariance``). c0 is the
+    distance along the optical axis, so its variance is ``coefficients[0, 0]``."""
+
+    normal: np.ndarray
+    altitude: float
+    distance: float
+    coefficients: np.ndarray
+
+    @property
+    def distance_std(self) -> float:
+        """The standard error (m) of the distance along the optical axis."""
+        return math.sqrt(max(float(self.coefficients[0, 0]), 0.0))
+
+    def range_along(self, direction) -> tuple[float, float]:
+        """(range, standard error) in m from the camera to the plane along the unit vector
+        ``direction`` (the points' frame): altitude / (n·u), and its error from the plane's
+        covariance through r = c0 / (u_z − c1 u_x − c2 u_y); (NaN, NaN) if the direction meets
+        the plane edge-on (n·u <= 0.2, as the axis test of ``bottom_plane``) or behind."""
+        u = np.asarray(direction, float).ravel()
+        u = u / np.linalg.norm(u)
+        along = float(self.normal @ u)
+        if not along > 0.2:
+            return math.nan, math.nan
+        r = self.altitude / along
+        n = self.normal
+        c1, c2 = -n[0] / n[2], -n[1] / n[2]
+        denominator = u[2] - c1 * u[0] - c2 * u[1]
+        gradient = np.array([1.0, r * u[0], r * u[1]]) / denominator
+        return r, math.sqrt(max(float(gradient @ self.coefficients @ gradient), 0.0))
+
+
 def bottom_distance(points: np.ndarray) -> tuple[float, float, bool]:
     """(distance along the optical axis, altitude, valid) of the bottom seen as ``points``
     (N x 3, finite, in the camera's own frame): where the axis meets a plane fitted robustly to
     them (module docstring); the altitude is the plane's distance along its normal. ORB-SLAM3's
     client scores its tracked map points with the same fit (``rovlib.orbslam3``)."""
+    plane = bottom_plane(points)
+    return (plane.distance, plane.altitude, True) if plane is not None else (0.0, 0.0, False)
+
+
+def bottom_plane(points: np.ndarray) -> BottomPlane | None:
+    """The robust plane fit of ``bottom_distance`` (``BottomPlane``), or None where it gives no
+    valid distance."""
     points = np.asarray(points, float).reshape(-1, 3)
     if len(points) < MIN_PLANE_POINTS:
-        return 0.0, 0.0, False
+        return None
     # Start from the points near the median depth: a wrong disparity puts a point far off
     # the bottom and would tilt a first least-squares plane through all of them.
     z = points[:, 2]
     keep = np.abs(z - np.median(z)) <= 3 * 1.4826 * np.median(np.abs(z - np.median(z))) + 1e-3
     if keep.sum() < MIN_PLANE_POINTS:
-        return 0.0, 0.0, False
+        return None
     for _ in range(3):  # fit, drop points far off the plane (3 MAD), refit
+        fitted = keep
         centre = points[keep].mean(axis=0)
         normal = np.linalg.svd(points[keep] - centre, full_matrices=False)[2][2]
         if normal[2] < 0:
@@ -259,11 +311,23 @@ def bottom_distance(points: np.ndarray) -> tuple[float, float, bool]:
         spread = 1.4826 * np.median(np.abs(offset[keep])) + 1e-4
         keep = np.abs(offset) < 3 * spread
         if keep.sum() < MIN_PLANE_POINTS:
-            return 0.0, 0.0, False
+            return None
     altitude = float(centre @ normal)
     if not (normal[2] > 0.2 and altitude > 0):  # plane seen edge-on or behind the camera
-        return 0.0, 0.0, False
-    return altitude / float(normal[2]), altitude, True
+        return None
+    return BottomPlane(normal, altitude, altitude / float(normal[2]),
+                       _plane_covariance(points[fitted], offset[fitted], float(normal[2])))
+
+
+def _plane_covariance(points: np.ndarray, offset: np.ndarray, normal_z: float) -> np.ndarray:
+    """s_z² (AᵀA)⁻¹ of the plane Z = c0 + c1 X + c2 Y over the fitted ``points`` whose offsets
+    from the plane (along its normal) are ``offset``; s_z = s_⊥ / n_z (``BottomPlane``)."""
+    A = np.column_stack([np.ones(len(points)), points[:, 0], points[:, 1]])
+    variance = float(offset @ offset) / max(len(points) - 3, 1) / normal_z ** 2
+    try:
+        return variance * np.linalg.inv(A.T @ A)
+    except np.linalg.LinAlgError:
+        return np.full((3, 3), np.inf)
 
 
 def stage_clock():
@@ -316,6 +380,8 @@ class VisionPipeline:
                 math.sqrt(settings.gyro_std ** 2 - settings.gyro_noise_std ** 2),
                 settings.gyro_noise_std)
         self._last_distance = None  # the last frame's distance (klt ``max_distance_jump``)
+        self._bottom = None  # the last ``_distance``'s plane (``Estimate.bottom``)
+        self._covariance = None  # the last ``_motion``'s twist covariance (rectified frame)
         self._float_maps = None  # the rectification maps as floats, for ``_refine_rows``
         self._rng = np.random.default_rng(0)
         if settings.tracker not in TRACKERS:
@@ -388,10 +454,12 @@ class VisionPipeline:
         lap("triangulate")
         previous, self._previous = self._previous, frame
         n_stereo = int(np.isfinite(frame.depth).sum())
+        self._covariance = None  # set by this class's ``_motion``, not by a subclass's own
         twist_rect, valid, reason, n_tracked, n_inliers = self._motion(previous, frame, lap)
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
         return self._result(twist, valid, reason, found, n_stereo, n_tracked, n_inliers,
-                            distance, altitude, distance_ok, timings, lap)
+                            distance, altitude, distance_ok, timings, lap,
+                            covariance=self._covariance, bottom=self._bottom)
 
     def _track(self, first: _Frame, second: _Frame) -> np.ndarray:
         """Descriptor matches (K x 2 indices) from frame ``first`` to frame ``second``."""
@@ -412,10 +480,13 @@ class VisionPipeline:
             previous.normalised[first], frame.normalised[second], previous.depth[first], self.dt,
             frame.depth[second] if self.settings.jacobian == "mean" else None,
             jacobian=self.settings.jacobian, robust=self.settings.robust, rng=self._rng)
+        self._covariance = estimate.covariance  # for ``process`` (a subclass's scale is its own)
         return estimate.twist, estimate.valid, estimate.reason, len(pairs), estimate.n_inliers
 
     def _result(self, twist, valid, reason, found, n_stereo, n_tracked, n_inliers, distance,
-                altitude, distance_ok, timings, lap):
+                altitude, distance_ok, timings, lap, *, covariance=None, bottom=None):
+        """The ``Estimate``; ``covariance`` is the twist's in the rectified frame (rotated here
+        into the real left camera's, as the twist is), ``bottom`` the plane of the distance."""
         lap("solve")
         for stage in STAGES:
             timings.setdefault(stage, 0.0)
@@ -423,9 +494,14 @@ class VisionPipeline:
         if not np.all(np.isfinite(twist)):
             twist, valid, reason = np.zeros(6), False, "non-finite velocity"
         n_features = found if isinstance(found, int) else len(found.keypoints)
+        if valid and covariance is not None:
+            B = np.zeros((6, 6))
+            B[:3, :3] = B[3:, 3:] = self.R1.T  # rectified -> real left frame, as the twist
+            covariance = B @ covariance @ B.T
         return Estimate(twist if valid else np.zeros(6), bool(valid), reason,
                         n_features, n_stereo, n_tracked, n_inliers, distance, altitude,
-                        distance_ok, timings)
+                        distance_ok, timings, covariance if valid else None,
+                        bottom if distance_ok else None)
 
     def _search_range(self):
         """The disparity range to search: the configured one, narrowed to the last bottom."""
@@ -440,11 +516,15 @@ class VisionPipeline:
         return (lo, hi) if hi - lo >= 4 else self.disparity_range
 
     def _distance(self, xyz_rect: np.ndarray) -> tuple[float, float, bool]:
-        """(distance along the left optical axis, altitude, valid) from a robust plane fit."""
+        """(distance along the left optical axis, altitude, valid) from a robust plane fit;
+        the plane itself is kept in ``_bottom`` (the last call's is the frame's distance)."""
+        self._bottom = None
         if not len(xyz_rect):
             return 0.0, 0.0, False
         good = np.isfinite(xyz_rect).all(axis=1)
-        return bottom_distance(xyz_rect[good] @ self.R1)  # rectified -> real left frame (R1ᵀ P)
+        self._bottom = bottom_plane(xyz_rect[good] @ self.R1)  # rectified -> real left (R1ᵀ P)
+        plane = self._bottom
+        return (plane.distance, plane.altitude, True) if plane is not None else (0.0, 0.0, False)
 
     # --- the klt front end (rovlib.tracking) --------------------------------------------------
 
@@ -533,6 +613,7 @@ class VisionPipeline:
         lap("triangulate")
         previous, self._previous = self._previous, frame
         alone = (None, None)  # the rotation the flow gives alone, for the gyro's bias
+        covariance = None
         if state is None or previous is None:
             twist_rect, valid, reason, n_pairs, n_inliers = np.zeros(6), False, "first frame", 0, 0
         else:
@@ -547,6 +628,7 @@ class VisionPipeline:
                 rotation_prior=self._rotation_prior())
             twist_rect, valid, reason = estimate.twist, estimate.valid, estimate.reason
             n_pairs, n_inliers = len(first), estimate.n_inliers
+            covariance = estimate.covariance
             alone = (estimate.rotation_alone, estimate.rotation_information)
             if valid and s.consensus_distance:
                 # the distance from the stereo points the motion agrees with: a point matched to
@@ -609,7 +691,8 @@ class VisionPipeline:
                                 plane_now, row_offset)
         twist = np.concatenate([self.R1.T @ twist_rect[:3], self.R1.T @ twist_rect[3:]])
         return self._result(twist, valid, reason, int(len(rect)), int(matched.sum()), n_pairs,
-                            n_inliers, distance, altitude, distance_ok, timings, lap)
+                            n_inliers, distance, altitude, distance_ok, timings, lap,
+                            covariance=covariance, bottom=self._bottom)
 
     def _rotation_prior(self):
         """This pair's rotation prior for ``motion.solve_velocity``: the gyro's rates, less the
