@@ -52,6 +52,7 @@ from tqdm.auto import tqdm
 
 from rovlib import control, filters, fuzzy, motion, pipeline, rovlib_control
 from rovlib.errors import RovlibError, require_non_negative, require_positive
+from rovlib.geometry import mount_rotation
 from rovlib.rig import Lasers, Mount
 # the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
 # its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
@@ -135,9 +136,23 @@ class LoopSettings:
         return self
 
 
+def _nan(*shape):
+    return lambda: np.full(shape, math.nan)
+
+
 @dataclass(frozen=True)
 class Decision:
-    """What one loop decided, and why: commands, measurements, status, stage times (ms)."""
+    """What one loop decided, and why: commands, measurements, status, stage times (ms).
+
+    The last six fields are what a sensor for an autopilot sends (a vehicle with ``sense``,
+    ``rovlib.mavlink_sensor``; docs/ardusub.md), all NaN where the loop has none: the processed
+    frame's time on the source's clock and the interval its velocity spans (s); the left
+    camera's twist in body axes (u, v, w, p, q, r; m/s, rad/s: ``motion.body_twist`` through the
+    mount's tilt, without the lever arm, which the autopilot takes as the sensor's position)
+    when the velocity is valid, and its least-squares covariance (6 x 6, ``motion.
+    body_covariance``) where the method gives one; the range (m) from the camera to the bottom
+    along body z (down, what a downward rangefinder at the camera reads: ``pipeline.BottomPlane.
+    range_along``) when the distance is valid, and its standard error."""
 
     commands: np.ndarray
     yaw: float
@@ -154,6 +169,12 @@ class Decision:
     n_features: int
     n_tracked: int
     timings_ms: dict
+    frame_t: float = math.nan
+    interval_s: float = math.nan
+    body_twist: np.ndarray = field(default_factory=_nan(6))
+    body_covariance: np.ndarray = field(default_factory=_nan(6, 6))
+    bottom_range_m: float = math.nan
+    bottom_range_std_m: float = math.nan
 
 
 def controllers(settings: LoopSettings) -> dict[str, fuzzy.FuzzyPD]:
@@ -388,7 +409,28 @@ class Pilot:
         return Decision(commands, yaw, surge_cmd, heave, surge_raw, surge, distance_raw,
                         distance, bool(valid), bool(distance_ok), bool(safe), status,
                         estimate.n_features if estimate else 0,
-                        estimate.n_tracked if estimate else 0, timings)
+                        estimate.n_tracked if estimate else 0, timings,
+                        **_sensor_fields(estimate, valid, distance_ok, settings.rig.tilt_rad,
+                                         self._processed_t, getattr(self.vision, "dt", None)))
+
+
+def _sensor_fields(estimate, valid: bool, distance_ok: bool, tilt_rad: float,
+                   frame_t: float | None, interval_s: float | None) -> dict:
+    """``Decision``'s sensor fields (its docstring) of this loop's ``estimate`` (None: no frame
+    was processed), its velocity and distance validity as the loop judged them."""
+    if estimate is None:
+        return {}
+    fields = {"frame_t": float(frame_t), "interval_s": float(interval_s)}
+    if valid:
+        fields["body_twist"] = motion.body_twist(estimate.twist, tilt_rad)
+        covariance = getattr(estimate, "covariance", None)
+        if covariance is not None:
+            fields["body_covariance"] = motion.body_covariance(covariance, tilt_rad)
+    bottom = getattr(estimate, "bottom", None)
+    if distance_ok and bottom is not None:
+        down = mount_rotation(tilt_rad).T[:, 2]  # body z (down) in the camera's frame
+        fields["bottom_range_m"], fields["bottom_range_std_m"] = bottom.range_along(down)
+    return fields
 
 
 def gyro_heading_change(readings: Readings, since: float | None) -> float | None:
@@ -586,7 +628,9 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                                   truth=None if truth is None else truth[1:], missing=missing)
             overrun = decision.timings_ms["loop"] > period * 1e3
             overruns += overrun
-            if hasattr(vehicle, "demand"):  # an autopilot that mixes its own thrusters
+            if hasattr(vehicle, "sense"):  # a sensor for the autopilot: measurements, no commands
+                vehicle.sense(t, decision)
+            elif hasattr(vehicle, "demand"):  # an autopilot that mixes its own thrusters
                 vehicle.demand(decision.surge, decision.yaw, decision.heave, decision.safe)
             else:
                 _apply(vehicle, source, pilot, decision.commands, period, realtime)
