@@ -412,7 +412,14 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--arm", action="store_true",
                       help="with --vehicle: set MANUAL, arm, and send the loop's commands "
                            "(MANUAL_CONTROL; ALT_HOLD in the safe state); disarm at the end")
-    live.set_defaults(run=_run_live)
+    live.add_argument("--sensor-only", action="store_true",
+                      help="with --vehicle: be ArduSub's velocity and distance sensor, where a "
+                           "DVL would be: every loop VISION_POSITION_DELTA (body-frame "
+                           "displacement, with a confidence from the velocity's covariance) "
+                           "and a downward DISTANCE_SENSOR, invalid intervals not sent; never "
+                           "arms, sets no mode, sends no MANUAL_CONTROL (ArduSub's parameters: "
+                           "docs/ardusub.md)")
+    live.set_defaults(run=lambda args: _run_live(_check_sensor_only(args)))
 
     bench = commands.add_parser(
         "bench", help="time the whole loop per stage, paper and fast configurations side by side",
@@ -901,9 +908,16 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     if args.vehicle:  # before the cameras: no heartbeat, no run
         from rovlib import mavlink
 
-        vehicle = mavlink.MavlinkVehicle(
-            mavlink.parse_vehicle(args.vehicle), arm=args.arm,
-            on_event=lambda text: print(f"vehicle: {text}", file=sys.stderr))
+        said = lambda text: print(f"vehicle: {text}", file=sys.stderr)  # noqa: E731
+        if getattr(args, "sensor_only", False):  # rovlib as ArduSub's sensor, never its pilot
+            from rovlib import mavlink_sensor
+
+            vehicle = mavlink_sensor.MavlinkSensor(
+                mavlink.parse_vehicle(args.vehicle), on_event=said,
+                distance_range_m=mavlink_sensor.operating_range(settings.pipeline))
+        else:
+            vehicle = mavlink.MavlinkVehicle(mavlink.parse_vehicle(args.vehicle), arm=args.arm,
+                                             on_event=said)
     try:
         if args.recording:
             source = sources.RecordingSource(*args.recording)
@@ -929,6 +943,18 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     finally:
         if hasattr(vehicle, "close"):
             vehicle.close()
+
+
+def _check_sensor_only(args):
+    """``args``, or a RovlibError if ``--sensor-only`` is given without a vehicle to send to or
+    with ``--arm`` (a sensor never arms)."""
+    if getattr(args, "sensor_only", False):
+        if not args.vehicle:
+            raise RovlibError("--sensor-only needs a --vehicle to send its velocity and distance "
+                              "to (mavlink:CONNECTION)")
+        if args.arm:
+            raise RovlibError("--sensor-only never arms or commands the vehicle: drop --arm")
+    return args
 
 
 def _sensor_faults(items, period):

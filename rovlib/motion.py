@@ -356,7 +356,8 @@ def body_twist(camera_twist, tilt_rad: float = 0.0, lever_arm_m=(0.0, 0.0, 0.0))
 def body_covariance(camera_covariance, tilt_rad: float = 0.0,
                     lever_arm_m=(0.0, 0.0, 0.0)) -> np.ndarray:
     """The covariance (6 x 6) of ``body_twist`` from that of the camera's twist: J Σ Jᵀ, J the
-    linear map of ``body_twist``, [[R_bc, [r_bc]× R_bc], [0, R_bc]] (v_b = R_bc v_c + r_bc × ω_b)."""
+    linear map of ``body_twist``, [[R_bc, [r_bc]× R_bc], [0, R_bc]]
+    (v_b = R_bc v_c + r_bc × ω_b)."""
     R_bc = mount_rotation(tilt_rad)
     r = np.asarray(lever_arm_m, float)
     cross = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])

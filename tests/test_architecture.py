@@ -28,7 +28,7 @@ REAL_VEHICLE_MODULES = sorted(
                                    "errors", "geometry", "config", "images", "gyro",
                                    # the ORB-SLAM3 peer's clients (issue 15), ArduSub over
                                    # MAVLink (issue 18)
-                                   "orbslam3", "orbslam3_mono", "mavlink",
+                                   "orbslam3", "orbslam3_mono", "mavlink", "mavlink_sensor",
                                    # real recordings in: bags, KITTI and EuRoC folders
                                    "bags", "datasets", "sequences")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
