@@ -50,6 +50,9 @@ What the connection does:
   hold, in the loop's safe state, with neutral sticks. A mode the vehicle does not take within
   ``mode_timeout_s``, a mode it changes to by itself, or a disarm it was not asked for (the pilot
   or one of its failsafes) stops rovlib commanding, and says so.
+- **As a sensor only** (``rovlib.mavlink_sensor.MavlinkSensor``, ``--sensor-only``): the same
+  connection that never commands, sending the loop's velocity and distance to ArduSub's EKF as a
+  DVL does instead (docs/ardusub.md).
 
 The loop's normalised demands (``rovlib.loop.Decision``; docs/design.md, § Frames, signs of the
 controllers) map onto MANUAL_CONTROL (``manual_control``), each demand clipped to [−1, 1] and a
