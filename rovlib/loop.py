@@ -420,7 +420,8 @@ def _sensor_fields(estimate, valid: bool, distance_ok: bool, tilt_rad: float,
     was processed), its velocity and distance validity as the loop judged them."""
     if estimate is None:
         return {}
-    fields = {"frame_t": float(frame_t), "interval_s": float(interval_s)}
+    fields = {"frame_t": math.nan if frame_t is None else float(frame_t),
+              "interval_s": math.nan if interval_s is None else float(interval_s)}
     if valid:
         fields["body_twist"] = motion.body_twist(estimate.twist, tilt_rad)
         covariance = getattr(estimate, "covariance", None)
