@@ -209,14 +209,22 @@ class Pilot:
     """One loop of the method (see the module docstring): ``step(t, frame, readings, setpoints)``.
 
     ``vision`` is the method's front end (``process(left, right) -> Estimate``); None measures
-    nothing (``measurement="truth"``: pass ``truth=(surge, distance)`` to ``step``).
+    nothing (``measurement="truth"``: pass ``truth=(surge, distance)`` to ``step``). In
+    ``realtime`` a peer method is given up on after the vision timeout less one period (its
+    ``timeout_s``; 10 s in lockstep, where the world waits for it), so that a hung peer brings
+    the safe state within the vision timeout instead of holding the last command for 10 s.
     """
 
-    def __init__(self, settings: LoopSettings, calibration, layout, mount: Mount | None = None):
+    def __init__(self, settings: LoopSettings, calibration, layout, mount: Mount | None = None,
+                 realtime: bool = False):
         self.settings = settings.check()
         self.layout = layout
         self.vision = None if settings.measurement == "truth" else \
             vision_method(settings, calibration, mount)
+        if realtime and hasattr(self.vision, "timeout_s"):
+            self.vision.timeout_s = min(self.vision.timeout_s,
+                                        max(settings.vision_timeout_s - settings.period_s,
+                                            settings.period_s))
         self.rejected_samples = 0
         self.surge_filter = filters.PaperFilter(filters.SURGE, settings.period_s)
         self.distance_filter = filters.PaperFilter(filters.DISTANCE, settings.period_s)
@@ -592,7 +600,7 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     pilot = Pilot(settings, calibration if calibration is not None else
                   getattr(camera, "reported_calibration", getattr(camera, "calibration", None)),
                   vehicle.layout,
-                  mount=mount or getattr(camera, "mount", None))
+                  mount=mount or getattr(camera, "mount", None), realtime=realtime)
     truth_of = getattr(vehicle, "truth", None)
     log = Log()
     writer = None

@@ -591,6 +591,33 @@ def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(voc
 
 
 @needs_peer
+def test_a_peer_hung_in_real_time_brings_the_safe_state_within_the_vision_timeout(vocabulary):
+    # paced by the wall clock, the loop cannot wait the lockstep's 10 s for a silent peer:
+    # it gives up after the vision timeout less a period, and the next loop is safe
+    from rovlib import loop
+    from rovlib import missions
+
+    def strike(t, process):
+        if t >= 1.0 and not watch.struck:
+            os.kill(process.pid, signal.SIGSTOP)
+            watch.struck = True
+
+    watch = PeerWatch(strike)
+    watch.struck = False
+    log = loop.run(missions.scenario("variable-surge", 0.2), 5.0, peer_settings(vocabulary),
+                   on_loop=watch, realtime=True)
+    assert_no_peer_left(watch)
+    assert "did not answer within 1.8 s" in log.summary["peer_failure"]
+    wall, valid, safe = log["wall_s"], log["vision_valid"] == 1, log["safe"] == 1
+    last_valid = wall[valid][-1]
+    first_safe = wall[safe & (wall > last_valid)][0]
+    # the hung loop waits 1.8 s; the loop after it (ticks missed meanwhile are skipped) is safe
+    assert first_safe - last_valid <= 2.0 + 2 * 0.2 + 0.3, (last_valid, first_safe)
+    assert np.all(np.isfinite(np.column_stack([log[c] for c in ("yaw_command",
+                                                                   "surge_command")])))
+
+
+@needs_peer
 @pytest.mark.parametrize("interruption", [KeyboardInterrupt, RuntimeError])
 def test_the_peer_ends_with_a_run_that_is_interrupted_or_fails(vocabulary, interruption):
     from rovlib import loop
