@@ -15,7 +15,9 @@ DOC = ROOT / "docs" / "design.md"
 SKIP_DIRS = {".git", ".venv", ".venv-peers", "build", "__pycache__", ".ipynb_checkpoints",
              ".pytest_cache"}
 SUFFIXES = {".py", ".md", ".ipynb", ".toml", ".yml", ".yaml", ".txt", ".cfg", ".lock", ".csv"}
-CITATION = re.compile(r"docs/design\.md,?\s*§\s*([^§.,;:()`'\"\\\n]+)")
+# a section's name runs to the first punctuation; an apostrophe inside a word (§ The vehicle's
+# model) is part of it, one that closes a quotation is not
+CITATION = re.compile(r"docs/design\.md,?\s*§\s*((?:[^§.,;:()`'\"\\\n]|'(?=\w))+)")
 PRIVATE_NOTE = "DESIGN" + ".md"  # spelt apart so that this file does not cite it
 
 
@@ -66,6 +68,8 @@ def test_nothing_cites_the_private_planning_note():
     ("see docs/design.md, § Errata) and more", "Errata"),
     ("docs/design.md § Frames: body", "Frames"),
     ("docs/design.md,\n§ Camera.", "Camera"),
+    ("(docs/design.md § The vehicle's model). More", "The vehicle's model"),
+    ("'see docs/design.md § Frames'", "Frames"),
 ])
 def test_the_citation_pattern(text, name):
     assert CITATION.search(text).group(1).strip() == name
