@@ -144,7 +144,7 @@ $(MUTATION_STAMP): $(STAMP)
 	$(PIP) install -c requirements.lock --no-build-isolation -e '.[notebooks,test,mutation]'
 	@touch $@
 
-# The fixed sample of mutation/sample.txt against each module's tests (README, "Test strength").
+# The fixed sample of mutation/sample.txt against each module's tests (docs/testing.md, "Test strength").
 # MUTATION_ARGS passes options on, e.g. make mutation MUTATION_ARGS='--modules filters --label after'
 mutation: $(MUTATION_STAMP)
 	$(BIN)/python mutation/run.py run $(MUTATION_ARGS)

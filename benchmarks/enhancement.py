@@ -1,4 +1,4 @@
-"""Time the enhancement methods and ORB on real 768 x 576 underwater frames (targets: README.md).
+"""Time the enhancement methods and ORB on real 768 x 576 underwater frames (targets: docs/benchmarks.md).
 
     python benchmarks/enhancement.py [--repeats N] [--json out.json]
 
