@@ -412,6 +412,11 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--arm", action="store_true",
                       help="with --vehicle: set MANUAL, arm, and send the loop's commands "
                            "(MANUAL_CONTROL; ALT_HOLD in the safe state); disarm at the end")
+    live.add_argument("--imu", metavar="YAML",
+                      help="the inertial unit's noise for the IMU methods (imu, "
+                           "orbslam3-mono-imu): a Kalibr imu.yaml (noise densities, random "
+                           "walks, update_rate; rovlib.imu_noise); default: the ICM-20602 "
+                           "datasheet (a BlueROV2's Navigator)")
     live.set_defaults(run=_run_live)
 
     bench = commands.add_parser(
@@ -841,7 +846,7 @@ def _box(text: str) -> tuple[int, int, int, int]:
 
 
 def _run_live(args: argparse.Namespace) -> int:
-    from rovlib import loop, pipeline, runlog
+    from rovlib import imu_noise, loop, pipeline, runlog
     from rovlib import missions
 
     from rovlib.sim import conditions, recording
@@ -856,7 +861,8 @@ def _run_live(args: argparse.Namespace) -> int:
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
         vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral,
-        controller=args.controller)
+        controller=args.controller,
+        imu_noise=imu_noise.load(args.imu) if args.imu else imu_noise.DATASHEET)
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = missions.with_changes(scenario, args.set)

@@ -52,13 +52,13 @@ from tqdm.auto import tqdm
 
 from rovlib import control, filters, fuzzy, motion, pipeline, rovlib_control
 from rovlib.errors import RovlibError, require_non_negative, require_positive
+from rovlib.imu_noise import DATASHEET, ImuNoise
 from rovlib.rig import Lasers, Mount
 # the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
 # its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
 from rovlib.measurements import InertialSample
 from rovlib.sim import conditions, recording
 from rovlib.missions import Scenario, Setpoints
-from rovlib.sim.sensors import InertialUnit
 from rovlib.sim.simulated_vehicle import BOTTOM_CLEARANCE_M, SimulatedVehicle
 from rovlib.sim.vehicle import PARAMETER_SETS
 # the vehicle side; DryRunVehicle is kept importable from here, as are the two above
@@ -107,6 +107,9 @@ class LoopSettings:
     max_speed_m_s: float = 1.5  # above the top speed of inspection-class ROVs (Pro III: 1.3 m/s)
     surge_integral: float = 0.0  # k_i (command per m): integral action on surge, beyond the paper
     imu_filter: dict = field(default_factory=dict)  # ScaleFilter overrides for the IMU method
+    # the inertial unit's datasheet noise the IMU methods are given (``rovlib.imu_noise``; the
+    # simulator's unit keeps its own, the world's); ``imu_filter`` overrides it for the analogue
+    imu_noise: ImuNoise = DATASHEET
     vocabulary: str | None = None  # ORB-SLAM3's DBoW2 file for a peer method (run resolves it)
     # the frames/s a peer method sees (a whole multiple of the loop's rate; None: the loop's for
     # orbslam3-stereo, 20 for the monocular peers, ``rovlib.orbslam3_mono``)
@@ -132,6 +135,9 @@ class LoopSettings:
                                    ("safe mode", self.safe_mode, SAFE_MODES)):
             if value not in known:
                 raise RovlibError(f"unknown {name} {value!r}; known: {', '.join(known)}")
+        if not isinstance(self.imu_noise, ImuNoise):
+            raise RovlibError("imu_noise must be a rovlib.imu_noise.ImuNoise (imu_noise.load "
+                              f"reads a Kalibr imu.yaml), got {type(self.imu_noise).__name__}")
         return self
 
 
@@ -437,7 +443,8 @@ def _yaw_rate(readings: Readings) -> float | None:
 def vision_method(settings: LoopSettings, calibration, mount: Mount | None = None):
     """The vision front end of ``settings.method``: the paper's stereo pipeline or one of the
     comparison methods of ``rovlib.baselines`` (laser + mono, stereo VO, IMU + mono).
-    ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm)."""
+    ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm). The IMU methods
+    are given the unit's datasheet noise, ``settings.imu_noise`` (``rovlib.imu_noise``)."""
     rate = 1.0 / settings.period_s
     mount = mount or Mount(tilt_rad=settings.rig.tilt_rad)
     if settings.method == "orbslam3-stereo":
@@ -463,10 +470,9 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
             return orbslam3_mono.OrbSlam3MonoLaser(
                 calibration, settings.vocabulary, rate, camera_rate_hz=camera_rate,
                 tilt_rad=mount.tilt_rad, separation_m=Lasers().separation_m)
-        unit = InertialUnit()  # the simulated unit's noise model (rovlib.sim.sensors)
-        noise = orbslam3_mono.ImuNoise(unit.gyro_noise_density, unit.accel_noise_density,
-                                       unit.gyro_bias_walk, unit.accel_bias_walk, unit.rate_hz)
-        return orbslam3_mono.OrbSlam3MonoImu(calibration, settings.vocabulary, noise, rate,
+        # the unit's datasheet noise, not the simulated unit's (the world's)
+        return orbslam3_mono.OrbSlam3MonoImu(calibration, settings.vocabulary,
+                                             settings.imu_noise, rate,
                                              camera_rate_hz=camera_rate, mount=mount)
     if settings.method == "stereo":
         return pipeline.VisionPipeline(calibration, settings.pipeline, rate)
@@ -486,7 +492,12 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
     if settings.method == "imu":
         from rovlib.baselines.imu_mono import ImuMonoOdometry
 
-        return ImuMonoOdometry(calibration, config, rate, mount=mount, **settings.imu_filter)
+        # the same datasheet noise as ORB-SLAM3's inertial column (its accelerometer's part:
+        # the scale filter has no gyro state); ``imu_filter`` overrides it
+        noise = {"accel_noise_density": settings.imu_noise.accel_noise_density,
+                 "accel_bias_walk": settings.imu_noise.accel_bias_walk}
+        return ImuMonoOdometry(calibration, config, rate, mount=mount,
+                               **{**noise, **settings.imu_filter})
     raise RovlibError(f"unknown method {settings.method!r}; available: "
                       f"{', '.join(VISION_METHODS + PEER_METHODS)}")
 

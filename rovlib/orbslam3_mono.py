@@ -15,8 +15,9 @@ inertial unit). These are those two with the real ORB-SLAM3 1.0 (Campos et al., 
   goes to ORB-SLAM3, so that no map point sits on them.
 * ``OrbSlam3MonoImu``: ORB-SLAM3 ``IMU_MONOCULAR``, fed every accelerometer and gyro sample
   (``rovlib.measurements.InertialSample``: body axes, specific force) with the frame it precedes,
-  the IMU's noise densities and the camera's pose on the body (``IMU.T_b_c1``: the rectified left
-  camera, R_bc R1ᵀ, at the mount's lever arm). Its map is metric once ORB-SLAM3's inertial
+  the IMU's datasheet noise (``rovlib.imu_noise``: densities, random walks, rate) and the
+  camera's pose on the body (``IMU.T_b_c1``: the rectified left camera, R_bc R1ᵀ, at the mount's
+  lever arm). Its map is metric once ORB-SLAM3's inertial
   initialisation is done (``imu_initialized``); before that every estimate is invalid.
 
 Both see their frames at ``camera_rate_hz`` (``rovlib.orbslam3``): measured on rendered
@@ -32,13 +33,11 @@ loop flies an initialisation phase first (``rovlib.loop.INITIALISATION``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 
 from rovlib import config
-from rovlib.errors import require_non_negative, require_positive
+from rovlib.imu_noise import ImuNoise  # the unit's datasheet noise (kept importable from here)
 from rovlib.measurements import InertialSample
 from rovlib.orbslam3 import OrbSlam3Stereo, settings_text
 from rovlib.rig import Lasers, Mount
@@ -102,24 +101,6 @@ class OrbSlam3MonoLaser(OrbSlam3Stereo):
     def reset(self) -> None:
         super().reset()
         self._scales = []  # a new map after a loss has a new scale
-
-
-@dataclass(frozen=True)
-class ImuNoise:
-    """The inertial unit as ORB-SLAM3 models it: white-noise densities (gyro rad/s/√Hz,
-    accelerometer m/s²/√Hz), bias random walks (rad/s²/√Hz, m/s³/√Hz) and the sample rate."""
-
-    gyro_noise_density: float
-    accel_noise_density: float
-    gyro_bias_walk: float
-    accel_bias_walk: float
-    rate_hz: float
-
-    def __post_init__(self) -> None:
-        for name in ("gyro_noise_density", "accel_noise_density", "gyro_bias_walk",
-                     "accel_bias_walk"):
-            require_non_negative(name, getattr(self, name))
-        require_positive("IMU rate_hz", self.rate_hz)
 
 
 def imu_settings_text(imu: ImuNoise, T_b_c1: np.ndarray) -> str:

@@ -26,6 +26,8 @@ REAL_VEHICLE_MODULES = sorted(
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
                                    "errors", "geometry", "config", "images", "gyro",
+                                   # the IMU's datasheet noise the methods are told (issue 29)
+                                   "imu_noise",
                                    # the ORB-SLAM3 peer's clients (issue 15), ArduSub over
                                    # MAVLink (issue 18)
                                    "orbslam3", "orbslam3_mono", "mavlink",

@@ -73,6 +73,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rovlib import imu_noise
 from rovlib.errors import (RovlibError, as_finite, finite_array, require_non_negative,
                            require_positive)
 from rovlib.kinematics import skew
@@ -81,11 +82,14 @@ from rovlib.rig import Mount
 
 V, D, B = slice(0, 3), 3, slice(4, 7)  # state layout
 # The filter's own noise model, from datasheets, not the simulated sensor's: a filter tuned with the
-# world's exact noise is flattered (notebook 07 shows what a mismatch does).
-STANDARD_GRAVITY = 9.80665  # m/s², the conventional value (the local g differs by < 0.3 %)
-ACCEL_NOISE_DENSITY = 350e-6 * STANDARD_GRAVITY  # m/s²/√Hz: ADXL330 datasheet, its worst (z) axis
+# world's exact noise is flattered (notebook 07 shows what a mismatch does). The accelerometer's is
+# the unit's datasheet, rovlib.imu_noise.DATASHEET (the ICM-20602 of a BlueROV2's Navigator), the
+# same numbers ORB-SLAM3's monocular-inertial column is given; the loop passes the run's own
+# (``LoopSettings.imu_noise``).
+STANDARD_GRAVITY = imu_noise.STANDARD_GRAVITY  # m/s² (the local g differs by < 0.3 %)
+ACCEL_NOISE_DENSITY = imu_noise.DATASHEET.accel_noise_density  # m/s²/√Hz: 100 µg/√Hz
 ATTITUDE_NOISE_STD = math.radians(1.0)  # rad: a MEMS AHRS datasheet's dynamic roll/pitch accuracy
-ACCEL_BIAS_WALK = 2e-3  # m/s²/√s: not in the datasheet; a conservative consumer-MEMS in-run value
+ACCEL_BIAS_WALK = imu_noise.DATASHEET.accel_bias_walk  # m/s²/√s (rovlib.imu_noise: assumed)
 N_STATE = 7
 MIN_AXIS_DOWN = 0.2  # d·c below this (axis > 78° off vertical): D = h / a_z is ill-conditioned
 
