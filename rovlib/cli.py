@@ -846,18 +846,15 @@ def _box(text: str) -> tuple[int, int, int, int]:
 
 
 def _run_live(args: argparse.Namespace) -> int:
-    from rovlib import imu_noise, loop, pipeline, runlog
-    from rovlib import missions
+    import dataclasses
 
-    from rovlib.sim import conditions, recording
+    from rovlib import imu_noise, loop, missions, pipeline, runlog
 
     scenario = missions.scenario(args.scenario, args.speed)
-    condition = conditions.condition(args.condition).name
     log_path = runlog.check_log_path(args.log)
     _check_tum(args.tum)
     settings = loop.LoopSettings(
         period_s=args.period, method=args.method, seed=args.seed,
-        rig=recording.Rig(condition=condition),
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
         vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral,
@@ -872,8 +869,17 @@ def _run_live(args: argparse.Namespace) -> int:
         raise RovlibError("--vehicle needs --cameras (or --recording): the simulator flies its "
                           "own vehicle")
     if args.recording or args.cameras:
+        if args.condition != "pool":
+            raise RovlibError(f"--condition {args.condition} is the simulator's: a recording or "
+                              "cameras show what they show")
         log = _dry_run(args, scenario, settings, changes, log_path, faults)
     else:
+        # the simulator's rig and condition: loaded only here, so that a run on a recording,
+        # cameras or a real vehicle loads no simulator module
+        from rovlib.sim import conditions, recording
+
+        settings = dataclasses.replace(settings, rig=recording.Rig(
+            condition=conditions.condition(args.condition).name))
         log = loop.run(scenario, args.duration, settings, progress=sys.stderr.isatty(),
                        log_path=log_path, frame_faults=faults or None,
                        sensor_faults=sensor_faults or None, realtime=args.realtime,

@@ -45,24 +45,26 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from rovlib import control, filters, fuzzy, motion, pipeline, rovlib_control
+from rovlib.allocation import LAYOUTS
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.imu_noise import DATASHEET, ImuNoise
-from rovlib.rig import Lasers, Mount
-# the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
-# its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
 from rovlib.measurements import InertialSample
-from rovlib.sim import conditions, recording
 from rovlib.missions import Scenario, Setpoints
-from rovlib.sim.simulated_vehicle import BOTTOM_CLEARANCE_M, SimulatedVehicle
-from rovlib.sim.vehicle import PARAMETER_SETS
-# the vehicle side; DryRunVehicle is kept importable from here, as are the two above
+from rovlib.rig import Lasers, Mount
+# the vehicle side; DryRunVehicle is kept importable from here (and, loaded only when asked for,
+# the simulator's SimulatedVehicle and BOTTOM_CLEARANCE_M: ``__getattr__`` below)
 from rovlib.vehicles import DryRunVehicle, Readings, VehicleInterface
+# Nothing of the simulator (``rovlib.sim``) is imported here at the top: ``run`` loads it, so that
+# a run on a real vehicle (``fly`` with a MAVLink vehicle and cameras) loads no simulator module
+# (tests/test_real_run_imports.py).
+if TYPE_CHECKING:  # the simulated rig's type, for readers and type checkers only
+    from rovlib.sim import recording
 
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
 # methods run by an external peer process: the real ORB-SLAM3 stereo, the paper's
@@ -96,8 +98,11 @@ class LoopSettings:
     period_s: float = 0.2
     measurement: str = "stereo"  # or "truth"
     method: str = "stereo"  # a VISION_METHODS or PEER_METHODS name
-    vehicle: str = "videoray"
-    rig: recording.Rig = recording.Rig()
+    vehicle: str = "videoray"  # its thruster layout, a rovlib.allocation.LAYOUTS name
+    # the simulated rig (``rovlib.sim.recording.Rig``: baseline, tilt, water, condition) that
+    # ``run`` flies; None: its default. Only the simulator reads it: a real run's camera sits
+    # where its mount says (``fly(mount=)``, else the source's camera's)
+    rig: recording.Rig | None = None
     pipeline: pipeline.PipelineConfig = pipeline.FAST
     factors: dict = field(default_factory=dict)  # controller name -> (ke, kd, ku) overrides
     seed: int = 0
@@ -130,7 +135,7 @@ class LoopSettings:
         require_non_negative("surge integral gain", self.surge_integral)
         for name, value, known in (("measurement", self.measurement, ("stereo", "truth")),
                                    ("method", self.method, VISION_METHODS + PEER_METHODS),
-                                   ("vehicle", self.vehicle, tuple(PARAMETER_SETS)),
+                                   ("vehicle", self.vehicle, tuple(LAYOUTS)),
                                    ("fuzzy engine", self.fuzzy, FUZZY_ENGINES),
                                    ("safe mode", self.safe_mode, SAFE_MODES)):
             if value not in known:
@@ -194,8 +199,10 @@ class Pilot:
     def __init__(self, settings: LoopSettings, calibration, layout, mount: Mount | None = None):
         self.settings = settings.check()
         self.layout = layout
+        # the left camera's mount: its tilt turns the camera's twist into the body's surge
+        self.mount = mount or default_mount(settings)
         self.vision = None if settings.measurement == "truth" else \
-            vision_method(settings, calibration, mount)
+            vision_method(settings, calibration, self.mount)
         self.rejected_samples = 0
         self.surge_filter = filters.PaperFilter(filters.SURGE, settings.period_s)
         self.distance_filter = filters.PaperFilter(filters.DISTANCE, settings.period_s)
@@ -208,7 +215,9 @@ class Pilot:
         self._processed_t = None
         self._integral = 0.0  # ∫ surge error dt, for the optional integral action
         self._last_inertial_t = None  # the last inertial sample's time (rovlib preset's heading)
-        params = PARAMETER_SETS[settings.vehicle]  # the surge feedforward's damping
+        if settings.controller == "rovlib":  # replaced by the model file (issue 29)
+            from rovlib.sim.vehicle import PARAMETER_SETS  # (lazy: the paper preset needs none)
+            params = PARAMETER_SETS[settings.vehicle]  # the surge feedforward's damping
         self.rovlib = rovlib_control.RovlibController(
             settings.period_s, settings.gains, layout=layout,
             surge_damping=(params.linear_damping[0], params.quadratic_damping[0])) \
@@ -296,7 +305,7 @@ class Pilot:
         vision_done = time.perf_counter()
         if estimate is not None:
             valid, distance_ok = estimate.valid, estimate.distance_valid
-            surge_raw = float(motion.body_twist(estimate.twist, settings.rig.tilt_rad)[0]) \
+            surge_raw = float(motion.body_twist(estimate.twist, self.mount.tilt_rad)[0]) \
                 if valid else math.nan
             distance_raw = estimate.distance_m if distance_ok else math.nan
             # a measurement the vehicle cannot physically produce is a vision failure (e.g.
@@ -440,13 +449,20 @@ def _yaw_rate(readings: Readings) -> float | None:
     return None
 
 
+def default_mount(settings: LoopSettings) -> Mount:
+    """The left camera's mount when no one says: the simulated rig's tilt if ``settings`` name
+    one (``LoopSettings.rig``), else level (``rovlib.rig.Mount()``, the default rig's)."""
+    rig = settings.rig
+    return Mount() if rig is None else Mount(tilt_rad=rig.tilt_rad)
+
+
 def vision_method(settings: LoopSettings, calibration, mount: Mount | None = None):
     """The vision front end of ``settings.method``: the paper's stereo pipeline or one of the
     comparison methods of ``rovlib.baselines`` (laser + mono, stereo VO, IMU + mono).
-    ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm). The IMU methods
-    are given the unit's datasheet noise, ``settings.imu_noise`` (``rovlib.imu_noise``)."""
+    ``mount`` is the left camera's mount (default: ``default_mount``). The IMU methods are given
+    the unit's datasheet noise, ``settings.imu_noise`` (``rovlib.imu_noise``)."""
     rate = 1.0 / settings.period_s
-    mount = mount or Mount(tilt_rad=settings.rig.tilt_rad)
+    mount = mount or default_mount(settings)
     if settings.method == "orbslam3-stereo":
         # the real ORB-SLAM3 in its own process; the vocabulary is a file (``run`` and
         # ``experiments.campaign`` build the project's own, ``with_peer_vocabulary``)
@@ -545,7 +561,8 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     ``Pilot`` → ``vehicle``; ``setpoints(t)`` may change at any time. Returns the ``Log`` with a
     ``summary``; with ``log_path`` the run log is also written as it goes (``rovlib.runlog``).
     ``on_loop(row, frame, pilot)``, if given, is called after every loop (live displays).
-    ``mount`` is the left camera's mount on the body (default: the source's camera's).
+    ``mount`` is the left camera's mount on the body (default: the source's camera's, else
+    ``default_mount``).
     A method that must move to start (``needs_initialisation``: the monocular SLAM peers) first
     flies ``initialisation`` (default: the method's ``initialisation``, else ``INITIALISATION``);
     the summary says how long it took."""
@@ -697,7 +714,7 @@ def _initialise(pilot, source, vehicle, phase: Initialisation, period: float) ->
             ok = estimate.valid and estimate.distance_valid
             settled = settled + period if ok else 0.0
             # at rest by the method's own measurement (the world's truth is not the loop's)
-            surge = float(motion.body_twist(estimate.twist, pilot.settings.rig.tilt_rad)[0])
+            surge = float(motion.body_twist(estimate.twist, pilot.mount.tilt_rad)[0])
             resting = resting + period if ok and abs(surge) < phase.rest_m_s else 0.0
         if moving and settled >= phase.settle_s - 1e-9:
             moving, stopped_at = False, k  # initialised: now come to rest, as the run starts
@@ -765,9 +782,14 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     stuck frames) and ``sensor_faults`` (see ``SimulatedVehicle``) inject faults; ``setpoints``
     replaces the scenario's profile (e.g. a setpoint change mid-run).
     """
+    # the simulator, loaded here only (module docstring of the imports at the top)
+    from rovlib import sources
+    from rovlib.sim import conditions, recording
+    from rovlib.sim.simulated_vehicle import SimulatedVehicle
+
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
     settings = with_peer_vocabulary(settings.check())
-    rig = settings.rig
+    rig = settings.rig if settings.rig is not None else recording.Rig()
     if settings.method in LASER_METHODS and settings.measurement == "stereo":
         rig = dataclasses.replace(rig, lasers=True)  # the laser pointers are on this vehicle
     camera = recording.build_camera(rig, settings.seed)
@@ -775,8 +797,6 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
                                sensor_faults)
     source = None
     if settings.measurement == "stereo":
-        from rovlib import sources
-
         source = sources.SimulatedSource(camera, vehicle.pose, clock=lambda: vehicle.t,
                                          twist=vehicle.twist if camera.timed else None)
         if frame_faults:
@@ -893,3 +913,12 @@ def _setpoint_and_value(log, quantity: str) -> tuple[np.ndarray, np.ndarray]:
 
 def _wrap_deg(degrees: np.ndarray) -> np.ndarray:
     return (degrees + 180.0) % 360.0 - 180.0
+
+
+def __getattr__(name: str):
+    # the simulator's vehicle, importable from here as before, loaded only when asked for
+    if name in ("SimulatedVehicle", "BOTTOM_CLEARANCE_M"):
+        from rovlib.sim import simulated_vehicle
+
+        return getattr(simulated_vehicle, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,6 +18,7 @@ k is always interval k.
 
 from __future__ import annotations
 
+import csv
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rovlib import tables
+from rovlib.errors import RovlibError
 from rovlib.kinematics import interval_twist
 
 TRUTH_COLUMNS = ("t", "u", "v", "w", "p", "q", "r", "distance_m")  # rovlib.sim.recording's
@@ -92,4 +94,32 @@ def write_truth(rows: list[dict], path: str | os.PathLike):
     return tables.write_csv(spelled, path, TRUTH_COLUMNS)
 
 
-__all__ = ["StereoSequence", "TRUTH_COLUMNS", "pair_stamps", "truth_rows", "write_truth"]
+def csv_numbers(path, number: int, row: list[str], count: int) -> list[float]:
+    """A CSV row of ``count`` numbers, else a RovlibError naming the file and line."""
+    if len(row) != count:
+        raise RovlibError(f"{path} line {number}: {len(row)} values for {count} columns "
+                          f"(a torn last line?)")
+    try:
+        return [float(v) for v in row]
+    except ValueError as error:
+        raise RovlibError(f"{path} line {number}: {error}") from None
+
+
+def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """A truth.csv (this module's contract, as ``rovlib simulate`` and ``write_truth`` write it)
+    as columns of floats; one line naming the file and line on a fault."""
+    with open(path, newline="") as file:
+        reader = csv.reader(file)
+        header = next(reader, [])
+        rows = [csv_numbers(path, number, row, len(header))
+                for number, row in enumerate(reader, start=2)]
+    if not rows:
+        raise RovlibError(f"{path} has no rows")
+    if len(set(header)) != len(header) or not all(header):
+        raise RovlibError(f"{path} line 1: the header {','.join(header)!r} has blank or "
+                          f"repeated column names")
+    return {key: np.array([row[k] for row in rows]) for k, key in enumerate(header)}
+
+
+__all__ = ["StereoSequence", "TRUTH_COLUMNS", "csv_numbers", "pair_stamps", "read_truth",
+           "truth_rows", "write_truth"]

@@ -182,7 +182,7 @@ class RecordingSource(StereoSource):
     """A stereo recording replayed frame by frame: two image folders or globs (paired in sorted
     name order) or two video files.
 
-    ``truth.csv`` (``rovlib.sim.recording``) is looked for in the left folder and its parent
+    ``truth.csv`` (``rovlib.sequences.read_truth``) is looked for in the left folder and its parent
     (``truth="auto"``), or given as a path, or skipped (``truth=None``); frame k gets row k as a
     dict of floats (the last frame of a ``rovlib simulate`` folder has none: its rows are the
     intervals k -> k+1). Time t = index / rate, the rate being ``rate_hz``, else the one in
@@ -239,7 +239,7 @@ class RecordingSource(StereoSource):
         return None if self._captures is not None else (self._files[0][0], self._files[1][0])
 
     def _load_truth(self, truth, folder: Path):
-        from rovlib.sim.recording import read_truth
+        from rovlib.sequences import read_truth  # the truth.csv contract (not the simulator)
 
         if truth is None:
             return None, None

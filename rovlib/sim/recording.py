@@ -46,6 +46,9 @@ from tqdm.auto import tqdm
 from rovlib import config, kinematics
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.missions import Scenario
+# truth.csv's reader lives with the truth contract (a recording's file, not the simulator's);
+# kept importable from here
+from rovlib.sequences import csv_numbers as _numbers, read_truth
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoCamera,
                                simulated_calibration)
@@ -93,13 +96,16 @@ class Frame:
     images: tuple[np.ndarray, np.ndarray] | None = None
 
 
-def build_camera(rig: Rig = Rig(), seed: int = 0, seabed: Seabed | None = None) -> StereoCamera:
-    """The simulated stereo camera over the pool floor (EUVP texture) for ``rig``, with its
-    condition applied (``rovlib.sim.conditions``): the floor (unless ``seabed`` is given), the
-    optics, the calibration reported to the method (``StereoCamera.reported_calibration``; the
-    images are rendered with the true one), the exposure time and the trigger skew."""
+def build_camera(rig: Rig | None = Rig(), seed: int = 0,
+                 seabed: Seabed | None = None) -> StereoCamera:
+    """The simulated stereo camera over the pool floor (EUVP texture) for ``rig`` (None: the
+    default ``Rig()``, as ``rovlib.loop.LoopSettings.rig`` leaves it), with its condition applied
+    (``rovlib.sim.conditions``): the floor (unless ``seabed`` is given), the optics, the
+    calibration reported to the method (``StereoCamera.reported_calibration``; the images are
+    rendered with the true one), the exposure time and the trigger skew."""
     from rovlib.sim.conditions import condition as named_condition
 
+    rig = Rig() if rig is None else rig
     if rig.water not in WATER:
         raise RovlibError(f"unknown water {rig.water!r}; known: {', '.join(WATER)}")
     condition = named_condition(rig.condition)
@@ -292,32 +298,6 @@ def read_imu(path: str | os.PathLike) -> np.ndarray:
         for number, row in enumerate(reader, start=2):
             rows.append(_numbers(path, number, row, len(IMU_COLUMNS)))
         return np.array(rows, float).reshape(-1, 7)
-
-
-def _numbers(path, number: int, row: list[str], count: int) -> list[float]:
-    """A CSV row of ``count`` numbers, else a RovlibError naming the line."""
-    if len(row) != count:
-        raise RovlibError(f"{path} line {number}: {len(row)} values for {count} columns "
-                          f"(a torn last line?)")
-    try:
-        return [float(v) for v in row]
-    except ValueError as error:
-        raise RovlibError(f"{path} line {number}: {error}") from None
-
-
-def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """truth.csv as columns of floats."""
-    with open(path, newline="") as file:
-        reader = csv.reader(file)
-        header = next(reader, [])
-        rows = [_numbers(path, number, row, len(header))
-                for number, row in enumerate(reader, start=2)]
-    if not rows:
-        raise RovlibError(f"{path} has no rows")
-    if len(set(header)) != len(header) or not all(header):
-        raise RovlibError(f"{path} line 1: the header {','.join(header)!r} has blank or "
-                          f"repeated column names")
-    return {key: np.array([row[k] for row in rows]) for k, key in enumerate(header)}
 
 
 def fly_window(scenario: Scenario, start_s: float, frames: int,
