@@ -932,10 +932,13 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
                     "vehicle": args.vehicle or "none", "dry_run": not args.arm,
                     "period_s": settings.period_s, "method": settings.method}
         try:
+            # the mission's headings relative to the heading at arming (a pilot's vehicle holds
+            # the heading it was armed at; loop.fly), the depth hold the pressure depth of the start
             return loop.fly(source, vehicle, setpoints, duration, settings, calibration,
                             log_path=log_path, metadata=metadata,
                             realtime=bool(args.cameras or args.vehicle) or args.realtime,
-                            progress=sys.stderr.isatty(), name=scenario.name)
+                            progress=sys.stderr.isatty(), name=scenario.name,
+                            headings="arming")
         finally:
             source.close()
     finally:

@@ -45,6 +45,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
@@ -74,6 +75,11 @@ PEER_METHODS = ("orbslam3-stereo", "orbslam3-mono-laser", "orbslam3-mono-imu")
 LASER_METHODS = ("laser", "orbslam3-mono-laser")
 INERTIAL_METHODS = ("imu", "orbslam3-mono-imu")
 SAFE_MODES = ("hold-depth", "stop")
+# heading setpoints: the mission's plus the heading at arming, or as they are ("absolute": the
+# simulator's); ``fly``'s docstring
+HEADING_REFERENCES = ("arming", "absolute")
+ARMING_HEADING_WAIT_S = 1.0  # at most, for the first finite compass reading after arming
+ARMING_HEADING_POLL_S = 0.05  # between readings meanwhile (each NaN one is counted by a vehicle)
 INTEGRAL_LIMIT = 0.5  # the integral term's share of the surge command, at most
 FUZZY_ENGINES = ("lookup", "skfuzzy")
 STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
@@ -556,7 +562,8 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
         duration: float, settings: LoopSettings = LoopSettings(), calibration=None, *,
         log_path=None, metadata: dict | None = None, realtime: bool = False,
         progress: bool = False, name: str = "loop", on_loop=None,
-        mount: Mount | None = None, initialisation: Initialisation | None = None) -> Log:
+        mount: Mount | None = None, initialisation: Initialisation | None = None,
+        headings: str | None = None) -> Log:
     """Run the loop for ``duration`` s: ``source`` (None with ``measurement="truth"``) →
     ``Pilot`` → ``vehicle``; ``setpoints(t)`` may change at any time. Returns the ``Log`` with a
     ``summary``; with ``log_path`` the run log is also written as it goes (``rovlib.runlog``).
@@ -565,9 +572,25 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
     ``default_mount``).
     A method that must move to start (``needs_initialisation``: the monocular SLAM peers) first
     flies ``initialisation`` (default: the method's ``initialisation``, else ``INITIALISATION``);
-    the summary says how long it took."""
+    the summary says how long it took.
+
+    ``headings`` (``HEADING_REFERENCES``; default: the vehicle's ``headings`` attribute, else
+    ``"arming"``): with ``"arming"`` every heading setpoint is the mission's plus the heading at
+    arming, the first finite compass reading after ``vehicle.start()`` (polled for at most
+    ``ARMING_HEADING_WAIT_S`` on a vehicle that starts; wrapped into [0°, 360°)), so that a pilot's
+    vehicle holds the heading it was armed at rather than turning to the mission's north; without
+    a compass reading the mission's headings stand. The run log's metadata and the summary say
+    which (``heading_reference``, ``heading_at_arming_deg``). ``"absolute"``: the mission's
+    headings as they are, north = 0° (the simulator's, whose world has the missions' north). The
+    depth needs no such offset: the safe state's depth hold and the "holding depth" state hold the
+    pressure depth of the start (or of the last valid distance), a difference on the vehicle's own
+    sensor, and the distance setpoint is from the bottom, measured by vision."""
     settings = settings.check()
     duration = require_positive("duration", duration)
+    reference = headings or getattr(vehicle, "headings", "arming")
+    if reference not in HEADING_REFERENCES:
+        raise RovlibError(f"unknown heading reference {reference!r}; known: "
+                          f"{', '.join(HEADING_REFERENCES)}")
     period = settings.period_s
     camera = getattr(source, "camera", None)
     pilot = Pilot(settings, calibration if calibration is not None else
@@ -589,9 +612,22 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
         if log_path:
             from rovlib import runlog
 
-            writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata or {})
+            # the log is opened after arming, when the heading at arming its metadata records is
+            # known; a log that cannot be written stops the run before the vehicle arms
+            if Path(log_path).exists() or not Path(log_path).parent.is_dir():
+                runlog.RunLog(log_path, LOG_COLUMNS)  # raises its one-line error, touching nothing
         if hasattr(vehicle, "start"):  # a real vehicle arms here, just before the first loop
             vehicle.start()
+        offset, pending = None, ()
+        if reference == "arming":
+            offset, pending = _heading_at_arming(
+                vehicle, ARMING_HEADING_WAIT_S if hasattr(vehicle, "start") else 0.0)
+        heading_note = _heading_summary(reference, offset)
+        metadata = {**(metadata or {}), **heading_note}
+        if settings.method in INERTIAL_METHODS:  # what the IMU method was told of its unit
+            metadata["imu_noise"] = dataclasses.asdict(settings.imu_noise)
+        if log_path:
+            writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata)
         start = time.monotonic()
         for k in tqdm(range(steps), desc=name, disable=not progress):
             t = k * period
@@ -603,7 +639,13 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                 time.sleep(max(0.0, -late))
             wall = time.monotonic() - start
             readings = vehicle.readings()
+            if pending:  # the samples read with the heading at arming are the first loop's
+                readings = dataclasses.replace(readings, samples=pending + tuple(readings.samples))
+                pending = ()
             wanted = setpoints(t)
+            if offset is not None:  # relative to the heading at arming (docstring)
+                wanted = dataclasses.replace(
+                    wanted, heading_rad=(wanted.heading_rad + offset) % (2.0 * math.pi))
             truth = truth_of() if truth_of is not None else None
             frame = None
             if source is not None and not source.finished:
@@ -641,9 +683,34 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                             bottom_contacts=getattr(vehicle, "bottom_contacts", 0))
     log.summary.update(pilot.report())
     log.summary.update(started)
+    if reference == "arming":  # (the simulator's summary stays as it was)
+        log.summary.update(heading_note)
     if hasattr(vehicle, "report"):
         log.summary.update(vehicle.report())
     return log
+
+
+def _heading_at_arming(vehicle, wait_s: float) -> tuple[float | None, tuple]:
+    """The first finite compass reading (rad) after the vehicle's start, polled for at most
+    ``wait_s`` (a real link's ATTITUDE comes at 10 Hz: there at once, or soon), or None; and the
+    sensor samples those readings carried, which the first loop is given (nothing is lost)."""
+    samples, deadline = (), time.monotonic() + wait_s
+    while True:
+        readings = vehicle.readings()
+        samples += tuple(readings.samples)
+        if math.isfinite(readings.heading_rad):
+            return float(readings.heading_rad) % (2.0 * math.pi), samples
+        if time.monotonic() >= deadline:
+            return None, samples
+        time.sleep(ARMING_HEADING_POLL_S)
+
+
+def _heading_summary(reference: str, offset: float | None) -> dict:
+    """What the run log's metadata and the summary say of the heading setpoints."""
+    if reference == "absolute":
+        return {}
+    return {"heading_reference": reference,
+            "heading_at_arming_deg": None if offset is None else round(math.degrees(offset), 6)}
 
 
 @dataclass(frozen=True)
@@ -808,10 +875,12 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     condition = conditions.condition(rig.condition).name
     if condition != "pool":  # (the default's log stays as it was)
         metadata["condition"] = condition
-    # the calibration the method is given: a calibration condition's, else the true one
+    # the calibration the method is given: a calibration condition's, else the true one; the
+    # headings absolute: the simulated world's north is the missions' (its vehicle starts at 0°)
     return fly(source, vehicle, setpoints or scenario.setpoints, duration, settings,
                camera.reported_calibration, log_path=log_path, metadata=metadata, realtime=realtime,
-               progress=progress, name=scenario.name, on_loop=on_loop, mount=camera.mount)
+               progress=progress, name=scenario.name, on_loop=on_loop, mount=camera.mount,
+               headings="absolute")
 
 
 def summarise(log, period_s: float, **counts) -> dict:
@@ -860,6 +929,11 @@ def describe_summary(summary: dict) -> str:
                      f"{s['peer_wall_ms_median']:.0f} ms wall, {s['peer_cpu_ms_median']:.0f} ms "
                      f"CPU; " + (f"failed: {s['peer_failure']}" if s["peer_failure"]
                                  else "no failure"))
+    if "heading_reference" in s:
+        at = s["heading_at_arming_deg"]
+        lines.append("heading setpoints: the mission's " + (
+            f"+ {at:.1f}°, the heading at arming" if at is not None else
+            "as they are (absolute): no compass reading at arming"))
     if "vehicle" in s:
         lines.append(f"vehicle {s['vehicle']}: " + (
             f"dry run, {s['vehicle_not_sent']} commands not sent" if s["vehicle_dry_run"] else

@@ -44,7 +44,9 @@ class VehicleInterface(Protocol):
     ``demand(surge, yaw, heave, safe)``, which ``rovlib.loop.fly`` calls with the loop's
     normalised demands instead of ``apply``; and optionally ``start()`` (called just before the
     first loop: arming), ``status`` ('' or a line the run log's status column carries after
-    ``"; vehicle: "``) and ``report()`` (a dict added to the run's summary).
+    ``"; vehicle: "``) and ``report()`` (a dict added to the run's summary). ``headings``, if it
+    has one, says how ``rovlib.loop.fly`` takes the missions' heading setpoints: ``"arming"``
+    (the default: relative to the heading at arming) or ``"absolute"`` (the simulator's).
     """
 
     layout: object

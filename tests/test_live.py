@@ -1,6 +1,7 @@
 """The live loop: run log as it goes, kill safety, faults, safe state, setpoint changes, deadline
 monitor, the ``live`` and ``bench`` commands, and the same loop on a recording."""
 
+import dataclasses
 import json
 import math
 import os
@@ -246,3 +247,90 @@ def test_surge_integral_action_removes_the_pds_drag_offset():
     assert abs(offset(1.0)) < 0.003
     with pytest.raises(RovlibError, match="surge integral gain"):
         loop.LoopSettings(surge_integral=-1.0).check()
+
+
+class ArmedVehicle:
+    """A vehicle with a compass and a pressure sensor and no thrusters worth the name: its
+    compass reads NaN until it is started (armed), then ``heading_deg`` (a link whose first
+    ATTITUDE comes after arming); its depth is ``depth_m``. Each reading carries one sample,
+    numbered, so that none can go missing unseen."""
+
+    layout = loop.DryRunVehicle().layout
+
+    def __init__(self, heading_deg: float, depth_m: float, headings: str | None = None):
+        self.heading_deg, self.depth_m = heading_deg, depth_m
+        self.started, self.t, self.sample = False, 0.0, 0
+        if headings is not None:
+            self.headings = headings
+
+    def start(self):
+        self.started = True
+
+    def readings(self):
+        self.sample += 1
+        heading = math.radians(self.heading_deg) if self.started and self.sample > 2 else math.nan
+        return loop.Readings(self.t, heading_rad=heading, depth_m=self.depth_m,
+                             samples=(("sample", self.sample),))
+
+    def apply(self, commands, period_s):
+        self.t += period_s
+
+    def stop(self):
+        pass
+
+
+class Samples:
+    """A stand-in vision method that only records the samples it is given (``observe``)."""
+
+    def __init__(self):
+        self.seen = []
+
+    def observe(self, sample):
+        self.seen.append(sample[1])
+
+    def process(self, left, right):
+        raise AssertionError("no frame is given")
+
+
+def test_headings_are_relative_to_the_first_compass_reading_after_arming(monkeypatch):
+    method = Samples()
+    monkeypatch.setattr(loop, "vision_method", lambda *args, **kwargs: method)
+    mission = missions.with_changes(missions.scenario("constant-surge"), ["0.4:heading_deg=300"])
+    vehicle = ArmedVehicle(heading_deg=200.0, depth_m=3.0)
+    log = loop.fly(None, vehicle, mission, 1.0, loop.LoopSettings(), object())
+    # the compass read NaN twice after arming, then 200 deg: 200 + 0, then 200 + 300 - 360
+    expected = np.where(log["t"] < 0.4 - 1e-9, 200.0, 140.0)
+    np.testing.assert_allclose(log["heading_setpoint_deg"], expected, atol=1e-9)
+    assert log.summary["heading_reference"] == "arming"
+    assert log.summary["heading_at_arming_deg"] == pytest.approx(200.0)
+    assert "the mission's + 200.0°, the heading at arming" in loop.describe_summary(log.summary)
+    # the samples read while waiting for the heading reach the method, each once, in order
+    assert method.seen == list(range(1, vehicle.sample + 1))
+    # the simulator's vehicle (or any that says so) keeps the mission's absolute headings
+    absolute = loop.fly(None, ArmedVehicle(200.0, 3.0, headings="absolute"), mission, 1.0,
+                        loop.LoopSettings(), object())
+    np.testing.assert_allclose(absolute["heading_setpoint_deg"],
+                               np.where(log["t"] < 0.4 - 1e-9, 0.0, 300.0), atol=1e-9)
+    assert "heading_reference" not in absolute.summary
+    with pytest.raises(RovlibError, match="unknown heading reference"):
+        loop.fly(None, vehicle, mission, 1.0, loop.LoopSettings(), object(), headings="north")
+
+
+def test_with_no_vision_the_safe_state_holds_the_depth_of_the_start(monkeypatch):
+    # the depth hold is relative to the vehicle's own pressure reading at the start, whatever
+    # the surface pressure or the mission: 3.0 m here, held when the vehicle sinks to 3.2 m
+    monkeypatch.setattr(loop, "vision_method", lambda *args, **kwargs: Samples())
+    vehicle = ArmedVehicle(heading_deg=10.0, depth_m=3.0)
+    original = vehicle.readings
+
+    def sinking():
+        readings = original()
+        return dataclasses.replace(readings, depth_m=3.0 if readings.t < 1.0 else 3.2)
+
+    vehicle.readings = sinking
+    log = loop.fly(None, vehicle, missions.scenario("constant-distance").setpoints, 4.0,
+                   loop.LoopSettings(vision_timeout_s=0.5), object())
+    t, safe = log["t"], log["safe"] == 1
+    assert safe[t > 0.6].all()
+    assert np.all(log["heave_command"][safe & (t < 1.0 - 1e-9)] == pytest.approx(0.0, abs=1e-9))
+    assert np.all(log["heave_command"][safe & (t > 1.0)] < 0)  # too deep: rise back to 3.0 m

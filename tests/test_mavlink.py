@@ -238,8 +238,9 @@ def test_live_against_the_stub_logs_every_loop_and_its_commands_arrive_one_for_o
     source = ["--recording", str(rendered / "left"), str(rendered / "right"), "--calib",
               str(rendered / "calib.yaml")]
     path = tmp_path / "live.csv"
+    # a heading step of -30 deg at 0.8 s (relative to the 90 deg the stub was armed at)
     assert main(["live", "--scenario", "constant-surge", "--duration", "2", "--log", str(path),
-                 *source, "--vehicle", vehicle, "--arm"]) == 0
+                 *source, "--vehicle", vehicle, "--arm", "--set", "0.8:heading_deg=-30"]) == 0
     out = capsys.readouterr()
     record = runlog.read_log(path)
     assert len(record) == 11 and np.allclose(np.diff(record["t"]), 0.2)  # every loop
@@ -249,12 +250,12 @@ def test_live_against_the_stub_logs_every_loop_and_its_commands_arrive_one_for_o
         record["surge_command"], record["yaw_command"], record["heave_command"],
         record["safe"] == 1)]
     assert received == wanted + [(0, 0, 500, 0)]  # one for one, then stop()'s neutral
-    assert any(r[3] != 0 for r in received)  # the heading controller did turn it (90 -> 0 deg)
+    assert any(r[3] != 0 for r in received)  # the heading controller did turn it (90 -> 60 deg)
     assert "12 MANUAL_CONTROL sent" in out.out
     assert [text for _, text in stub.events] == ["armed", "disarmed"]
-    # the compass in the log is the stub's heading, turning towards the setpoint 0 deg
+    # the compass in the log is the stub's heading, turning towards the setpoint 60 deg
     compass = record["compass_deg"]
-    assert np.isfinite(compass[2:]).all() and compass[-1] < compass[2] < 90.5
+    assert np.isfinite(compass[2:]).all() and compass[-1] < compass[4] < 90.5
     # without --arm: a dry run, nothing but heartbeats reaches the vehicle
     before = len(stub.received)
     assert main(["live", "--scenario", "constant-surge", "--duration", "0.6", "--log",
@@ -267,3 +268,28 @@ def test_live_against_the_stub_logs_every_loop_and_its_commands_arrive_one_for_o
         assert main(["live", "--scenario", "constant-surge", "--log", str(tmp_path / "x.csv"),
                      *args]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_on_a_vehicle_the_headings_are_relative_to_the_heading_at_arming(link, rendered,
+                                                                          tmp_path, capsys):
+    # the stub is armed at 123 deg; the mission holds 0 deg (north), then a change to -30 deg at
+    # 0.8 s: the setpoints must be 123 deg, then 93 deg, not 0 and -30 (a real vehicle would turn
+    # to north at half yaw at the start)
+    stub = link.stub(heading_deg=123.0)
+    path = tmp_path / "arming.csv"
+    assert main(["live", "--scenario", "constant-surge", "--duration", "1.6", "--log", str(path),
+                 "--recording", str(rendered / "left"), str(rendered / "right"), "--calib",
+                 str(rendered / "calib.yaml"), "--vehicle", f"mavlink:udpin:127.0.0.1:{link.port}",
+                 "--arm", "--set", "0.8:heading_deg=-30"]) == 0
+    out = capsys.readouterr().out
+    record = runlog.read_log(path)
+    t = record["t"]
+    expected = np.where(t < 0.8 - 1e-9, 123.0, 93.0)  # 123 + 0, then 123 - 30 (by hand)
+    np.testing.assert_allclose(record["heading_setpoint_deg"], expected, atol=1e-3)
+    assert record.metadata["heading_reference"] == "arming"
+    assert record.metadata["heading_at_arming_deg"] == pytest.approx(123.0, abs=1e-3)
+    assert "heading setpoints: the mission's + 123.0°, the heading at arming" in out
+    # held at arming: no yaw demand before the change, then a turn to port towards 93 deg
+    yaw = record["yaw_command"]
+    assert np.all(np.abs(yaw[t < 0.8 - 1e-9]) < 1e-3) and np.all(yaw[t > 0.8 + 1e-9] < 0)
+    assert stub.heading_rad < np.radians(123.0)

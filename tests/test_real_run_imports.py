@@ -74,7 +74,10 @@ def test_a_real_vehicle_run_loads_no_simulator_module(folder, tmp_path):
                                "--log", str(dry), "--imu", str(write_imu_file(tmp_path))])
     assert report["code"] == 0, result.stderr[-2000:]
     assert report["sim"] == [], f"a dry run on a recording loaded {report['sim']}"
-    assert len(runlog.read_log(dry)) == 6
+    record = runlog.read_log(dry)
+    assert record.metadata["heading_reference"] == "arming"
+    assert record.metadata["heading_at_arming_deg"] is None  # a recording has no compass
+    assert "no compass reading at arming" in result.stdout
 
 
 def test_the_simulator_still_loads_it_for_a_simulated_run(tmp_path):

@@ -31,6 +31,10 @@ class SimulatedVehicle:
     (``rovlib.loop.LoopSettings``: its vehicle, seed and method); ``sensor_faults`` maps a sensor
     name ("compass", "depth", "imu") to loop times (s) at which it reads NaN (fault injection)."""
 
+    # the missions' headings as they are (``rovlib.loop.fly``): this world's north is theirs, and
+    # its runs start at the scenario's first heading, not at a heading a pilot armed at
+    headings = "absolute"
+
     def __init__(self, settings, camera, eta0, sensor_faults: dict | None = None):
         self.settings = settings
         self.camera = camera
