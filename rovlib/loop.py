@@ -7,7 +7,11 @@ through the camera mount (eqs. 17–20) and distance from the bottom → the pap
 filtered vision measurements; Table 1) → thruster mixing (``rovlib.control``). ``fly`` runs it
 against any stereo source (``rovlib.sources``: simulator, two cameras, a recording) and any
 vehicle with the ``VehicleInterface`` shape (``rovlib.vehicles``); ``run`` builds the simulated
-ones (``rovlib.sources.SimulatedSource``, ``rovlib.sim.simulated_vehicle``) for a scenario.
+ones (``rovlib.sources.SimulatedSource``, ``rovlib.sim.simulated_vehicle``) for a scenario. Only
+``run`` loads the simulator (and, for a peer method, ``with_peer_vocabulary``'s rendered training
+frames; for the rovlib preset, the simulated vehicle's damping): ``fly`` on a real vehicle does
+not. On any vehicle but the simulator's the mission's heading setpoints are relative to the
+heading at arming (``fly``, ``headings``).
 
 Timing: the loop's own work (vision + filters + controllers; not rendering, which is the world)
 is timed every loop and compared with the period — a deadline monitor that counts overruns. With
