@@ -426,6 +426,11 @@ def _build_parser() -> argparse.ArgumentParser:
                            "and a downward DISTANCE_SENSOR, invalid intervals not sent; never "
                            "arms, sets no mode, sends no MANUAL_CONTROL (ArduSub's parameters: "
                            "docs/ardusub.md)")
+    live.add_argument("--imu", metavar="YAML",
+                      help="the inertial unit's noise for the IMU methods (imu, "
+                           "orbslam3-mono-imu): a Kalibr imu.yaml (noise densities, random "
+                           "walks, update_rate; rovlib.imu_noise); default: the ICM-20602 "
+                           "datasheet (a BlueROV2's Navigator)")
     live.set_defaults(run=_run_live)
 
     bench = commands.add_parser(
@@ -855,23 +860,21 @@ def _box(text: str) -> tuple[int, int, int, int]:
 
 
 def _run_live(args: argparse.Namespace) -> int:
-    from rovlib import loop, pipeline, runlog
-    from rovlib import missions
+    import dataclasses
 
-    from rovlib.sim import conditions, recording
+    from rovlib import imu_noise, loop, missions, pipeline, runlog
 
     _check_sensor_only(args)
     scenario = missions.scenario(args.scenario, args.speed)
-    condition = conditions.condition(args.condition).name
     log_path = runlog.check_log_path(args.log)
     _check_tum(args.tum)
     settings = loop.LoopSettings(
         period_s=args.period, method=args.method, seed=args.seed,
-        rig=recording.Rig(condition=condition),
         pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
         vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral,
-        controller=args.controller, vehicle=args.sim_vehicle, model=_model(args))
+        controller=args.controller, vehicle=args.sim_vehicle, model=_model(args),
+        imu_noise=imu_noise.load(args.imu) if args.imu else imu_noise.DATASHEET)
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
     sensor_faults = _sensor_faults(args.nan_sensor, args.period)
     changes = missions.with_changes(scenario, args.set)
@@ -881,8 +884,17 @@ def _run_live(args: argparse.Namespace) -> int:
         raise RovlibError("--vehicle needs --cameras (or --recording): the simulator flies its "
                           "own vehicle")
     if args.recording or args.cameras:
+        if args.condition != "pool":
+            raise RovlibError(f"--condition {args.condition} is the simulator's: a recording or "
+                              "cameras show what they show")
         log = _dry_run(args, scenario, settings, changes, log_path, faults)
     else:
+        # the simulator's rig and condition: loaded only here, so that a run on a recording,
+        # cameras or a real vehicle loads no simulator module
+        from rovlib.sim import conditions, recording
+
+        settings = dataclasses.replace(settings, rig=recording.Rig(
+            condition=conditions.condition(args.condition).name))
         log = loop.run(scenario, args.duration, settings, progress=sys.stderr.isatty(),
                        log_path=log_path, frame_faults=faults or None,
                        sensor_faults=sensor_faults or None, realtime=args.realtime,
@@ -942,10 +954,13 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
                     "vehicle": args.vehicle or "none", "dry_run": not args.arm,
                     "period_s": settings.period_s, "method": settings.method}
         try:
+            # the mission's headings relative to the heading at arming (a pilot's vehicle holds
+            # the heading it was armed at; loop.fly), the depth hold the pressure depth of the start
             return loop.fly(source, vehicle, setpoints, duration, settings, calibration,
                             log_path=log_path, metadata=metadata,
                             realtime=bool(args.cameras or args.vehicle) or args.realtime,
-                            progress=sys.stderr.isatty(), name=scenario.name)
+                            progress=sys.stderr.isatty(), name=scenario.name,
+                            headings="arming")
         finally:
             source.close()
     finally:

@@ -7,7 +7,11 @@ through the camera mount (eqs. 17–20) and distance from the bottom → the pap
 filtered vision measurements; Table 1) → thruster mixing (``rovlib.control``). ``fly`` runs it
 against any stereo source (``rovlib.sources``: simulator, two cameras, a recording) and any
 vehicle with the ``VehicleInterface`` shape (``rovlib.vehicles``); ``run`` builds the simulated
-ones (``rovlib.sources.SimulatedSource``, ``rovlib.sim.simulated_vehicle``) for a scenario.
+ones (``rovlib.sources.SimulatedSource``, ``rovlib.sim.simulated_vehicle``) for a scenario. Only
+``run`` loads the simulator (and, for a peer method, ``with_peer_vocabulary``'s rendered training
+frames; for the rovlib preset, the simulated vehicle's damping): ``fly`` on a real vehicle does
+not. On any vehicle but the simulator's the mission's heading setpoints are relative to the
+heading at arming (``fly``, ``headings``).
 
 Timing: the loop's own work (vision + filters + controllers; not rendering, which is the world)
 is timed every loop and compared with the period — a deadline monitor that counts overruns. With
@@ -45,25 +49,28 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from rovlib import control, filters, fuzzy, motion, pipeline, rovlib_control
+from rovlib.allocation import LAYOUTS
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.geometry import mount_rotation
-from rovlib.rig import Lasers, Mount
-# the simulator: for ``run``, and in ``LoopSettings`` the simulated rig (``rig``: the Pilot reads
-# its tilt) and the vehicle names; ``Setpoints`` is the scenarios' setpoint record
+from rovlib.imu_noise import DATASHEET, ImuNoise
 from rovlib.measurements import InertialSample
-from rovlib.sim import conditions, recording
 from rovlib.missions import Scenario, Setpoints
-from rovlib.sim.sensors import InertialUnit
-from rovlib.sim.simulated_vehicle import BOTTOM_CLEARANCE_M, SimulatedVehicle
-from rovlib.sim.vehicle import PARAMETER_SETS
-# the vehicle side; DryRunVehicle is kept importable from here, as are the two above
+from rovlib.rig import Lasers, Mount
+# the vehicle side; DryRunVehicle is kept importable from here (and, loaded only when asked for,
+# the simulator's SimulatedVehicle and BOTTOM_CLEARANCE_M: ``__getattr__`` below)
 from rovlib.vehicles import DryRunVehicle, Readings, VehicleInterface
+# Nothing of the simulator (``rovlib.sim``) is imported here at the top: ``run`` loads it, so that
+# a run on a real vehicle (``fly`` with a MAVLink vehicle and cameras) loads no simulator module
+# (tests/test_real_run_imports.py).
+if TYPE_CHECKING:  # the simulated rig's type, for readers and type checkers only
+    from rovlib.sim import recording
 
 VISION_METHODS = ("stereo", "laser", "stereo-vo", "imu")  # the paper's four, in its order
 # methods run by an external peer process: the real ORB-SLAM3 stereo, the paper's
@@ -73,6 +80,11 @@ PEER_METHODS = ("orbslam3-stereo", "orbslam3-mono-laser", "orbslam3-mono-imu")
 LASER_METHODS = ("laser", "orbslam3-mono-laser")
 INERTIAL_METHODS = ("imu", "orbslam3-mono-imu")
 SAFE_MODES = ("hold-depth", "stop")
+# heading setpoints: the mission's plus the heading at arming, or as they are ("absolute": the
+# simulator's); ``fly``'s docstring
+HEADING_REFERENCES = ("arming", "absolute")
+ARMING_HEADING_WAIT_S = 1.0  # at most, for the first finite compass reading after arming
+ARMING_HEADING_POLL_S = 0.05  # between readings meanwhile (each NaN one is counted by a vehicle)
 INTEGRAL_LIMIT = 0.5  # the integral term's share of the surge command, at most
 FUZZY_ENGINES = ("lookup", "skfuzzy")
 STAGE_COLUMNS = tuple(f"ms_{s}" for s in pipeline.STAGES) + ("ms_vision", "ms_filters",
@@ -97,8 +109,11 @@ class LoopSettings:
     period_s: float = 0.2
     measurement: str = "stereo"  # or "truth"
     method: str = "stereo"  # a VISION_METHODS or PEER_METHODS name
-    vehicle: str = "videoray"
-    rig: recording.Rig = recording.Rig()
+    vehicle: str = "videoray"  # its thruster layout, a rovlib.allocation.LAYOUTS name
+    # the simulated rig (``rovlib.sim.recording.Rig``: baseline, tilt, water, condition) that
+    # ``run`` flies; None: its default. Only the simulator reads it: a real run's camera sits
+    # where its mount says (``fly(mount=)``, else the source's camera's)
+    rig: recording.Rig | None = None
     pipeline: pipeline.PipelineConfig = pipeline.FAST
     factors: dict = field(default_factory=dict)  # controller name -> (ke, kd, ku) overrides
     seed: int = 0
@@ -108,6 +123,9 @@ class LoopSettings:
     max_speed_m_s: float = 1.5  # above the top speed of inspection-class ROVs (Pro III: 1.3 m/s)
     surge_integral: float = 0.0  # k_i (command per m): integral action on surge, beyond the paper
     imu_filter: dict = field(default_factory=dict)  # ScaleFilter overrides for the IMU method
+    # the inertial unit's datasheet noise the IMU methods are given (``rovlib.imu_noise``; the
+    # simulator's unit keeps its own, the world's); ``imu_filter`` overrides it for the analogue
+    imu_noise: ImuNoise = DATASHEET
     vocabulary: str | None = None  # ORB-SLAM3's DBoW2 file for a peer method (run resolves it)
     # the frames/s a peer method sees (a whole multiple of the loop's rate; None: the loop's for
     # orbslam3-stereo, 20 for the monocular peers, ``rovlib.orbslam3_mono``)
@@ -134,11 +152,14 @@ class LoopSettings:
         require_non_negative("surge integral gain", self.surge_integral)
         for name, value, known in (("measurement", self.measurement, ("stereo", "truth")),
                                    ("method", self.method, VISION_METHODS + PEER_METHODS),
-                                   ("vehicle", self.vehicle, tuple(PARAMETER_SETS)),
+                                   ("vehicle", self.vehicle, tuple(LAYOUTS)),
                                    ("fuzzy engine", self.fuzzy, FUZZY_ENGINES),
                                    ("safe mode", self.safe_mode, SAFE_MODES)):
             if value not in known:
                 raise RovlibError(f"unknown {name} {value!r}; known: {', '.join(known)}")
+        if not isinstance(self.imu_noise, ImuNoise):
+            raise RovlibError("imu_noise must be a rovlib.imu_noise.ImuNoise (imu_noise.load "
+                              f"reads a Kalibr imu.yaml), got {type(self.imu_noise).__name__}")
         return self
 
 
@@ -219,8 +240,10 @@ class Pilot:
                  realtime: bool = False):
         self.settings = settings.check()
         self.layout = layout
+        # the left camera's mount: its tilt turns the camera's twist into the body's surge
+        self.mount = mount or default_mount(settings)
         self.vision = None if settings.measurement == "truth" else \
-            vision_method(settings, calibration, mount)
+            vision_method(settings, calibration, self.mount)
         if realtime and hasattr(self.vision, "timeout_s"):
             self.vision.timeout_s = min(self.vision.timeout_s,
                                         max(settings.vision_timeout_s - settings.period_s,
@@ -323,7 +346,7 @@ class Pilot:
         vision_done = time.perf_counter()
         if estimate is not None:
             valid, distance_ok = estimate.valid, estimate.distance_valid
-            surge_raw = float(motion.body_twist(estimate.twist, settings.rig.tilt_rad)[0]) \
+            surge_raw = float(motion.body_twist(estimate.twist, self.mount.tilt_rad)[0]) \
                 if valid else math.nan
             distance_raw = estimate.distance_m if distance_ok else math.nan
             # a measurement the vehicle cannot physically produce is a vision failure (e.g.
@@ -422,7 +445,7 @@ class Pilot:
                         distance, bool(valid), bool(distance_ok), bool(safe), status,
                         estimate.n_features if estimate else 0,
                         estimate.n_tracked if estimate else 0, timings,
-                        **_sensor_fields(estimate, valid, distance_ok, settings.rig.tilt_rad,
+                        **_sensor_fields(estimate, valid, distance_ok, self.mount.tilt_rad,
                                          self._processed_t, getattr(self.vision, "dt", None)))
 
 
@@ -489,12 +512,20 @@ def _yaw_rate(readings: Readings) -> float | None:
     return None
 
 
+def default_mount(settings: LoopSettings) -> Mount:
+    """The left camera's mount when no one says: the simulated rig's tilt if ``settings`` name
+    one (``LoopSettings.rig``), else level (``rovlib.rig.Mount()``, the default rig's)."""
+    rig = settings.rig
+    return Mount() if rig is None else Mount(tilt_rad=rig.tilt_rad)
+
+
 def vision_method(settings: LoopSettings, calibration, mount: Mount | None = None):
     """The vision front end of ``settings.method``: the paper's stereo pipeline or one of the
     comparison methods of ``rovlib.baselines`` (laser + mono, stereo VO, IMU + mono).
-    ``mount`` is the left camera's mount (default: the rig's tilt, no lever arm)."""
+    ``mount`` is the left camera's mount (default: ``default_mount``). The IMU methods are given
+    the unit's datasheet noise, ``settings.imu_noise`` (``rovlib.imu_noise``)."""
     rate = 1.0 / settings.period_s
-    mount = mount or Mount(tilt_rad=settings.rig.tilt_rad)
+    mount = mount or default_mount(settings)
     if settings.method == "orbslam3-stereo":
         # the real ORB-SLAM3 in its own process; the vocabulary is a file (``run`` and
         # ``experiments.campaign`` build the project's own, ``with_peer_vocabulary``)
@@ -518,10 +549,9 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
             return orbslam3_mono.OrbSlam3MonoLaser(
                 calibration, settings.vocabulary, rate, camera_rate_hz=camera_rate,
                 tilt_rad=mount.tilt_rad, separation_m=Lasers().separation_m)
-        unit = InertialUnit()  # the simulated unit's noise model (rovlib.sim.sensors)
-        noise = orbslam3_mono.ImuNoise(unit.gyro_noise_density, unit.accel_noise_density,
-                                       unit.gyro_bias_walk, unit.accel_bias_walk, unit.rate_hz)
-        return orbslam3_mono.OrbSlam3MonoImu(calibration, settings.vocabulary, noise, rate,
+        # the unit's datasheet noise, not the simulated unit's (the world's)
+        return orbslam3_mono.OrbSlam3MonoImu(calibration, settings.vocabulary,
+                                             settings.imu_noise, rate,
                                              camera_rate_hz=camera_rate, mount=mount)
     if settings.method == "stereo":
         return pipeline.VisionPipeline(calibration, settings.pipeline, rate)
@@ -541,7 +571,12 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
     if settings.method == "imu":
         from rovlib.baselines.imu_mono import ImuMonoOdometry
 
-        return ImuMonoOdometry(calibration, config, rate, mount=mount, **settings.imu_filter)
+        # the same datasheet noise as ORB-SLAM3's inertial column (its accelerometer's part:
+        # the scale filter has no gyro state); ``imu_filter`` overrides it
+        noise = {"accel_noise_density": settings.imu_noise.accel_noise_density,
+                 "accel_bias_walk": settings.imu_noise.accel_bias_walk}
+        return ImuMonoOdometry(calibration, config, rate, mount=mount,
+                               **{**noise, **settings.imu_filter})
     raise RovlibError(f"unknown method {settings.method!r}; available: "
                       f"{', '.join(VISION_METHODS + PEER_METHODS)}")
 
@@ -584,17 +619,35 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
         duration: float, settings: LoopSettings = LoopSettings(), calibration=None, *,
         log_path=None, metadata: dict | None = None, realtime: bool = False,
         progress: bool = False, name: str = "loop", on_loop=None,
-        mount: Mount | None = None, initialisation: Initialisation | None = None) -> Log:
+        mount: Mount | None = None, initialisation: Initialisation | None = None,
+        headings: str | None = None) -> Log:
     """Run the loop for ``duration`` s: ``source`` (None with ``measurement="truth"``) →
     ``Pilot`` → ``vehicle``; ``setpoints(t)`` may change at any time. Returns the ``Log`` with a
     ``summary``; with ``log_path`` the run log is also written as it goes (``rovlib.runlog``).
     ``on_loop(row, frame, pilot)``, if given, is called after every loop (live displays).
-    ``mount`` is the left camera's mount on the body (default: the source's camera's).
+    ``mount`` is the left camera's mount on the body (default: the source's camera's, else
+    ``default_mount``).
     A method that must move to start (``needs_initialisation``: the monocular SLAM peers) first
     flies ``initialisation`` (default: the method's ``initialisation``, else ``INITIALISATION``);
-    the summary says how long it took."""
+    the summary says how long it took.
+
+    ``headings`` (``HEADING_REFERENCES``; default: the vehicle's ``headings`` attribute, else
+    ``"arming"``): with ``"arming"`` every heading setpoint is the mission's plus the heading at
+    arming, the first finite compass reading after ``vehicle.start()`` (polled for at most
+    ``ARMING_HEADING_WAIT_S`` on a vehicle that starts; wrapped into [0°, 360°)), so that a pilot's
+    vehicle holds the heading it was armed at rather than turning to the mission's north; without
+    a compass reading the mission's headings stand. The run log's metadata and the summary say
+    which (``heading_reference``, ``heading_at_arming_deg``). ``"absolute"``: the mission's
+    headings as they are, north = 0° (the simulator's, whose world has the missions' north). The
+    depth needs no such offset: the safe state's depth hold and the "holding depth" state hold the
+    pressure depth of the start (or of the last valid distance), a difference on the vehicle's own
+    sensor, and the distance setpoint is from the bottom, measured by vision."""
     settings = settings.check()
     duration = require_positive("duration", duration)
+    reference = headings or getattr(vehicle, "headings", "arming")
+    if reference not in HEADING_REFERENCES:
+        raise RovlibError(f"unknown heading reference {reference!r}; known: "
+                          f"{', '.join(HEADING_REFERENCES)}")
     period = settings.period_s
     camera = getattr(source, "camera", None)
     pilot = Pilot(settings, calibration if calibration is not None else
@@ -616,9 +669,22 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
         if log_path:
             from rovlib import runlog
 
-            writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata or {})
+            # the log is opened after arming, when the heading at arming its metadata records is
+            # known; a log that cannot be written stops the run before the vehicle arms
+            if Path(log_path).exists() or not Path(log_path).parent.is_dir():
+                runlog.RunLog(log_path, LOG_COLUMNS)  # raises its one-line error, touching nothing
         if hasattr(vehicle, "start"):  # a real vehicle arms here, just before the first loop
             vehicle.start()
+        offset, pending = None, ()
+        if reference == "arming":
+            offset, pending = _heading_at_arming(
+                vehicle, ARMING_HEADING_WAIT_S if hasattr(vehicle, "start") else 0.0)
+        heading_note = _heading_summary(reference, offset)
+        metadata = {**(metadata or {}), **heading_note}
+        if settings.method in INERTIAL_METHODS:  # what the IMU method was told of its unit
+            metadata["imu_noise"] = dataclasses.asdict(settings.imu_noise)
+        if log_path:
+            writer = runlog.RunLog(log_path, LOG_COLUMNS, metadata)
         start = time.monotonic()
         for k in tqdm(range(steps), desc=name, disable=not progress):
             t = k * period
@@ -630,7 +696,13 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                 time.sleep(max(0.0, -late))
             wall = time.monotonic() - start
             readings = vehicle.readings()
+            if pending:  # the samples read with the heading at arming are the first loop's
+                readings = dataclasses.replace(readings, samples=pending + tuple(readings.samples))
+                pending = ()
             wanted = setpoints(t)
+            if offset is not None:  # relative to the heading at arming (docstring)
+                wanted = dataclasses.replace(
+                    wanted, heading_rad=(wanted.heading_rad + offset) % (2.0 * math.pi))
             truth = truth_of() if truth_of is not None else None
             frame = None
             if source is not None and not source.finished:
@@ -670,9 +742,34 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
                             bottom_contacts=getattr(vehicle, "bottom_contacts", 0))
     log.summary.update(pilot.report())
     log.summary.update(started)
+    if reference == "arming":  # (the simulator's summary stays as it was)
+        log.summary.update(heading_note)
     if hasattr(vehicle, "report"):
         log.summary.update(vehicle.report())
     return log
+
+
+def _heading_at_arming(vehicle, wait_s: float) -> tuple[float | None, tuple]:
+    """The first finite compass reading (rad) after the vehicle's start, polled for at most
+    ``wait_s`` (a real link's ATTITUDE comes at 10 Hz: there at once, or soon), or None; and the
+    sensor samples those readings carried, which the first loop is given (nothing is lost)."""
+    samples, deadline = (), time.monotonic() + wait_s
+    while True:
+        readings = vehicle.readings()
+        samples += tuple(readings.samples)
+        if math.isfinite(readings.heading_rad):
+            return float(readings.heading_rad) % (2.0 * math.pi), samples
+        if time.monotonic() >= deadline:
+            return None, samples
+        time.sleep(ARMING_HEADING_POLL_S)
+
+
+def _heading_summary(reference: str, offset: float | None) -> dict:
+    """What the run log's metadata and the summary say of the heading setpoints."""
+    if reference == "absolute":
+        return {}
+    return {"heading_reference": reference,
+            "heading_at_arming_deg": None if offset is None else round(math.degrees(offset), 6)}
 
 
 @dataclass(frozen=True)
@@ -743,7 +840,7 @@ def _initialise(pilot, source, vehicle, phase: Initialisation, period: float) ->
             ok = estimate.valid and estimate.distance_valid
             settled = settled + period if ok else 0.0
             # at rest by the method's own measurement (the world's truth is not the loop's)
-            surge = float(motion.body_twist(estimate.twist, pilot.settings.rig.tilt_rad)[0])
+            surge = float(motion.body_twist(estimate.twist, pilot.mount.tilt_rad)[0])
             resting = resting + period if ok and abs(surge) < phase.rest_m_s else 0.0
         if moving and settled >= phase.settle_s - 1e-9:
             moving, stopped_at = False, k  # initialised: now come to rest, as the run starts
@@ -811,9 +908,14 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     stuck frames) and ``sensor_faults`` (see ``SimulatedVehicle``) inject faults; ``setpoints``
     replaces the scenario's profile (e.g. a setpoint change mid-run).
     """
+    # the simulator, loaded here only (module docstring of the imports at the top)
+    from rovlib import sources
+    from rovlib.sim import conditions, recording
+    from rovlib.sim.simulated_vehicle import SimulatedVehicle
+
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
     settings = with_peer_vocabulary(settings.check())
-    rig = settings.rig
+    rig = settings.rig if settings.rig is not None else recording.Rig()
     if settings.method in LASER_METHODS and settings.measurement == "stereo":
         rig = dataclasses.replace(rig, lasers=True)  # the laser pointers are on this vehicle
     camera = recording.build_camera(rig, settings.seed)
@@ -821,8 +923,6 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
                                sensor_faults)
     source = None
     if settings.measurement == "stereo":
-        from rovlib import sources
-
         source = sources.SimulatedSource(camera, vehicle.pose, clock=lambda: vehicle.t,
                                          twist=vehicle.twist if camera.timed else None)
         if frame_faults:
@@ -836,10 +936,12 @@ def run(scenario: Scenario, duration: float | None = None, settings: LoopSetting
     condition = conditions.condition(rig.condition).name
     if condition != "pool":  # (the default's log stays as it was)
         metadata["condition"] = condition
-    # the calibration the method is given: a calibration condition's, else the true one
+    # the calibration the method is given: a calibration condition's, else the true one; the
+    # headings absolute: the simulated world's north is the missions' (its vehicle starts at 0°)
     return fly(source, vehicle, setpoints or scenario.setpoints, duration, settings,
                camera.reported_calibration, log_path=log_path, metadata=metadata, realtime=realtime,
-               progress=progress, name=scenario.name, on_loop=on_loop, mount=camera.mount)
+               progress=progress, name=scenario.name, on_loop=on_loop, mount=camera.mount,
+               headings="absolute")
 
 
 def summarise(log, period_s: float, **counts) -> dict:
@@ -888,6 +990,11 @@ def describe_summary(summary: dict) -> str:
                      f"{s['peer_wall_ms_median']:.0f} ms wall, {s['peer_cpu_ms_median']:.0f} ms "
                      f"CPU; " + (f"failed: {s['peer_failure']}" if s["peer_failure"]
                                  else "no failure"))
+    if "heading_reference" in s:
+        at = s["heading_at_arming_deg"]
+        lines.append("heading setpoints: the mission's " + (
+            f"+ {at:.1f}°, the heading at arming" if at is not None else
+            "as they are (absolute): no compass reading at arming"))
     if "vehicle" in s:
         lines.append(f"vehicle {s['vehicle']}: " + (
             f"dry run, {s['vehicle_not_sent']} commands not sent" if s["vehicle_dry_run"] else
@@ -941,3 +1048,12 @@ def _setpoint_and_value(log, quantity: str) -> tuple[np.ndarray, np.ndarray]:
 
 def _wrap_deg(degrees: np.ndarray) -> np.ndarray:
     return (degrees + 180.0) % 360.0 - 180.0
+
+
+def __getattr__(name: str):
+    # the simulator's vehicle, importable from here as before, loaded only when asked for
+    if name in ("SimulatedVehicle", "BOTTOM_CLEARANCE_M"):
+        from rovlib.sim import simulated_vehicle
+
+        return getattr(simulated_vehicle, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
