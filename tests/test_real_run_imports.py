@@ -19,8 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from rovlib import missions, runlog
+from rovlib import missions, runlog, vehicle_model
 from rovlib.sim import recording
+from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 from rovlib.sim.ardusub import ArduSubStub
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,10 +69,13 @@ def test_a_real_vehicle_run_loads_no_simulator_module(folder, tmp_path):
     assert report["code"] == 0, result.stderr[-2000:]
     assert report["sim"] == [], f"a real-vehicle run loaded {report['sim']}"
     assert len(runlog.read_log(log)) == 6  # it did run: every loop of 1 s at 0.2 s
-    # and the dry run on the recording alone (no vehicle: nothing reads a compass)
+    # and the dry run on the recording alone (no vehicle: nothing reads a compass), the rovlib
+    # preset flying on the user's model file
     dry = tmp_path / "dry.csv"
+    model = vehicle_model.save(plant_model(PARAMETER_SETS["bluerov2"]), tmp_path / "rov.yaml")
     report, result = run_live([*source, "--scenario", "constant-heading", "--duration", "1",
-                               "--log", str(dry), "--imu", str(write_imu_file(tmp_path))])
+                               "--log", str(dry), "--imu", str(write_imu_file(tmp_path)),
+                               "--controller", "rovlib", "--model", str(model)])
     assert report["code"] == 0, result.stderr[-2000:]
     assert report["sim"] == [], f"a dry run on a recording loaded {report['sim']}"
     record = runlog.read_log(dry)
