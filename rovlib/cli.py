@@ -424,6 +424,29 @@ def _build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--scenario", default="survey", help="flight to render (default survey)")
     bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     bench.set_defaults(run=_run_bench)
+
+    identify = commands.add_parser(
+        "identify", help="fit your vehicle's plant model (surge, yaw, heave) to logged flights",
+        description="Fit inertia, linear and quadratic damping and a steady force per axis "
+                    "(surge from vision, yaw from the compass, heave from the depth sensor, "
+                    "against the loop's logged demands) to one or more run logs by output error, "
+                    "print each term with its standard deviation and the residual, and write the "
+                    "model file a controller is given (rovlib.vehicle_model). Fly the "
+                    "identification scenario to make the logs (rovlib live --scenario "
+                    "identification). Refuses, naming the axis and what to fly, a log that does "
+                    "not excite a mode.")
+    identify.add_argument("--log", required=True, action="append", metavar="CSV",
+                          help="run log of a flight (rovlib live --log; repeatable)")
+    identify.add_argument("--out", required=True, metavar="YAML", help="model file to write")
+    identify.add_argument("--thrusters", metavar="NAME",
+                          help="the thrusters' layout whose datasheet gives the thrust at full "
+                               "demand: videoray or bluerov2 (default: unknown, every term per "
+                               "unit of demand)")
+    identify.add_argument("--thruster-lag", type=float, metavar="S",
+                          help="the propellers' time constant, s (default: the layout's; 0 "
+                               "without --thrusters)")
+    identify.add_argument("--name", help="the vehicle's name in the file (default: the file's)")
+    identify.set_defaults(run=_run_identify)
     return parser
 
 
@@ -546,6 +569,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
             print(s.describe())
         for name in missions.ENVELOPE_NAMES:
             print(missions.scenario(name, args.speed, args.distance).describe())
+        for name in missions.OWN:  # at the default speed: a faster one may not be flyable
+            print(missions.scenario(name).describe())
         print("conditions (--condition, join several with +):")
         for line in conditions.describe():
             print(f"  {line}")
@@ -989,6 +1014,25 @@ def _run_bench(args: argparse.Namespace) -> int:
               f"i7-6700HQ)")
     if args.json:
         print(f"wrote {args.json}")
+    return 0
+
+
+def _run_identify(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from rovlib import identification, vehicle_model
+    from rovlib.tables import check_output_path
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):  # before the fit, which takes a while
+        raise RovlibError(f"vehicle model file {out} must end in .yaml or .yml")
+    check_output_path(out, out.suffix.lower(), "vehicle model file")
+    result = identification.identify(args.log, args.thrusters, args.name or out.stem,
+                                      lag_s=args.thruster_lag)
+    vehicle_model.save(result.model, out)  # before the lines: see the module docstring
+    for line in identification.describe(result):
+        print(line)
+    print(f"wrote {out}")
     return 0
 
 

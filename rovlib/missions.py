@@ -24,9 +24,27 @@ is dominated by the controller's response; they are assumptions and are listed i
 | constant-distance | 4 | distance | 0° | speed | 0.4 m |
 | combined | 5 | all three | 0→360° in 90° steps | 0–0.2 m/s steps | 0.2–0.6 m steps |
 | survey | – | all three | ±10° steps | speed | 0.40–0.50 m steps |
+| identification | – | all three | steps 10–135°, sweeps 5–30 °/s | sweeps to −2 … 2.5 speed | 0.25–1.0 m steps and sweeps |
 
 ``survey`` is rovlib's own, not the paper's: a steady inspection pass with small heading and
 distance changes, the test sequence for the velocity estimator (notebook 04).
+
+``identification``, also rovlib's own (not one of the paper's ``NAMES``; ``OWN``): the flight
+``rovlib identify`` fits a vehicle's plant model to (``rovlib.identification``), five minutes a
+pilot can fly in a pool, one axis at a time so that each is excited while the others hold still.
+Surge (0–114 s, heading 0°, distance 0.4 m): 19 levels 6 s apart from −2 to 2.5 × ``speed``
+(−0.4 to 0.5 m/s at the default 0.2), each reached by a 3 s sweep and held 3 s, ahead and then
+astern so that the vehicle ends near where it started (the tether stays short): several speeds
+because linear and quadratic damping part only across a range of them, changes of speed because
+the inertia shows only while it changes, and sweeps, not steps, because a setpoint step kicks the
+paper's PD (it differentiates the error) and the kick pitches a vehicle whose thrusters sit below
+its centre, a coupling the one-axis model would read as inertia. Yaw (114–214 s, surge 0): heading
+steps of 10–135° either way (a step's peak rate grows with its size), then sweeps at 5, 15 and
+30 °/s, each a steady turn at its rate. Heave (214–304 s, surge 0, heading 0°): distance steps,
+then sweeps at 0.03, 0.06 and 0.1 m/s either way between 0.25 and 1.0 m (vision's distance holds
+there; ``fuzzy.DISTANCE``'s range is 0.1–2 m). Every setpoint is within the controllers' ranges
+(surge within ``fuzzy.SURGE.setpoint_range``: ``speed`` is at most 0.2 m/s); the fastest turn is a
+step's, as in the paper's own 90° steps.
 
 The operating envelope, also rovlib's own: ``envelope`` holds one cell of the grid
 distance (``ENVELOPE_DISTANCES_M``: 0.2, 0.3, 0.45, 0.6 m) x speed (``ENVELOPE_SPEEDS``: 0.1, 0.2,
@@ -48,6 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rovlib import fuzzy
 from rovlib.errors import RovlibError, require_positive
 
 STEP_S = 30.0
@@ -150,6 +169,73 @@ def _survey(speed):
                   "every 15 s")
 
 
+def _pieces(pieces, t):
+    """The value at ``t`` of a profile of pieces (start s, end s, value at start, value at end):
+    a hold where the two values agree, a sweep (a ramp) where they differ."""
+    for start, end, first, last in pieces:
+        if t < end:
+            return first + (last - first) * (t - start) / (end - start)
+    return pieces[-1][3]
+
+
+def _profile(*knots):
+    """Pieces from knots (duration s, value) for a hold or (duration s, first, last) for a
+    sweep, one after another from t = 0."""
+    pieces, start = [], 0.0
+    for knot in knots:
+        duration, first, last = (knot[0], knot[1], knot[1]) if len(knot) == 2 else knot
+        pieces.append((start, start + duration, float(first), float(last)))
+        start += duration
+    return tuple(pieces)
+
+
+# the identification mission (module docstring): the surge levels in units of ``speed``
+IDENTIFICATION_SURGES = (0, 0.5, 0.25, 1.0, 0.5, 1.75, 0.75, 2.5, 1.25, 0, -0.5, -0.25, -1.25,
+                         -0.5, -2.0, -1.0, -1.5, -0.25, 0)
+IDENTIFICATION_SURGE_S = 114.0
+# each surge level is reached by a sweep of this long, not a step: a setpoint step kicks the
+# paper's PD (it differentiates the error) and the kick pitches a vehicle whose thrusters sit
+# below its centre (the BlueROV2's, 8.5 cm), a coupling the one-axis model reads as inertia
+IDENTIFICATION_SURGE_RAMP_S = 3.0
+# heading steps of 10-135° (holds of 4-8 s), then sweeps at 5, 15 and 30 °/s either way (deg)
+IDENTIFICATION_HEADINGS = _profile(
+    (4, 0), (5, 10), (5, -10), (5, 20), (6, -25), (6, 45), (7, -45), (7, 90), (8, -45), (7, 90),
+    (10, 90, 140), (10, 140, -10), (5, -10, 140), (3, 140), (5, 140, -10), (2, -10, 0), (5, 0))
+# distance steps, then sweeps at 0.03, 0.06 and 0.1 m/s either way (m)
+IDENTIFICATION_DISTANCES = _profile(
+    (5, 0.4), (7, 0.25), (7, 0.8), (7, 0.3), (7, 1.0), (10, 1.0, 0.7), (7.5, 0.7, 0.25), (3, 0.25),
+    (6, 0.25, 0.85), (3, 0.85), (6, 0.85, 0.25), (3, 0.25), (10, 0.25, 0.55), (2.5, 0.55, 0.4),
+    (6, 0.4))
+
+
+def _identification(speed):
+    surges = tuple(v * speed for v in IDENTIFICATION_SURGES)
+    low, high = fuzzy.SURGE.setpoint_range
+    if not (low <= min(surges) and max(surges) <= high):
+        raise RovlibError(f"identification at speed {speed:g} m/s asks for surges of up to "
+                          f"{2.5 * speed:g} m/s, beyond the surge controller's {low:g} to "
+                          f"{high:g} m/s: choose a speed up to {high / 2.5:g} m/s")
+    step = IDENTIFICATION_SURGE_S / len(surges)
+    ramp = IDENTIFICATION_SURGE_RAMP_S
+    knots = [(step, surges[0])]
+    for before, level in zip(surges, surges[1:]):
+        knots += [(ramp, before, level), (step - ramp, level)]
+    surge_pieces = _profile(*knots)
+    yaw_end = IDENTIFICATION_SURGE_S + IDENTIFICATION_HEADINGS[-1][1]
+    heave_s = IDENTIFICATION_DISTANCES[-1][1]
+
+    def profile(t):
+        if t < IDENTIFICATION_SURGE_S:
+            return 0.0, _pieces(surge_pieces, t), 0.4
+        if t < yaw_end:
+            return _pieces(IDENTIFICATION_HEADINGS, t - IDENTIFICATION_SURGE_S), 0.0, 0.4
+        return 0.0, 0.0, _pieces(IDENTIFICATION_DISTANCES, t - yaw_end)
+    return (profile, yaw_end + heave_s,
+            f"surge sweeps to {min(surges):g}..{max(surges):g} m/s every {step:g} s, then "
+            "heading steps 10-135 deg and sweeps 5-30 deg/s, then distance steps and sweeps "
+            "0.25-1.0 m")
+
+
 _FACTORIES = {
     "variable-heading": (2, ("heading",), _variable_heading),
     "constant-heading": (2, ("heading",), _constant_heading),
@@ -161,6 +247,8 @@ _FACTORIES = {
     "survey": (None, ("heading", "surge", "distance"), _survey),
 }
 NAMES = tuple(_FACTORIES)
+#: rovlib's scenarios that are not the paper's experiments nor the envelope's cells, by name
+OWN = {"identification": (None, ("heading", "surge", "distance"), _identification)}
 
 #: Scenarios that are another's flight under a table's name: the constant rows of Tables 2, 3
 #: and 4 all hold heading 0°, surge at speed and distance 0.4 m for 120 s, and each table scores
@@ -214,13 +302,15 @@ def scenario(name: str, speed: float = 0.2, distance: float | None = None) -> Sc
     if name in ENVELOPE_NAMES:
         return envelope(0.45 if distance is None else distance, speed,
                         fast_yaw=name == "envelope-yaw")
-    if name not in _FACTORIES:
-        raise RovlibError(f"unknown scenario {name!r}; known: {', '.join(NAMES + ENVELOPE_NAMES)}")
+    factories = {**_FACTORIES, **OWN}
+    if name not in factories:
+        raise RovlibError(f"unknown scenario {name!r}; known: "
+                          f"{', '.join(NAMES + ENVELOPE_NAMES + tuple(OWN))}")
     if distance is not None:
         raise RovlibError(f"scenario {name} has its own distance profile: a distance is for "
                           f"{' and '.join(ENVELOPE_NAMES)} only")
     speed = _check_speed(speed)
-    table, controlled, factory = _FACTORIES[name]
+    table, controlled, factory = factories[name]
     profile, duration, description = factory(speed)
     return Scenario(name, table, controlled, speed, duration, description, profile,
                     {"scenario": name, "speed": float(speed)})

@@ -30,7 +30,9 @@ REAL_VEHICLE_MODULES = sorted(
                                    # MAVLink (issue 18)
                                    "orbslam3", "orbslam3_mono", "mavlink",
                                    # real recordings in: bags, KITTI and EuRoC folders
-                                   "bags", "datasets", "sequences")]
+                                   "bags", "datasets", "sequences",
+                                   # a user's hull from their logs (issue 29)
+                                   "identification")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])
 

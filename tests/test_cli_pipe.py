@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import identification_logs
+from rovlib import vehicle_model
 from rovlib.cli import PIPE_CLOSED
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,6 +23,7 @@ def commands(tmp: Path) -> dict[str, list[str]]:
     """The cheapest real run of each printing command (name: arguments)."""
     pairs = ["--left", str(CHESSBOARD / "left0[12].jpg"), "--right",
              str(CHESSBOARD / "right0[12].jpg")]
+    flight = identification_logs.write(tmp / "flight.csv", seconds=120.0)  # a known plant's
     return {
         "geometry": ["geometry", "--distance", "0.2:0.6", "--speed", "0.2"],
         "calibrate": ["calibrate", "--left", str(CHESSBOARD / "left*.jpg"), "--right",
@@ -37,6 +40,7 @@ def commands(tmp: Path) -> dict[str, list[str]]:
         "live": ["live", "--scenario", "survey", "--duration", "0.4", "--log",
                  str(tmp / "run.csv")],
         "bench": ["bench", "--frames", "5", "--json", str(tmp / "bench.json")],
+        "identify": ["identify", "--log", str(flight), "--out", str(tmp / "model.yaml")],
     }
 
 
@@ -59,6 +63,7 @@ def test_every_command_stops_quietly_on_a_closed_pipe(tmp_path):
     assert (tmp_path / "calib.yaml").stat().st_size > 0
     assert (tmp_path / "recording" / "truth.csv").is_file()
     assert (tmp_path / "bench.json").stat().st_size > 0
+    assert vehicle_model.load(tmp_path / "model.yaml").surge.inertia > 0
 
 
 def test_the_usage_on_a_closed_pipe_is_quiet_too():

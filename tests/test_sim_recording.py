@@ -178,8 +178,9 @@ def test_an_interrupted_recording_leaves_nothing_behind(tmp_path, monkeypatch):
 def test_cli_lists_scenarios_and_refuses_bad_input(tmp_path, capsys):
     assert main(["simulate", "--list"]) == 0
     listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
-    # the paper's scenarios and the envelope's, then the conditions (rovlib.sim.conditions)
-    names = list(missions.NAMES + missions.ENVELOPE_NAMES)
+    # the paper's scenarios, the envelope's and rovlib's own, then the conditions
+    # (rovlib.sim.conditions)
+    names = list(missions.NAMES + missions.ENVELOPE_NAMES + tuple(missions.OWN))
     assert listed[:len(names)] == names and listed[len(names)] == "conditions"
     assert listed[len(names) + 1:] == list(conditions.NAMES)
     (tmp_path / "full").mkdir()

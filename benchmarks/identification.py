@@ -1,0 +1,336 @@
+"""Identify both simulated hulls from their identification flights, and score the models.
+
+    python benchmarks/identification.py [--dev-seed 0] [--test-seeds 1,2,3] [--jobs 2]
+        [--logs build/identification] [--out results/identification] [--fresh]
+
+Each hull (``LoopSettings(vehicle="bluerov2")`` and ``"videoray"``) flies the identification
+mission (``rovlib.missions``, 304 s) in closed loop under the paper's controllers with stereo vision
+in the loop (the default pipeline), once per seed, and once the ``combined`` scenario (Table 5's
+flight, another profile: the validation flight). The run logs go to ``--logs`` (flown once; a
+rerun reads them back, ``--fresh`` flies them again) and are identified as a user's would be,
+from the files (``rovlib.identification.identify``, the thrusters' layout as the datasheet).
+
+Scored against the simulator's own hull (``rovlib.sim.vehicle.plant_model``, never an input to a
+fit): each term's fit ± σ, its % error, and (fit − truth)/σ. The mission and the fit were settled
+on the development seed; the test seeds, flown after, give the median and range of the % errors.
+Each model then predicts the validation flight (``prediction_residual``: the hull's terms fixed,
+each segment's starting state fitted), beside the same prediction by the simulator's own hull
+model: the floor that the noise, the tether and the couplings leave to any one-axis model.
+
+The paper's factors make the BlueROV2 (eight T200s, their lag 0.43 s, 4-20 times the VideoRay's
+thrust per unit of inertia) limit-cycle in heading and distance — at the development seed's
+identification flight vision was valid in 11 % of the loops, the vehicle swung 0.05-1.9 m off the
+bottom and 443 loops were in the safe state — so it flies with its output factors reduced, as a
+pilot would on a new vehicle (``FACTORS``); the VideoRay, the paper's kind of vehicle, with the
+paper's. Writes ``--out``.md and ``--out``.json (each through a temporary file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from joblib import Parallel, delayed
+
+from rovlib import identification, loop, missions
+from rovlib.runlog import read_log
+from rovlib.sim.disturbances import TetherParams
+from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
+from rovlib.vehicle_model import AXES
+
+HULLS = ("bluerov2", "videoray")
+TERMS = ("inertia", "linear", "quadratic")  # the issue's bar: within BAR of the simulator's
+BAR = 0.15
+# the output factors a pilot would fly the BlueROV2 with (above); the rest are the paper's
+FACTORS = {"bluerov2": {"heading": (0.02, 0.01, 0.2), "distance": (1.0, 3.0, 0.1),
+                        "depth": (1.0, 3.0, 0.1), "surge": (2.0, 3.0, 0.5)},
+           "videoray": {}}
+VALIDATION = ("combined", 0.2, 100)  # scenario, speed, seed
+PHASES = {"surge": (0.0, 114.0), "yaw": (114.0, 214.0), "heave": (214.0, 304.0)}
+
+
+def settings(hull: str, seed: int) -> loop.LoopSettings:
+    return loop.LoopSettings(vehicle=hull, seed=seed, factors=FACTORS[hull])
+
+
+def log_path(folder: Path, hull: str, scenario: str, seed: int) -> Path:
+    """Where a flight's run log goes: named by what was flown and a digest of the settings and
+    the setpoints, so that a log of other settings or another mission is never read back."""
+    import dataclasses
+    import hashlib
+
+    speed = VALIDATION[1] if scenario == VALIDATION[0] else 0.2
+    flown = missions.scenario(scenario, speed)
+    series = missions.setpoint_series(flown, np.arange(0.0, flown.duration_s + 1e-9, 0.2))
+    digest = hashlib.sha256(json.dumps(dataclasses.asdict(settings(hull, seed)), default=str,
+                                       sort_keys=True).encode() + series.tobytes()).hexdigest()
+    return folder / f"{hull}-{scenario}-seed{seed}-{digest[:8]}.csv"
+
+
+def fly(folder: Path, hull: str, scenario: str, speed: float, seed: int) -> dict:
+    """One flight to its run log (through a ``.partial`` file: a killed flight leaves no log)."""
+    path = log_path(folder, hull, scenario, seed)
+    partial = path.with_suffix(".partial")
+    partial.unlink(missing_ok=True)
+    started = time.process_time()
+    log = loop.run(missions.scenario(scenario, speed), settings=settings(hull, seed),
+                   log_path=partial)
+    os.replace(partial, path)
+    return {"log": str(path), "cpu_s": time.process_time() - started,
+            "bottom_contacts": log.summary.get("bottom_contacts", 0)}
+
+
+def flight_facts(path: Path) -> dict:
+    """What a flown log says of itself: vision's valid share, loops in the safe state, and the
+    tether paid out (5 m slack plus the distance from the deployment point, dead-reckoned from
+    the simulator's true heading and surge, for the report only) over the surge phase."""
+    record = read_log(path)
+    t = record["t"]
+    heading = np.radians(record["heading_deg"])
+    step = np.diff(t, prepend=t[0])
+    north = np.cumsum(record["surge_m_s"] * np.cos(heading) * step)
+    east = np.cumsum(record["surge_m_s"] * np.sin(heading) * step)
+    start, end = PHASES["surge"]
+    phase = (t >= start) & (t < end)
+    length = TetherParams().slack + np.hypot(north, east)
+    return {"valid": float(np.mean(record["vision_valid"])), "safe_loops": int(record["safe"].sum()),
+            "tether_m": (float(length[phase].min()), float(length[phase].max()))}
+
+
+def score(model, truth) -> dict:
+    out = {}
+    for axis in AXES:
+        fitted, true = model.axis(axis), truth.axis(axis)
+        out[axis] = {}
+        for term in ("inertia", "linear", "quadratic", "bias"):
+            value, sigma, reference = getattr(fitted, term), fitted.uncertainty[term], \
+                getattr(true, term)
+            out[axis][term] = {
+                "fit": value, "sigma": sigma, "truth": reference,
+                "error_pct": 100.0 * (value / reference - 1.0) if reference else math.nan,
+                "z": (value - reference) / sigma if sigma > 0 else math.nan}
+        out[axis]["residual_rms"] = fitted.residual_rms
+    return out
+
+
+def identify_one(path: Path, hull: str, validation: Path) -> dict:
+    started = time.process_time()
+    result = identification.identify([path], hull, f"{hull} seed", refuse=False)
+    fit_cpu = time.process_time() - started
+    truth = plant_model(PARAMETER_SETS[hull])
+    out = {"terms": score(result.model, truth), "fit_cpu_s": fit_cpu,
+           "refusals": {a: f.refusal for a, f in result.fits.items() if f.refusal},
+           "top_speed": {a: f.top_speed for a, f in result.fits.items()},
+           "samples": {a: f.samples for a, f in result.fits.items()},
+           "validation_rms": {a: identification.prediction_residual(result.model, [validation],
+                                                                    a, hull) for a in AXES}}
+    return out
+
+
+def truth_floor(hull: str, validation: Path) -> dict:
+    truth = plant_model(PARAMETER_SETS[hull])
+    return {a: identification.prediction_residual(truth, [validation], a, hull) for a in AXES}
+
+
+def summarise(results: dict, dev: int, tests: list[int]) -> dict:
+    summary = {}
+    for hull in HULLS:
+        summary[hull] = {}
+        for axis in AXES:
+            for term in TERMS:
+                errors = [results[hull]["seeds"][str(s)]["terms"][axis][term]["error_pct"]
+                          for s in tests]
+                z = [results[hull]["seeds"][str(s)]["terms"][axis][term]["z"] for s in tests]
+                fits = [results[hull]["seeds"][str(s)]["terms"][axis][term]["fit"]
+                        for s in tests]
+                sigmas = [results[hull]["seeds"][str(s)]["terms"][axis][term]["sigma"]
+                          for s in tests]
+                summary[hull][f"{axis} {term}"] = {
+                    "dev_error_pct": results[hull]["seeds"][str(dev)]["terms"][axis][term][
+                        "error_pct"],
+                    "median_pct": float(np.median(errors)), "min_pct": float(min(errors)),
+                    "max_pct": float(max(errors)),
+                    "meets": bool(max(abs(e) for e in errors) <= 100 * BAR),
+                    "median_meets": bool(abs(float(np.median(errors))) <= 100 * BAR),
+                    "max_abs_z": float(max(abs(v) for v in z)),
+                    "spread_over_sigma": float(np.std(fits, ddof=1) / np.median(sigmas))
+                    if len(fits) > 1 else math.nan}
+    return summary
+
+
+def _pct(value: float) -> str:
+    return f"{value:+.1f} %"
+
+
+def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: str) -> str:
+    seeds = ", ".join(map(str, tests))
+    lines = ["# Identifying the hull from a logged flight (issue 29)", "",
+             "```", command, "```", "",
+             f"Each hull flew the identification mission (`rovlib.missions`, "
+             f"{missions.scenario('identification').duration_s:g} s: surge sweeps, heading steps "
+             "and sweeps, distance steps and sweeps) in closed loop under the paper's controllers "
+             "with stereo vision (`fast`) in the loop, and was identified from the run log by "
+             "`rovlib identify` (output error, `rovlib.identification`) with its thrusters' "
+             "layout as the datasheet. Truth is the simulator's hull (`plant_model`), never an "
+             f"input. The mission and the fit were settled on seed {dev} (development); seeds "
+             f"{seeds} (test) were flown after. The bar (issue 29): inertia and damping within "
+             f"{100 * BAR:.0f} % of the simulator's values.", ""]
+    for hull in HULLS:
+        facts = results[hull]["facts"]
+        name = PARAMETER_SETS[hull].name
+        factors = FACTORS[hull]
+        lines += [f"## {name}", "",
+                  ("Flown with the paper's factors." if not factors else
+                   "Flown with the output factors reduced (" + ", ".join(
+                       f"{k} {v[2]:g}" for k, v in factors.items()) +
+                   "): with the paper's the BlueROV2 limit-cycles in heading and distance "
+                   "(module docstring)."),
+                  "Flights: " + "; ".join(
+                      f"seed {s}: vision valid {facts[str(s)]['valid']:.1%}, "
+                      f"{facts[str(s)]['safe_loops']} safe loops, tether "
+                      f"{facts[str(s)]['tether_m'][0]:.1f}-{facts[str(s)]['tether_m'][1]:.1f} m "
+                      "in the surge phase" for s in [dev] + tests) + ".", "",
+                  f"| term | simulator | fit, seed {dev} (dev) | test seeds {seeds}: % error, "
+                  f"median (range) | within {100 * BAR:.0f} % on every test seed | max "
+                  "\\|fit − truth\\|/σ | spread / σ |",
+                  "|---|---:|---:|---:|:---:|---:|---:|"]
+        for axis in AXES:
+            for term in TERMS + ("bias",):
+                dev_term = results[hull]["seeds"][str(dev)]["terms"][axis][term]
+                truth = dev_term["truth"]
+                if term == "bias":
+                    errors = [results[hull]["seeds"][str(s)]["terms"][axis][term]["fit"]
+                              for s in tests]
+                    lines.append(f"| {axis} bias | {truth:.4g} | {dev_term['fit']:.4g} ± "
+                                 f"{dev_term['sigma']:.2g} | fits {min(errors):.3g} to "
+                                 f"{max(errors):.3g} | – | – | – |")
+                    continue
+                s = summary[hull][f"{axis} {term}"]
+                lines.append(
+                    f"| {axis} {term} | {truth:.4g} | {dev_term['fit']:.4g} ± "
+                    f"{dev_term['sigma']:.2g} ({_pct(dev_term['error_pct'])}) | "
+                    f"{_pct(s['median_pct'])} ({_pct(s['min_pct'])} to {_pct(s['max_pct'])}) | "
+                    f"{'yes' if s['meets'] else '**no**'} | {s['max_abs_z']:.1f} | "
+                    f"{s['spread_over_sigma']:.1f} |")
+        floor = results[hull]["floor"]
+        lines += ["", f"Validation: each model predicting the `{VALIDATION[0]}` flight (seed "
+                  f"{VALIDATION[2]}, {missions.scenario(VALIDATION[0]).duration_s:g} s), RMS "
+                  "output error; the simulator's own hull model predicting it is the floor.", "",
+                  "| axis | unit | fit residual, median over test seeds | validation, median "
+                  "(range) | simulator's model on it |", "|---|---|---:|---:|---:|"]
+        for axis in AXES:
+            fit = [results[hull]["seeds"][str(s)]["terms"][axis]["residual_rms"] for s in tests]
+            valid = [results[hull]["seeds"][str(s)]["validation_rms"][axis] for s in tests]
+            lines.append(f"| {axis} | {identification.MEASURED_UNITS[axis]} | "
+                         f"{np.median(fit):.4g} | {np.median(valid):.4g} ({min(valid):.4g} to "
+                         f"{max(valid):.4g}) | {floor[axis]:.4g} |")
+        refused = {s: results[hull]["seeds"][str(s)]["refusals"] for s in [dev] + tests}
+        refused = {s: r for s, r in refused.items() if r}
+        lines += ["", "Refusals (what `rovlib identify` would have refused): " + (
+            "; ".join(f"seed {s}: " + "; ".join(r.values()) for s, r in refused.items())
+            if refused else "none") + ".", ""]
+    met = {hull: [k for k, v in summary[hull].items() if v["meets"]] for hull in HULLS}
+    missed = {hull: [k for k, v in summary[hull].items() if not v["meets"]] for hull in HULLS}
+    lines += ["## Which terms meet the bar", ""]
+    for hull in HULLS:
+        lines.append(f"* {PARAMETER_SETS[hull].name}: within {100 * BAR:.0f} % on every test "
+                     f"seed: {', '.join(met[hull]) or 'none'}; not: "
+                     f"{', '.join(missed[hull]) or 'none'}.")
+    lines += ["", NOTES]
+    return "\n".join(lines) + "\n"
+
+
+NOTES = """## Reading the numbers
+
+σ is the larger of the Jacobian covariance scaled by the residual variance and the cluster-robust
+(sandwich) covariance over segments (`rovlib.identification`); it is the fit's scatter for this
+flight's noise, not a bound on a bias. Where |fit − truth|/σ is large the error is a bias: what the
+one-axis model leaves out moves the term. "spread / σ" is the standard deviation of the test seeds'
+fits over their median σ: near 1 where σ describes the scatter between flights, above where the
+seeds differ by more (the tether's wandering pull is drawn anew with each seed).
+
+What the fits absorb, as the simulator makes it (`rovlib.sim.disturbances`, `rovlib.sim.vehicle`):
+
+* the tether's drag, L (0.005 v + 0.1 |v| v) N for L metres paid out (5 m of slack plus the distance
+  from the deployment point: the lengths above), adds 0.5-0.8 N s²/m² to the surge quadratic term:
+  8-13 % of the VideoRay's 6.04, 3-4 % of the BlueROV2's 18.18;
+* the tether's wandering pull (0.004 N per metre, 10 s correlation) is a force of a few hundredths
+  of a newton: a fifth of the VideoRay's surge drag at 0.1 m/s, so its surge terms carry it, and at
+  the tether's attachment 15 cm behind the centre a yaw moment as large as either hull's yaw drag
+  at the rates where the linear term would show (below 3 °/s): the yaw segments' own moments take
+  its slow part, and the linear yaw term is the least certain of all;
+* on the BlueROV2 the horizontal thrusters sit 8.5 cm below the centre and the centre of gravity
+  only 2 cm below the centre of buoyancy, so surge thrust pitches the vehicle by up to ~10°; over a
+  flat floor the stereo pipeline reads part of the pitch rate as surge (the narrow-view ambiguity of
+  docs/design.md § Out of sample), which leads the measured surge ahead of the true one and makes
+  the fitted surge inertia smaller (with perfect surge measurements, `measurement="truth"`, the
+  development seed's surge inertia comes out +4 to +7 %, not −15 %).
+"""
+
+
+def write_atomic(path: Path, text: str) -> None:
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                         suffix=".partial")
+    try:
+        with os.fdopen(handle, "w") as file:
+            file.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dev-seed", type=int, default=0)
+    parser.add_argument("--test-seeds", default="1,2,3")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--logs", type=Path, default=Path("build/identification"))
+    parser.add_argument("--out", type=Path, default=Path("results/identification"))
+    parser.add_argument("--fresh", action="store_true", help="fly every flight again")
+    args = parser.parse_args(argv)
+    tests = [int(s) for s in args.test_seeds.split(",")]
+    seeds = [args.dev_seed] + tests
+    args.logs.mkdir(parents=True, exist_ok=True)
+    wanted = [(hull, "identification", 0.2, s) for hull in HULLS for s in seeds] + \
+        [(hull, *VALIDATION) for hull in HULLS]
+    todo = [w for w in wanted if args.fresh or not log_path(args.logs, w[0], w[1], w[3]).exists()]
+    print(f"{len(todo)} flights to fly", file=sys.stderr)
+    flown = Parallel(n_jobs=args.jobs)(delayed(fly)(args.logs, *w) for w in todo)
+    for record in flown:
+        print(f"flew {record['log']} ({record['cpu_s']:.0f} s CPU, "
+              f"{record['bottom_contacts']} bottom contacts)", file=sys.stderr)
+    jobs = [(hull, s) for hull in HULLS for s in seeds]
+    validation = {hull: log_path(args.logs, hull, VALIDATION[0], VALIDATION[2]) for hull in HULLS}
+    fits = Parallel(n_jobs=args.jobs)(
+        delayed(identify_one)(log_path(args.logs, hull, "identification", s), hull,
+                              validation[hull]) for hull, s in jobs)
+    floors = Parallel(n_jobs=args.jobs)(delayed(truth_floor)(hull, validation[hull])
+                                        for hull in HULLS)
+    results = {hull: {"seeds": {}, "facts": {}, "floor": floor, "factors": FACTORS[hull]}
+               for hull, floor in zip(HULLS, floors)}
+    for (hull, s), fit in zip(jobs, fits):
+        results[hull]["seeds"][str(s)] = fit
+        results[hull]["facts"][str(s)] = flight_facts(
+            log_path(args.logs, hull, "identification", s))
+    summary = summarise(results, args.dev_seed, tests)
+    command = "python benchmarks/identification.py " + " ".join(argv or sys.argv[1:])
+    document = {"command": command.strip(), "dev_seed": args.dev_seed, "test_seeds": tests,
+                "bar": BAR, "validation": VALIDATION, "results": results, "summary": summary}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(args.out.with_suffix(".json"), json.dumps(document, indent=1, default=float))
+    write_atomic(args.out.with_suffix(".md"), markdown(results, summary, args.dev_seed, tests,
+                                                       command.strip()))
+    print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
