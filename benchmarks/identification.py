@@ -17,12 +17,10 @@ Each model then predicts the validation flight (``prediction_residual``: the hul
 each segment's starting state fitted), beside the same prediction by the simulator's own hull
 model: the floor that the noise, the tether and the couplings leave to any one-axis model.
 
-The paper's factors make the BlueROV2 (eight T200s, their lag 0.43 s, 4-20 times the VideoRay's
-thrust per unit of inertia) limit-cycle in heading and distance — at the development seed's
-identification flight vision was valid in 11 % of the loops, the vehicle swung 0.05-1.9 m off the
-bottom and 443 loops were in the safe state — so it flies with its output factors reduced, as a
-pilot would on a new vehicle (``FACTORS``); the VideoRay, the paper's kind of vehicle, with the
-paper's. Writes ``--out``.md and ``--out``.json (each through a temporary file).
+The paper's factors make the BlueROV2 limit-cycle in heading and distance, so it flies with its
+output factors reduced, as a pilot would on a new vehicle (``missions.IDENTIFICATION_FACTORS``);
+the VideoRay, the paper's kind of vehicle, with the paper's. Writes ``--out``.md and ``--out``.json
+(each through a temporary file).
 """
 
 from __future__ import annotations
@@ -48,10 +46,8 @@ from rovlib.vehicle_model import AXES
 HULLS = ("bluerov2", "videoray")
 TERMS = ("inertia", "linear", "quadratic")  # the issue's bar: within BAR of the simulator's
 BAR = 0.15
-# the output factors a pilot would fly the BlueROV2 with (above); the rest are the paper's
-FACTORS = {"bluerov2": {"heading": (0.02, 0.01, 0.2), "distance": (1.0, 3.0, 0.1),
-                        "depth": (1.0, 3.0, 0.1), "surge": (2.0, 3.0, 0.5)},
-           "videoray": {}}
+# the factors each hull flies with (the paper's, but the BlueROV2's outputs reduced: above)
+FACTORS = missions.IDENTIFICATION_FACTORS
 VALIDATION = ("combined", 0.2, 100)  # scenario, speed, seed
 PHASES = {"surge": (0.0, 114.0), "yaw": (114.0, 214.0), "heave": (214.0, 304.0)}
 
@@ -100,7 +96,8 @@ def flight_facts(path: Path) -> dict:
     start, end = PHASES["surge"]
     phase = (t >= start) & (t < end)
     length = TetherParams().slack + np.hypot(north, east)
-    return {"valid": float(np.mean(record["vision_valid"])), "safe_loops": int(record["safe"].sum()),
+    return {"valid": float(np.mean(record["vision_valid"])),
+            "safe_loops": int(record["safe"].sum()),
             "tether_m": (float(length[phase].min()), float(length[phase].max()))}
 
 
@@ -125,7 +122,13 @@ def identify_one(path: Path, hull: str, validation: Path) -> dict:
     result = identification.identify([path], hull, f"{hull} seed", refuse=False)
     fit_cpu = time.process_time() - started
     truth = plant_model(PARAMETER_SETS[hull])
-    out = {"terms": score(result.model, truth), "fit_cpu_s": fit_cpu,
+    drag = {}
+    for axis, fit in result.fits.items():  # what a feedforward uses: the drag at the speed flown
+        x = fit.top_speed
+        fitted, true = (m.axis(axis) for m in (result.model, truth))
+        drag[axis] = 100.0 * ((fitted.linear * x + fitted.quadratic * x * x)
+                              / (true.linear * x + true.quadratic * x * x) - 1.0)
+    out = {"terms": score(result.model, truth), "fit_cpu_s": fit_cpu, "drag_error_pct": drag,
            "refusals": {a: f.refusal for a, f in result.fits.items() if f.refusal},
            "top_speed": {a: f.top_speed for a, f in result.fits.items()},
            "samples": {a: f.samples for a, f in result.fits.items()},
@@ -162,6 +165,12 @@ def summarise(results: dict, dev: int, tests: list[int]) -> dict:
                     "max_abs_z": float(max(abs(v) for v in z)),
                     "spread_over_sigma": float(np.std(fits, ddof=1) / np.median(sigmas))
                     if len(fits) > 1 else math.nan}
+            errors = [results[hull]["seeds"][str(s)]["drag_error_pct"][axis] for s in tests]
+            summary[hull][f"{axis} drag"] = {
+                "dev_error_pct": results[hull]["seeds"][str(dev)]["drag_error_pct"][axis],
+                "median_pct": float(np.median(errors)), "min_pct": float(min(errors)),
+                "max_pct": float(max(errors)),
+                "meets": bool(max(abs(e) for e in errors) <= 100 * BAR)}
     return summary
 
 
@@ -191,7 +200,7 @@ def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: 
                    "Flown with the output factors reduced (" + ", ".join(
                        f"{k} {v[2]:g}" for k, v in factors.items()) +
                    "): with the paper's the BlueROV2 limit-cycles in heading and distance "
-                   "(module docstring)."),
+                   "(`missions.IDENTIFICATION_FACTORS`)."),
                   "Flights: " + "; ".join(
                       f"seed {s}: vision valid {facts[str(s)]['valid']:.1%}, "
                       f"{facts[str(s)]['safe_loops']} safe loops, tether "
@@ -202,7 +211,16 @@ def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: 
                   "\\|fit − truth\\|/σ | spread / σ |",
                   "|---|---:|---:|---:|:---:|---:|---:|"]
         for axis in AXES:
-            for term in TERMS + ("bias",):
+            for term in TERMS + ("drag", "bias"):
+                if term == "drag":
+                    d = summary[hull][f"{axis} drag"]
+                    speed = results[hull]["seeds"][str(dev)]["top_speed"][axis]
+                    lines.append(
+                        f"| {axis} drag at the speed flown (seed {dev}: {speed:.2g} "
+                        f"{identification.SPEED_UNITS[axis]}) | – | {_pct(d['dev_error_pct'])} | "
+                        f"{_pct(d['median_pct'])} ({_pct(d['min_pct'])} to {_pct(d['max_pct'])}) "
+                        f"| {'yes' if d['meets'] else '**no**'} | – | – |")
+                    continue
                 dev_term = results[hull]["seeds"][str(dev)]["terms"][axis][term]
                 truth = dev_term["truth"]
                 if term == "bias":
@@ -236,13 +254,18 @@ def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: 
         lines += ["", "Refusals (what `rovlib identify` would have refused): " + (
             "; ".join(f"seed {s}: " + "; ".join(r.values()) for s, r in refused.items())
             if refused else "none") + ".", ""]
-    met = {hull: [k for k, v in summary[hull].items() if v["meets"]] for hull in HULLS}
-    missed = {hull: [k for k, v in summary[hull].items() if not v["meets"]] for hull in HULLS}
+    met = {hull: [k for k, v in summary[hull].items() if v["meets"] and "drag" not in k]
+           for hull in HULLS}
+    missed = {hull: [k for k, v in summary[hull].items() if not v["meets"] and "drag" not in k]
+              for hull in HULLS}
     lines += ["## Which terms meet the bar", ""]
     for hull in HULLS:
+        misses = [f"{k} (median {_pct(summary[hull][k]['median_pct'])}, "
+                  f"{_pct(summary[hull][k]['min_pct'])} to {_pct(summary[hull][k]['max_pct'])})"
+                  for k in missed[hull]]
         lines.append(f"* {PARAMETER_SETS[hull].name}: within {100 * BAR:.0f} % on every test "
                      f"seed: {', '.join(met[hull]) or 'none'}; not: "
-                     f"{', '.join(missed[hull]) or 'none'}.")
+                     f"{'; '.join(misses) or 'none'}.")
     lines += ["", NOTES]
     return "\n".join(lines) + "\n"
 
@@ -253,25 +276,41 @@ NOTES = """## Reading the numbers
 (sandwich) covariance over segments (`rovlib.identification`); it is the fit's scatter for this
 flight's noise, not a bound on a bias. Where |fit − truth|/σ is large the error is a bias: what the
 one-axis model leaves out moves the term. "spread / σ" is the standard deviation of the test seeds'
-fits over their median σ: near 1 where σ describes the scatter between flights, above where the
-seeds differ by more (the tether's wandering pull is drawn anew with each seed).
+fits over their median σ: about 1 or below where σ describes the scatter between flights, above
+where the seeds differ by more (the tether's wandering pull is drawn anew with each seed). "Drag at
+the speed flown" is D₁x + D₂x² at the 95th percentile of the fitted model's |x| — what a feedforward
+uses — against the hull's; where the two damping terms trade against each other it stays close.
 
 What the fits absorb, as the simulator makes it (`rovlib.sim.disturbances`, `rovlib.sim.vehicle`):
 
 * the tether's drag, L (0.005 v + 0.1 |v| v) N for L metres paid out (5 m of slack plus the distance
-  from the deployment point: the lengths above), adds 0.5-0.8 N s²/m² to the surge quadratic term:
-  8-13 % of the VideoRay's 6.04, 3-4 % of the BlueROV2's 18.18;
+  from the deployment point: the lengths above), adds 0.5–0.9 N s²/m² to the surge quadratic term,
+  8–15 % of the VideoRay's 6.04 and 3–5 % of the BlueROV2's 18.18, and 0.025–0.045 N s/m to
+  the linear: the simulator's hull is not the whole of what the vehicle drags;
 * the tether's wandering pull (0.004 N per metre, 10 s correlation) is a force of a few hundredths
-  of a newton: a fifth of the VideoRay's surge drag at 0.1 m/s, so its surge terms carry it, and at
-  the tether's attachment 15 cm behind the centre a yaw moment as large as either hull's yaw drag
-  at the rates where the linear term would show (below 3 °/s): the yaw segments' own moments take
-  its slow part, and the linear yaw term is the least certain of all;
+  of a newton: a fifth of the VideoRay's surge drag at 0.1 m/s, where its linear term shows, so
+  that term and the quadratic trade against each other from seed to seed; at the tether's
+  attachment 15 cm behind the centre the pull makes a yaw moment as large as either hull's yaw drag
+  below 3 °/s, where the linear yaw term would show: each yaw segment's own moment takes its slow
+  part, and the VideoRay's linear yaw term (5 % of its yaw drag at 0.5 rad/s) is the least certain
+  of all;
 * on the BlueROV2 the horizontal thrusters sit 8.5 cm below the centre and the centre of gravity
-  only 2 cm below the centre of buoyancy, so surge thrust pitches the vehicle by up to ~10°; over a
-  flat floor the stereo pipeline reads part of the pitch rate as surge (the narrow-view ambiguity of
-  docs/design.md § Out of sample), which leads the measured surge ahead of the true one and makes
-  the fitted surge inertia smaller (with perfect surge measurements, `measurement="truth"`, the
-  development seed's surge inertia comes out +4 to +7 %, not −15 %).
+  only 2 cm below the centre of buoyancy, so surge thrust pitches it (by up to 7.9° on the first
+  mission's development flight) and its pitch rings; over the flat floor the stereo pipeline reads
+  part of the pitch rate as surge. On that flight vision's surge error regressed on the
+  simulator's pitch rate q gave −0.05 m × q, and fitting its true mean surge instead of vision's
+  gave a surge inertia of −4 %, not −15 %. The surge inertia here (−6 to −7 %, every seed, |z| up
+  to 4.4) is that bias.
+
+Development history, for the record. The first mission (commit 134a680) flew the surge levels
+ahead first, then astern: the tether was paid out to 13.8 m, and on the test seeds 1, 2, 3 the
+BlueROV2's surge inertia came out −14 % (−16 to −12 %), its heave damping +12 % (0 to +18 %) and
+−8 % (−21 to +6 %), the VideoRay's surge damping +3 % (−11 to +40 %) and +19 % (−3 to +28 %), its
+heave quadratic −19 % (−19 to −7 %), its linear yaw term −50 % (−57 to +69 %); the rest within
+15 %. Seeing the development seed's tether length (13.8 m) and heave speeds (under the 0.14 m/s
+where the quadratic term equals the linear on both hulls), the surge levels were made to alternate
+ahead and astern and heave sweeps at 0.15 and 0.2 m/s were added; seeds 1–3 having been looked at,
+the test seeds above are new ones.
 """
 
 
@@ -281,6 +320,7 @@ def write_atomic(path: Path, text: str) -> None:
     try:
         with os.fdopen(handle, "w") as file:
             file.write(text)
+        os.chmod(temporary, 0o644)  # mkstemp's 0600 would keep the results from the others
         os.replace(temporary, path)
     except BaseException:
         os.unlink(temporary)

@@ -439,9 +439,10 @@ def _build_parser() -> argparse.ArgumentParser:
                           help="run log of a flight (rovlib live --log; repeatable)")
     identify.add_argument("--out", required=True, metavar="YAML", help="model file to write")
     identify.add_argument("--thrusters", metavar="NAME",
-                          help="the thrusters' layout whose datasheet gives the thrust at full "
-                               "demand: videoray or bluerov2 (default: unknown, every term per "
-                               "unit of demand)")
+                          help="the thrusters' layout, mixed by the loop, whose datasheet gives "
+                               "the thrust at full demand: videoray or bluerov2 (default: unknown, "
+                               "every term per unit of demand, as when an autopilot such as "
+                               "ArduSub mixes its own thrusters)")
     identify.add_argument("--thruster-lag", type=float, metavar="S",
                           help="the propellers' time constant, s (default: the layout's; 0 "
                                "without --thrusters)")

@@ -1,4 +1,5 @@
-"""Identifying a vehicle's plant model from its logged flights: what ``rovlib identify`` does.
+"""Identifying a vehicle's plant model from its logged flights: what ``rovlib identify`` does
+(docs/design.md, § Identification; both simulated hulls measured in ``results/identification.md``).
 
 The model is ``rovlib.vehicle_model``'s, one first-order equation per controlled axis in its body
 velocity x (surge u m/s, yaw rate r rad/s, heave w m/s, + down):
@@ -69,12 +70,14 @@ own moments take it) and a surge force left in the residual and in b; the coupli
 — and, without the layout, the mixer's saturation and the propeller lag are read as the hull's.
 
 Refusals (one line naming the axis and what to fly): fewer than ``MIN_SAMPLES`` valid
-measurements; a demand that barely moves (standard deviation under ``MIN_DEMAND_STD``); and after
-the fit a term not pinned down — the inertia, or the drag at the speed flown (the 95th percentile
-of |x|), with a relative σ over ``MAX_RELATIVE_SIGMA``, or a damping term that carries at least
+measurements; a demand that never moves (standard deviation under ``MIN_DEMAND_STD``); after the
+fit, a model that explains less than ``MIN_EXPLAINED`` of the variation a steady speed (surge) or
+rate (yaw, heave) per segment leaves — a flight that held the axis still, whose fit, precise or
+not, is of the sensor's noise; the inertia, or the drag at the speed flown (the 95th percentile of
+|x|), with a relative σ over ``MAX_RELATIVE_SIGMA``; a damping term that carries at least
 ``MIN_SHARE`` of that drag with a relative σ over ``MAX_TERM_SIGMA`` (the speeds flown too alike
 to tell linear from quadratic damping). A term below that share (the yaw's linear damping, a few
-per cent of the drag at any rate the tether's moment does not drown) is kept with its σ.
+per cent of the drag at any rate where the tether's moment does not drown it) is kept with its σ.
 """
 
 from __future__ import annotations
@@ -85,7 +88,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rovlib.errors import RovlibError, require_non_negative, require_positive
+from rovlib.errors import RovlibError, require_non_negative
 from rovlib.vehicle_model import AXES, FITTED, AxisModel, VehicleModel
 
 DEMANDS = {"surge": "surge_command", "yaw": "yaw_command", "heave": "heave_command"}
@@ -107,8 +110,9 @@ SEGMENT_S = {"surge": 5.0, "yaw": 5.0, "heave": 10.0}
 SEGMENT_BIAS = {"surge": False, "yaw": True, "heave": False}
 BOTTOM_CLEARANCE_M = 0.1  # vision's distance under this: the bottom may be holding the vehicle
 MIN_SAMPLES = 100  # valid measurements an axis needs
-MIN_DEMAND_STD = 0.01  # the demand's standard deviation under this: nothing excited
+MIN_DEMAND_STD = 0.001  # the demand's standard deviation under this: nothing was asked of the axis
 MAX_RELATIVE_SIGMA = 0.2  # of the inertia and of the drag at the speed flown
+MIN_EXPLAINED = 0.5  # of the variation a steady speed or rate per segment leaves
 MIN_SHARE = 0.2  # a damping term with this share of that drag must be pinned down itself,
 MAX_TERM_SIGMA = 0.3  # to this relative σ
 DIVERGED = 1e3  # the residual of an output the integration lost (far beyond any fit's)
@@ -158,10 +162,12 @@ def read_flight(path) -> Flight:
     return flight(runlog.read_log(path), str(path))
 
 
-def flight(record, name: str = "") -> Flight:
+def flight(record, name: str = "", instant_surge: bool | None = None) -> Flight:
     """A run log already read (``rovlib.runlog.RunRecord`` or ``rovlib.loop.Log``) as a
     ``Flight``; a missing column or a clock that does not run forward is a RovlibError naming
-    the log."""
+    the log. ``instant_surge``: the logged surge is the instant value (a simulator flight with
+    ``measurement="truth"``); None reads it from the log's metadata (a ``Log`` in memory has
+    none: vision's interval mean)."""
     name = name or str(getattr(record, "path", "") or "the log")
     needed = ("t",) + tuple(DEMANDS.values()) + tuple(MEASURED.values())
     for column in needed:
@@ -195,9 +201,10 @@ def flight(record, name: str = "") -> Flight:
         near = np.isfinite(distance) & (distance < BOTTOM_CLEARANCE_M)
     else:
         near = np.zeros(len(t), bool)
-    metadata = getattr(record, "metadata", None) or {}
-    return Flight(name, t, demands, measured, near,
-                  instant_surge=metadata.get("measurement") == "truth",
+    if instant_surge is None:
+        metadata = getattr(record, "metadata", None) or {}
+        instant_surge = metadata.get("measurement") == "truth"
+    return Flight(name, t, demands, measured, near, instant_surge=bool(instant_surge),
                   truncated=bool(getattr(record, "truncated", False)))
 
 
@@ -493,18 +500,29 @@ class _Unknowns:
             T[3, 3] = 1.0
         return T
 
-    def sparsity(self, length: int, hull: bool = True):
-        """Which residuals each parameter moves: the hull's all, a segment's own only its own
-        (``least_squares`` then perturbs every segment's state in one evaluation)."""
-        from scipy.sparse import lil_matrix
-
+    def jacobian(self, fun, x, length: int, hull: bool = True) -> np.ndarray:
+        """∂fun/∂x by forward differences (step √ε · max(1, |x|), as scipy's "2-point"), every
+        segment's same state perturbed in one evaluation: a segment's own numbers move only its
+        own residuals, so 4 + ``per`` evaluations give the whole matrix. Dense, for the exact
+        trust-region solver: with a few hundred segment states, many barely determined (a yaw
+        segment's rate and moment while the vehicle holds its heading), the iterative one crawls
+        (200 evaluations where this takes a dozen, to a lower cost)."""
         G, first = self.count, self.hull if hull else 0
-        pattern = lil_matrix((G * length, first + G * self.per), dtype=int)
-        pattern[:, :first] = 1
-        for g in range(G):
-            pattern[g * length:(g + 1) * length, first + g * self.per:first + (g + 1) * self.per] \
-                = 1
-        return pattern
+        f0 = fun(x)
+        J = np.zeros((f0.size, x.size))
+        step = np.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(x))
+        for column in range(first):
+            moved = x.copy()
+            moved[column] += step[column]
+            J[:, column] = (fun(moved) - f0) / step[column]
+        rows = np.arange(G * length).reshape(G, length)
+        for slot in range(self.per):
+            columns = first + slot + self.per * np.arange(G)
+            moved = x.copy()
+            moved[columns] += step[columns]
+            change = (fun(moved) - f0).reshape(G, length) / step[columns][:, None]
+            J[rows, columns[:, None]] = change
+        return J
 
 
 def _starting_states(data: Segments, segment_bias: bool) -> np.ndarray:
@@ -521,6 +539,22 @@ def _residuals(data: Segments, terms, states, mask) -> np.ndarray:
     difference = np.clip(np.where(np.isfinite(difference), difference, DIVERGED), -DIVERGED,
                          DIVERGED)
     return np.where(mask, difference, 0.0).ravel()
+
+
+def _inverse_normal_matrix(J: np.ndarray) -> np.ndarray:
+    """(JᵀJ)⁻¹, its columns scaled to unit length first (the parameters' units differ by orders of
+    magnitude). Not a pseudo-inverse: one would drop the directions the flight does not determine
+    and call them certain; here they come out with an enormous (or infinite) variance, and the
+    refusal sees them."""
+    norms = np.linalg.norm(J, axis=0)
+    if not np.all(norms > 0):
+        return np.full((J.shape[1], J.shape[1]), np.inf)
+    scaled = J / norms
+    try:
+        inverse = np.linalg.inv(scaled.T @ scaled)
+    except np.linalg.LinAlgError:
+        return np.full((J.shape[1], J.shape[1]), np.inf)
+    return inverse / np.outer(norms, norms)
 
 
 def fit_axis(data: Segments, force_scale: float, segment_bias: bool = False) -> tuple:
@@ -547,15 +581,16 @@ def fit_axis(data: Segments, force_scale: float, segment_bias: bool = False) -> 
         x0 = np.concatenate([start, states])
         if np.all(np.abs(residuals(x0)) < DIVERGED):
             break
-    result = least_squares(residuals, x0, bounds=(lower, np.inf),
-                           jac_sparsity=unknowns.sparsity(mask.shape[1]), x_scale="jac",
-                           method="trf", xtol=1e-10, ftol=1e-10, max_nfev=200)
+    length = mask.shape[1]
+    result = least_squares(residuals, x0, jac=lambda x: unknowns.jacobian(residuals, x, length),
+                           bounds=(lower, np.inf), x_scale="jac", method="trf",
+                           tr_solver="exact", xtol=1e-10, ftol=1e-10, max_nfev=100)
     x = result.x
     rows = mask.ravel()
-    J = result.jac.toarray()[rows]
+    J = result.jac[rows]
     r = result.fun[rows]
     n, p = J.shape
-    bread = np.linalg.pinv(J.T @ J)
+    bread = _inverse_normal_matrix(J)
     classical = bread * (r @ r) / max(n - p, 1)
     G, L = mask.shape
     scores = np.zeros((G, p))  # each segment's J_gᵀ r_g
@@ -577,9 +612,22 @@ def fit_axis(data: Segments, force_scale: float, segment_bias: bool = False) -> 
         else math.nan
     info = dict(samples=int(rows.sum()), segments=G,
                 residual_rms=float(np.sqrt(np.mean(r ** 2))), sigma=sigma, covariance=cov,
+                explained=1.0 - float(r @ r) / _still_rss(data),
                 sigma_classical=sigma_classical, sigma_clustered=sigma_clustered,
                 top_speed=top, correlation=float(corr))
     return T @ x, info
+
+
+def _still_rss(data: Segments) -> float:
+    """The squared residuals a vehicle that did nothing the demands asked would leave: a constant
+    per segment (surge) or a straight line per segment (yaw, heave: a steady rate)."""
+    total = 0.0
+    for row in data.measured:
+        k = np.flatnonzero(np.isfinite(row))
+        y = row[k]
+        line = np.polyval(np.polyfit(k, y, 1), k) if data.axis != "surge" else y.mean()
+        total += float(np.sum((y - line) ** 2))
+    return total
 
 
 def _refusal(axis: str, terms, info) -> str | None:
@@ -587,6 +635,11 @@ def _refusal(axis: str, terms, info) -> str | None:
     inertia, linear, quadratic, _ = terms
     sigma, cov, speed = info["sigma"], info["covariance"], info["top_speed"]
     unit = SPEED_UNITS[axis]
+    if not info["explained"] >= MIN_EXPLAINED:
+        return (f"{axis}: the flight hardly moved it beyond the sensor's noise (the model explains "
+                f"{max(info['explained'], 0.0):.0%} of what a steady "
+                f"{'speed' if axis == 'surge' else 'rate'} per segment leaves, "
+                f"{MIN_EXPLAINED:.0%} needed): {FLY[axis]}")
     if sigma[0] > MAX_RELATIVE_SIGMA * inertia:
         return (f"{axis}: the inertia is not pinned down ({inertia:.3g} ± {sigma[0]:.2g}, over "
                 f"{MAX_RELATIVE_SIGMA:.0%}): {FLY[axis]}")
@@ -718,10 +771,13 @@ def prediction_residual(model: VehicleModel, flights, axis: str, thrusters: str 
     unknowns = _Unknowns(axis, data.count, segment_bias)
     hull = np.array([m.inertia, m.linear, m.quadratic, m.bias])
     mask = np.isfinite(data.measured)
-    result = least_squares(lambda own: _residuals(data, *unknowns.unpack(hull, own), mask),
-                           _starting_states(data, segment_bias),
-                           jac_sparsity=unknowns.sparsity(mask.shape[1], hull=False),
-                           x_scale="jac", method="trf", max_nfev=100)
+    def residuals(own):
+        return _residuals(data, *unknowns.unpack(hull, own), mask)
+
+    length = mask.shape[1]
+    result = least_squares(residuals, _starting_states(data, segment_bias),
+                           jac=lambda own: unknowns.jacobian(residuals, own, length, hull=False),
+                           x_scale="jac", method="trf", tr_solver="exact", max_nfev=100)
     r = result.fun[mask.ravel()]
     return float(np.sqrt(np.mean(r ** 2)))
 
@@ -744,8 +800,10 @@ def describe(identification: Identification) -> list[str]:
             lines.append(f"  {key:9s} {getattr(m, key):10.4g} ± {m.uncertainty[key]:<8.2g} "
                          f"{unit}".rstrip())
         if model.thrust_known:
-            lines.append(f"  thrust at full demand {m.forward:.4g} ahead, {m.reverse:.4g} astern "
-                         f"({units[3]}, the datasheet's)")
+            ways = {"surge": ("ahead", "astern"), "yaw": ("to starboard", "to port"),
+                    "heave": ("down", "up")}[axis]
+            lines.append(f"  thrust at full demand {m.forward:.4g} {ways[0]}, {m.reverse:.4g} "
+                         f"{ways[1]} ({units[3]}, the datasheet's)")
     lines.extend(identification.notes)
     return lines
 

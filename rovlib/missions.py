@@ -24,27 +24,28 @@ is dominated by the controller's response; they are assumptions and are listed i
 | constant-distance | 4 | distance | 0° | speed | 0.4 m |
 | combined | 5 | all three | 0→360° in 90° steps | 0–0.2 m/s steps | 0.2–0.6 m steps |
 | survey | – | all three | ±10° steps | speed | 0.40–0.50 m steps |
-| identification | – | all three | steps 10–135°, sweeps 5–30 °/s | sweeps to −2 … 2.5 speed | 0.25–1.0 m steps and sweeps |
+| identification | – | all three | 10–135° steps, 5–30 °/s sweeps | −2 … 2.5 × speed | 0.25–1.0 m, sweeps |
 
 ``survey`` is rovlib's own, not the paper's: a steady inspection pass with small heading and
 distance changes, the test sequence for the velocity estimator (notebook 04).
 
 ``identification``, also rovlib's own (not one of the paper's ``NAMES``; ``OWN``): the flight
-``rovlib identify`` fits a vehicle's plant model to (``rovlib.identification``), five minutes a
-pilot can fly in a pool, one axis at a time so that each is excited while the others hold still.
-Surge (0–114 s, heading 0°, distance 0.4 m): 19 levels 6 s apart from −2 to 2.5 × ``speed``
-(−0.4 to 0.5 m/s at the default 0.2), each reached by a 3 s sweep and held 3 s, ahead and then
-astern so that the vehicle ends near where it started (the tether stays short): several speeds
-because linear and quadratic damping part only across a range of them, changes of speed because
-the inertia shows only while it changes, and sweeps, not steps, because a setpoint step kicks the
-paper's PD (it differentiates the error) and the kick pitches a vehicle whose thrusters sit below
-its centre, a coupling the one-axis model would read as inertia. Yaw (114–214 s, surge 0): heading
-steps of 10–135° either way (a step's peak rate grows with its size), then sweeps at 5, 15 and
-30 °/s, each a steady turn at its rate. Heave (214–304 s, surge 0, heading 0°): distance steps,
-then sweeps at 0.03, 0.06 and 0.1 m/s either way between 0.25 and 1.0 m (vision's distance holds
-there; ``fuzzy.DISTANCE``'s range is 0.1–2 m). Every setpoint is within the controllers' ranges
-(surge within ``fuzzy.SURGE.setpoint_range``: ``speed`` is at most 0.2 m/s); the fastest turn is a
-step's, as in the paper's own 90° steps.
+``rovlib identify`` fits a vehicle's plant model to (``rovlib.identification``), about five
+minutes a pilot can fly in a pool, one axis at a time so that each is excited while the others
+hold still. Surge (0–114 s, heading 0°, distance 0.4 m): 19 levels 6 s apart from −2 to 2.5 ×
+``speed`` (−0.4 to 0.5 m/s at the default 0.2), each reached by a 3 s sweep and held 3 s, ahead
+and astern in turn so that the vehicle stays within a few metres of where it started (the
+tether's drag and pull grow with the length paid out): several speeds because linear and
+quadratic damping part only across a range of them, changes of speed because the inertia shows
+only while it changes, and sweeps, not steps, because a setpoint step kicks the paper's PD (it
+differentiates the error) and the kick pitches a vehicle whose thrusters sit below its centre, a
+coupling the one-axis model would read as inertia. Yaw (114–214 s, surge 0): heading steps of
+10–135° either way (a step's peak rate grows with its size), then sweeps at 5, 15 and 30 °/s, each
+a steady turn at its rate. Heave (214–310 s, surge 0, heading 0°): distance steps, then sweeps at
+0.03 to 0.2 m/s either way between 0.25 and 1.0 m (vision's distance holds there;
+``fuzzy.DISTANCE``'s range is 0.1–2 m): the quadratic term shows only above about 0.14 m/s. Every
+setpoint is within the controllers' ranges (surge within ``fuzzy.SURGE.setpoint_range``: ``speed``
+is at most 0.2 m/s); the fastest turn is a step's, as in the paper's own 90° steps.
 
 The operating envelope, also rovlib's own: ``envelope`` holds one cell of the grid
 distance (``ENVELOPE_DISTANCES_M``: 0.2, 0.3, 0.45, 0.6 m) x speed (``ENVELOPE_SPEEDS``: 0.1, 0.2,
@@ -190,8 +191,9 @@ def _profile(*knots):
 
 
 # the identification mission (module docstring): the surge levels in units of ``speed``
-IDENTIFICATION_SURGES = (0, 0.5, 0.25, 1.0, 0.5, 1.75, 0.75, 2.5, 1.25, 0, -0.5, -0.25, -1.25,
-                         -0.5, -2.0, -1.0, -1.5, -0.25, 0)
+# (ahead and astern in turn, so that the vehicle stays within a few metres of where it started)
+IDENTIFICATION_SURGES = (0, 0.5, -0.5, 1.0, -1.0, 0.25, -0.25, 1.75, -1.5, 0.75, -0.75, 2.5, -2.0,
+                         1.25, -1.25, 0.5, -0.25, 0.25, 0)
 IDENTIFICATION_SURGE_S = 114.0
 # each surge level is reached by a sweep of this long, not a step: a setpoint step kicks the
 # paper's PD (it differentiates the error) and the kick pitches a vehicle whose thrusters sit
@@ -201,11 +203,24 @@ IDENTIFICATION_SURGE_RAMP_S = 3.0
 IDENTIFICATION_HEADINGS = _profile(
     (4, 0), (5, 10), (5, -10), (5, 20), (6, -25), (6, 45), (7, -45), (7, 90), (8, -45), (7, 90),
     (10, 90, 140), (10, 140, -10), (5, -10, 140), (3, 140), (5, 140, -10), (2, -10, 0), (5, 0))
-# distance steps, then sweeps at 0.03, 0.06 and 0.1 m/s either way (m)
+# distance steps, then sweeps at 0.03 to 0.2 m/s either way (m): quadratic heave damping shows only
+# above the speed where it equals the linear, about 0.14 m/s on both simulated hulls
 IDENTIFICATION_DISTANCES = _profile(
-    (5, 0.4), (7, 0.25), (7, 0.8), (7, 0.3), (7, 1.0), (10, 1.0, 0.7), (7.5, 0.7, 0.25), (3, 0.25),
-    (6, 0.25, 0.85), (3, 0.85), (6, 0.85, 0.25), (3, 0.25), (10, 0.25, 0.55), (2.5, 0.55, 0.4),
-    (6, 0.4))
+    (5, 0.4), (6, 0.25), (6, 0.8), (6, 0.3), (6, 1.0), (10, 1.0, 0.7), (7.5, 0.7, 0.25), (3, 0.25),
+    (6, 0.25, 0.85), (3, 0.85), (4, 0.85, 0.25), (3, 0.25), (3.75, 0.25, 1.0), (3, 1.0),
+    (3.75, 1.0, 0.25), (3, 0.25), (10, 0.25, 0.55), (2.5, 0.55, 0.4), (4.5, 0.4))
+#: The scaling-factor overrides (``rovlib.loop.LoopSettings.factors``) the simulated hulls fly the
+#: identification mission with: the paper's on the VideoRay, the paper's kind of vehicle; on the
+#: BlueROV2 the output factors reduced, as a pilot would on a new vehicle — with the paper's, its
+#: eight T200s (lag 0.43 s, 4-20 times the VideoRay's thrust per unit of inertia) limit-cycle in
+#: heading and distance (at seed 0, stereo: vision valid in 11 % of the loops, 0.05-1.9 m off the
+#: bottom, 443 loops in the safe state); at a distance output factor of 0.15 a ±0.15 m
+#: oscillation remains, whose one amplitude cannot part linear from quadratic heave damping.
+IDENTIFICATION_FACTORS = {
+    "videoray": {},
+    "bluerov2": {"heading": (0.02, 0.01, 0.2), "distance": (1.0, 3.0, 0.1),
+                 "depth": (1.0, 3.0, 0.1), "surge": (2.0, 3.0, 0.5)},
+}
 
 
 def _identification(speed):

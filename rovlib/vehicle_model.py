@@ -30,8 +30,10 @@ The file (YAML), as ``save`` writes it::
     yaw: {...}
     heave: {...}
 
-``uncertainty`` (one standard deviation per fitted term) and ``residual_rms`` (the fit's, in the
-axis's velocity unit) are what ``rovlib identify`` reports; a hand-written file may leave them out.
+``uncertainty`` (one standard deviation per fitted term) and ``residual_rms`` (the fit's RMS
+output error, in the unit of what was measured: m/s of vision's surge, rad of the compass's
+heading, m of the depth; ``rovlib.identification``) are what ``rovlib identify`` reports; a
+hand-written file may leave them out.
 """
 
 from __future__ import annotations

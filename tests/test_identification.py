@@ -17,10 +17,6 @@ from rovlib.errors import RovlibError
 from rovlib.runlog import RunLog
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 
-# the output factors the BlueROV2 flies the mission with (benchmarks/identification.py: with the
-# paper's it limit-cycles in heading and distance)
-BLUEROV2_FACTORS = {"heading": (0.02, 0.01, 0.2), "distance": (1.0, 3.0, 0.1),
-                    "depth": (1.0, 3.0, 0.1), "surge": (2.0, 3.0, 0.5)}
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +60,7 @@ def bluerov2_flight(tmp_path_factory):
     path = tmp_path_factory.mktemp("bluerov2") / "identification.csv"
     loop.run(missions.scenario("identification"), log_path=path,
              settings=loop.LoopSettings(vehicle="bluerov2", measurement="truth",
-                                        factors=BLUEROV2_FACTORS))
+                                        factors=missions.IDENTIFICATION_FACTORS["bluerov2"]))
     return path
 
 
@@ -92,7 +88,7 @@ def test_a_constant_heading_flight_is_refused_for_yaw():
                    loop.LoopSettings(measurement="truth"))
     with pytest.raises(RovlibError, match=r"^yaw: .*fly heading steps"):
         identification.identify([log], "videoray", axes=("yaw",))
-    with pytest.raises(RovlibError, match=r"^heave: the demand hardly varies"):
+    with pytest.raises(RovlibError, match=r"^heave: .*fly distance steps"):
         identification.identify([log], "videoray", axes=("heave",))
 
 
