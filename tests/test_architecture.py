@@ -35,7 +35,9 @@ REAL_VEHICLE_MODULES = sorted(
                                    "bags", "datasets", "sequences",
                                    # the plant model a controller is given, the missions a
                                    # real vehicle flies (issue 29)
-                                   "vehicle_model", "missions", "tables")]
+                                   "vehicle_model", "missions", "tables",
+                                   # a user's hull from their logs (issue 29)
+                                   "identification")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])
 
