@@ -245,7 +245,8 @@ def thrust_history(f: Flight, layout=None, lag_s: float | None = None,
                              0.0)
         speeds = goal + (n - goal) * decay  # (instants, thrusters): n(t) of the first-order lag
         if layout is not None:
-            force = layout._thrust(speeds)  # F = k n|n| per thruster, broadcast over instants
+            # F = k n|n|, the layout's own law (its array form: every instant at once)
+            force = layout._thrust(speeds)
         else:
             force = speeds * np.abs(speeds)
         out[:, k, :] = (force @ B.T).T
@@ -274,10 +275,6 @@ class Segments:
     @property
     def count(self) -> int:
         return self.force.shape[0]
-
-    @property
-    def weights(self) -> np.ndarray:
-        return np.isfinite(self.measured).astype(float)
 
 
 def segments(flights, forces, axis: str, segment_s: float | None = None,
@@ -365,10 +362,6 @@ def simulate(terms, state0, data: Segments) -> np.ndarray:
         else:
             out[:, k] = v if data.instant else mean / S
     return out
-
-
-def _states(data: Segments, x: np.ndarray) -> np.ndarray:
-    return x.reshape(data.count, 2) if data.axis != "surge" else x
 
 
 def _initial_states(data: Segments) -> np.ndarray:
