@@ -1,4 +1,4 @@
-"""Controllers on a hull they were not told about: the issue-29 study.
+"""Controllers on a hull they were not told about (docs/design.md § The vehicle's model).
 
     python benchmarks/hull_transfer.py [--seeds 1,2,3] [--hulls bluerov2,videoray]
         [--models DIR] [--out build/hull_transfer.jsonl] [--md results/hull_transfer.md]

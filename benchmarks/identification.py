@@ -180,7 +180,7 @@ def _pct(value: float) -> str:
 
 def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: str) -> str:
     seeds = ", ".join(map(str, tests))
-    lines = ["# Identifying the hull from a logged flight (issue 29)", "",
+    lines = ["# Identifying the hull from a logged flight", "",
              "```", command, "```", "",
              f"Each hull flew the identification mission (`rovlib.missions`, "
              f"{missions.scenario('identification').duration_s:g} s: surge sweeps, heading steps "
@@ -189,7 +189,7 @@ def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: 
              "`rovlib identify` (output error, `rovlib.identification`) with its thrusters' "
              "layout as the datasheet. Truth is the simulator's hull (`plant_model`), never an "
              f"input. The mission and the fit were settled on seed {dev} (development); seeds "
-             f"{seeds} (test) were flown after. The bar (issue 29): inertia and damping within "
+             f"{seeds} (test) were flown after. The bar: inertia and damping within "
              f"{100 * BAR:.0f} % of the simulator's values.", ""]
     for hull in HULLS:
         facts = results[hull]["facts"]

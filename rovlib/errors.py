@@ -68,6 +68,21 @@ def finite_vector(name: str, value, length: int) -> np.ndarray:
     return vector
 
 
+def read_yaml(path, what: str):
+    """The YAML document in the file ``path`` (any type: the caller checks its shape), or a
+    RovlibError naming ``what`` and the file when it cannot be read or is not YAML."""
+    import yaml
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise RovlibError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise RovlibError(f"{what} {path} is not YAML: {str(exc).splitlines()[0]}") from None
+
+
 def name_list(names, kind: str, known) -> list[str]:
     """Names from a comma-separated string or a list, blanks dropped; none at all is an error
     that lists the ``known`` names of this ``kind`` (checking each name is the caller's)."""

@@ -56,7 +56,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from rovlib.errors import RovlibError, require_non_negative, require_positive
+from rovlib.errors import RovlibError, read_yaml, require_non_negative, require_positive
 
 STANDARD_GRAVITY = 9.80665  # m/s²: what "µg" means in a datasheet
 
@@ -110,16 +110,8 @@ DATASHEET = ICM_20602  # what a method is given unless told otherwise
 def load(path: str | os.PathLike) -> ImuNoise:
     """Kalibr's ``imu.yaml`` (module docstring) as an ``ImuNoise``; one line naming the file and
     the key on any fault."""
-    import yaml
-
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise RovlibError(f"cannot read IMU noise file {path}: {exc.strerror or exc}") from None
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise RovlibError(f"IMU noise file {path} is not YAML: {str(exc).splitlines()[0]}") \
-            from None
+    data = read_yaml(path, "IMU noise file")
     if not isinstance(data, dict):
         raise RovlibError(f"IMU noise file {path} is not a mapping of Kalibr's imu.yaml keys "
                           f"({', '.join(FILE_KEYS)})")

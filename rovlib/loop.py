@@ -9,7 +9,7 @@ against any stereo source (``rovlib.sources``: simulator, two cameras, a recordi
 vehicle with the ``VehicleInterface`` shape (``rovlib.vehicles``); ``run`` builds the simulated
 ones (``rovlib.sources.SimulatedSource``, ``rovlib.sim.simulated_vehicle``) for a scenario. Only
 ``run`` loads the simulator (and, for a peer method, ``with_peer_vocabulary``'s rendered training
-frames; for the rovlib preset, the simulated vehicle's damping): ``fly`` on a real vehicle does
+frames): ``fly`` on a real vehicle does
 not. On any vehicle but the simulator's the mission's heading setpoints are relative to the
 heading at arming (``fly``, ``headings``).
 

@@ -41,7 +41,7 @@ import numpy as np
 
 from rovlib.errors import RovlibError, require_positive
 from rovlib.geometry import mount_rotation
-from rovlib.kinematics import attitude_transform, rotation_matrix
+from rovlib.kinematics import attitude_transform, rotation_matrix, skew
 
 MIN_POINTS = 3  # eq. (16): three points give the six equations for six velocities
 MAX_CONDITION = 1e4  # of the column-scaled stacked matrix: above it the points are nearly collinear
@@ -359,11 +359,9 @@ def body_covariance(camera_covariance, tilt_rad: float = 0.0,
     linear map of ``body_twist``, [[R_bc, [r_bc]× R_bc], [0, R_bc]]
     (v_b = R_bc v_c + r_bc × ω_b)."""
     R_bc = mount_rotation(tilt_rad)
-    r = np.asarray(lever_arm_m, float)
-    cross = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
     J = np.zeros((6, 6))
     J[:3, :3] = J[3:, 3:] = R_bc
-    J[:3, 3:] = cross @ R_bc
+    J[:3, 3:] = skew(np.asarray(lever_arm_m, float)) @ R_bc
     return J @ np.asarray(camera_covariance, float) @ J.T
 
 

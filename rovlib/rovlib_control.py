@@ -352,7 +352,6 @@ class RovlibController:
         """``model`` (a ``rovlib.vehicle_model.VehicleModel``, the user's file) gives the gains
         (``derived_gains``) and the surge and heave feedforwards; without one the default gains
         and no feedforward. ``overrides`` win over either."""
-        self.model = model
         self.gains = g = derived_gains(model, dt, overrides) if model is not None else \
             gains(overrides)
         self.dt = dt

@@ -46,7 +46,8 @@ import tempfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
+from rovlib.errors import (RovlibError, as_finite, read_yaml, require_non_negative,
+                           require_positive)
 
 AXES = ("surge", "yaw", "heave")
 UNITS = {"surge": "m/s", "yaw": "rad/s", "heave": "m/s"}
@@ -144,16 +145,8 @@ class VehicleModel:
 def load(path: str | os.PathLike) -> VehicleModel:
     """A model file (module docstring), checked; one line naming the file and the key on any
     fault."""
-    import yaml
-
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise RovlibError(f"cannot read vehicle model {path}: {exc.strerror or exc}") from None
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise RovlibError(f"vehicle model {path} is not YAML: {str(exc).splitlines()[0]}") \
-            from None
+    data = read_yaml(path, "vehicle model")
     if not isinstance(data, dict) or FORMAT_KEY not in data:
         raise RovlibError(f"vehicle model {path} lacks the key {FORMAT_KEY!r} (write one with "
                           "rovlib identify)")

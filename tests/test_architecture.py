@@ -26,7 +26,7 @@ REAL_VEHICLE_MODULES = sorted(
                                    # what they share with the simulator
                                    "kinematics", "allocation", "rig", "measurements", "vehicles",
                                    "errors", "geometry", "config", "images", "gyro",
-                                   # the IMU's datasheet noise the methods are told (issue 29)
+                                   # the IMU's datasheet noise the methods are told
                                    "imu_noise",
                                    # the ORB-SLAM3 peer's clients (issue 15), ArduSub over
                                    # MAVLink (issue 18)
@@ -34,9 +34,9 @@ REAL_VEHICLE_MODULES = sorted(
                                    # real recordings in: bags, KITTI and EuRoC folders
                                    "bags", "datasets", "sequences",
                                    # the plant model a controller is given, the missions a
-                                   # real vehicle flies (issue 29)
+                                   # real vehicle flies
                                    "vehicle_model", "missions", "tables",
-                                   # a user's hull from their logs (issue 29)
+                                   # a user's hull from their logs
                                    "identification")]
     + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
        if path.stem != "__init__"])

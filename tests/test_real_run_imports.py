@@ -1,4 +1,4 @@
-"""A run on a real vehicle loads no simulator module (issue 29, "Your vehicle, not ours").
+"""A run on a real vehicle loads no simulator module (docs/design.md § The vehicle's model).
 
 ``rovlib live --vehicle mavlink:... --recording L R --calib rig.yaml`` is run as a user runs it, in
 a fresh interpreter, against an ArduSub-like endpoint on the loopback interface

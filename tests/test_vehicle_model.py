@@ -1,4 +1,4 @@
-"""The plant model file and what the rovlib preset makes of it (issue 29), against independent
+"""The plant model file and what the rovlib preset makes of it, against independent
 truth: the simulator's own dynamics (``rovlib.sim.vehicle.Vehicle``), the hand-tuned defaults,
 and closed-loop flights on a hull the controller was not tuned on."""
 
@@ -83,7 +83,7 @@ def test_a_model_lets_the_preset_hold_a_hull_it_was_not_tuned_on():
     _, heading_rms, _ = _fly("bluerov2", None)
     assert heading_rms > 2.0
     log, heading_rms, surge = _fly("bluerov2", plant_model(BLUEROV2))
-    assert heading_rms < 0.5  # issue 29's bar, as on the VideoRay
+    assert heading_rms < 0.5  # the bar of docs/design.md, as on the VideoRay
     assert abs(surge.mean()) < 0.005 and math.sqrt(np.mean(surge ** 2)) < 0.005
     assert log.summary["bottom_contacts"] == 0
     # a model 50 % off in every term degrades it but it stays stable: the heading holds, surge
