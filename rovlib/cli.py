@@ -357,9 +357,11 @@ def _build_parser() -> argparse.ArgumentParser:
                       "scenario's own length)")
     live.add_argument("--log", required=True, metavar="CSV", help="run log to write (.csv)")
     live.add_argument("--period", type=float, default=0.2, help="loop period, s (default 0.2)")
-    live.add_argument("--config", choices=("fast", "paper"), default="fast",
-                      help="fast: rovlib's pipeline and the fuzzy lookup surface; paper: ORB "
-                           "every frame, whole-row search, scikit-fuzzy live (default fast)")
+    live.add_argument("--config", choices=("fast", "fast-gyro", "paper"), default="fast",
+                      help="fast: rovlib's pipeline and the fuzzy lookup surface; fast-gyro: the "
+                           "same with the rotation from the vehicle's gyro (its inertial "
+                           "samples); paper: ORB every frame, whole-row search, scikit-fuzzy "
+                           "live (default fast)")
     live.add_argument("--method", default="stereo",
                       help="vision method: stereo, laser, stereo-vo, imu, or the real "
                            "ORB-SLAM3 (needs make peers): orbslam3-stereo, orbslam3-mono-laser, "
@@ -896,7 +898,8 @@ def _run_live(args: argparse.Namespace) -> int:
     _check_tum(args.tum)
     settings = loop.LoopSettings(
         period_s=args.period, method=args.method, seed=args.seed,
-        pipeline=pipeline.PAPER if args.config == "paper" else pipeline.FAST,
+        pipeline={"fast": pipeline.FAST, "fast-gyro": pipeline.FAST_GYRO,
+                  "paper": pipeline.PAPER}[args.config],
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
         vision_timeout_s=args.vision_timeout, surge_integral=args.surge_integral,
         controller=args.controller, vehicle=args.sim_vehicle, model=_model(args),

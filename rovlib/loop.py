@@ -260,6 +260,10 @@ class Pilot:
         self._processed_t = None
         self._integral = 0.0  # ∫ surge error dt, for the optional integral action
         self._last_inertial_t = None  # the last inertial sample's time (rovlib preset's heading)
+        # the gyro's samples since the last processed frame, for a pipeline that takes its rates
+        # (``pipeline.FAST_GYRO``: ``settings.pipeline.gyro_std`` > 0)
+        self._gyro_samples = [] if settings.pipeline.gyro_std > 0 and \
+            isinstance(self.vision, pipeline.VisionPipeline) else None
         self.rovlib = rovlib_control.RovlibController(settings.period_s, settings.gains,
                                                       model=settings.model) \
             if settings.controller == "rovlib" else None
@@ -300,6 +304,18 @@ class Pilot:
         except RovlibError:  # a NaN reading is a missing one: skipped and counted
             self.rejected_samples += 1
 
+    def _interval_gyro(self, first: bool) -> np.ndarray | None:
+        """The left camera's mean angular rate (rad/s, its own axes) since the last processed
+        frame: the inertial unit's samples that arrived meanwhile (by arrival, not by their
+        stamps: a vehicle's inertial clock need not be the cameras'), turned through the mount
+        (ω_c = R_bcᵀ ω_b, eq. 17); None (vision alone) on the first frame or without a finite
+        sample."""
+        samples, self._gyro_samples = self._gyro_samples, []
+        rates = [s.angular_rate for s in samples if np.all(np.isfinite(s.angular_rate))]
+        if first or not rates:
+            return None
+        return mount_rotation(self.mount.tilt_rad).T @ np.mean(rates, axis=0)
+
     def _stuck(self, frame) -> str:
         """"left/right camera stuck" when an image repeats the last one byte for byte: a live
         camera's sensor noise never does, and a frozen image would give a confident wrong
@@ -329,16 +345,24 @@ class Pilot:
         if self.vision is not None:
             for sample in readings.samples:
                 self.observe(sample)
+            if self._gyro_samples is not None:
+                self._gyro_samples.extend(s for s in readings.samples
+                                          if isinstance(s, InertialSample))
             stuck = self._stuck(frame)
             if frame is not None and frame.synchronised and not stuck:
                 # after a missing frame the motion spans more than one period: the velocity is
                 # the displacement over the time actually elapsed (the frames' own clock)
                 self.vision.dt = settings.period_s if self._processed_t is None else \
                     max(float(frame.t) - self._processed_t, 1e-3)
+                first = self._processed_t is None
                 self._processed_t = float(frame.t)
-                estimate = self.vision.process(frame.left, frame.right, t=float(frame.t)) \
-                    if getattr(self.vision, "timestamps", False) else \
-                    self.vision.process(frame.left, frame.right)
+                if getattr(self.vision, "timestamps", False):
+                    estimate = self.vision.process(frame.left, frame.right, t=float(frame.t))
+                elif self._gyro_samples is not None:
+                    estimate = self.vision.process(frame.left, frame.right,
+                                                   gyro=self._interval_gyro(first))
+                else:
+                    estimate = self.vision.process(frame.left, frame.right)
                 timings.update(estimate.timings_ms)
                 frame_status = estimate.reason
             elif frame is not None:

@@ -72,6 +72,12 @@ REFINE_ROW_PX, REFINE_PX, REFINE_WINDOW = 2.0, 4, 15
 GUESS_SEARCH_PX, GUESS_DISTINCT = 12, 0.1
 PREDICTION_SLACK_PX = 8.0  # klt shift_guess: how far (half-res px) a point may land off its prediction
 STEREO_MARGIN_PX = 32  # klt stereo_detect: new points this far (px) inside the right camera's view
+# klt shift_rescue: the least phase-correlation peak believed, and the shift's standard error
+# (half-resolution px) its covariance assumes
+SHIFT_MIN_RESPONSE, SHIFT_STD_PX = 0.3, 1.5
+# ... and w, kept from the last twist: one frame's change in distance close up is too noisy to
+# give it (development split, 0.2 m: errors of 10-55 mm/s), and a vehicle's heave changes slowly
+SHIFT_HEAVE_STD_M_S = 0.01
 TWIST_MEMORY = 5  # klt: frames (1 s at 5 Hz) the last valid twist still predicts the image motion
 
 
@@ -143,6 +149,10 @@ class PipelineConfig:
     # klt refine_stereo: where LK finds no match, the row search about the guess
     # (``GUESS_SEARCH_PX``, a match that stands out by ``GUESS_DISTINCT``)
     rescue_stereo: bool = False
+    # klt, with a gyro: where the points give no twist (too few tracked with depth: close to
+    # the bottom, fast, over a bland strip), the translation from the whole left image's shift
+    # once the gyro's rotation is taken out (``_shift_twist``)
+    shift_rescue: bool = False
 
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
@@ -189,7 +199,7 @@ GYRO_STD_RAD_S = math.hypot(math.radians(0.2), GYRO_NOISE_STD_RAD_S)
 # unknown as 12 were for six.
 FAST_GYRO = dataclasses.replace(FAST, gyro_std=GYRO_STD_RAD_S, min_inliers=8,
                                 gyro_noise_std=GYRO_NOISE_STD_RAD_S, stereo_detect=True,
-                                rescue_stereo=True)
+                                rescue_stereo=True, shift_rescue=True)
 TRACKERS = ("descriptor", "klt")
 
 
@@ -656,6 +666,11 @@ class VisionPipeline:
                 # plane): where they are too few to give a distance they do not give the twist's
                 # scale either (right frame 10 ms late: 76 % of the intervals valid and wrong)
                 valid, reason = False, "no distance from this frame's stereo matches"
+            if not valid and s.shift_rescue and distance_ok and self._last_distance:
+                rescued = self._shift_twist(state, small_left, self._last_distance, distance)
+                if rescued is not None:
+                    twist_rect, covariance = rescued
+                    valid, reason, alone = True, "ok (the whole image's shift)", (None, None)
             if not valid and note:
                 reason = f"{reason} ({note})"
         if distance is None:
@@ -702,6 +717,57 @@ class VisionPipeline:
         if self._bias is not None:
             return self._bias.prior(self._gyro)
         return self._gyro, self.settings.gyro_std
+
+    def _shift_twist(self, state: _Tracks, small_left: np.ndarray, last_distance: float,
+                     distance: float):
+        """(twist, covariance) in the rectified frame from the whole left image's shift, or None:
+        where the points give no twist (``shift_rescue``).
+
+        The gyro's rotation R = exp([ω dt]×) is taken out of the last left image by the
+        homography K Rᵀ K⁻¹ (a rotation moves every point whatever its depth; Hartley &
+        Zisserman 2004, §8.4), the image moved on by the shift the last twist predicts, and what
+        is left found by phase correlation (Kuglin & Hines 1975) against this image, where both
+        see the bottom. Over a flat bottom a translation then moves the image by one shift,
+        −f v dt / Z at the centre (eq. 13 at x = y = 0), Z the bottom's distance along the
+        axis (the mean of the last frame's and this one's, robust plane fits of the stereo
+        points). The shift says nothing of w, which is the last twist's (its covariance says
+        so: ``SHIFT_HEAVE_STD_M_S``). Believed only with the last twist to predict from, a
+        clear peak (``SHIFT_MIN_RESPONSE``) and the shift within the slack LK's points are
+        held to (``PREDICTION_SLACK_PX``)."""
+        prior = self._rotation_prior()
+        if prior is None or state.twist is None or not (last_distance > 0 and distance > 0):
+            return None
+        rates, rate_std = prior
+        mean_depth = 0.5 * (last_distance + distance)
+        f, cx, cy = self.f / 2, (self.cx - 0.5) / 2, (self.cy - 0.5) / 2  # half resolution
+        K = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1.0]])
+        rotation = cv2.Rodrigues(np.asarray(rates, float) * self.dt)[0]
+        predicted = -f * self.dt * np.asarray(state.twist[:2], float) / mean_depth
+        moved = np.array([[1, 0, predicted[0]], [0, 1, predicted[1]], [0, 0, 1.0]])
+        H = moved @ K @ rotation.T @ np.linalg.inv(K)
+        height, width = small_left.shape[:2]
+        before = cv2.warpPerspective(np.float32(state.small), H, (width, height),
+                                     flags=cv2.INTER_LINEAR)
+        # only where both images see the bottom: a border filled in (reflected, blank) would
+        # give phase correlation a second, false shift (close up 130 of 288 rows a frame)
+        x0, y0 = int(np.ceil(max(predicted[0], 0))) + 2, int(np.ceil(max(predicted[1], 0))) + 2
+        x1 = width + int(np.floor(min(predicted[0], 0))) - 2
+        y1 = height + int(np.floor(min(predicted[1], 0))) - 2
+        if x1 - x0 < width // 4 or y1 - y0 < height // 4:
+            return None
+        window = cv2.createHanningWindow((x1 - x0, y1 - y0), cv2.CV_32F)
+        left_over, response = cv2.phaseCorrelate(before[y0:y1, x0:x1],
+                                                 np.float32(small_left[y0:y1, x0:x1]), window)
+        left_over = np.asarray(left_over, float)
+        if not (response >= SHIFT_MIN_RESPONSE and np.isfinite(left_over).all()) or \
+                np.linalg.norm(left_over) > PREDICTION_SLACK_PX + 0.5 * np.linalg.norm(predicted):
+            return None
+        shift = predicted + left_over
+        twist = np.concatenate([-shift * mean_depth / (f * self.dt), [state.twist[2]], rates])
+        speed_std = SHIFT_STD_PX * mean_depth / (f * self.dt)
+        covariance = np.diag(np.r_[speed_std, speed_std, SHIFT_HEAVE_STD_M_S,
+                                   np.full(3, rate_std)] ** 2)
+        return twist, covariance
 
     def _stereo_visible(self, plane: np.ndarray):
         """(grid cell, mask of half-resolution points) for new points where the right camera

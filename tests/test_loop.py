@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rovlib import control, experiments, loop
+from rovlib import control, experiments, loop, pipeline
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib import missions
@@ -164,3 +164,27 @@ def test_the_loops_cpu_time_leaves_out_waiting_which_its_wall_time_counts(monkey
     wall, cpu = np.asarray(log["loop_ms"]), np.asarray(log["loop_cpu_ms"])
     assert np.all(wall >= 50) and np.all(np.isfinite(cpu)) and np.all(cpu >= 0)
     assert np.all(wall - cpu >= 45)  # the sleep is in the wall time, not in the CPU time
+
+
+def test_fast_gyro_in_the_loop_is_given_the_gyro_turned_into_the_camera(monkeypatch):
+    # the pipeline's rate about its optical axis against the compass's heading rate (the
+    # downward camera's z is the body's: mount_rotation(0)), over a heading step
+    seen = []
+    process = pipeline.VisionPipeline.process
+
+    def spy(self, left, right, gyro=None):
+        seen.append(None if gyro is None else np.array(gyro))
+        return process(self, left, right, gyro=gyro)
+    monkeypatch.setattr(pipeline.VisionPipeline, "process", spy)
+    settings = loop.LoopSettings(pipeline=pipeline.FAST_GYRO)
+    log = loop.run(missions.scenario("variable-heading", 0.2), 36.0, settings)
+    assert seen[0] is None and all(g is not None and np.isfinite(g).all() for g in seen[1:])
+    assert log["vision_valid"][1:].mean() > 0.9
+    heading = np.unwrap(np.radians(log["heading_deg"]))
+    compass_rate = np.diff(heading) / np.diff(log["t"])
+    gyro_z = np.array([g[2] for g in seen[1:]])[:len(compass_rate)]
+    turning = np.abs(compass_rate) > 0.1
+    assert turning.sum() >= 5
+    assert np.corrcoef(compass_rate, gyro_z)[0, 1] > 0.9
+    np.testing.assert_allclose(np.abs(gyro_z[turning]).mean(),
+                               np.abs(compass_rate[turning]).mean(), rtol=0.15)

@@ -98,3 +98,27 @@ def test_rovlib_odometry_at_1_5_m_with_the_default_options(tmp_path, capsys):
     assert np.median(surge_error) < 0.01  # 3 % of the speed
     distance_error = np.abs(rows["distance_m"] - flight.distances[:-1])[rows["distance_valid"] == 1]
     assert np.median(distance_error) < 0.015  # 1 %
+
+
+def test_the_whole_image_shift_measures_the_rendered_twist():
+    # fast-gyro's rescue (pipeline._shift_twist) on every interval of a flight 0.2 m over the
+    # seabed at 0.3 m/s (130 of 288 half-resolution rows of image motion a frame), against the
+    # renderer's own twist
+    spec = outofsample.cell("seabed 0.2 m 0.3 m/s")
+    flight = outofsample.render(spec, "development", frames=9, seed=7)
+    gyro = outofsample.gyro_rates(flight, 7)
+    vision = pipeline.VisionPipeline(flight.calibration, pipeline.FAST_GYRO)
+    errors, last = [], None
+    for k, pair in enumerate(flight.images):
+        before = vision._klt
+        estimate = vision.process(*pair, gyro=gyro[k - 1] if k else None)
+        if last is not None and before.twist is not None and estimate.distance_valid:
+            twist, covariance = vision._shift_twist(before, vision._klt.small, last.distance_m,
+                                                    estimate.distance_m)
+            errors.append(vision.R1.T @ twist[:3] - flight.truth[k - 1, :3])
+            assert np.all(np.diag(covariance) > 0)
+        last = estimate if estimate.distance_valid else None
+    errors = np.abs(errors) * 1e3  # mm/s
+    assert len(errors) >= 5
+    assert np.median(errors[:, 1]) < 4 and errors[:, 1].max() < 10  # surge, of 300 mm/s
+    assert np.linalg.norm(errors, axis=1).max() < 20  # w: the last twist's

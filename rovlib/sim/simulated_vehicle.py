@@ -45,12 +45,13 @@ class SimulatedVehicle:
         self.compass = Compass(seed=settings.seed)
         self.imu = Imu(seed=settings.seed + 1)
         self.depth = DepthSensor(seed=settings.seed + 2)
-        # the accelerometer and gyro only where a method (IMU + mono) or the rovlib controller
-        # preset (its heading estimate) uses them: sampling every physics step costs time the
-        # others should not pay
+        # the accelerometer and gyro only where a method (IMU + mono), the rovlib controller
+        # preset (its heading estimate) or a pipeline given the gyro's rates (fast-gyro) uses
+        # them: sampling every physics step costs time the others should not pay
         self.inertial = InertialUnit(seed=settings.seed + 3) \
             if settings.method in ("imu", "orbslam3-mono-imu") \
-            or getattr(settings, "controller", "paper") == "rovlib" else None
+            or getattr(settings, "controller", "paper") == "rovlib" \
+            or getattr(getattr(settings, "pipeline", None), "gyro_std", 0) > 0 else None
         self.faults = {k: {round(float(t), 6) for t in v} for k, v in (sensor_faults or {}).items()}
         unknown = set(self.faults) - {"compass", "depth", "imu"}
         if unknown:
