@@ -196,7 +196,9 @@ GYRO_STD_RAD_S = math.hypot(math.radians(0.2), GYRO_NOISE_STD_RAD_S)
 # fast with the rotation from the gyro (``process(..., gyro=)``): visual-inertial, its own name.
 # The surge's error over a flat bottom is Z times the pitch rate's (``motion.solve_velocity``),
 # which the gyro pins; with three unknowns left, 8 consensus points are as many equations per
-# unknown as 12 were for six.
+# unknown as 12 were for six. Where too few points are tracked with a depth (close to the bottom:
+# a bland strip, or the strip's points gone out of view), the whole image's shift once the gyro's
+# rotation is out (``shift_rescue``; docs/design.md § Out of sample).
 FAST_GYRO = dataclasses.replace(FAST, gyro_std=GYRO_STD_RAD_S, min_inliers=8,
                                 gyro_noise_std=GYRO_NOISE_STD_RAD_S, stereo_detect=True,
                                 rescue_stereo=True, shift_rescue=True)
