@@ -177,7 +177,9 @@ def test_fast_gyro_in_the_loop_is_given_the_gyro_turned_into_the_camera(monkeypa
         return process(self, left, right, gyro=gyro)
     monkeypatch.setattr(pipeline.VisionPipeline, "process", spy)
     settings = loop.LoopSettings(pipeline=pipeline.FAST_GYRO)
-    log = loop.run(missions.scenario("variable-heading", 0.2), 36.0, settings)
+    log = loop.run(missions.scenario("constant-heading", 0.2), 12.0, settings,
+                   setpoints=lambda t: missions.Setpoints(math.radians(60.0 if t >= 2 else 0.0),
+                                                          0.2, 0.4))
     assert seen[0] is None and all(g is not None and np.isfinite(g).all() for g in seen[1:])
     assert log["vision_valid"][1:].mean() > 0.9
     heading = np.unwrap(np.radians(log["heading_deg"]))
