@@ -72,7 +72,13 @@ def rendered_images(folder: str | os.PathLike, seeds=SEEDS, duration_s: float = 
                     if k % step == 0:
                         left, _, _ = camera.render(frame.eta)
                         cv2.imwrite(str(partial / f"seed{seed}_{k // step:03d}.png"), left)
-            os.replace(partial, target)
+            try:
+                os.replace(partial, target)
+            except OSError:
+                if not target.is_dir():
+                    raise
+                # another process (a study beside this one) rendered the same frames first
+                shutil.rmtree(partial, ignore_errors=True)
             for stale in folder.glob("rendered-*"):  # frames of an older simulator
                 if stale != target:
                     shutil.rmtree(stale, ignore_errors=True)
