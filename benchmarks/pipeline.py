@@ -112,12 +112,15 @@ def main(argv: list[str] | None = None) -> int:
           f"total ms median/p95/p99; errors against the truth, median/p90")
     print(f"{'configuration':{width}s}  {'total median/p95/p99':>22s}  {'valid v/d':>9s}  "
           f"{'|v| mm/s':>13s}  {'|d| mm':>11s}")
+
+    def fmt(pair, scale, digits):
+        return ("-" if pair[0] is None else
+                f"{pair[0] * scale:.{digits}f}/{pair[1] * scale:.{digits}f}")
+
     for name, r in result.items():
         t = r["stages_ms"]["total"]
         v = (r["surge_error_median_m_s"], r["surge_error_p90_m_s"])
         d = (r["distance_error_median_m"], r["distance_error_p90_m"])
-        fmt = (lambda pair, scale, digits: "-" if pair[0] is None else
-               f"{pair[0] * scale:.{digits}f}/{pair[1] * scale:.{digits}f}")
         print(f"{name:{width}s}  {t['median']:6.1f}/{t['p95']:6.1f}/{t['p99']:6.1f}  "
               f"{r['valid_share']:4.0%}/{r['distance_valid_share']:4.0%}  "
               f"{fmt(v, 1e3, 2):>13s}  {fmt(d, 1e3, 3):>11s}")

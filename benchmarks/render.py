@@ -65,7 +65,6 @@ RENDERING_CONDITIONS = ("pool", "relief", "turbid", "lamps", "blur-5ms", "blur-2
 def rigs_for(scene_names, condition_names, pairs: int) -> dict:
     """name -> (rig, poses): the scenes over the 3 m deep floor, the conditions' rigs
     (``rovlib simulate --condition``) over the 2 m pool floor."""
-    from rovlib import missions
     from rovlib.sim import recording
 
     rigs = {}

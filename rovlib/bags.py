@@ -138,7 +138,7 @@ def read(path: str | os.PathLike, left_topic: str, right_topic: str, calibration
             if kinds[topic] not in (IMAGE, COMPRESSED):
                 raise RovlibError(f"bag {path}: topic {topic} is {kinds[topic]}, not an image")
         wanted = [c for c in reader.connections if c.topic in topics]
-        stamps, infos = ([], []), {}
+        stamps = ([], [])
         for connection, recorded, raw in reader.messages(connections=wanted):
             message = reader.deserialize(raw, connection.msgtype)
             if connection.msgtype == IMAGE and message.encoding not in _GREY:

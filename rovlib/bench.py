@@ -18,7 +18,6 @@ loop for its stereo method on an i7-6700HQ laptop.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import platform
 

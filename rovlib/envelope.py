@@ -406,7 +406,7 @@ def before_after(previous: dict, result: dict, method: str = "fast") -> str:
     def pair(a, b, key, fmt="{:.0f}"):
         return " → ".join("–" if not np.isfinite(v) else fmt.format(v)
                           for v in (a.get(key, np.nan), b.get(key, np.nan)))
-    lines = [f"| cell | valid % | surge median mm/s | surge p90 mm/s | valid but wrong % |",
+    lines = ["| cell | valid % | surge median mm/s | surge p90 mm/s | valid but wrong % |",
              "|---|---|---|---|---|"]
     for cell in result:
         if method in result[cell] and method in previous.get(cell, {}):

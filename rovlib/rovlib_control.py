@@ -63,7 +63,7 @@ controller; ``rovlib.loop`` negates it for the mixer).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 

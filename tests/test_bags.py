@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from rovlib import bags, odometry, pipeline
-from rovlib.calibration import StereoCalibration
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib import missions

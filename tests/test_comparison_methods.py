@@ -179,7 +179,7 @@ def test_side_by_side_says_which_differences_exceed_the_spread(tmp_path, capsys)
                for k, (v, shift) in enumerate(zip((1.0, 2.0, 3.0), offsets))]
     rows = experiments.aggregate(flights, (3,), ["stereo-fast", "laser", "imu"])
     text = experiments.side_by_side(rows, flights)
-    line = next(l for l in text.splitlines() if "u = 0.1 m/s, constant course" in l)
+    line = next(row for row in text.splitlines() if "u = 0.1 m/s, constant course" in row)
     fast, laser, imu = line.split(" | ")[3:6]
     assert "±" in fast and not fast.rstrip(" |").endswith(("↑", "↓", "≈"))  # the reference
     assert laser.endswith("↑") and imu.rstrip(" |").endswith("≈")

@@ -7,7 +7,6 @@ and sensor.yaml are refused in one line naming the file."""
 
 import csv
 
-import cv2
 import numpy as np
 import pytest
 

@@ -84,7 +84,10 @@ def test_command_line_against_git_and_the_reproduce_stamp(tmp_path, capsys):
     repo = tmp_path / "repo"
     (repo / "figures").mkdir(parents=True)
     (repo / "figures" / "00_x.png").write_bytes(png(image()))
-    git = lambda *args: subprocess.run(["git", *args], cwd=repo, check=True, capture_output=True)
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=repo, check=True, capture_output=True)
+
     git("init", "-q")
     git("add", "figures")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "figures")

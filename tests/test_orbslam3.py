@@ -297,7 +297,7 @@ def recording(tmp_path_factory):
 
 
 def pairs(folder: Path):
-    return [(read_gray(l), read_gray(r)) for l, r in
+    return [(read_gray(left), read_gray(right)) for left, right in
             zip(sorted((folder / "left").glob("*.png")), sorted((folder / "right").glob("*.png")))]
 
 

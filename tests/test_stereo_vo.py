@@ -24,7 +24,7 @@ def test_keyframe_vo_measures_the_camera_velocity(survey):
     pairs = pair_files(str(survey / "left/*.png"), str(survey / "right/*.png"))
     truth = recording.read_truth(survey / "truth.csv")
     vo = StereoOdometry(calibration, rekey_inliers=400)  # re-keys often on this short run
-    estimates = [vo.process(read_gray(l), read_gray(r)) for l, r in pairs]
+    estimates = [vo.process(read_gray(left), read_gray(right)) for left, right in pairs]
     assert not estimates[0].valid and all(e.valid for e in estimates[1:])
     twist = np.array([e.twist for e in estimates[1:]])
     assert np.all(np.isfinite(twist))

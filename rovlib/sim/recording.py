@@ -48,7 +48,7 @@ from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.missions import Scenario
 # truth.csv's reader lives with the truth contract (a recording's file, not the simulator's);
 # kept importable from here
-from rovlib.sequences import csv_numbers as _numbers, read_truth
+from rovlib.sequences import csv_numbers as _numbers, read_truth  # noqa: F401 (kept importable)
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoCamera,
                                simulated_calibration)
