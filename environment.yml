@@ -29,6 +29,7 @@ dependencies:
   - pytest-xdist=3.8.0
   - hypothesis=6.177.1
   - nbval=0.11.0
+  - ruff=0.17.8
   - pyyaml=6.0.4
   - pillow=13.0.0
   - pip:
