@@ -1,8 +1,31 @@
 """Every test starts with an empty result cache of its own (``rovlib.cache``): a flight a test
 flies is flown by it, not served from what another test or an earlier run left, and the tests
-never write to the checkout's build/cache."""
+never write to the checkout's build/cache.
+
+The markers of pyproject.toml that say what a test needs are set here, so that no test file has
+to remember them: ``browser`` on tests/test_notebook_sliders_browser.py, ``peer`` on every test
+that its module's ``needs_peer`` skips without .venv-peers. ``slow`` is written on the tests
+themselves; notebooks/conftest.py sets ``notebook``."""
 
 import pytest
+
+BROWSER_FILE = "test_notebook_sliders_browser.py"
+
+
+def needs_the_peer(item) -> bool:
+    """Whether ``item`` carries its module's ``needs_peer``, the skip without the real ORB-SLAM3."""
+    needs_peer = getattr(getattr(item, "module", None), "needs_peer", None)
+    return needs_peer is not None and any(mark is needs_peer.mark
+                                          for mark in item.iter_markers("skipif"))
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by them
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.path.name == BROWSER_FILE:
+            item.add_marker(pytest.mark.browser)
+        if needs_the_peer(item):
+            item.add_marker(pytest.mark.peer)
 
 
 @pytest.fixture(autouse=True)

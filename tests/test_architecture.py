@@ -118,6 +118,7 @@ def test_the_check_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
         assert any(is_simulator(m) for m in imported_modules(f"rovlib.baselines.{name}")), name
 
 
+@pytest.mark.slow
 def test_importing_them_loads_no_simulator_module():
     code = ("import importlib, sys\n"
             f"for name in {REAL_VEHICLE_MODULES!r}:\n"

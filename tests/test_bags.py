@@ -56,6 +56,7 @@ def folder_rows(flight, tmp_path):
     return read_rows(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("storage, encoding", [("ros1", "mono8"), ("sqlite3", "rgb8"),
                                                ("mcap", "png")])
 def test_a_bag_gives_the_folders_odometry_to_the_last_digit(flight, tmp_path, capsys, storage,

@@ -43,6 +43,7 @@ def test_enhancement_benchmark_reports_every_method_and_orb(tmp_path):
     assert result["targets_ms"] == {"enhancement": 2.0, "detection_and_matching": 150.0}
 
 
+@pytest.mark.slow
 def test_pipeline_benchmark_reports_every_configuration_and_stage(tmp_path):
     out = tmp_path / "pipeline.json"
     subprocess.run([sys.executable, str(TOP / "benchmarks" / "pipeline.py"), "--frames", "3",
@@ -55,6 +56,7 @@ def test_pipeline_benchmark_reports_every_configuration_and_stage(tmp_path):
         assert r["stages_ms"]["total"]["median"] > 0
 
 
+@pytest.mark.slow
 def test_control_presets_benchmark_flies_both_presets_and_reports_the_ratio(tmp_path):
     out = tmp_path / "control.jsonl"
     done = subprocess.run([sys.executable, str(TOP / "benchmarks" / "control_presets.py"),

@@ -46,6 +46,7 @@ def test_a_second_identical_campaign_flies_nothing_and_serves_the_same(flown):
     assert cache.info(experiments.code_version())["this_code"] == 2
 
 
+@pytest.mark.slow
 def test_a_changed_preset_gain_or_seed_count_flies_only_what_it_touches(flown):
     paper = loop.LoopSettings()
     rovlib_preset = loop.LoopSettings(controller="rovlib")
@@ -70,6 +71,7 @@ def test_a_changed_preset_gain_or_seed_count_flies_only_what_it_touches(flown):
     assert len(flown) == 8
 
 
+@pytest.mark.slow
 def test_a_result_of_other_code_is_never_served(flown, monkeypatch):
     run()
     code = experiments.code_version()
@@ -85,6 +87,7 @@ def test_a_result_of_other_code_is_never_served(flown, monkeypatch):
     assert cache.load(ours) is not None and cache.load(theirs) is None
 
 
+@pytest.mark.slow
 def test_a_torn_or_corrupt_entry_is_flown_again_not_crashed_on(flown):
     run(seeds=4)
     entries = cache.entries()
@@ -102,6 +105,7 @@ def test_a_torn_or_corrupt_entry_is_flown_again_not_crashed_on(flown):
     assert not list(cache.folder().rglob("*.partial.npz"))  # nothing half-written left
 
 
+@pytest.mark.slow
 def test_the_flights_file_serves_only_flights_flown_with_the_same_settings(flown, tmp_path,
                                                                         monkeypatch):
     """The bug the cache fixes: a flights file's rows are keyed by scenario, speed, column,
@@ -122,6 +126,7 @@ def test_the_flights_file_serves_only_flights_flown_with_the_same_settings(flown
     assert path.read_text().splitlines()[0].split(",") == list(experiments.FLIGHT_COLUMNS)
 
 
+@pytest.mark.slow
 def test_a_killed_campaign_resumes_without_the_cache(flown, tmp_path, monkeypatch):
     monkeypatch.setenv("ROVLIB_CACHE", "off")
     path = tmp_path / "flights.csv"
@@ -137,6 +142,7 @@ def test_a_killed_campaign_resumes_without_the_cache(flown, tmp_path, monkeypatc
     assert len(flown) == 4 and len(flights) == 3
 
 
+@pytest.mark.slow
 def test_where_the_cache_lives_and_how_it_is_turned_off(flown, monkeypatch, tmp_path):
     monkeypatch.delenv("ROVLIB_CACHE")
     assert cache.folder() == cache.TOP / "build" / "cache"  # a source checkout's build/
@@ -150,6 +156,7 @@ def test_where_the_cache_lives_and_how_it_is_turned_off(flown, monkeypatch, tmp_
     assert len(list((tmp_path / "elsewhere" / "flights").glob("*.npz"))) == 1
 
 
+@pytest.mark.slow
 def test_the_cache_command(flown, capsys, monkeypatch):
     run()
     assert main(["cache", "info"]) == 0
@@ -202,6 +209,7 @@ def test_the_scenarios_said_to_share_a_flight_ask_for_the_same_setpoints_all_alo
                 assert a.setpoints(t) == b.setpoints(t), (name, speed, t)
 
 
+@pytest.mark.slow
 def test_the_constant_rows_are_flown_once_and_score_as_each_flown_on_its_own(flown):
     rows, flights = experiments.campaign((2, 3, 4), ("stereo-fast",), 1, DURATION)
     assert len(rows) == 12

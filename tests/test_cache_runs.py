@@ -54,6 +54,7 @@ def test_a_run_is_flown_once_and_read_back_as_flown(flown):
                     timings=False)
 
 
+@pytest.mark.slow
 def test_anything_that_changes_a_run_flies_it_anew(flown):
     truth = loop.LoopSettings(measurement="truth")
     cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
@@ -101,6 +102,7 @@ def test_a_scenario_made_by_hand_or_the_cache_off_flies_every_time(flown, monkey
     assert len(flown) == 4
 
 
+@pytest.mark.slow
 def test_equal_recipes_ask_equal_setpoints_and_different_profiles_have_different_recipes():
     """What makes a run's key sound: a recipe says everything that shapes the profile."""
     made = [missions.scenario(n, s) for n in missions.NAMES for s in (0.1, 0.2)]
@@ -146,6 +148,7 @@ def test_a_result_of_other_code_or_peer_is_computed_again(monkeypatch):
     assert len(cache.entries(kinds=(cache.RESULTS,))) == 4
 
 
+@pytest.mark.slow
 def test_an_envelope_cell_is_measured_once_with_reuse_and_always_without(monkeypatch):
     rendered = []
     render = envelope.render

@@ -81,6 +81,7 @@ def test_ros_camera_info_export(real, tmp_path):
     assert yaml.safe_load(right.read_text())["camera_name"] == "right"
 
 
+@pytest.mark.slow
 def test_synthetic_rig_is_recovered():
     rig = example_rig()
     rng = np.random.default_rng(7)
@@ -148,6 +149,7 @@ def expect_error(result, out, *words):
     assert not out.exists() and not list(out.parent.glob(".partial-*"))
 
 
+@pytest.mark.slow
 def test_cli_bad_inputs_give_one_line_and_no_file(sample):
     img, out = sample / "img", sample / "rig.yaml"
     base = ["--pattern", "9x6", "--square", "0.025", "--out", str(out)]
@@ -167,6 +169,7 @@ def test_cli_bad_inputs_give_one_line_and_no_file(sample):
     (img / "left05.jpg").write_bytes(original)
 
 
+@pytest.mark.slow
 def test_cli_too_few_pairs_says_how_many_and_which(sample):
     img, out = sample / "img", sample / "rig.yaml"
     blank = np.full((480, 640), 128, np.uint8)
@@ -177,6 +180,7 @@ def test_cli_too_few_pairs_says_how_many_and_which(sample):
     expect_error(result, out, "only 4 pair(s)", "left04.jpg/right04.jpg", "left06.jpg/right06.jpg")
 
 
+@pytest.mark.slow
 def test_cli_skips_and_names_a_view_without_the_pattern(sample, tmp_path):
     img, out = sample / "img", sample / "rig.yaml"
     copy_images(img, ["left08.jpg", "right08.jpg", "left09.jpg", "right09.jpg"])

@@ -64,6 +64,7 @@ def odometry(folder, calib, out):
     return np.array([[float(row[k]) for k in COLUMNS] for row in rows])
 
 
+@pytest.mark.slow
 def test_four_formats_of_one_rig_give_the_same_odometry(rig, tmp_path, capsys):
     folder, full = rig
     assert np.ravel(full.D1)[4] == 0 and np.ravel(full.D2)[4] == 0  # radtan can hold this rig

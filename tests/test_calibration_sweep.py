@@ -132,6 +132,7 @@ def test_the_seeds_are_the_real_rig():
     assert np.allclose(kalibr.T, seed.T) and abs(kalibr.P1[0, 0] / seed.P1[0, 0] - 1) < 0.05
 
 
+@pytest.mark.slow
 def test_every_malformed_calibration_is_refused_in_one_line_or_is_the_rig(tmp_path):
     found = sweep(tmp_path)
     total = sum(len(v) for v in found.values())

@@ -40,6 +40,7 @@ def run_entry_point(command: list[str], *args: str) -> subprocess.CompletedProce
                           timeout=120)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", entry_points(), ids=entry_point_name)
 def test_every_entry_point_prints_the_usage(command):
     result = run_entry_point(command, "--help")
@@ -50,6 +51,7 @@ def test_every_entry_point_prints_the_usage(command):
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", entry_points(), ids=entry_point_name)
 @pytest.mark.parametrize("args", [["--bogus"], ["frobnicate"],
                                   ["geometry", "--distance", "0.2:0.6", "--speed", "fast"]])
@@ -74,12 +76,14 @@ def test_geometry_table_untilted_row_matches_closed_form(capsys):
     assert first[-1] == "no"
 
 
+@pytest.mark.slow
 def test_console_script_runs():
     result = run_entry_point([rovlib_command()], "geometry", "--distance", "1.5", "--speed", "0.2")
     assert result.returncode == 0, result.stderr
     assert "max_baseline_mm" in result.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, named", [
     (["geometry", "--distance=-1:0.6", "--speed", "0.5"], "distance"),
     (["geometry", "--distance", "0.2:0.6", "--speed", "0.5", "--focal-mm", "0"], "focal length"),

@@ -10,9 +10,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import identification_logs
 from rovlib import vehicle_model
 from rovlib.cli import PIPE_CLOSED
+
+pytestmark = pytest.mark.slow  # each test here takes over 3 s under make test
 
 ROOT = Path(__file__).resolve().parents[1]
 CHESSBOARD = ROOT / "data" / "opencv_stereo_chessboard"

@@ -18,6 +18,8 @@ from rovlib.sim import recording
 from rovlib.sim.ardusub import ArduSubStub
 from test_mavlink import free_port, wait_for
 
+pytestmark = pytest.mark.slow  # each test here takes over 3 s under make test
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -27,6 +27,7 @@ def distance_runs():
     return {m: loop.run(s, 36.0, loop.LoopSettings(method=m)) for m in loop.VISION_METHODS}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", [m for m in loop.VISION_METHODS if m != "imu"])
 def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, method):
     log = distance_runs[method]
@@ -52,6 +53,7 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
     assert log["distance_m"][late].max() < 0.37
 
 
+@pytest.mark.slow
 def test_imu_mono_reports_no_distance_before_its_scale_converges(distance_runs):
     # at constant speed the IMU method's D is not observable (rovlib.baselines.inertial): it
     # must say so rather than report its prior, and the loop holds depth meanwhile
@@ -66,6 +68,7 @@ def test_imu_mono_reports_no_distance_before_its_scale_converges(distance_runs):
     assert log["distance_m"][log["t"] > 33].min() > 0.3
 
 
+@pytest.mark.slow
 def test_mono_methods_process_one_image(distance_runs):
     for method in ("laser", "imu"):
         assert np.nanmax(distance_runs[method]["ms_stereo"]) == 0.0
@@ -93,6 +96,7 @@ def camera_layout():
     return PARAMETER_SETS["videoray"].thrusters
 
 
+@pytest.mark.slow
 def test_side_by_side_tables_and_table6(tmp_path, capsys):
     out = tmp_path / "all.csv"
     assert main(["experiment", "--table", "4", "--method", "all", "--duration", "1.0",
@@ -133,6 +137,7 @@ def test_each_column_flies_its_own_front_end():
     assert experiments.column("stereo").name == "stereo-fast"
 
 
+@pytest.mark.slow
 def test_a_killed_campaign_resumes_from_its_flights_file(tmp_path):
     path = tmp_path / "flights.csv"
     rows, flights = experiments.campaign((4,), ("stereo-fast",), 2, 1.0, flights_path=path)
@@ -168,6 +173,7 @@ def test_paired_difference_and_interval():
     assert a["ci95"] == pytest.approx(4.302653 * 1.0 / np.sqrt(3), rel=1e-5)
 
 
+@pytest.mark.slow
 def test_side_by_side_says_which_differences_exceed_the_spread(tmp_path, capsys):
     # Table 3 at 0.1 m/s: laser above stereo-fast by 0.5 ± 0.1 in every seed (beyond the
     # spread), imu below by 0.1 on one seed and above by 0.1 on two (within it)

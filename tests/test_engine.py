@@ -45,6 +45,7 @@ def flight_rows(path):
         return list(csv.DictReader(file))
 
 
+@pytest.mark.slow
 def test_a_local_cluster_flies_a_table_as_joblib_does(tmp_path, monkeypatch):
     monkeypatch.setenv("ROVLIB_CACHE", "off")  # both fly: the cluster's are not served to joblib
     out, flights = tmp_path / "t4.csv", tmp_path / "flights.csv"
@@ -60,6 +61,7 @@ def test_a_local_cluster_flies_a_table_as_joblib_does(tmp_path, monkeypatch):
         assert int(row["loops"]) == f["loops"]
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_campaign_costs_only_its_running_flights(tmp_path, monkeypatch):
     monkeypatch.setenv("ROVLIB_CACHE", "off")
     path = tmp_path / "flights.csv"

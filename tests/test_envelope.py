@@ -91,6 +91,7 @@ def test_the_downward_cameras_r_is_the_vehicles_yaw_rate():
     assert twist.omega == pytest.approx([0.0, 0.0, 0.7])
 
 
+@pytest.mark.slow
 def test_a_yaw_cell_turns_in_its_frames_and_fast_follows_the_heading():
     cell = envelope.render(envelope.Spec("pool", 0.45, 0.2, True), 4)
     frames = cell.frames

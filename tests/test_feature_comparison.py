@@ -22,6 +22,7 @@ def pool():
     return data.subvo_frames((768, 576), count=3)
 
 
+@pytest.mark.slow
 def test_identity_self_check_is_at_least_95_percent_for_orb_and_sift(reef):
     result = fc.compare(reef, changes=["identity"], methods=["orb", "sift"],
                         enhancements=["none", "he"], progress=False)
@@ -74,6 +75,7 @@ def test_warp_changes_rank_methods_as_their_designs_say(reef):
     assert correct["orb"] > 5 * correct["brief"]
 
 
+@pytest.mark.slow
 def test_reference_homographies_of_the_pool_floor_chain_up(pool):
     # Independent consistency check: H(21->23) must equal H(22->23) H(21->22) on the floor.
     H12, n12 = fc.reference_homography(pool[0], pool[1])
@@ -89,6 +91,7 @@ def test_reference_homographies_of_the_pool_floor_chain_up(pool):
     assert np.median(direct[:, 1] - floor[:, 1]) > 2
 
 
+@pytest.mark.slow
 def test_sequence_mode_keeps_features_off_the_timestamp(pool):
     result = fc.compare(pool, mode="sequence", methods=["orb", "fast"], enhancements=["he"],
                         progress=False)

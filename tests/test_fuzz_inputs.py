@@ -10,6 +10,7 @@ import string
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -97,6 +98,7 @@ def _camera(data):
             if data.draw(st.booleans())}
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.data())
 def test_generated_kalibr_ros_and_opencv_files(tmp_path_factory, data):
@@ -189,6 +191,7 @@ GEOMETRY = ["--distance", "--speed", "--rate", "--tilts", "--required", "--focal
             "--pixel-um", "--size"]
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.data())
 def test_the_command_line_with_generated_values(tmp_path_factory, data):

@@ -51,6 +51,7 @@ def test_lookup_nodes_are_the_exact_inference(surface):
     np.testing.assert_allclose(surface.values, fuzzy.mamdani(e, de), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_lookup_agrees_with_skfuzzy_on_the_grid(surface, sim):
     stride = 8  # every 8th node of 401 (51 x 51, edges included); skfuzzy takes ~0.3 ms a point
     nodes = surface.axis[::stride]
@@ -220,6 +221,7 @@ def run_loop(controller, derivative, state, setpoint, seconds, h=0.01, wrap=Fals
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_surge_loop_on_first_order_plant_settles_at_the_pd_fixed_point(sim):
     T, g, r = 5.0, 0.2, 0.2  # full command holds 1 m/s against drag
     x = run_loop(fuzzy.SURGE.controller(), lambda s, u: -s / T + g * u, [0.0], r, 40.0)
@@ -398,6 +400,7 @@ def test_presets_carry_the_paper_factors():
     assert b.last_error is None  # presets build independent controllers
 
 
+@pytest.mark.slow
 def test_benchmark_script_reports_times_ratio_and_agreement(tmp_path):
     top = Path(__file__).resolve().parents[1]
     path = [str(top)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])

@@ -29,6 +29,7 @@ def known_fit(known_log):
     return identification.identify([known_log])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("axis", identification.AXES)
 def test_a_known_plant_is_found_again(known_fit, axis):
     fitted, known = known_fit.model.axis(axis), identification_logs.KNOWN.axis(axis)
@@ -45,6 +46,7 @@ def test_a_known_plant_is_found_again(known_fit, axis):
     assert known_fit.model.thrust_known is False and fitted.forward == fitted.reverse == 1.0
 
 
+@pytest.mark.slow
 def test_the_model_predicts_another_flight_of_the_plant(known_fit, tmp_path):
     other = identification_logs.write(tmp_path / "other.csv", seed=7, seconds=80.0)
     for axis in identification.AXES:
@@ -64,6 +66,7 @@ def bluerov2_flight(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_a_simulated_bluerov2_flight_gives_its_hull(bluerov2_flight):
     result = identification.identify([bluerov2_flight], "bluerov2")
     truth = plant_model(PARAMETER_SETS["bluerov2"])
@@ -83,6 +86,7 @@ def test_a_simulated_bluerov2_flight_gives_its_hull(bluerov2_flight):
     assert result.model.thrust_known
 
 
+@pytest.mark.slow
 def test_a_constant_heading_flight_is_refused_for_yaw():
     log = loop.run(missions.scenario("constant-heading", 0.2), 40.0,
                    loop.LoopSettings(measurement="truth"))
@@ -92,6 +96,7 @@ def test_a_constant_heading_flight_is_refused_for_yaw():
         identification.identify([log], "videoray", axes=("heave",))
 
 
+@pytest.mark.slow
 def test_the_truth_columns_are_never_read(known_log, tmp_path):
     """A log whose truth columns hold garbage gives the same model: only the demands, vision,
     the compass and the depth are read."""
@@ -133,6 +138,7 @@ def test_the_identification_mission_is_safe_and_excites_every_axis():
 # The command
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_identify_writes_a_model_the_controller_can_load(known_log, tmp_path, capsys):
     out = tmp_path / "mine.yaml"
     assert main(["identify", "--log", str(known_log), "--out", str(out), "--name", "mine"]) == 0
@@ -148,6 +154,7 @@ def test_identify_writes_a_model_the_controller_can_load(known_log, tmp_path, ca
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.yaml"]
 
 
+@pytest.mark.slow
 def test_a_killed_runs_torn_last_row_is_left_out_and_said(tmp_path, capsys):
     log = identification_logs.write(tmp_path / "killed.csv", seconds=200.0, truncate=True)
     out = tmp_path / "m.yaml"
@@ -155,6 +162,7 @@ def test_a_killed_runs_torn_last_row_is_left_out_and_said(tmp_path, capsys):
     assert "its last row was torn" in capsys.readouterr().out and out.is_file()
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_line_and_no_file(known_log, tmp_path, refused):
     out = tmp_path / "out" / "m.yaml"
     (tmp_path / "out").mkdir()

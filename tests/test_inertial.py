@@ -36,6 +36,7 @@ def rest_samples(unit, count):
 # The sensor
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_at_rest_the_accelerometer_reads_minus_g():
     unit = InertialUnit(seed=1)
     forces = np.array([s.specific_force for s in rest_samples(unit, 4000)])
@@ -83,6 +84,7 @@ def test_specific_force_matches_the_second_difference_of_position(name, commands
     assert worst < 2e-3, f"{name}: specific force off by {worst:.2e} m/s^2"
 
 
+@pytest.mark.slow
 def test_white_noise_matches_the_configured_densities():
     unit = InertialUnit(rate_hz=100.0, accel_noise_density=3e-3, gyro_noise_density=5e-4,
                         accel_bias_std=0.0, gyro_bias_std=0.0, accel_bias_walk=0.0,
@@ -103,6 +105,7 @@ def test_white_noise_matches_the_configured_densities():
         np.testing.assert_allclose(allan, density / math.sqrt(0.5), rtol=0.10)
 
 
+@pytest.mark.slow
 def test_bias_random_walk_statistics():
     walk_a, walk_g = 0.01, 1e-3
     unit = InertialUnit(rate_hz=100.0, accel_noise_density=0.0, gyro_noise_density=0.0,
@@ -227,6 +230,7 @@ def fly(distance0, seed=0, duration=40.0, vision=lambda t: True, plan=_plan):
             zip(("t", "D", "D_hat", "sigma_D", "v_err", "ok"), zip(*rows))}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("distance0", [0.3, 0.7])  # 40 % below and above the true 0.5 m
 def test_distance_converges_once_the_vehicle_moves(distance0):
     run = fly(distance0)
@@ -245,6 +249,7 @@ def test_distance_converges_once_the_vehicle_moves(distance0):
     assert np.mean(run["ok"][moving]) > 0.5
 
 
+@pytest.mark.slow
 def test_without_vision_the_velocity_drifts_and_the_distance_gets_uncertain():
     run = fly(0.3, vision=lambda t: t < 8.0)
     at = {s: int(np.argmin(np.abs(run["t"] - s))) for s in (8.0, 40.0)}
@@ -255,6 +260,7 @@ def test_without_vision_the_velocity_drifts_and_the_distance_gets_uncertain():
     assert np.all(np.isfinite(run["D_hat"])) and np.all(run["D_hat"] >= 0.05)
 
 
+@pytest.mark.slow
 def test_at_hover_the_distance_is_not_observable():
     run = fly(0.3, duration=30.0, plan=lambda t: VIDEORAY_PRO3.thrusters.mix())
     assert run["sigma_D"][-1] >= 0.97 * 0.3  # the vision corrects velocity, not distance

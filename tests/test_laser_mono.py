@@ -178,6 +178,7 @@ def test_the_twist_is_linear_in_the_axis_distance():
         assert np.allclose(robust.twist[3:], unit_robust.twist[3:], rtol=1e-7, atol=1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tilt_deg", [0.0, 20.0])
 def test_laser_mono_measures_the_camera_velocity_on_a_survey(tilt_deg):
     rig = Rig(lasers=True, tilt_rad=math.radians(tilt_deg))

@@ -36,6 +36,7 @@ def test_run_log_is_written_as_the_loop_runs_and_matches_the_log(tmp_path):
     assert len(runlog.read_log(path)) == 16  # the refused run touched nothing
 
 
+@pytest.mark.slow
 def test_killing_a_run_keeps_every_completed_loop(tmp_path):
     path = tmp_path / "killed.csv"
     process = subprocess.Popen([sys.executable, "-m", "rovlib", "live", "--scenario",
@@ -60,6 +61,7 @@ def test_killing_a_run_keeps_every_completed_loop(tmp_path):
     assert np.all(np.isfinite(np.column_stack([record[c] for c in COMMANDS])))
 
 
+@pytest.mark.slow
 def test_injected_faults_are_counted_and_never_reach_a_thruster():
     log = loop.run(missions.scenario("constant-surge", 0.2), 12.0,
                    frame_faults={"drop": 0.1, "black": 0.1, "stuck": 0.1},
@@ -77,6 +79,7 @@ def test_injected_faults_are_counted_and_never_reach_a_thruster():
     assert np.abs(log["surge_m_s"][late] - 0.2).max() < 0.05
 
 
+@pytest.mark.slow
 def test_lost_vision_holds_then_goes_safe_holding_depth_and_recovers():
     black = set(range(20, 45))  # frames 4.0-8.8 s black
     settings = loop.LoopSettings(vision_timeout_s=1.0)
@@ -95,6 +98,7 @@ def test_lost_vision_holds_then_goes_safe_holding_depth_and_recovers():
     assert not safe[t > 10.5].any() and log["vision_valid"][t > 10.5].all()  # recovered
 
 
+@pytest.mark.slow
 def test_a_setpoint_change_mid_run_is_followed():
     s = missions.scenario("constant-surge", 0.2)
     changed = missions.with_changes(s, ["6:surge=0.1", "6:distance=0.3"])
@@ -124,6 +128,7 @@ class _SlowVision:
         object.__setattr__(self, name, value)
 
 
+@pytest.mark.slow
 def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypatch):
     original = loop.vision_method
     monkeypatch.setattr(loop, "vision_method",
@@ -136,6 +141,7 @@ def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypa
     assert log.summary["missed_ticks"] >= 4 and len(log) <= 6
 
 
+@pytest.mark.slow
 def test_the_same_loop_runs_on_a_recording(tmp_path):
     folder = recording.simulate(missions.scenario("survey", 0.15), tmp_path / "rec", 3.0)
     source = sources.RecordingSource(folder / "left", folder / "right")
@@ -167,6 +173,7 @@ def test_a_camera_that_stops_delivering_ends_in_the_safe_state(tmp_path):
     assert log["safe"][t > 3.3].all() and np.all(log["surge_command"][t > 3.3] == 0)
 
 
+@pytest.mark.slow
 def test_live_command_summary_and_errors(tmp_path, capsys):
     path = tmp_path / "live.csv"
     figure = tmp_path / "live.png"
@@ -201,6 +208,7 @@ def test_live_command_dry_run_on_a_recording(tmp_path, capsys):
     assert "need the rig's --calib" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "--frames", "8", "--json", str(out)]) == 0
@@ -236,6 +244,7 @@ def test_the_bottom_stops_the_vehicle_and_the_touch_is_counted():
     assert vehicle.bottom_contacts >= 5 and vehicle.vehicle.nu[2] <= 1e-9
 
 
+@pytest.mark.slow
 def test_surge_integral_action_removes_the_pds_drag_offset():
     s = missions.scenario("constant-surge", 0.2)
 

@@ -79,6 +79,7 @@ def test_iae_against_a_hand_computed_integral():
         loop.iae(log, "roll")
 
 
+@pytest.mark.slow
 def test_heading_step_settles_with_the_papers_factors():
     log = loop.run(missions.scenario("variable-heading", 0.2), 58.0,
                    loop.LoopSettings(measurement="truth"))
@@ -89,6 +90,7 @@ def test_heading_step_settles_with_the_papers_factors():
     assert np.abs(log["surge_m_s"][late] - 0.2).max() < 0.03
 
 
+@pytest.mark.slow
 def test_stereo_in_the_loop_measures_and_commands_finite(monkeypatch):
     log = loop.run(missions.scenario("constant-distance", 0.1), 6.0, loop.LoopSettings())
     assert log["vision_valid"][1:].mean() > 0.9
@@ -117,6 +119,7 @@ def test_blind_cameras_never_reach_the_thrusters_as_nan(monkeypatch):
     assert np.abs(log["distance_m"] - log["distance_m"][0]).max() < 0.01
 
 
+@pytest.mark.slow
 def test_experiment_table_rows_carry_the_papers_numbers():
     rows = experiments.run_table(5, seeds=1, duration=3.0)
     assert [r["condition"] for r in rows] == [r.condition for r in experiments.TABLES[5]]
@@ -128,6 +131,7 @@ def test_experiment_table_rows_carry_the_papers_numbers():
         experiments.run_table(2, method="mono")
 
 
+@pytest.mark.slow
 def test_cli_experiment_writes_csv_and_plot(tmp_path, capsys):
     out = tmp_path / "t4.csv"
     assert main(["experiment", "--table", "4", "--duration", "1.0", "--out", str(out)]) == 0

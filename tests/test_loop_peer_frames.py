@@ -77,6 +77,7 @@ def fly_stand_in(monkeypatch, duration=2.0):
     return log, method, vehicle
 
 
+@pytest.mark.slow
 def test_the_frames_between_loops_come_at_the_cameras_rate_with_every_inertial_sample(
         monkeypatch):
     log, method, vehicle = fly_stand_in(monkeypatch)
@@ -98,6 +99,7 @@ def test_the_frames_between_loops_come_at_the_cameras_rate_with_every_inertial_s
     assert np.allclose(loop_times[-len(log):], start + log["t"], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_the_initialisation_phase_moves_the_vehicle_until_the_method_is_valid(monkeypatch):
     log, method, vehicle = fly_stand_in(monkeypatch)
     summary = log.summary

@@ -175,6 +175,7 @@ def test_the_vehicles_silence_stops_commanding_and_its_failsafe_takes_over(link)
     assert any("link lost" in text for _, text in vehicle.events)
 
 
+@pytest.mark.slow
 def test_rovlibs_heartbeat_is_its_own_and_its_silence_trips_ardusubs_failsafe(link):
     stub = link.stub(gcs_timeout_s=1.2, pilot_timeout_s=60.0)
     script = ("import sys, time; from rovlib.mavlink import MavlinkVehicle; "
@@ -231,6 +232,7 @@ def rendered(tmp_path_factory):
                               tmp_path_factory.mktemp("mavlink") / "rec", 1.0)
 
 
+@pytest.mark.slow
 def test_live_against_the_stub_logs_every_loop_and_its_commands_arrive_one_for_one(
         link, rendered, tmp_path, capsys):
     stub = link.stub(rates_hz={})  # ArduSub's own rates
@@ -270,6 +272,7 @@ def test_live_against_the_stub_logs_every_loop_and_its_commands_arrive_one_for_o
         assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_on_a_vehicle_the_headings_are_relative_to_the_heading_at_arming(link, rendered,
                                                                           tmp_path, capsys):
     # the stub is armed at 123 deg; the mission holds 0 deg (north), then a change to -30 deg at

@@ -146,6 +146,7 @@ def test_the_plane_fits_standard_error_is_the_spread_of_its_distance():
     assert math.isnan(plane.range_along([1.0, 0, 0.05])[0])  # n·u < 0.2: seen edge-on
 
 
+@pytest.mark.slow
 def test_the_body_velocity_and_its_covariance_cover_the_true_error():
     # a rendered survey window with a heading step, the camera tilted 15 degrees forward: the
     # loop's body-axes twist against truth.csv's camera twist turned into body axes by hand
@@ -188,6 +189,7 @@ def test_the_body_velocity_and_its_covariance_cover_the_true_error():
     assert covered >= 0.75 * len(normalised), (covered, len(normalised))
 
 
+@pytest.mark.slow
 def test_a_sensor_only_session_sends_one_delta_and_distance_a_loop_and_never_commands(
         link, sensor, rendered, tmp_path, capsys):
     stub = link.stub(rates_hz={})  # ArduSub's own rates: heartbeat at 1 Hz

@@ -39,6 +39,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # each test here takes over 3 s under make test
+
 TOP = Path(__file__).resolve().parents[1]
 NOTEBOOK = TOP / "notebooks" / "05_controller_tuning.ipynb"
 CHROMIUM = Path(os.environ.get("ROVLIB_CHROMIUM", "/usr/bin/chromium"))

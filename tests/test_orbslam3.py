@@ -301,6 +301,7 @@ def pairs(folder: Path):
             zip(sorted((folder / "left").glob("*.png")), sorted((folder / "right").glob("*.png")))]
 
 
+@pytest.mark.slow
 @needs_peer
 def test_the_cached_vocabulary_loads_by_dbow2s_rules(vocabulary):
     text = vocabulary.read_text()
@@ -310,6 +311,7 @@ def test_the_cached_vocabulary_loads_by_dbow2s_rules(vocabulary):
     assert vocabulary.name.startswith("orbvoc-")
 
 
+@pytest.mark.slow
 @needs_peer
 def test_orbslam3_stereo_measures_the_survey_against_truth(vocabulary, recording):
     calibration = StereoCalibration.load(recording / "calib.yaml")
@@ -348,6 +350,7 @@ def test_orbslam3_stereo_measures_the_survey_against_truth(vocabulary, recording
           f"{wall:.0f} ms wall, {cpu:.0f} ms CPU per frame")
 
 
+@pytest.mark.slow
 @needs_peer
 @pytest.mark.parametrize("fault", ["kill", "hang"])
 def test_a_peer_killed_or_hung_mid_run_gives_invalid_estimates_with_a_reason(
@@ -424,6 +427,7 @@ def test_the_protocol_checks_what_each_monocular_mode_is_fed(vocabulary, tmp_pat
     assert replies[6]["ok"]
 
 
+@pytest.mark.slow
 @needs_peer
 def test_the_peer_benchmark_reports_every_method_side_by_side(tmp_path, vocabulary):
     out = tmp_path / "peer.json"
@@ -439,6 +443,7 @@ def test_the_peer_benchmark_reports_every_method_side_by_side(tmp_path, vocabula
     assert result["orbslam3 stereo"]["failure"] == ""
 
 
+@pytest.mark.slow
 @needs_peer
 def test_featureless_frames_before_and_after_tracking_are_invalid_with_orbslam3s_state(
         vocabulary, recording):
@@ -473,6 +478,7 @@ def test_a_peer_that_cannot_start_says_why_and_keeps_its_log(tmp_path):
     assert (tmp_path / "work" / "orbslam3_stereo.yaml").is_file()
 
 
+@pytest.mark.slow
 @needs_peer
 def test_a_skipped_frame_is_one_longer_interval_as_the_loop_sets_dt(vocabulary, recording):
     calibration = StereoCalibration.load(recording / "calib.yaml")
@@ -525,6 +531,7 @@ def assert_no_peer_left(watch):
     assert str(orbslam3.SERVER) not in children, children
 
 
+@pytest.mark.slow
 @needs_peer
 def test_orbslam3_stereo_in_the_closed_loop_measures_against_truth(vocabulary):
     from rovlib import loop
@@ -558,6 +565,7 @@ def test_orbslam3_stereo_in_the_closed_loop_measures_against_truth(vocabulary):
           f"ms, peer CPU {np.nanmedian(log['ms_peer_cpu'][1:]):.0f} ms")
 
 
+@pytest.mark.slow
 @needs_peer
 @pytest.mark.parametrize("fault", ["kill", "hang"])
 def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(vocabulary, fault):
@@ -590,6 +598,7 @@ def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(voc
     assert all(s.startswith("safe: no valid vision") for s in status[safe])
 
 
+@pytest.mark.slow
 @needs_peer
 def test_a_peer_hung_in_real_time_brings_the_safe_state_within_the_vision_timeout(vocabulary):
     # paced by the wall clock, the loop cannot wait the lockstep's 10 s for a silent peer:

@@ -59,6 +59,7 @@ def test_gyro_rates_carry_the_assumed_bias_and_noise():
         np.hypot(outofsample.GYRO_BIAS, outofsample.GYRO_NOISE_DENSITY / np.sqrt(0.2)))
 
 
+@pytest.mark.slow
 def test_a_short_run_scores_every_method_and_bad_names_are_refused(capsys):
     # "pool 1 m 0.3 m/s": seed 8, the mosaic tests/test_photo_floor.py builds too (seed 8 % 4)
     result = outofsample.run("development", [outofsample.cell("pool 1 m 0.3 m/s")], frames=4)
@@ -72,6 +73,7 @@ def test_a_short_run_scores_every_method_and_bad_names_are_refused(capsys):
         outofsample.render(outofsample.CELLS[0], "validation", 3)
 
 
+@pytest.mark.slow
 def test_rovlib_odometry_at_1_5_m_with_the_default_options(tmp_path, capsys):
     # a sequence 1.5 m over the held-out pool photographs, written as a recording folder: the
     # default front end (no depth range given) measures it; fixed 0.15-1.2 m bounds refused it

@@ -20,6 +20,7 @@ def floor():
     return photo_floor.mosaic("development", "pool", 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("height", [0.3, 1.2])
 def test_disparity_of_the_rendered_pair_is_b_f_over_z(floor, height):
     calibration = simulated_calibration(distortion=0, misalignment=0)
@@ -37,6 +38,7 @@ def test_disparity_of_the_rendered_pair_is_b_f_over_z(floor, height):
     assert abs(np.median(error)) < 0.15 and np.percentile(np.abs(error), 75) < 0.4, error
 
 
+@pytest.mark.slow
 def test_the_view_is_the_photo_floor_seen_through_the_lens(floor):
     # an ideal camera straight above the floor sees the mosaic scaled by f / Z: the same image a
     # plain affine warp of the albedo gives (up to the water's veil, vignetting and noise)
@@ -70,6 +72,7 @@ def test_the_splits_use_different_photographs():
         photo_floor.photographs("train", "seabed")
 
 
+@pytest.mark.slow
 def test_a_camera_that_does_not_look_down_is_refused(floor):
     rig = photo_floor.PhotoRig(simulated_calibration(), floor)
     R = mount_rotation(0.0) @ cv2.Rodrigues(np.array([math.pi / 2 + 0.1, 0, 0]))[0]

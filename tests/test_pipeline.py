@@ -95,6 +95,7 @@ def check_against_truth(column, error, true, tolerance, label):
     assert median <= tolerance[0] and p90 <= tolerance[1], (label, column, median, p90)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("config, window", list(TOLERANCES),
                          ids=[f"{c}-{w}" for c, w in TOLERANCES])
 def test_six_velocities_and_distance_against_ground_truth(windows, camera, config, window):
@@ -121,6 +122,7 @@ def test_six_velocities_and_distance_against_ground_truth(windows, camera, confi
                         distance, tolerance["distance"], f"{config}/{window}")
 
 
+@pytest.mark.slow
 def test_odometry_rows_against_the_recorded_truth(survey):
     """rovlib odometry over PNG files: each row k holds the twist k -> k+1 and frame k's distance,
     as truth.csv does."""
@@ -141,6 +143,7 @@ def test_odometry_rows_against_the_recorded_truth(survey):
     assert all(np.isfinite(list(r[c] for c in odometry.COLUMNS)).all() for r in rows)
 
 
+@pytest.mark.slow
 def test_the_block_matching_score_decides_the_stereo_matches_where_it_is_used(windows, camera):
     """``--match``: under ``paper`` (and the descriptor front end) the score picks every
     feature's counterpart along the row; the three scores keep different matches and each
@@ -183,6 +186,7 @@ def small():
     return simulated_calibration(image_size=(160, 120), focal_px=180.0)
 
 
+@pytest.mark.slow
 def test_thousands_of_bad_frames_never_crash_or_leak_nan(small):
     rng = np.random.default_rng(0)
     p = pipeline.VisionPipeline(small, pipeline.FAST)
@@ -232,6 +236,7 @@ def test_calibration_missing_a_key_is_named(tmp_path):
         StereoCalibration.load(path)
 
 
+@pytest.mark.slow
 def test_cli_writes_the_contract_and_refuses_bad_input(survey, tmp_path, capsys):
     out = tmp_path / "est.csv"
     args = ["odometry", "--left", str(survey / "left/*.png"), "--right",
@@ -292,6 +297,7 @@ def test_disparity_plane_is_fitted_through_the_inliers(camera):
     assert abs(centre @ fitted - centre @ truth) < 0.1 and np.abs(fitted[:2] - truth[:2]).max() < 2e-4
 
 
+@pytest.mark.slow
 def test_the_stereo_search_narrows_to_the_last_bottom(windows, camera):
     # DESCRIPTOR narrows the row search to the depths of the previous frame (adaptive_range)
     frames = windows["survey"][:2]
@@ -323,6 +329,7 @@ def test_lk_patch_correlation_is_the_correlation_coefficient_of_cv2():
     assert (tracking.patch_ncc(flat, first, a, a, 15) == 0).all()  # no contrast: no match
 
 
+@pytest.mark.slow
 def test_fast_flags_noise_and_blank_frames_after_good_ones_invalid(windows, camera):
     # issue 16: LK converges somewhere on noise too; a noise pair right after good frames got a
     # valid distance (0.47 m) from the stereo LK started at the last disparities
@@ -397,6 +404,7 @@ def test_phase_correlation_finds_a_known_row_shift(camera):
     assert vision._image_row_offset(left, np.roll(left, 10, axis=0)) is None  # 10 px > 8
 
 
+@pytest.mark.slow
 def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
     # issue 16: close to a rocky bottom the right camera sees under half of the left image; the
     # disparity plane of the matched points gave the rest depths off by centimetres on the
@@ -414,6 +422,7 @@ def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
     assert not pipeline.VisionPipeline._flat(plane, rect, flat + rng.normal(0, 0.7, 60))
 
 
+@pytest.mark.slow
 def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
     # At 0.2 m over rocks at 0.3 m/s the right camera sees a strip of the left image and few
     # points agree; without the test of the twist's own standard error (motion.speed_std) some
@@ -441,6 +450,7 @@ def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
     assert any(r.startswith("speed uncertain") for r in reasons["fast"]), reasons["fast"]
 
 
+@pytest.mark.slow
 def test_odometry_with_the_gyro_of_imu_csv(tmp_path, capsys):
     # a recording with its inertial unit (imu.csv, 100 Hz, body axes): fast-gyro takes the
     # camera's rates from it, vision the rest; scored against the recording's truth

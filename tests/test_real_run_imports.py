@@ -24,6 +24,8 @@ from rovlib.sim import recording
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 from rovlib.sim.ardusub import ArduSubStub
 
+pytestmark = pytest.mark.slow  # each test here takes over 3 s under make test
+
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 180  # the subprocess: importing numpy, OpenCV and pymavlink, then a 1 s run
 

@@ -79,6 +79,7 @@ def test_nan_gyro_and_compass_never_reach_a_thruster():
     assert loop._yaw_rate(readings) is None
 
 
+@pytest.mark.slow
 def test_rovlib_preset_holds_surge_and_heading_on_the_true_state():
     log = loop.run(missions.scenario("constant-surge", 0.2), 24.0,
                    loop.LoopSettings(measurement="truth", controller="rovlib"))
@@ -162,6 +163,7 @@ def test_the_least_iae_of_a_step_is_the_triangle_a_rate_limited_chase_leaves():
         pytest.approx(0.1 ** 2 / 0.4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("quantity", ["heading", "surge", "distance"])
 def test_no_flown_step_beats_the_vehicles_top_rates(quantity):
     # the truth: closed-loop flights of the simulated vehicle under both presets

@@ -191,6 +191,7 @@ def test_wrong_calibrations_differ_by_exactly_what_was_asked(pool, tmp_path):
         pytest.approx(0.3, abs=2e-3)
 
 
+@pytest.mark.slow
 def test_chessboard_calibration_is_calibrates_result_not_the_truth(pool):
     true = pool.calibration
     found = conditions.chessboard_calibration(true, seed=0, pairs=6)

@@ -43,6 +43,7 @@ def test_setpoints_hold_after_the_end_and_bad_names_are_listed():
         missions.scenario("combined", speed=3)
 
 
+@pytest.mark.slow
 def test_autopilot_settles_each_step_of_a_distance_and_a_heading_scenario():
     for name, index, tolerance in (("variable-distance", 2, 0.01), ("variable-heading", 0, 2.0)):
         s = missions.scenario(name, 0.2)
@@ -97,6 +98,7 @@ def test_imu_csv_integrates_to_the_recorded_heading_and_speed(recorded):
     assert abs(sped - (truth["surge_m_s"][-1] - truth["surge_m_s"][0])) < 0.03, sped
 
 
+@pytest.mark.slow
 def test_the_inertial_stream_follows_a_heading_step():
     """Over the first heading step of variable-heading (no rendering), the integrated gyro gives
     the heading the vehicle turned through, once the unit's own turn-on bias (its true value,
@@ -198,6 +200,7 @@ def test_cli_lists_scenarios_and_refuses_bad_input(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]
 
 
+@pytest.mark.slow
 def test_interval_twist_held_constant_carries_camera_k_to_camera_k_plus_1():
     """The truth twist, integrated numerically as a constant body twist over Δt, must land on the
     next frame's pose; the 0 -> 90 deg heading step turns at up to 52 deg/s, where the mean

@@ -592,6 +592,7 @@ def test_negative_strides_and_huge_ranges_are_handled():
 
 # --- the benchmark script -------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_benchmark_reports_every_method(tmp_path):
     import json
     import os

@@ -19,6 +19,7 @@ def survey(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_keyframe_vo_measures_the_camera_velocity(survey):
     calibration = StereoCalibration.load(survey / "calib.yaml")
     pairs = pair_files(str(survey / "left/*.png"), str(survey / "right/*.png"))
@@ -47,6 +48,7 @@ def test_blank_frames_restart_the_keyframe_without_nan():
         assert estimate.valid or np.all(estimate.twist == 0)
 
 
+@pytest.mark.slow
 def test_experiments_accept_the_stereo_vo_method():
     rows = experiments.run_table(4, duration=2.0, method="stereo-vo")
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4

@@ -56,6 +56,7 @@ def check_no_worse_than_paper(camera, frames, limit_m_s):
     return fast
 
 
+@pytest.mark.slow
 def test_survey_velocity_and_distance_no_worse_than_paper(camera):
     frames = recording.fly_window(missions.scenario("survey", 0.15), 0.0, 20, camera=camera)
     fast = check_no_worse_than_paper(camera, frames, 0.005)
@@ -63,6 +64,7 @@ def test_survey_velocity_and_distance_no_worse_than_paper(camera):
     assert fast[1].n_tracked >= 50 and fast[1].n_inliers >= 50
 
 
+@pytest.mark.slow
 def test_heading_step_at_50_deg_per_s_keeps_valid_estimates(camera):
     # the 0 -> 90 deg step at 30 s: yaw rate 0 to ~52 deg/s within one frame, then decaying
     frames = recording.fly_window(missions.scenario("variable-heading", 0.2), 29.6, 14,
@@ -74,6 +76,7 @@ def test_heading_step_at_50_deg_per_s_keeps_valid_estimates(camera):
     assert all(e.valid for e in fast[1:])
 
 
+@pytest.mark.slow
 def test_bad_frames_are_invalid_with_a_reason_and_recovered_from(camera):
     frames = recording.fly_window(missions.scenario("survey", 0.15), 0.0, 22, camera=camera)
     rng = np.random.default_rng(3)

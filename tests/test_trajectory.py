@@ -32,6 +32,7 @@ def true_poses(truth, rate):
     return poses
 
 
+@pytest.mark.slow
 def test_odometry_tum_scored_by_evo_equals_rovlibs_own_scoring(tmp_path, capsys):
     folder = recording.simulate(missions.scenario("variable-heading", 0.15), tmp_path / "rec",
                                 3.0)

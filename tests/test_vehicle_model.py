@@ -40,6 +40,7 @@ def test_a_model_file_round_trips_and_bad_ones_are_one_line_errors(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "rov.yaml"]  # no partial
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("params", [VIDEORAY_PRO3, BLUEROV2], ids=["videoray", "bluerov2"])
 def test_the_holding_demand_holds_the_speed_in_the_simulator(params):
     # the truth: the simulator's coupled 6-DOF dynamics under the mixer's thruster commands
@@ -78,6 +79,7 @@ def _fly(hull, model, seconds=30.0):
     return log, math.sqrt(np.mean(heading ** 2)), surge
 
 
+@pytest.mark.slow
 def test_a_model_lets_the_preset_hold_a_hull_it_was_not_tuned_on():
     # the default gains, tuned on the VideoRay, swing a BlueROV2's heading by degrees
     _, heading_rms, _ = _fly("bluerov2", None)
