@@ -1,20 +1,27 @@
-# rovlib: two commands do all the set-up (see README.md).
-#   make reproduce   create .venv if needed, install the pinned environment, run every notebook
-#                    at full size and regenerate figures/; notebook 07 flies seed 0 of its campaign
-#                    (SEEDS=5 for all five seeds: several hours), two notebooks at a time
-#   make campaign    notebook 07 alone with its five paired seeds (several hours on two cores; the
-#                    flights land in build/campaign/flights.csv and the result cache)
-#   make test        the same set-up, then pytest over tests/ and nbval over notebooks/ (reduced work)
+# rovlib: two commands do all the set-up (see README.md). Each target's first line here is what
+# make help prints; the lines below it say more.
+#   make reproduce   every notebook at full size, figures/ regenerated, two notebooks at a time
+#                    (creates .venv if needed and installs the pinned environment); notebook 07 flies
+#                    seed 0 of its campaign (SEEDS=5 for all five seeds: several hours)
+#   make campaign    notebook 07 alone with its five paired seeds (several hours on two cores)
+#                    the flights land in build/campaign/flights.csv and the result cache
+#   make test        ruff, then pytest over tests/ and nbval over notebooks/: what CI runs
+#                    the same set-up, the notebooks reduced (ROVLIB_QUICK); prints the 15 slowest tests
+#   make test-fast   ruff and the quick tests only (not slow, notebook, peer or browser): < 2 min
+#                    the same set-up without the peer's environment or the browser (docs/testing.md)
 #   make check-figures  after make reproduce: do the redrawn figures/ equal the committed ones?
 #   make lab         JupyterLab on the same environment
-#   make peers       .venv-peers: the ORB-SLAM3 peer's own environment (GPL-3.0, peers/orbslam3/);
+#   make peers       .venv-peers: the ORB-SLAM3 peer's own environment (GPL-3.0, peers/orbslam3/)
 #                    make test and make reproduce build it too, and go on without it if it cannot be
 #                    built (no network, another platform): the peer's tests then skip, saying why
-#   make browser     Debian's chromium and chromium-driver for the browser test of notebook 05's sliders
+#   make browser     Debian's chromium and chromium-driver for the browser test of notebook 05
 #                    (apt-get, as root); make test runs it and goes on without them if they cannot be
 #                    installed (not root, no apt-get, no network): that test then skips, saying why
-#   make mutation    the same set-up plus the `mutation` extra, then mutation testing of the sampled
-#                    mutants (mutation/run.py; about an hour, one process; not part of make test)
+#   make mutation    mutation testing of the sampled mutants (about an hour, one process)
+#                    the same set-up plus the `mutation` extra, then mutation/run.py; not in make test
+#   make lock        after changing pyproject.toml's dependencies: rebuild .venv, rewrite the lock
+#   make clean       remove .venv, .venv-peers and build/
+#   make help        this list, one line a target
 
 PYTHON ?= python3
 VENV   := .venv
@@ -26,7 +33,8 @@ PEERS_VENV  := .venv-peers
 PEERS_LOCK  := peers/orbslam3/requirements.lock
 PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test reproduce executed-notebooks campaign check-figures lab mutation lock clean peers browser FORCE
+.PHONY: test test-fast help reproduce executed-notebooks campaign check-figures lab mutation lock clean \
+        peers browser FORCE
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -78,12 +86,29 @@ browser:
 	  fi; \
 	fi
 
+# ruff first ([tool.ruff] in pyproject.toml): a finding stops make test with ruff's own message.
+RUFF := $(BIN)/ruff check rovlib tests benchmarks results docs mutation peers
+# The tests see reduced notebooks, no tqdm bars, and draw their figures into build/test-figures/.
+TEST_ENV := ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures
+
 # On both cores (pytest-xdist), a test file to a worker: a notebook's cells share one kernel, and a
 # file's tests share its fixtures (865 tests: pytest 15 min 12 s in one process, 7 min 21 s in two).
 test: $(STAMP) $(PEERS_STAMP) browser
-	ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures \
-	  $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env -p no:cacheprovider \
-	  -n 2 --dist loadfile
+	$(RUFF)
+	$(TEST_ENV) $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env \
+	  -p no:cacheprovider -n 2 --dist loadfile --durations=15
+
+# The tests that need none of what make test sets up beyond .venv, and are quick: the markers are
+# set by tests/conftest.py and notebooks/conftest.py, slow is written on the tests (docs/testing.md).
+FAST := not slow and not notebook and not peer and not browser
+test-fast: $(STAMP)
+	$(RUFF)
+	$(TEST_ENV) $(BIN)/python -m pytest tests/ -m "$(FAST)" -p no:cacheprovider -n 2 --dist loadfile
+
+# The header's "#   make NAME   what" lines, one a target (not the default goal: that stays first).
+help:
+	@awk '/^[^#]/ { exit } /^#   make / { name = $$3; sub(/^#   make [^ ]+ +/, ""); \
+	  printf "make %-15s %s\n", name, $$0 }' $(firstword $(MAKEFILE_LIST))
 
 # A notebook run at full size into build/executed/ (a cell may take hours: notebook 07's campaign).
 EXECUTE := $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
