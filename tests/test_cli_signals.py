@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -18,6 +17,8 @@ from rovlib import missions
 from rovlib.sim import recording
 from rovlib.sim.ardusub import ArduSubStub
 from test_mavlink import free_port, wait_for
+
+pytestmark = pytest.mark.slow  # each test here takes over 3 s under make test
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,12 +19,13 @@ def survey(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_keyframe_vo_measures_the_camera_velocity(survey):
     calibration = StereoCalibration.load(survey / "calib.yaml")
     pairs = pair_files(str(survey / "left/*.png"), str(survey / "right/*.png"))
     truth = recording.read_truth(survey / "truth.csv")
     vo = StereoOdometry(calibration, rekey_inliers=400)  # re-keys often on this short run
-    estimates = [vo.process(read_gray(l), read_gray(r)) for l, r in pairs]
+    estimates = [vo.process(read_gray(left), read_gray(right)) for left, right in pairs]
     assert not estimates[0].valid and all(e.valid for e in estimates[1:])
     twist = np.array([e.twist for e in estimates[1:]])
     assert np.all(np.isfinite(twist))
@@ -47,6 +48,7 @@ def test_blank_frames_restart_the_keyframe_without_nan():
         assert estimate.valid or np.all(estimate.twist == 0)
 
 
+@pytest.mark.slow
 def test_experiments_accept_the_stereo_vo_method():
     rows = experiments.run_table(4, duration=2.0, method="stereo-vo")
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4
