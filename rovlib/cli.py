@@ -944,7 +944,7 @@ def _run_live(args: argparse.Namespace) -> int:
 def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     """The loop on a recording or two cameras, with a vehicle that sends nothing or a vehicle
     on MAVLink (``--vehicle``; it sends commands only with ``--arm``)."""
-    from rovlib import loop, sources
+    from rovlib import loop, sources, vehicles
     from rovlib.calibration import StereoCalibration
 
     if args.recording and args.cameras:
@@ -953,7 +953,7 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
         raise RovlibError("--recording and --cameras need the rig's --calib file")
     calibration = StereoCalibration.load(args.calib)
     settings = loop.with_peer_vocabulary(settings.check())  # before a camera is opened
-    vehicle = loop.DryRunVehicle(settings.vehicle)
+    vehicle = vehicles.DryRunVehicle(settings.vehicle)
     if args.vehicle:  # before the cameras: no heartbeat, no run
         from rovlib import mavlink
 

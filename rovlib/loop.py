@@ -63,9 +63,9 @@ from rovlib.imu_noise import DATASHEET, ImuNoise
 from rovlib.measurements import InertialSample
 from rovlib.missions import Scenario, Setpoints
 from rovlib.rig import Lasers, Mount
-# the vehicle side; DryRunVehicle is kept importable from here (and, loaded only when asked for,
-# the simulator's SimulatedVehicle and BOTTOM_CLEARANCE_M: ``__getattr__`` below)
-from rovlib.vehicles import DryRunVehicle, Readings, VehicleInterface
+# the vehicle side (and, loaded only when asked for, the simulator's SimulatedVehicle and
+# BOTTOM_CLEARANCE_M: ``__getattr__`` below)
+from rovlib.vehicles import Readings, VehicleInterface
 # Nothing of the simulator (``rovlib.sim``) is imported here at the top: ``run`` loads it, so that
 # a run on a real vehicle (``fly`` with a MAVLink vehicle and cameras) loads no simulator module
 # (tests/test_real_run_imports.py).

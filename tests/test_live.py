@@ -17,6 +17,7 @@ from rovlib import control, loop, runlog, sources
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib import missions
+from rovlib.vehicles import DryRunVehicle
 from rovlib.sim import recording
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
@@ -148,7 +149,7 @@ def test_the_same_loop_runs_on_a_recording(tmp_path):
     from rovlib.calibration import StereoCalibration
 
     calibration = StereoCalibration.load(folder / "calib.yaml")
-    vehicle = loop.DryRunVehicle()
+    vehicle = DryRunVehicle()
     s = missions.scenario("survey", 0.15)
     log = loop.fly(source, vehicle, s.setpoints, 3.0, loop.LoopSettings(), calibration)
     truth = recording.read_truth(folder / "truth.csv")
@@ -164,7 +165,7 @@ def test_a_camera_that_stops_delivering_ends_in_the_safe_state(tmp_path):
     from rovlib.calibration import StereoCalibration
 
     source = sources.RecordingSource(folder / "left", folder / "right")  # 11 frames, then none
-    log = loop.fly(source, loop.DryRunVehicle(), missions.scenario("constant-surge").setpoints,
+    log = loop.fly(source, DryRunVehicle(), missions.scenario("constant-surge").setpoints,
                    6.0, loop.LoopSettings(vision_timeout_s=1.0),
                    StereoCalibration.load(folder / "calib.yaml"))
     t, status = log["t"], log["status"]
@@ -264,7 +265,7 @@ class ArmedVehicle:
     ATTITUDE comes after arming); its depth is ``depth_m``. Each reading carries one sample,
     numbered, so that none can go missing unseen."""
 
-    layout = loop.DryRunVehicle().layout
+    layout = DryRunVehicle().layout
 
     def __init__(self, heading_deg: float, depth_m: float, headings: str | None = None):
         self.heading_deg, self.depth_m = heading_deg, depth_m

@@ -170,6 +170,7 @@ def test_the_loops_cpu_time_leaves_out_waiting_which_its_wall_time_counts(monkey
     assert np.all(wall - cpu >= 45)  # the sleep is in the wall time, not in the CPU time
 
 
+@pytest.mark.slow
 def test_fast_gyro_in_the_loop_is_given_the_gyro_turned_into_the_camera(monkeypatch):
     # the pipeline's rate about its optical axis against the compass's heading rate (the
     # downward camera's z is the body's: mount_rotation(0)), over a heading step

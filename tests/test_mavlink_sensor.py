@@ -18,7 +18,7 @@ from rovlib.geometry import mount_rotation
 from rovlib.kinematics import rotation_matrix
 from rovlib.mavlink_sensor import MavlinkSensor, confidence, sensor_messages
 from rovlib.sim import recording
-from rovlib.vehicles import Readings
+from rovlib.vehicles import DryRunVehicle, Readings
 from test_mavlink import FAST_HEARTBEAT, link, wait_for  # noqa: F401 (the fixture)
 
 SENSOR_KINDS = {"HEARTBEAT", "VISION_POSITION_DELTA", "DISTANCE_SENSOR"}
@@ -155,7 +155,7 @@ def test_the_body_velocity_and_its_covariance_cover_the_true_error():
     frames = recording.fly_window(missions.scenario("survey", 0.15), 29.6, 18, camera=camera)
     truth = recording.truth_rows(frames)
     settings = loop.LoopSettings(rig=recording.Rig(tilt_rad=tilt))
-    pilot = loop.Pilot(settings, camera.calibration, loop.DryRunVehicle().layout)
+    pilot = loop.Pilot(settings, camera.calibration, DryRunVehicle().layout)
     c, s = math.cos(tilt), math.sin(tilt)
     # body axes of the camera's (x right, y down the image, z optical axis) at a forward tilt:
     # camera x = body y; camera z = down tilted forward; camera y = the rest (right-handed)

@@ -102,6 +102,7 @@ def test_rovlib_odometry_at_1_5_m_with_the_default_options(tmp_path, capsys):
     assert np.median(distance_error) < 0.015  # 1 %
 
 
+@pytest.mark.slow
 def test_the_whole_image_shift_measures_the_rendered_twist():
     # fast-gyro's rescue (pipeline._shift_twist) on every interval of a flight 0.2 m over the
     # seabed at 0.3 m/s (130 of 288 half-resolution rows of image motion a frame), against the
