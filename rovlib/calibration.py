@@ -23,7 +23,7 @@ the rest of rovlib never sees the lens. How a fisheye rig is rectified: ``rectif
 
 Conventions: T is in metres and maps left-camera to right-camera coordinates, x_r = R x_l + T, so a
 right camera to the right of the left one has T_x = -baseline. The file is OpenCV FileStorage YAML with
-the keys of OpenCV's own stereo sample; ``StereoCalibration.load`` reads files written by OpenCV too.
+the keys of OpenCV's own stereo sample; ``rovlib.calibration_io.load`` reads OpenCV's files too.
 
 References: Z. Zhang, "A flexible new technique for camera calibration", IEEE TPAMI 22(11), 2000;
 D. C. Brown, "Decentering distortion of lenses", Photogramm. Eng. 32(3), 1966; OpenCV
@@ -113,16 +113,6 @@ class StereoCalibration:
         finally:
             if os.path.exists(partial):
                 os.remove(partial)
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> StereoCalibration:
-        """Read a calibration: rovlib's own file, a minimal OpenCV FileStorage file (K1 D1 K2 D2
-        R T and the image size), Kalibr's camchain.yaml, or a folder with a ROS camera_info
-        pair; each detected, the rest computed as ``rovlib calibrate`` does
-        (``rovlib.calibration_io``)."""
-        from rovlib import calibration_io
-
-        return calibration_io.load(path)
 
     def rectifier(self) -> Rectifier:
         """Undistort-and-rectify maps for both cameras, built once for the per-frame loop."""

@@ -1,6 +1,6 @@
 """A rig's calibration from the files people have: one loader, each format detected.
 
-``load(path)`` (what ``StereoCalibration.load`` and every ``--calib`` call) reads
+``load(path)`` (what every ``--calib`` calls) reads
 
 - **rovlib's own file** (``rovlib calibrate``): OpenCV FileStorage with ``K1 D1 K2 D2 R T E F R1
   R2 P1 P2 Q``, image_width, image_height, rms and, for a fisheye rig only, ``model: fisheye``
@@ -43,12 +43,14 @@ import cv2
 import numpy as np
 
 from rovlib import calibration_checks as checks
+from rovlib.calibration import (_MATRICES, MODELS, StereoCalibration, essential_and_fundamental,
+                                rectified)
 from rovlib.errors import RovlibError
 
 ROS_NAMES = ("left.yaml", "right.yaml")
 
 
-def load(path: str | os.PathLike):
+def load(path: str | os.PathLike) -> StereoCalibration:
     """The ``rovlib.calibration.StereoCalibration`` in ``path``: a file in one of the formats of
     the module docstring, or a folder holding a ROS camera_info pair."""
     path = Path(path)
@@ -174,8 +176,6 @@ def _load_filestorage(path: Path):
 
 
 def _read_filestorage(path: Path, storage):
-    from rovlib.calibration import _MATRICES, MODELS, StereoCalibration, rectified
-
     def node(*names):
         for name in names:
             found = storage.getNode(name)
@@ -248,8 +248,6 @@ def _key(path, data: dict, where: str, key: str):
 
 
 def _load_kalibr(path: Path, data: dict):
-    from rovlib.calibration import rectified
-
     cameras = []
     for name in ("cam0", "cam1"):
         camera = _key(path, data, "the camchain", name)
@@ -355,8 +353,6 @@ def load_ros_pair(left: str | os.PathLike, right: str | os.PathLike):
 def camera_info_pair(first: dict, second: dict, left, right):
     """The calibration held by two cameras' ``camera_info`` dicts (module docstring), ``left``
     and ``right`` naming where they came from (files, bag topics) in errors."""
-    from rovlib.calibration import StereoCalibration, essential_and_fundamental
-
     if first["size"] != second["size"]:
         raise RovlibError(f"ROS camera_info files {left} and {right} have different image sizes")
     if first["model"] != second["model"]:

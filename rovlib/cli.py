@@ -660,8 +660,8 @@ def _run_odometry(args: argparse.Namespace) -> int:
 
 def _folder_odometry(args, settings):
     """``rovlib odometry`` on two image folders at a fixed --rate (rows, pairs)."""
-    from rovlib import odometry
-    from rovlib.calibration import StereoCalibration, pair_files
+    from rovlib import calibration_io, odometry
+    from rovlib.calibration import pair_files
     from rovlib.images import numbering_gap
 
     for option in ("left", "right", "calib"):
@@ -669,7 +669,7 @@ def _folder_odometry(args, settings):
             raise RovlibError(f"--{option} is required with --left/--right (or give --bag or "
                               f"--dataset)")
     rate = args.rate or config.FRAME_RATE_HZ
-    calibration = StereoCalibration.load(args.calib)
+    calibration = calibration_io.load(args.calib)
     pairs = pair_files(args.left, args.right)
     if len(pairs) < 2:
         raise RovlibError(f"{len(pairs)} stereo pair: odometry needs at least two")
@@ -720,9 +720,9 @@ def _sequence(args):
         from rovlib import tables
 
         tables.check_csv_path(args.truth_out, "truth file")
-    from rovlib.calibration import StereoCalibration
+    from rovlib import calibration_io
 
-    calibration = StereoCalibration.load(args.calib) if args.calib else None
+    calibration = calibration_io.load(args.calib) if args.calib else None
     if args.bag:
         from rovlib import bags
 
@@ -944,14 +944,13 @@ def _run_live(args: argparse.Namespace) -> int:
 def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     """The loop on a recording or two cameras, with a vehicle that sends nothing or a vehicle
     on MAVLink (``--vehicle``; it sends commands only with ``--arm``)."""
-    from rovlib import loop, sources, vehicles
-    from rovlib.calibration import StereoCalibration
+    from rovlib import calibration_io, loop, sources, vehicles
 
     if args.recording and args.cameras:
         raise RovlibError("give --recording or --cameras, not both")
     if not args.calib:
         raise RovlibError("--recording and --cameras need the rig's --calib file")
-    calibration = StereoCalibration.load(args.calib)
+    calibration = calibration_io.load(args.calib)
     settings = loop.with_peer_vocabulary(settings.check())  # before a camera is opened
     vehicle = vehicles.DryRunVehicle(settings.vehicle)
     if args.vehicle:  # before the cameras: no heartbeat, no run

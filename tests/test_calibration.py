@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from rovlib.calibration import (StereoCalibration, Views, adjacent_distances, calibrate,
+from rovlib import calibration_io
+from rovlib.calibration import (Views, adjacent_distances, calibrate,
                                 calibrate_files, find_corners, rotation_angle_deg, triangulate)
 from rovlib.sim.chessboard import board_poses, example_rig, render_pair
 
@@ -66,7 +67,7 @@ def test_file_is_opencv_filestorage_with_the_documented_shapes(real, tmp_path):
     assert shapes["P1"] == (3, 4) and shapes["Q"] == (4, 4)
     assert storage.getNode("image_width").real() == 640
     assert storage.getNode("rms").real() == pytest.approx(real.calibration.rms)
-    loaded = StereoCalibration.load(path)
+    loaded = calibration_io.load(path)
     np.testing.assert_allclose(loaded.Q, real.calibration.Q)
     assert loaded.image_size == (640, 480)
     assert not list(tmp_path.glob(".partial-*"))
@@ -190,4 +191,4 @@ def test_cli_skips_and_names_a_view_without_the_pattern(sample, tmp_path):
     assert result.returncode == 0, result.stderr
     assert "skipped left03.jpg/right03.jpg: pattern not found in right" in result.stdout
     assert "pairs used: 7 of 8" in result.stdout
-    assert StereoCalibration.load(out).rms < 0.5
+    assert calibration_io.load(out).rms < 0.5

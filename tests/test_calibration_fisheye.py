@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from rovlib import orbslam3
-from rovlib.calibration import (StereoCalibration, project_points, rectified, rectify_points,
+from rovlib import calibration_io, orbslam3
+from rovlib.calibration import (project_points, rectified, rectify_points,
                                 triangulate)
 from rovlib.errors import RovlibError
 from rovlib.sim import conditions
@@ -155,12 +155,12 @@ def _same(a, b):
 
 
 def test_kalibr_equi_rovlib_and_ros_files_load_into_that_rig(rig, tmp_path):
-    loaded = StereoCalibration.load(kalibr_equi(tmp_path / "camchain.yaml"))
+    loaded = calibration_io.load(kalibr_equi(tmp_path / "camchain.yaml"))
     _same(loaded, rig)
     assert np.array_equal(loaded.D1, D1) and np.array_equal(loaded.K2, K2)
     rig.save(tmp_path / "rig.yaml")
     assert "model: fisheye" in (tmp_path / "rig.yaml").read_text()
-    again = StereoCalibration.load(tmp_path / "rig.yaml")
+    again = calibration_io.load(tmp_path / "rig.yaml")
     _same(again, rig)
     assert np.isnan(again.rms)
     # a minimal OpenCV file says fisheye with a model key; the rest is computed as above
@@ -171,12 +171,12 @@ def test_kalibr_equi_rovlib_and_ros_files_load_into_that_rig(rig, tmp_path):
         storage.write(name, value)
     storage.write("model", "fisheye")
     storage.release()
-    _same(StereoCalibration.load(tmp_path / "minimal.yaml"), rig)
+    _same(calibration_io.load(tmp_path / "minimal.yaml"), rig)
     ros = tmp_path / "ros"
     ros.mkdir()
     rig.save_ros_camera_info(ros)
     assert "distortion_model: equidistant" in (ros / "left.yaml").read_text()
-    from_ros = StereoCalibration.load(ros)
+    from_ros = calibration_io.load(ros)
     assert from_ros.model == "fisheye"
     for name in ("K1", "D1", "K2", "D2", "R1", "R2", "P1", "P2"):
         assert np.array_equal(getattr(from_ros, name), getattr(rig, name)), name
@@ -194,7 +194,7 @@ def test_what_has_no_fisheye_path_says_so(rig, tmp_path):
         orbslam3.settings_text(rig, rectified=False)
     assert "Camera1.fx" in orbslam3.settings_text(rig)  # the rectified pair is pinhole
     with pytest.raises(RovlibError, match="cam0 is pinhole-equi and cam1 pinhole-radtan"):
-        StereoCalibration.load(kalibr_equi(tmp_path / "mixed.yaml",
+        calibration_io.load(kalibr_equi(tmp_path / "mixed.yaml",
                                            models=("equidistant", "radtan")))
     with pytest.raises(RovlibError, match="D1 must be 4 finite fisheye coefficients"):
         rectified_file = tmp_path / "five.yaml"
@@ -206,6 +206,6 @@ def test_what_has_no_fisheye_path_says_so(rig, tmp_path):
             storage.write(name, value)
         storage.write("model", "fisheye")
         storage.release()
-        StereoCalibration.load(rectified_file)
+        calibration_io.load(rectified_file)
     with pytest.raises(RovlibError, match="lens model 'omni' is not one of pinhole, fisheye"):
         rectified(SIZE, K1, D1, K2, D2, R, T, model="omni")

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from rovlib import odometry as odometry_module
-from rovlib.calibration import StereoCalibration, pair_files
+from rovlib import calibration_io, odometry as odometry_module
+from rovlib.calibration import pair_files
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.images import read_gray
@@ -25,7 +25,7 @@ COLUMNS = ("u", "v", "w", "p", "q", "r", "distance_m", "surge_filtered_m_s")
 def rig(tmp_path_factory):
     folder = recording.simulate(missions.scenario("survey", 0.15),
                                 tmp_path_factory.mktemp("formats") / "rec", 1.2)
-    return folder, StereoCalibration.load(folder / "calib.yaml")
+    return folder, calibration_io.load(folder / "calib.yaml")
 
 
 def minimal_opencv(c, path):
@@ -77,7 +77,7 @@ def test_four_formats_of_one_rig_give_the_same_odometry(rig, tmp_path, capsys):
     reference = odometry(folder, forms["rovlib"], tmp_path / "rovlib.csv")
     assert np.isfinite(reference).all() and (reference[:, 6] > 0.3).all()
     for name, calib in forms.items():
-        loaded = StereoCalibration.load(calib)
+        loaded = calibration_io.load(calib)
         for matrix in ("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q"):
             assert np.allclose(getattr(loaded, matrix), getattr(full, matrix), rtol=0,
                                atol=1e-9), (name, matrix)
@@ -96,7 +96,7 @@ def test_a_missing_or_malformed_key_is_named(rig, tmp_path):
         storage.write(name, np.asarray(getattr(full, name), float))
     storage.release()
     with pytest.raises(RovlibError, match="no_t.yaml has no matrix 'T'"):
-        StereoCalibration.load(tmp_path / "no_t.yaml")
+        calibration_io.load(tmp_path / "no_t.yaml")
     chain = yaml.safe_load(kalibr_camchain(full, tmp_path / "camchain.yaml").read_text())
     cases = {"cam1 has no 'T_cn_cnm1'": lambda c: c["cam1"].pop("T_cn_cnm1"),
              "cam0.intrinsics must be 4": lambda c: c["cam0"]["intrinsics"].pop(),
@@ -111,19 +111,19 @@ def test_a_missing_or_malformed_key_is_named(rig, tmp_path):
         spoil(spoiled)
         (tmp_path / "spoiled.yaml").write_text(yaml.safe_dump(spoiled))
         with pytest.raises(RovlibError, match=message):
-            StereoCalibration.load(tmp_path / "spoiled.yaml")
+            calibration_io.load(tmp_path / "spoiled.yaml")
     ros = tmp_path / "ros"
     ros.mkdir()
     left, right = full.save_ros_camera_info(ros)
     right.unlink()
     with pytest.raises(RovlibError, match="right.yaml does not exist"):
-        StereoCalibration.load(ros)
+        calibration_io.load(ros)
     with pytest.raises(RovlibError, match="one ROS camera_info file"):
-        StereoCalibration.load(left)
+        calibration_io.load(left)
     left.write_text(left.read_text().replace("projection_matrix", "projection"))
     (ros / "right.yaml").write_text(left.read_text())
     with pytest.raises(RovlibError, match="has no 'projection_matrix'"):
-        StereoCalibration.load(ros)
+        calibration_io.load(ros)
 
 
 def test_a_fisheye_rig_seeing_the_same_scene_flies_true(rig, tmp_path):
@@ -151,7 +151,7 @@ def test_a_fisheye_rig_seeing_the_same_scene_flies_true(rig, tmp_path):
     transform[0, 3] = float(full.P2[0, 3] / f)  # -b: the right camera is the rectified right one
     (tmp_path / "camchain.yaml").write_text(yaml.safe_dump(
         {"cam0": camera, "cam1": {**camera, "T_cn_cnm1": transform.tolist()}}))
-    fisheye = StereoCalibration.load(tmp_path / "camchain.yaml")
+    fisheye = calibration_io.load(tmp_path / "camchain.yaml")
     assert fisheye.model == "fisheye"
     rows = odometry_module.run(pairs, fisheye)
     with open(folder / "truth.csv") as file:

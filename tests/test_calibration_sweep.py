@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from malformed import variants
-from rovlib.calibration import StereoCalibration
+from rovlib import calibration_io
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 
@@ -91,7 +91,7 @@ def cases(tmp: Path):
 def outcome(path: Path):
     """``("refused", message)``, ``("accepted", calibration)`` or ``("traceback", error)``."""
     try:
-        return "accepted", StereoCalibration.load(path)
+        return "accepted", calibration_io.load(path)
     except RovlibError as error:
         return "refused", str(error)
     except Exception as error:  # what the sweep is for: any other exception is a bug
@@ -109,7 +109,7 @@ def sweep(tmp: Path) -> dict[str, list[str]]:
     read back, or wrong (a traceback, a message not naming the file, a different rig)."""
     seeds = {"rovlib.yaml": SEEDS / "rovlib.yaml", "minimal.yaml": SEEDS / "minimal.yaml",
              "camchain.yaml": SEEDS / "camchain.yaml", "ros": SEEDS / "ros"}
-    seeds = {name: StereoCalibration.load(path) for name, path in seeds.items()}
+    seeds = {name: calibration_io.load(path) for name, path in seeds.items()}
     found = {"refused": [], "the rig": [], "traceback": [], "bad message": [], "wrong rig": []}
     for label, path, spoiled in cases(tmp):
         kind, result = outcome(path)
@@ -123,12 +123,12 @@ def sweep(tmp: Path) -> dict[str, list[str]]:
 
 
 def test_the_seeds_are_the_real_rig():
-    seed = StereoCalibration.load(SEEDS / "rovlib.yaml")
+    seed = calibration_io.load(SEEDS / "rovlib.yaml")
     assert seed.image_size == (640, 480) and 0.083 < seed.baseline < 0.084
     for name in ("minimal.yaml", "ros"):
-        other = StereoCalibration.load(SEEDS / name)
+        other = calibration_io.load(SEEDS / name)
         assert np.allclose(other.P2, seed.P2, atol=1e-9) and np.allclose(other.Q, seed.Q)
-    kalibr = StereoCalibration.load(SEEDS / "camchain.yaml")  # radtan: k3 = 0, so close only
+    kalibr = calibration_io.load(SEEDS / "camchain.yaml")  # radtan: k3 = 0, so close only
     assert np.allclose(kalibr.T, seed.T) and abs(kalibr.P1[0, 0] / seed.P1[0, 0] - 1) < 0.05
 
 
@@ -168,4 +168,4 @@ def test_a_kalibr_camchain_without_a_camera_line_is_refused(tmp_path, key):
     spoiled = tmp_path / "camchain.yaml"
     spoiled.write_text(text.replace(f"{key}:\n", ""))
     with pytest.raises(RovlibError, match="camchain.yaml"):
-        StereoCalibration.load(spoiled)
+        calibration_io.load(spoiled)

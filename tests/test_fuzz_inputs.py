@@ -15,8 +15,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rovlib import runlog
-from rovlib.calibration import StereoCalibration
+from rovlib import calibration_io, runlog
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.images import read_gray
@@ -79,7 +78,7 @@ def test_spoiled_calibrations_in_every_format(tmp_path_factory, data):
     else:
         target = folder / name
         target.write_bytes(spoiled((SEEDS / name).read_text(), data))
-    calibration = one_line_or_result(lambda: StereoCalibration.load(target))
+    calibration = one_line_or_result(lambda: calibration_io.load(target))
     if calibration is not None:  # read: then it is a rig the bounds allow
         assert 1 <= min(calibration.image_size) and max(calibration.image_size) <= 16384
         assert 1e-3 <= calibration.baseline <= 10
@@ -129,7 +128,7 @@ def test_generated_kalibr_ros_and_opencv_files(tmp_path_factory, data):
                           f"   data: [ {', '.join(items)} ]\n")
         target.write_text("%YAML:1.0\nimage_width: 640\nimage_height: 480\n" +
                           "".join(blocks))
-    one_line_or_result(lambda: StereoCalibration.load(target))
+    one_line_or_result(lambda: calibration_io.load(target))
 
 
 CSV_TEXT = st.lists(st.lists(st.one_of(TOKENS, st.just("1.5")), max_size=9).map(",".join),

@@ -146,9 +146,9 @@ def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypa
 def test_the_same_loop_runs_on_a_recording(tmp_path):
     folder = recording.simulate(missions.scenario("survey", 0.15), tmp_path / "rec", 3.0)
     source = sources.RecordingSource(folder / "left", folder / "right")
-    from rovlib.calibration import StereoCalibration
+    from rovlib import calibration_io
 
-    calibration = StereoCalibration.load(folder / "calib.yaml")
+    calibration = calibration_io.load(folder / "calib.yaml")
     vehicle = DryRunVehicle()
     s = missions.scenario("survey", 0.15)
     log = loop.fly(source, vehicle, s.setpoints, 3.0, loop.LoopSettings(), calibration)
@@ -162,12 +162,12 @@ def test_the_same_loop_runs_on_a_recording(tmp_path):
 
 def test_a_camera_that_stops_delivering_ends_in_the_safe_state(tmp_path):
     folder = recording.simulate(missions.scenario("constant-surge", 0.2), tmp_path / "rec", 2.0)
-    from rovlib.calibration import StereoCalibration
+    from rovlib import calibration_io
 
     source = sources.RecordingSource(folder / "left", folder / "right")  # 11 frames, then none
     log = loop.fly(source, DryRunVehicle(), missions.scenario("constant-surge").setpoints,
                    6.0, loop.LoopSettings(vision_timeout_s=1.0),
-                   StereoCalibration.load(folder / "calib.yaml"))
+                   calibration_io.load(folder / "calib.yaml"))
     t, status = log["t"], log["status"]
     assert log["vision_valid"][1:11].all() and not log["vision_valid"][11:].any()
     assert all("source finished: end of recording" in s for s in status[11:])

@@ -20,8 +20,7 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import orbslam3
-from rovlib.calibration import StereoCalibration
+from rovlib import calibration_io, orbslam3
 from rovlib.errors import RovlibError
 from rovlib.images import read_gray
 from rovlib.sim.camera import simulated_calibration
@@ -251,7 +250,7 @@ def test_rectified_settings_are_the_rectified_pair_a_baseline_apart():
 def test_settings_from_a_calibration_file(tmp_path):
     path = tmp_path / "rig.yaml"
     simulated_calibration(baseline=0.3).save(path)
-    text = orbslam3.settings_text(StereoCalibration.load(path), rate_hz=10)
+    text = orbslam3.settings_text(calibration_io.load(path), rate_hz=10)
     storage = read_settings(text)
     assert storage.getNode("Stereo.T_c1_c2").mat()[0, 3] == pytest.approx(0.3, rel=1e-3)
     assert storage.getNode("Camera.fps").real() == 10
@@ -314,7 +313,7 @@ def test_the_cached_vocabulary_loads_by_dbow2s_rules(vocabulary):
 @pytest.mark.slow
 @needs_peer
 def test_orbslam3_stereo_measures_the_survey_against_truth(vocabulary, recording):
-    calibration = StereoCalibration.load(recording / "calib.yaml")
+    calibration = calibration_io.load(recording / "calib.yaml")
     truth = read_truth(recording / "truth.csv")
     frames = pairs(recording)
     with orbslam3.OrbSlam3Stereo(calibration, vocabulary, rate_hz=5) as peer:
@@ -355,7 +354,7 @@ def test_orbslam3_stereo_measures_the_survey_against_truth(vocabulary, recording
 @pytest.mark.parametrize("fault", ["kill", "hang"])
 def test_a_peer_killed_or_hung_mid_run_gives_invalid_estimates_with_a_reason(
         vocabulary, recording, fault, tmp_path):
-    calibration = StereoCalibration.load(recording / "calib.yaml")
+    calibration = calibration_io.load(recording / "calib.yaml")
     frames = pairs(recording)[:8]
     with orbslam3.OrbSlam3Stereo(calibration, vocabulary, timeout_s=3.0, workdir=tmp_path) as peer:
         before = [peer.process(left, right) for left, right in frames[:4]]
@@ -447,7 +446,7 @@ def test_the_peer_benchmark_reports_every_method_side_by_side(tmp_path, vocabula
 @needs_peer
 def test_featureless_frames_before_and_after_tracking_are_invalid_with_orbslam3s_state(
         vocabulary, recording):
-    calibration = StereoCalibration.load(recording / "calib.yaml")
+    calibration = calibration_io.load(recording / "calib.yaml")
     frames = pairs(recording)[:10]
     blank = np.full_like(frames[0][0], 128)
     with orbslam3.OrbSlam3Stereo(calibration, vocabulary) as peer:
@@ -481,7 +480,7 @@ def test_a_peer_that_cannot_start_says_why_and_keeps_its_log(tmp_path):
 @pytest.mark.slow
 @needs_peer
 def test_a_skipped_frame_is_one_longer_interval_as_the_loop_sets_dt(vocabulary, recording):
-    calibration = StereoCalibration.load(recording / "calib.yaml")
+    calibration = calibration_io.load(recording / "calib.yaml")
     truth = read_truth(recording / "truth.csv")
     frames = pairs(recording)[:12]
     with orbslam3.OrbSlam3Stereo(calibration, vocabulary) as peer:

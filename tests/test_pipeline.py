@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import odometry, pipeline
+from rovlib import calibration_io, odometry, pipeline
 from rovlib.baselines.stereo_vo import StereoOdometry
-from rovlib.calibration import StereoCalibration, pair_files
+from rovlib.calibration import pair_files
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
@@ -126,7 +126,7 @@ def test_six_velocities_and_distance_against_ground_truth(windows, camera, confi
 def test_odometry_rows_against_the_recorded_truth(survey):
     """rovlib odometry over PNG files: each row k holds the twist k -> k+1 and frame k's distance,
     as truth.csv does."""
-    calibration = StereoCalibration.load(survey / "calib.yaml")
+    calibration = calibration_io.load(survey / "calib.yaml")
     rows = odometry.run(pair_files(str(survey / "left/*.png"), str(survey / "right/*.png")),
                         calibration)
     truth = recording.read_truth(survey / "truth.csv")
@@ -233,7 +233,7 @@ def test_calibration_missing_a_key_is_named(tmp_path):
     end = next(i for i in range(start + 1, len(text)) if text[i] and not text[i].startswith(" "))
     path.write_text("\n".join(text[:start] + text[end:]))
     with pytest.raises(RovlibError, match="no matrix 'P2'"):
-        StereoCalibration.load(path)
+        calibration_io.load(path)
 
 
 @pytest.mark.slow

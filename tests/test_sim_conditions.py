@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import kinematics, loop
-from rovlib.calibration import StereoCalibration, rotation_angle_deg
+from rovlib import calibration_io, kinematics, loop
+from rovlib.calibration import rotation_angle_deg
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib import missions
@@ -185,7 +185,7 @@ def test_wrong_calibrations_differ_by_exactly_what_was_asked(pool, tmp_path):
     # the recording carries the wrong file, the truth stays the left camera's
     assert main(["simulate", "--scenario", "envelope", "--distance", "0.3", "--duration", "0.2",
                  "--out", str(tmp_path / "rec"), "--condition", "wrong-baseline"]) == 0
-    written = StereoCalibration.load(tmp_path / "rec" / "calib.yaml")
+    written = calibration_io.load(tmp_path / "rec" / "calib.yaml")
     assert written.baseline == pytest.approx(base.baseline, rel=1e-12)
     assert recording.read_truth(tmp_path / "rec" / "truth.csv")["distance_m"][0] == \
         pytest.approx(0.3, abs=2e-3)

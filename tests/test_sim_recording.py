@@ -6,11 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib.calibration import StereoCalibration
 from rovlib.cli import main
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
-from rovlib import missions
+from rovlib import calibration_io, missions
 from rovlib.sim import conditions, recording
 from rovlib.sim.sensors import InertialUnit
 from rovlib.kinematics import rotation_matrix
@@ -74,7 +73,7 @@ def test_recording_has_the_documented_layout(recorded):
     truth = recording.read_truth(recorded / "truth.csv")
     assert list(truth)[:8] == ["t", "u", "v", "w", "p", "q", "r", "distance_m"]
     assert len(truth["t"]) == 10 and np.allclose(np.diff(truth["t"]), 0.2)
-    calibration = StereoCalibration.load(recorded / "calib.yaml")
+    calibration = calibration_io.load(recorded / "calib.yaml")
     assert calibration.image_size == (768, 576)
     assert cv2.imread(str(left[0]), cv2.IMREAD_UNCHANGED).shape == (576, 768)
 
@@ -121,7 +120,7 @@ def test_the_inertial_stream_follows_a_heading_step():
 def test_truth_twist_predicts_the_image_motion_between_recorded_frames(recorded):
     """Track the floor from frame k to k+1 in the written PNGs and compare with the motion that
     truth.csv's twist and distance predict for a plane (independent of the renderer's code)."""
-    calibration = StereoCalibration.load(recorded / "calib.yaml")
+    calibration = calibration_io.load(recorded / "calib.yaml")
     K, D = calibration.K1, calibration.D1
     truth = recording.read_truth(recorded / "truth.csv")
     checked = 0

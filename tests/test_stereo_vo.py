@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from rovlib import experiments, loop
+from rovlib import calibration_io, experiments, loop
 from rovlib.baselines.stereo_vo import StereoOdometry
-from rovlib.calibration import StereoCalibration, pair_files
+from rovlib.calibration import pair_files
 from rovlib.images import read_gray
 from rovlib import missions
 from rovlib.sim import recording
@@ -21,7 +21,7 @@ def survey(tmp_path_factory):
 
 @pytest.mark.slow
 def test_keyframe_vo_measures_the_camera_velocity(survey):
-    calibration = StereoCalibration.load(survey / "calib.yaml")
+    calibration = calibration_io.load(survey / "calib.yaml")
     pairs = pair_files(str(survey / "left/*.png"), str(survey / "right/*.png"))
     truth = recording.read_truth(survey / "truth.csv")
     vo = StereoOdometry(calibration, rekey_inliers=400)  # re-keys often on this short run
