@@ -4,7 +4,7 @@ A flight's result (its measured values, ``rovlib.experiments.FLIGHT_COLUMNS``, a
 log) is stored under the SHA-256 of its *description*: the flight (scenario, speed, column, seed,
 duration), the fully resolved ``rovlib.loop.LoopSettings`` it flies with (the column's method and
 pipeline configuration, the seed, the controller preset and its gains, the condition, the loop's
-rate, ... every field), the code version (``rovlib.experiments.code_version``, a hash of the
+rate, ... every field), the code version (``code_version``, a hash of the
 package's sources) and, for a column flown by an external peer, the peer's own version. So a result
 is served again only to a flight that would fly exactly as it did, by the same code; a changed
 parameter or a changed line of the package misses, and is flown anew (docs/design.md, § Campaigns).
@@ -32,6 +32,7 @@ import hashlib
 import json
 import math
 import os
+import platform
 import tempfile
 import warnings
 import zipfile
@@ -198,15 +199,60 @@ def entries(root: Path | None = None, kinds=KINDS) -> list[Path]:
     return [] if root is None else sorted(p for kind in kinds for p in (root / kind).glob("*.npz"))
 
 
+def code_version() -> str:
+    """A hash of every source file of the package: a cached flight is reused only when the code
+    that flew it is the code that runs now."""
+    root = Path(__file__).parent
+    return _files_hash(root, sorted(root.rglob("*.py")))
+
+
+def peer_version() -> str:
+    """A hash of the ORB-SLAM3 peer's own sources and pins (``peers/orbslam3/``: its server, its
+    vocabulary builder, its ``requirements.lock``), which ``code_version`` does not cover: part
+    of a peer column's cache key. Empty where the checkout has no peer folder."""
+    from rovlib import orbslam3
+
+    folder = orbslam3.PEER_DIR
+    if not folder.is_dir():
+        return ""
+    return _files_hash(folder, sorted(p for p in folder.rglob("*")
+                                      if p.is_file() and p.suffix in (".py", ".lock")))
+
+
+# the libraries a flight's numbers rest on (rendering, vision, filters, the fuzzy surface)
+NUMERIC_LIBRARIES = ("numpy", "scipy", "opencv-contrib-python-headless", "scikit-fuzzy",
+                     "filterpy")
+
+
+def environment_version() -> dict:
+    """Python's version and those of ``NUMERIC_LIBRARIES`` ("" for one not installed): part of
+    every cache key, since the same code on another OpenCV or NumPy may fly otherwise."""
+    from importlib import metadata
+
+    def version(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return ""
+
+    return {"python": platform.python_version(), **{n: version(n) for n in NUMERIC_LIBRARIES}}
+
+
+def _files_hash(root: Path, paths) -> str:
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def versions(peer: bool = False) -> dict:
     """What every key of ``run`` and ``remember`` holds beside the caller's description: the code
-    version and the numeric libraries' (``rovlib.experiments.code_version``,
-    ``environment_version``) and, with ``peer``, the ORB-SLAM3 peer's (``peer_version``)."""
-    from rovlib import experiments  # (which imports this module: here, not at the top)
-
-    out = {"code": experiments.code_version(), "environment": experiments.environment_version()}
+    version and the numeric libraries' (``code_version``, ``environment_version``) and, with
+    ``peer``, the ORB-SLAM3 peer's (``peer_version``)."""
+    out = {"code": code_version(), "environment": environment_version()}
     if peer:
-        out["peer"] = experiments.peer_version()
+        out["peer"] = peer_version()
     return out
 
 

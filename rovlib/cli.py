@@ -794,11 +794,11 @@ def _run_experiment(args: argparse.Namespace) -> int:
 
 
 def _run_cache(args: argparse.Namespace) -> int:
-    from rovlib import cache, experiments
+    from rovlib import cache
 
     if args.other_code and args.action != "clear":
         raise RovlibError("--other-code goes with clear")
-    code = experiments.code_version()
+    code = cache.code_version()
     where = cache.folder()
     if where is None:
         print(f"the result cache is off ({cache.ENVIRONMENT}={os.environ[cache.ENVIRONMENT]})")

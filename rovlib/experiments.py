@@ -24,10 +24,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import json
 import math
-import platform
 import sys
 import warnings
 from dataclasses import dataclass
@@ -186,53 +184,6 @@ FLIGHT_COLUMNS = ("scenario", "speed_m_s", "column", "seed", "duration_s", "code
 OPTIONAL_FLIGHT_COLUMNS = ("peer_cpu_ms_mean", "loop_cpu_ms_mean")
 
 
-def code_version() -> str:
-    """A hash of every source file of the package: a cached flight is reused only when the code
-    that flew it is the code that runs now."""
-    root = Path(__file__).parent
-    return _files_hash(root, sorted(root.rglob("*.py")))
-
-
-def peer_version() -> str:
-    """A hash of the ORB-SLAM3 peer's own sources and pins (``peers/orbslam3/``: its server, its
-    vocabulary builder, its ``requirements.lock``), which ``code_version`` does not cover: part
-    of a peer column's cache key. Empty where the checkout has no peer folder."""
-    from rovlib import orbslam3
-
-    folder = orbslam3.PEER_DIR
-    if not folder.is_dir():
-        return ""
-    return _files_hash(folder, sorted(p for p in folder.rglob("*")
-                                      if p.is_file() and p.suffix in (".py", ".lock")))
-
-
-# the libraries a flight's numbers rest on (rendering, vision, filters, the fuzzy surface)
-NUMERIC_LIBRARIES = ("numpy", "scipy", "opencv-contrib-python-headless", "scikit-fuzzy",
-                     "filterpy")
-
-
-def environment_version() -> dict:
-    """Python's version and those of ``NUMERIC_LIBRARIES`` ("" for one not installed): part of
-    every cache key, since the same code on another OpenCV or NumPy may fly otherwise."""
-    from importlib import metadata
-
-    def version(name):
-        try:
-            return metadata.version(name)
-        except metadata.PackageNotFoundError:
-            return ""
-
-    return {"python": platform.python_version(), **{n: version(n) for n in NUMERIC_LIBRARIES}}
-
-
-def _files_hash(root: Path, paths) -> str:
-    digest = hashlib.sha256()
-    for path in paths:
-        digest.update(str(path.relative_to(root)).encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
-
-
 def flight_settings(flight: Flight, settings: loop.LoopSettings) -> loop.LoopSettings:
     """The settings ``flight`` flies with in a campaign of ``settings``: its column's method and
     pipeline configuration, its seed."""
@@ -243,17 +194,18 @@ def flight_description(flight: Flight, settings: loop.LoopSettings, code: str,
                        environment: dict | None = None) -> dict:
     """Everything that determines ``flight`` in a campaign of ``settings`` flown by code version
     ``code``: the flight, every field of the settings it flies with (``flight_settings``), the
-    code version, the numeric libraries' versions (``environment_version``) and, for a peer
-    column, the peer's (``peer_version``). The result cache's key (``rovlib.cache``)."""
+    code version, the numeric libraries' versions (``rovlib.cache.environment_version``) and,
+    for a peer column, the peer's (``rovlib.cache.peer_version``). The result cache's key
+    (``rovlib.cache``)."""
     description = {  # the scenario flown: the constant rows of Tables 2-4 share one entry
         "flight": {"scenario": missions.flown_as(flight.scenario),
                    "speed_m_s": float(flight.speed),
                    "column": flight.column, "seed": int(flight.seed),
                    "duration_s": None if flight.duration is None else float(flight.duration)},
         "settings": dataclasses.asdict(flight_settings(flight, settings)), "code": code,
-        "environment": environment_version() if environment is None else environment}
+        "environment": cache.environment_version() if environment is None else environment}
     if COLUMNS[flight.column].config in PEER_FRONT_ENDS:
-        description["peer"] = peer_version()
+        description["peer"] = cache.peer_version()
     return description
 
 
@@ -266,7 +218,7 @@ def _task(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log
     """One flight as an engine runs it (``rovlib.engine``), with the code version and the
     libraries of the process that flew it: a worker of a cluster may run other code."""
     flight, log = _fly(flight, settings)
-    return flight, log, {"code": code_version(), "environment": environment_version()}
+    return flight, log, {"code": cache.code_version(), "environment": cache.environment_version()}
 
 
 def _identity(flight: Flight, code: str) -> dict:
@@ -457,13 +409,13 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
     if scheduler is not None:
         scheduler = engine.check_scheduler(scheduler)
     settings.check()
-    code = code_version()
+    code = cache.code_version()
     path = None if flights_path is None else tables_module.check_csv_path(flights_path,
                                                                            "flights file")
     wanted = list(dict.fromkeys(
         Flight(r.scenario, r.speed, name, seed, duration)
         for seed in range(int(seeds)) for name in names for t in tables for r in TABLES[t]))
-    environment = environment_version()
+    environment = cache.environment_version()
     described = {f: flight_description(f, settings, code, environment) for f in wanted}
     keys = {f: cache.digest(described[f]) for f in wanted}
     done = {} if path is None else _read_flights(path, code, {f.key(code): keys[f]

@@ -43,7 +43,7 @@ def test_a_second_identical_campaign_flies_nothing_and_serves_the_same(flown):
     assert again == rows and again_flights == flights
     assert {k: list(v["distance_m"]) for k, v in again_logs.items()} == \
         {k: list(v["distance_m"]) for k, v in logs.items()}
-    assert cache.info(experiments.code_version())["this_code"] == 2
+    assert cache.info(cache.code_version())["this_code"] == 2
 
 
 @pytest.mark.slow
@@ -74,8 +74,8 @@ def test_a_changed_preset_gain_or_seed_count_flies_only_what_it_touches(flown):
 @pytest.mark.slow
 def test_a_result_of_other_code_is_never_served(flown, monkeypatch):
     run()
-    code = experiments.code_version()
-    monkeypatch.setattr(experiments, "code_version", lambda: "0" * 16)
+    code = cache.code_version()
+    monkeypatch.setattr(cache, "code_version", lambda: "0" * 16)
     run()
     assert len(flown) == 2  # other code: flown again
     # an entry of one code copied under another code's name is not served either: the entry
@@ -161,8 +161,8 @@ def test_the_cache_command(flown, capsys, monkeypatch):
     run()
     assert main(["cache", "info"]) == 0
     out = capsys.readouterr().out
-    assert "1 flights" in out and f"1 of this code ({experiments.code_version()})" in out
-    monkeypatch.setattr(experiments, "code_version", lambda: "0" * 16)
+    assert "1 flights" in out and f"1 of this code ({cache.code_version()})" in out
+    monkeypatch.setattr(cache, "code_version", lambda: "0" * 16)
     assert main(["cache", "clear", "--other-code"]) == 0
     assert "removed 1 entries of other code" in capsys.readouterr().out
     assert cache.entries() == []
@@ -188,7 +188,7 @@ def test_a_flight_flown_by_other_code_or_libraries_is_refused_not_kept(monkeypat
     task = experiments._task
     path = tmp_path / "flights.csv"
     for change in ({"code": "0" * 16},
-                   {"environment": {**experiments.environment_version(), "numpy": "1.0"}}):
+                   {"environment": {**cache.environment_version(), "numpy": "1.0"}}):
         def elsewhere(flight, settings, change=change):
             flight, log, versions = task(flight, settings)
             return flight, log, {**versions, **change}
@@ -197,7 +197,7 @@ def test_a_flight_flown_by_other_code_or_libraries_is_refused_not_kept(monkeypat
         with pytest.raises(experiments.RovlibError, match="install the same rovlib"):
             run(flights_path=path)
         assert cache.entries() == [] and len(experiments._read_flights(
-            path, experiments.code_version())) == 0
+            path, cache.code_version())) == 0
 
 
 def test_the_scenarios_said_to_share_a_flight_ask_for_the_same_setpoints_all_along():

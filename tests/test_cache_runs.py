@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from rovlib import cache, envelope, experiments, feature_comparison, loop, tuning
+from rovlib import cache, envelope, feature_comparison, loop, tuning
 from rovlib.images import Frame
 from rovlib import missions
 
@@ -84,7 +84,7 @@ def test_a_run_of_other_code_or_a_torn_entry_is_flown_again(flown, monkeypatch):
     entry.write_bytes(entry.read_bytes()[:100])  # torn
     cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     assert len(flown) == 2
-    monkeypatch.setattr(experiments, "code_version", lambda: "0" * 16)
+    monkeypatch.setattr(cache, "code_version", lambda: "0" * 16)
     cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     assert len(flown) == 3
 
@@ -140,10 +140,10 @@ def test_a_result_of_other_code_or_peer_is_computed_again(monkeypatch):
         calls.append(1)
         return [len(calls)]
     cache.remember({"what": "a study"}, compute, peer=True)
-    monkeypatch.setattr(experiments, "peer_version", lambda: "0" * 16)
+    monkeypatch.setattr(cache, "peer_version", lambda: "0" * 16)
     assert cache.remember({"what": "a study"}, compute, peer=True) == [2]
     assert cache.remember({"what": "a study"}, compute) == [3]  # without the peer: its own key
-    monkeypatch.setattr(experiments, "code_version", lambda: "0" * 16)
+    monkeypatch.setattr(cache, "code_version", lambda: "0" * 16)
     assert cache.remember({"what": "a study"}, compute) == [4]
     assert len(cache.entries(kinds=(cache.RESULTS,))) == 4
 

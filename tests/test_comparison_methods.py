@@ -4,7 +4,7 @@ tables (Tables 2-6)."""
 import numpy as np
 import pytest
 
-from rovlib import experiments, loop
+from rovlib import cache, experiments, loop
 from rovlib.baselines.imu_mono import ImuMonoOdometry
 from rovlib.cli import main
 from rovlib import missions
@@ -151,9 +151,9 @@ def test_a_killed_campaign_resumes_from_its_flights_file(tmp_path):
     assert len(logs) == 0 or all(key[1] == "stereo-fast" for key in logs)
     assert [r["iae"] for r in again] == pytest.approx([r["iae"] for r in rows], rel=1e-6)
     # a flight of other code is never reused
-    rows_other = path.read_text().replace(experiments.code_version(), "0" * 16)
+    rows_other = path.read_text().replace(cache.code_version(), "0" * 16)
     path.write_text(rows_other)
-    assert experiments._read_flights(path, experiments.code_version()) == {}
+    assert experiments._read_flights(path, cache.code_version()) == {}
 
 
 def test_paired_difference_and_interval():
