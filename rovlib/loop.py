@@ -607,14 +607,17 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
 
 def with_peer_vocabulary(settings: LoopSettings) -> LoopSettings:
     """``settings`` with ORB-SLAM3's vocabulary resolved when its method needs one and has none:
-    the project's own, built from ``rovlib.sim.vocabulary_frames`` and cached under
-    ``build/peers/``. Without the peer's environment: a ``RovlibError`` naming ``make peers``."""
+    the project's own, built by the peer (``rovlib.orbslam3.peer_vocabulary``) from
+    ``rovlib.sim.vocabulary_frames.training_images`` and cached under ``build/peers/``. Without
+    the peer's environment: a ``RovlibError`` naming ``make peers``."""
     if settings.method not in PEER_METHODS or settings.measurement != "stereo" or \
             settings.vocabulary:
         return settings
-    from rovlib.sim.vocabulary_frames import peer_vocabulary
+    from rovlib import orbslam3
+    from rovlib.sim.vocabulary_frames import training_images
 
-    return dataclasses.replace(settings, vocabulary=str(peer_vocabulary()))
+    return dataclasses.replace(settings,
+                               vocabulary=str(orbslam3.peer_vocabulary(training_images)))
 
 
 @dataclass

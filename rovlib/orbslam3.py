@@ -66,6 +66,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,6 +135,20 @@ def vocabulary(images, out_dir: str | os.PathLike, k: int = 10, levels: int = 5,
     if done.stderr.strip():
         print(done.stderr.strip(), file=sys.stderr)
     return Path(done.stdout.strip().splitlines()[-1])
+
+
+def peer_vocabulary(training_images: Callable[[Path], list[Path]],
+                    folder: str | os.PathLike | None = None) -> Path:
+    """ORB-SLAM3's vocabulary from ``training_images(folder)`` (the image files; they may be
+    rendered into ``folder`` and cached there, ``rovlib.sim.vocabulary_frames.training_images``),
+    built by the peer and cached in ``folder`` (default ``build/peers/`` of the repository:
+    ``vocabulary``). Without the peer's environment a one-line ``RovlibError`` that names ``make
+    peers``, before any image is asked for."""
+    python, why = peer_python()
+    if python is None:
+        raise RovlibError(f"the ORB-SLAM3 peer is not installed: {why}")
+    folder = Path(folder) if folder is not None else ROOT / "build" / "peers"
+    return vocabulary(training_images(folder), folder)
 
 
 def rectified_rig(calibration: StereoCalibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

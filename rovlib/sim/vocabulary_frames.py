@@ -1,7 +1,8 @@
 """The training images of the ORB-SLAM3 peer's vocabulary: real photographs and rendered frames.
 
 ORB-SLAM3 (the external peer, ``peers/orbslam3/``) needs a DBoW2 vocabulary; its builder
-(``peers/orbslam3/vocabulary.py``) takes image files. This module says which: the real underwater
+(``peers/orbslam3/vocabulary.py``, run by ``rovlib.orbslam3.peer_vocabulary``) takes image
+files. This module says which: the real underwater
 photographs in ``data/`` (the 12 EUVP raw images and their 12 reference enhancements, the 12 SUBVO
 pool-floor frames) and left images rendered by the simulator along the ``combined`` scenario
 (heading, surge and distance 0.2–0.6 m all changing), one every ``every_s`` seconds, for seeds
@@ -92,15 +93,3 @@ def training_images(folder: str | os.PathLike) -> list[Path]:
     """Real photographs, then rendered frames: the vocabulary's training set."""
     return real_images() + rendered_images(folder)
 
-
-def peer_vocabulary(folder: str | os.PathLike | None = None) -> Path:
-    """ORB-SLAM3's vocabulary from ``training_images``, built by the peer and cached in ``folder``
-    (default ``build/peers/`` of the repository: ``rovlib.orbslam3.vocabulary``). Without the
-    peer's environment a one-line ``RovlibError`` that names ``make peers``."""
-    from rovlib import orbslam3
-
-    python, why = orbslam3.peer_python()
-    if python is None:
-        raise RovlibError(f"the ORB-SLAM3 peer is not installed: {why}")
-    folder = Path(folder) if folder is not None else orbslam3.ROOT / "build" / "peers"
-    return orbslam3.vocabulary(training_images(folder), folder)
