@@ -1,10 +1,13 @@
-"""The code meant for a real vehicle does not depend on the simulator.
+"""The code meant for a real vehicle does not depend on the simulator, and the package's modules
+import one another without a cycle.
 
 The estimators (vision pipeline, comparison methods, filters), the controllers and what they share
 with the simulator (kinematics, thruster allocation, the rig, the sensors' sample types, the vehicle
 interface) must not import ``rovlib.sim`` — not at the top, not lazily inside a function, not
 through another rovlib module. Checked on the source (``ast``), so an import inside a function that
 no test happens to call is caught too, and once more by importing them in a fresh interpreter.
+Nor may a module import, even lazily, a module that imports it back, directly or through others;
+nor the simulator the ORB-SLAM3 clients.
 """
 
 import ast
@@ -28,8 +31,7 @@ REAL_VEHICLE_MODULES = sorted(
                                    "errors", "geometry", "config", "images", "gyro",
                                    # the IMU's datasheet noise the methods are told
                                    "imu_noise",
-                                   # the ORB-SLAM3 peer's clients (issue 15), ArduSub over
-                                   # MAVLink (issue 18)
+                                   # the ORB-SLAM3 peer's clients, ArduSub over MAVLink
                                    "orbslam3", "orbslam3_mono", "mavlink", "mavlink_sensor",
                                    # real recordings in: bags, KITTI and EuRoC folders
                                    "bags", "datasets", "sequences",
@@ -140,3 +142,56 @@ def test_no_rovlib_module_imports_the_gpl_peer():
                for name in imported_modules(module)):
             offenders.append(module)
     assert not offenders, f"imports the GPL peer: {offenders}"
+
+
+def package_modules() -> list[str]:
+    """Every module of the package (``rovlib/**/*.py``), by dotted name."""
+    return [".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+            for path in sorted(PACKAGE.rglob("*.py"))]
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Each module of the package: the modules of the package it imports anywhere."""
+    return {module: {target for name in imported_modules(module)
+                     if (target := rovlib_module(name)) is not None and target != module}
+            for module in package_modules()}
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of ``graph`` as [a, b, ..., a], or None (depth-first search, no recursion)."""
+    state = {}  # absent: not seen; 1: on the current path; 2: done
+    for start in sorted(graph):
+        if start in state:
+            continue
+        path, todo = [start], [iter(sorted(graph[start]))]
+        state[start] = 1
+        while todo:
+            target = next(todo[-1], None)
+            if target is None:
+                state[path.pop()] = 2
+                todo.pop()
+            elif state.get(target) == 1:
+                return path[path.index(target):] + [target]
+            elif target not in state:
+                state[target] = 1
+                path.append(target)
+                todo.append(iter(sorted(graph.get(target, ()))))
+    return None
+
+
+def test_no_import_cycle_between_the_package_modules():
+    cycle = find_cycle(import_graph())
+    assert cycle is None, f"import cycle: {' -> '.join(cycle)}"
+
+
+def test_the_cycle_check_finds_a_lazy_cycle():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a", "b", "c", "a"]
+
+
+def test_the_simulator_does_not_import_the_orbslam3_clients():
+    clients = ("rovlib.orbslam3", "rovlib.orbslam3_mono")
+    offenders = {module: sorted(targets.intersection(clients))
+                 for module, targets in import_graph().items()
+                 if is_simulator(module) and targets.intersection(clients)}
+    assert not offenders, f"the simulator imports an ORB-SLAM3 client: {offenders}"
