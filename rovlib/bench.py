@@ -23,7 +23,7 @@ import platform
 
 import numpy as np
 
-from rovlib import loop, motion, pipeline, sources
+from rovlib import config, loop, motion, pipeline, sources
 from rovlib.errors import RovlibError
 from rovlib import missions
 from rovlib.sim import recording
@@ -42,7 +42,8 @@ def flight(frames: int, scenario: str = "survey", speed: float = 0.15, seed: int
     """``frames`` rendered frames of ``scenario`` at the loop's 5 Hz, with their camera."""
     camera = recording.build_camera(recording.Rig(), seed)
     s = missions.scenario(scenario, speed)
-    return camera, list(recording.fly(s, duration=(frames - 1) * 0.2, camera=camera, seed=seed))
+    duration = (frames - 1) * config.LOOP_PERIOD_S
+    return camera, list(recording.fly(s, duration=duration, camera=camera, seed=seed))
 
 
 def run(frames: int = 100, scenario: str = "survey", configs: dict | None = None,

@@ -195,7 +195,7 @@ def _build_parser() -> argparse.ArgumentParser:
                           help="forward speed of the scenario, m/s (default %(default)s)")
     simulate.add_argument("--rate", type=float, default=config.FRAME_RATE_HZ,
                           help="frames per second (default %(default)s)")
-    simulate.add_argument("--baseline", type=float, default=0.10,
+    simulate.add_argument("--baseline", type=float, default=config.STEREO_BASELINE_M,
                           help="stereo baseline, m (default %(default)s)")
     simulate.add_argument("--tilt-deg", type=float, default=0.0,
                           help="camera tilt forward, degrees (default %(default)s)")
@@ -356,7 +356,8 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--duration", type=float, metavar="S", help="seconds (default: the "
                       "scenario's own length)")
     live.add_argument("--log", required=True, metavar="CSV", help="run log to write (.csv)")
-    live.add_argument("--period", type=float, default=0.2, help="loop period, s (default 0.2)")
+    live.add_argument("--period", type=float, default=config.LOOP_PERIOD_S,
+                      help="loop period, s (default %(default)s)")
     live.add_argument("--config", choices=("fast", "fast-gyro", "paper"), default="fast",
                       help="fast: rovlib's pipeline and the fuzzy lookup surface; fast-gyro: the "
                            "same with the rotation from the vehicle's gyro (its inertial "

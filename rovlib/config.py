@@ -27,5 +27,8 @@ FIG8_BASELINE_M = 0.300
 FIG8_SPEED_M_S = 0.5
 FRAME_RATE_HZ = 5.0
 
-# §2.4: one loop of the method takes less than 200 ms.
-LOOP_PERIOD_S = 0.2
+# §2.4: one loop of the method takes less than 200 ms: the loop runs once a frame.
+LOOP_PERIOD_S = 1.0 / FRAME_RATE_HZ  # 0.2 s (the same float as the literal 0.2)
+
+# rovlib's simulated rig; the paper does not give its pool rig's baseline (docs/design.md, § Camera).
+STEREO_BASELINE_M = 0.10

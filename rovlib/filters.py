@@ -23,10 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from rovlib import config
 from rovlib.errors import RovlibError, require_positive
 
 MM2 = 1e-6  # (mm)^2 in m^2
-PAPER_DT_S = 0.2  # the loop period the paper's Q is given for
+PAPER_DT_S = config.LOOP_PERIOD_S  # the loop period the paper's Q is given for
 
 
 @dataclass(frozen=True)

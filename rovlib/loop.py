@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 from tqdm.auto import tqdm
 
-from rovlib import control, filters, fuzzy, motion, pipeline, rovlib_control
+from rovlib import config, control, filters, fuzzy, motion, pipeline, rovlib_control
 from rovlib.allocation import LAYOUTS
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.geometry import mount_rotation
@@ -106,7 +106,7 @@ class LoopSettings:
     rendering: fast, for tuning); ``fuzzy="skfuzzy"`` evaluates scikit-fuzzy live each loop
     (the paper's way) instead of the lookup surface."""
 
-    period_s: float = 0.2
+    period_s: float = config.LOOP_PERIOD_S
     measurement: str = "stereo"  # or "truth"
     method: str = "stereo"  # a VISION_METHODS or PEER_METHODS name
     vehicle: str = "videoray"  # its thruster layout, a rovlib.allocation.LAYOUTS name

@@ -67,7 +67,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rovlib import control, fuzzy
+from rovlib import config, control, fuzzy
 from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
 
 PRESETS = ("paper", "rovlib")
@@ -159,7 +159,7 @@ FUZZY_SLOPE = 1.3
 VISION_TURN_LIMIT_DEG_S = 50.0
 
 
-def derived_gains(model, dt: float = 0.2, overrides: dict | None = None) -> Gains:
+def derived_gains(model, dt: float = config.LOOP_PERIOD_S, overrides: dict | None = None) -> Gains:
     """The rovlib preset's gains from a plant model (``rovlib.vehicle_model.VehicleModel``) for
     a loop of period ``dt``: the closed loops of ``DESIGN`` placed on the model's axes (see
     ``DESIGN``), slowed for the axis's delay (thruster lag + dt), the fuzzy maps' output factors

@@ -149,7 +149,8 @@ class SimulatedSource(StereoSource):
     simulation, not a lost frame.
     """
 
-    def __init__(self, camera, pose: Callable[[], np.ndarray], period_s: float = 0.2,
+    def __init__(self, camera, pose: Callable[[], np.ndarray],
+                 period_s: float = config.LOOP_PERIOD_S,
                  clock: Callable[[], float] | None = None,
                  twist: Callable[[], np.ndarray] | None = None):
         super().__init__()

@@ -18,7 +18,7 @@ from joblib import Parallel, delayed
 
 import numpy as np
 
-from rovlib import cache, control, fuzzy, loop
+from rovlib import cache, config, control, fuzzy, loop
 from rovlib.errors import RovlibError
 from rovlib.sim import vehicle as simulated_hull
 from rovlib.missions import Scenario
@@ -46,7 +46,8 @@ def step_scenario(controller: str, duration: float = 40.0) -> Scenario:
 
 
 def step_response(controller: str, factors=None, duration: float = 40.0, seed: int = 0,
-                  preset: str = "paper", gains: dict | None = None, period_s: float = 0.2):
+                  preset: str = "paper", gains: dict | None = None,
+                  period_s: float = config.LOOP_PERIOD_S):
     """(log, IAE) of a step of ``controller`` with scaling ``factors`` (ke, kd, ku) or the paper's;
     ``preset="rovlib"`` flies rovlib's controllers (``rovlib.rovlib_control``) with ``gains``."""
     settings = loop.LoopSettings(measurement="truth", seed=seed, controller=preset,

@@ -20,6 +20,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from rovlib import config
 from rovlib.errors import RovlibError
 from rovlib.pipeline import DESCRIPTOR, PipelineConfig, VisionPipeline
 
@@ -31,8 +32,8 @@ REPROJECTION_PX = 2.0
 class StereoOdometry(VisionPipeline):
     """``process(left, right)`` -> ``Estimate``, as ``VisionPipeline``, by keyframe PnP."""
 
-    def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR, rate_hz: float = 5.0,
-                 rekey_inliers: int = REKEY_INLIERS):
+    def __init__(self, calibration, settings: PipelineConfig = DESCRIPTOR,
+                 rate_hz: float = config.FRAME_RATE_HZ, rekey_inliers: int = REKEY_INLIERS):
         if settings.tracker != "descriptor":  # keyframe matching needs every frame's descriptors
             raise RovlibError(f"stereo VO needs the descriptor tracker, got {settings.tracker!r} "
                               f"(use pipeline.DESCRIPTOR)")

@@ -249,7 +249,9 @@ def camera_twist(nu, mount: Mount = Mount()) -> CameraTwist:
                        omega=R_bc.T @ omega_b)
 
 
-def simulated_calibration(baseline: float = 0.10, image_size: tuple[int, int] = (768, 576),
+def simulated_calibration(baseline: float = config.STEREO_BASELINE_M,
+                          image_size: tuple[int, int] = (config.IMAGE_WIDTH_PX,
+                                                         config.IMAGE_HEIGHT_PX),
                           focal_px: float | None = None, distortion: float = 1.0,
                           misalignment: float = 1.0) -> StereoCalibration:
     """A consistent, rectified calibration of a simulated rig like the paper's.

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rovlib import config
 from rovlib.calibration import board_points
 from rovlib.errors import RovlibError
 
@@ -54,7 +55,7 @@ def example_rig() -> StereoRig:
     D2 = np.array([[-0.26, 0.09, -0.0006, 0.0004, -0.01]])
     R = cv2.Rodrigues(np.radians([0.4, -0.7, 0.3]))[0]
     T = np.array([[-0.120], [0.0015], [0.002]])
-    return StereoRig((768, 576), K1, D1, K2, D2, R, T)
+    return StereoRig((config.IMAGE_WIDTH_PX, config.IMAGE_HEIGHT_PX), K1, D1, K2, D2, R, T)
 
 
 def board_poses(count: int, rng: np.random.Generator, pattern=(9, 6), square=0.03,

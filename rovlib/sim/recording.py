@@ -75,7 +75,7 @@ class Rig:
     simulated condition (``rovlib.sim.conditions``: a name such as ``"relief"`` or
     ``"relief+blur-10ms"``, or a ``Condition``; ``"pool"`` changes nothing)."""
 
-    baseline_m: float = 0.10
+    baseline_m: float = config.STEREO_BASELINE_M
     tilt_rad: float = 0.0
     water: str = "pool"
     lasers: bool = False
