@@ -1,4 +1,5 @@
-"""Mutation testing of rovlib on a fixed, seeded sample of Cosmic Ray's mutants (issue 14).
+"""Mutation testing of rovlib on a fixed, seeded sample of Cosmic Ray's mutants
+(docs/testing.md, § Test strength).
 
     python mutation/run.py run [--modules motion,fuzzy] [--label before] [--out FILE]
     python mutation/run.py sample      # draw mutation/sample.txt anew (changes what is measured)
@@ -142,7 +143,7 @@ def test_command(module_cfg) -> list[str]:
 def cmd_sample(args):
     cfg = load_config()
     lines = [
-        "# Mutants sampled for mutation testing (issue 14); written by `python mutation/run.py sample`.",
+        "# Mutants sampled for mutation testing; written by `python mutation/run.py sample`.",
         f"# seed {cfg['seed']}, {cfg['per_module']} per module, Cosmic Ray's core operators.",
         "# Per module: '# module NAME PATH sha256=... total=N'; then one mutant a line:",
         "# id (path:operator:occurrence) <TAB> line <TAB> original line <TAB> mutated line",

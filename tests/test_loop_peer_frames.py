@@ -1,6 +1,6 @@
-"""The loop's side of the monocular SLAM peers (issue 15): frames between loops and the
-initialisation phase, checked with a stand-in method against the simulated vehicle's own clock
-and inertial unit (no rendering, no peer process)."""
+"""The loop's side of the monocular SLAM peers (``rovlib.orbslam3_mono``): frames between loops
+and the initialisation phase, checked with a stand-in method against the simulated vehicle's own
+clock and inertial unit (no rendering, no peer process)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,5 @@
-"""The real ORB-SLAM3 as an external peer (issue 15): vocabulary, settings, the pipe, the estimates.
+"""The real ORB-SLAM3 as an external peer (docs/design.md, § Methods): vocabulary, settings, the
+pipe, the estimates.
 
 The vocabulary and settings tests check the files against the rules of ORB-SLAM3's own readers
 (Thirdparty/DBoW2 ``TemplatedVocabulary::loadFromTextFile`` and ``transform``, FORB.cpp;
@@ -496,7 +497,7 @@ def test_a_skipped_frame_is_one_longer_interval_as_the_loop_sets_dt(vocabulary, 
     assert np.allclose(surge_after_gap, true, atol=0.01)
 
 
-# --- in the closed loop: the column orbslam3-stereo (issue 15, phase 2) -------------------------
+# --- in the closed loop: the column orbslam3-stereo ---------------------------------------------
 
 def peer_settings(vocabulary, **changes):
     import dataclasses

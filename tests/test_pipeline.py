@@ -331,8 +331,9 @@ def test_lk_patch_correlation_is_the_correlation_coefficient_of_cv2():
 
 @pytest.mark.slow
 def test_fast_flags_noise_and_blank_frames_after_good_ones_invalid(windows, camera):
-    # issue 16: LK converges somewhere on noise too; a noise pair right after good frames got a
-    # valid distance (0.47 m) from the stereo LK started at the last disparities
+    # found on the operating envelope (docs/design.md, § Out of sample): LK converges somewhere
+    # on noise too; a noise pair right after good frames got a valid distance (0.47 m) from the
+    # stereo LK started at the last disparities
     rng = np.random.default_rng(11)
     vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
     frames = windows["survey"]
@@ -350,9 +351,9 @@ def test_fast_flags_noise_and_blank_frames_after_good_ones_invalid(windows, came
 
 
 def test_fast_holds_at_close_range_against_the_rendered_truth(camera):
-    # the envelope's closest cell (issue 16): 0.2 m at 0.2 m/s, ~170 px of image motion a frame,
-    # the right camera sees under half of the left image; before: 1 in 8 intervals lost and the
-    # surge error 9.6 / 26 mm/s (median / p90) over 40 intervals
+    # the envelope's closest cell (docs/design.md, § Out of sample): 0.2 m at 0.2 m/s, ~170 px
+    # of image motion a frame, the right camera sees under half of the left image; before: 1 in
+    # 8 intervals lost and the surge error 9.6 / 26 mm/s (median / p90) over 40 intervals
     flight = recording.fly_window(missions.envelope(0.2, 0.2), 5.0, 7, camera=camera)
     truth = recording.truth_rows(flight)
     vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
@@ -373,9 +374,10 @@ def _surge_errors(flight, settings, calibration):
 
 
 def test_fast_follows_a_right_camera_that_fires_late():
-    # issue 16: with the right frame 10 ms late the bottom has moved ~3 px along the rows
-    # between the two exposures (0.2 m/s at 0.45 m); the same-row test rejected every LK match
-    # and the row search found wrong ones: 8 % of the intervals valid, all of them ~200 mm/s off
+    # an envelope cell (docs/design.md, § Out of sample): with the right frame 10 ms late the
+    # bottom has moved ~3 px along the rows between the two exposures (0.2 m/s at 0.45 m); the
+    # same-row test rejected every LK match and the row search found wrong ones: 8 % of the
+    # intervals valid, all of them ~200 mm/s off
     camera = recording.build_camera(recording.Rig(condition="skew-10ms"))
     flight = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 6, camera=camera)
     estimates, surge = _surge_errors(flight, pipeline.FAST, camera.calibration)
@@ -406,9 +408,10 @@ def test_phase_correlation_finds_a_known_row_shift(camera):
 
 @pytest.mark.slow
 def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
-    # issue 16: close to a rocky bottom the right camera sees under half of the left image; the
-    # disparity plane of the matched points gave the rest depths off by centimetres on the
-    # rocks, and the surge error was 3.3 / 7.2 mm/s (median / p90) over the envelope cell
+    # an envelope cell (docs/design.md, § Out of sample): close to a rocky bottom the right
+    # camera sees under half of the left image; the disparity plane of the matched points gave
+    # the rest depths off by centimetres on the rocks, and the surge error was 3.3 / 7.2 mm/s
+    # (median / p90) over the envelope cell
     camera = recording.build_camera(recording.Rig(condition="relief"))
     flight = recording.fly_window(missions.envelope(0.2, 0.2), 5.0, 9, camera=camera)
     estimates, surge = _surge_errors(flight, pipeline.FAST, camera.calibration)

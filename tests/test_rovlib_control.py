@@ -1,5 +1,6 @@
-"""The rovlib controller preset (issue 17) against independent truth: hand-computed fuzzy
-outputs, finite differences, exact integrals, and the simulated vehicle's true state."""
+"""The rovlib controller preset (``rovlib.rovlib_control``; docs/design.md, § Methods) against
+independent truth: hand-computed fuzzy outputs, finite differences, exact integrals, and the
+simulated vehicle's true state."""
 
 import math
 
@@ -88,7 +89,7 @@ def test_rovlib_preset_holds_surge_and_heading_on_the_true_state():
     heading_error = (log["heading_deg"][late] + 180) % 360 - 180  # setpoint 0
     # the paper's PD leaves ~ -17 mm/s here (drag offset) and swings the heading by ~1.7 deg RMS
     assert abs(surge_error.mean()) < 0.005 and surge_error.std() < 0.005
-    assert np.sqrt(np.mean(heading_error ** 2)) < 0.5  # issue 17: <= 0.5 deg after settling
+    assert np.sqrt(np.mean(heading_error ** 2)) < 0.5  # the preset's aim: <= 0.5 deg after settling
     assert np.all(np.isfinite(log["yaw_command"])) and np.all(np.isfinite(log["surge_command"]))
 
 
