@@ -14,10 +14,8 @@ yields the results as they finish, in any order, so that the caller keeps each o
 
 In a worker process (``n_jobs`` other than 1, or any Dask worker) OpenCV runs on one thread
 (``in_one_thread``): the processes already keep the cores busy, and OpenCV's own threads on top
-of them cost CPU time (measured here, one 20 s flight a column on an idle machine: 10-22 % less
-CPU per loop on one thread, e.g. the paper's configuration 116 -> 105 ms; an 8-flight campaign on
-two workers 35.6 -> 34.9 s, the same IAEs). A run in this process (``n_jobs=1``) leaves OpenCV
-as it is.
+of them cost CPU time (measured: docs/design.md, § Campaigns). A run in this process
+(``n_jobs=1``) leaves OpenCV as it is.
 
 On Dask every task is one ``client.submit(..., pure=False)`` (two equal tasks are two runs, never
 merged into one), retried ``RETRIES`` times if it raises, and gathered with ``as_completed``. A
@@ -141,8 +139,8 @@ def connect(scheduler: str, jobs: int = 1):
 
         # distributed's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536 (to hand freed
         # memory back to the OS); a flight allocates and frees image-sized arrays every loop, and
-        # with it set ran at half speed here (one 60 s flight: 17.4 s wall / 23.8 s CPU in a
-        # worker, 8.6 / 11.5 in-process; unset, 9.6-10.9 s). None unsets it (distributed.nanny).
+        # with it set runs at half speed (docs/design.md § Campaigns). None unsets it
+        # (distributed.nanny).
         with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
                 distributed.LocalCluster(
                 n_workers=effective_n_jobs(jobs), threads_per_worker=1, processes=True,

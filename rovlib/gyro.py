@@ -22,7 +22,7 @@ GATE = 16.3  # chi-square, 3 degrees of freedom, 0.999: a gyro-vision gap beyond
 # Learned only while turning slower than this (rad/s, ~3 °/s): the flow's linear model (eq. 13
 # over a finite interval) and a late right camera's depths err with the turn, and vision's rates
 # with them; a bias learned there would carry that error into every later interval
-# (development split, 0.25 m turning at up to 30 °/s: surge error median 0.5 -> 1.7 mm/s)
+# (docs/design.md § Out of sample, the gyro's bias learned)
 STEADY_RAD_S = 0.05
 
 

@@ -157,30 +157,14 @@ class PipelineConfig:
 
 PAPER = PipelineConfig(distance_range_m=None, adaptive_range=False, jacobian="current")
 DESCRIPTOR = PipelineConfig()
-# LK tracking: ~150 points suffice for six unknowns, and every point costs LK time twice.
-# Close to the bottom (0.2 m: ~170 px of image motion a frame, the right camera sees under half
-# of the left image) the larger LK window and the plane's depths took the surge error of the
-# envelope cell 0.2 m, 0.2 m/s from 9.6/26 to 2.9/9.9 mm/s (median/p90) and its valid share from
-# 92 % to 100 %; from 0.3 m on neither changes an estimate. CLAHE (enhanced at half
-# resolution, ~1 ms) gives LK local contrast where the lamps' hot spots, sand or a dim pool floor
-# leave little: envelope study (26 frames a cell, 0.2 m/s), surge error median/p90 before -> after:
-# pool 0.2 m 2.8/9.9 -> 0.9/3.0 mm/s, relief 0.2 m 4.1/12 -> 3.5/7.2, lamps 15/29 -> 4.1/7.7 (valid
-# but wrong 36 % -> 0), sand 0 % valid -> 100 % at 2.1/4.2, tiles 32 % -> 84 % valid; rovlib bench,
-# 200 survey pairs: loop median 7.0 -> 8.4 ms, surge error 1.01/2.48 -> 0.62/1.56 mm/s. The
-# common row offset (up to 8 px) took the right camera firing 10 / 20 ms late from 8 / 16 % of the
-# intervals valid (all wrong) to 100 % at 0.45 / 0.50 mm/s median (envelope cells at 0.45 m); the
-# flat-bottom rule for the plane's depths relief 0.2 m from 3.3/7.2 to 1.3/3.0 mm/s. The test of the
-# twist's own standard error (max_speed_std, 10 mm/s) took the valid-but-wrong intervals of relief
-# 0.2 m at 0.3 m/s from 12 % to 0 (valid 92 -> 72 %); no cell of the 42-cell study has one now.
-# Out of sample (docs/design.md § Out of sample: the development split, 60 intervals a cell,
-# measured one option at a time; results/outofsample.md): the search range from the calibration
-# (None: the whole row, then about the last bottom) instead of 0.15-1.2 m took the cells at 1.5
-# and 2 m from 23 and 0 % valid to 98 and 72 %; the row refinement of LK's disparities (1.1 ->
-# 0.2 px at 0.2 m) lets the plane stand in for stereo over a flat floor close up; the guess from
-# the images' shift, the check of LK against its prediction, the distance from the twist's
-# consensus, the tilt-rate test and the distance-jump test remove most valid-but-wrong
-# intervals of a pool's grid and of a strip of points. Mean valid share over the twelve cells
-# 45 -> 80 %; the cells close up stay short of it (the surge-pitch ambiguity, see FAST_GYRO).
+# fast: LK tracking of ~150 points (enough for six unknowns; every point costs LK time twice) on
+# CLAHE-enhanced half-resolution images (local contrast under lamps, over sand or a dim floor); a
+# larger LK window and the plane's depths close to the bottom, where the right camera sees under
+# half of the left image; a common row offset for a right camera that fires late; the twist's own
+# standard error as a validity test; no fixed depth range, LK's disparities refined along the row,
+# the images' shift as LK's guess, the distance from the twist's consensus, and the tilt-rate and
+# distance-jump tests against valid-but-wrong intervals. Each option's measured effect: the
+# envelope study, docs/design.md § Methods; the development split, docs/design.md § Out of sample.
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
                           klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0,
                           max_speed_std=0.01, distance_range_m=None, shift_guess=True,
@@ -561,8 +545,8 @@ class VisionPipeline:
         lap("enhance")
         small_left = self._half.remap(half_left, 0)
         # left to right on the images as they are: each camera's CLAHE maps its own tiles, which
-        # the other view frames differently, and that bias in the disparity doubled the distance
-        # error (7 -> 12 um over a variable-distance run); in time, one camera, it is harmless
+        # the other view frames differently, and that biases the disparity (docs/design.md
+        # § Methods); in time, one camera, it is harmless
         plain_left = small_left if s.enhancement == "none" else self._half.remap(reduced[0], 0)
         plain_right = self._half.remap(reduced[1], 1)
         lap("rectify")
