@@ -1,7 +1,11 @@
-"""The paper's comparison methods as honest, named analogues (paper §3, Tables 2–6).
+"""The paper's comparison methods as named analogues built in rovlib (paper §3, Tables 2–6).
 
-ORB-SLAM itself (C++, GPLv3) is not shipped; each analogue here is the standard technique a
-practitioner would pick for the same sensor set, behind the same interface as the stereo method
-(``rovlib.pipeline.VisionPipeline.process`` -> ``Estimate``), so it feeds the same filters and
-controllers.
+Each is the standard technique a practitioner would pick for the same sensor set: monocular
+odometry on a flat bottom (``mono``) scaled by two laser dots (``laser_mono``, the paper's "SLAM
+lasers") or by an inertial scale filter (``imu_mono`` with ``inertial``, "SLAM IMU"), and
+keyframe stereo PnP (``stereo_vo``, the analogue of "SLAM stereo"). Each is a
+``rovlib.pipeline.VisionPipeline`` (``process`` -> ``Estimate``), so it feeds the same filters
+and controllers as the stereo method. The real ORB-SLAM3 (GPL-3.0) is not imported by rovlib:
+it runs as an external peer process (``rovlib.orbslam3``, ``rovlib.orbslam3_mono``,
+``peers/orbslam3/``), the orbslam3-* columns beside these.
 """
