@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
+from rovlib import calibration_io
 from rovlib.errors import RovlibError
 from rovlib.geometry import mount_rotation
 from rovlib.rig import Mount
@@ -135,7 +136,7 @@ def test_simulated_calibration_is_consistent(calibration, tmp_path):
     p_l, p_r = c.K1 @ x_l, c.K2 @ x_r
     assert abs(p_r @ c.F @ p_l) < 1e-9
     c.save(tmp_path / "calib.yaml")
-    loaded = type(c).load(tmp_path / "calib.yaml")
+    loaded = calibration_io.load(tmp_path / "calib.yaml")
     assert np.allclose(loaded.P2, c.P2) and loaded.image_size == c.image_size
 
 
