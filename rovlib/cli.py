@@ -195,7 +195,7 @@ def _build_parser() -> argparse.ArgumentParser:
                           help="forward speed of the scenario, m/s (default %(default)s)")
     simulate.add_argument("--rate", type=float, default=config.FRAME_RATE_HZ,
                           help="frames per second (default %(default)s)")
-    simulate.add_argument("--baseline", type=float, default=0.10,
+    simulate.add_argument("--baseline", type=float, default=config.STEREO_BASELINE_M,
                           help="stereo baseline, m (default %(default)s)")
     simulate.add_argument("--tilt-deg", type=float, default=0.0,
                           help="camera tilt forward, degrees (default %(default)s)")
@@ -356,7 +356,8 @@ def _build_parser() -> argparse.ArgumentParser:
     live.add_argument("--duration", type=float, metavar="S", help="seconds (default: the "
                       "scenario's own length)")
     live.add_argument("--log", required=True, metavar="CSV", help="run log to write (.csv)")
-    live.add_argument("--period", type=float, default=0.2, help="loop period, s (default 0.2)")
+    live.add_argument("--period", type=float, default=config.LOOP_PERIOD_S,
+                      help="loop period, s (default %(default)s)")
     live.add_argument("--config", choices=("fast", "fast-gyro", "paper"), default="fast",
                       help="fast: rovlib's pipeline and the fuzzy lookup surface; fast-gyro: the "
                            "same with the rotation from the vehicle's gyro (its inertial "
@@ -660,8 +661,8 @@ def _run_odometry(args: argparse.Namespace) -> int:
 
 def _folder_odometry(args, settings):
     """``rovlib odometry`` on two image folders at a fixed --rate (rows, pairs)."""
-    from rovlib import odometry
-    from rovlib.calibration import StereoCalibration, pair_files
+    from rovlib import calibration_io, odometry
+    from rovlib.calibration import pair_files
     from rovlib.images import numbering_gap
 
     for option in ("left", "right", "calib"):
@@ -669,7 +670,7 @@ def _folder_odometry(args, settings):
             raise RovlibError(f"--{option} is required with --left/--right (or give --bag or "
                               f"--dataset)")
     rate = args.rate or config.FRAME_RATE_HZ
-    calibration = StereoCalibration.load(args.calib)
+    calibration = calibration_io.load(args.calib)
     pairs = pair_files(args.left, args.right)
     if len(pairs) < 2:
         raise RovlibError(f"{len(pairs)} stereo pair: odometry needs at least two")
@@ -720,9 +721,9 @@ def _sequence(args):
         from rovlib import tables
 
         tables.check_csv_path(args.truth_out, "truth file")
-    from rovlib.calibration import StereoCalibration
+    from rovlib import calibration_io
 
-    calibration = StereoCalibration.load(args.calib) if args.calib else None
+    calibration = calibration_io.load(args.calib) if args.calib else None
     if args.bag:
         from rovlib import bags
 
@@ -794,11 +795,11 @@ def _run_experiment(args: argparse.Namespace) -> int:
 
 
 def _run_cache(args: argparse.Namespace) -> int:
-    from rovlib import cache, experiments
+    from rovlib import cache
 
     if args.other_code and args.action != "clear":
         raise RovlibError("--other-code goes with clear")
-    code = experiments.code_version()
+    code = cache.code_version()
     where = cache.folder()
     if where is None:
         print(f"the result cache is off ({cache.ENVIRONMENT}={os.environ[cache.ENVIRONMENT]})")
@@ -944,14 +945,13 @@ def _run_live(args: argparse.Namespace) -> int:
 def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     """The loop on a recording or two cameras, with a vehicle that sends nothing or a vehicle
     on MAVLink (``--vehicle``; it sends commands only with ``--arm``)."""
-    from rovlib import loop, sources, vehicles
-    from rovlib.calibration import StereoCalibration
+    from rovlib import calibration_io, loop, sources, vehicles
 
     if args.recording and args.cameras:
         raise RovlibError("give --recording or --cameras, not both")
     if not args.calib:
         raise RovlibError("--recording and --cameras need the rig's --calib file")
-    calibration = StereoCalibration.load(args.calib)
+    calibration = calibration_io.load(args.calib)
     settings = loop.with_peer_vocabulary(settings.check())  # before a camera is opened
     vehicle = vehicles.DryRunVehicle(settings.vehicle)
     if args.vehicle:  # before the cameras: no heartbeat, no run

@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 from tqdm.auto import tqdm
 
-from rovlib import control, filters, fuzzy, motion, pipeline, rovlib_control
+from rovlib import config, control, filters, fuzzy, motion, pipeline, rovlib_control
 from rovlib.allocation import LAYOUTS
 from rovlib.errors import RovlibError, require_non_negative, require_positive
 from rovlib.geometry import mount_rotation
@@ -106,7 +106,7 @@ class LoopSettings:
     rendering: fast, for tuning); ``fuzzy="skfuzzy"`` evaluates scikit-fuzzy live each loop
     (the paper's way) instead of the lookup surface."""
 
-    period_s: float = 0.2
+    period_s: float = config.LOOP_PERIOD_S
     measurement: str = "stereo"  # or "truth"
     method: str = "stereo"  # a VISION_METHODS or PEER_METHODS name
     vehicle: str = "videoray"  # its thruster layout, a rovlib.allocation.LAYOUTS name
@@ -607,14 +607,17 @@ def vision_method(settings: LoopSettings, calibration, mount: Mount | None = Non
 
 def with_peer_vocabulary(settings: LoopSettings) -> LoopSettings:
     """``settings`` with ORB-SLAM3's vocabulary resolved when its method needs one and has none:
-    the project's own, built from ``rovlib.sim.vocabulary_frames`` and cached under
-    ``build/peers/``. Without the peer's environment: a ``RovlibError`` naming ``make peers``."""
+    the project's own, built by the peer (``rovlib.orbslam3.peer_vocabulary``) from
+    ``rovlib.sim.vocabulary_frames.training_images`` and cached under ``build/peers/``. Without
+    the peer's environment: a ``RovlibError`` naming ``make peers``."""
     if settings.method not in PEER_METHODS or settings.measurement != "stereo" or \
             settings.vocabulary:
         return settings
-    from rovlib.sim.vocabulary_frames import peer_vocabulary
+    from rovlib import orbslam3
+    from rovlib.sim.vocabulary_frames import training_images
 
-    return dataclasses.replace(settings, vocabulary=str(peer_vocabulary()))
+    return dataclasses.replace(settings,
+                               vocabulary=str(orbslam3.peer_vocabulary(training_images)))
 
 
 @dataclass
