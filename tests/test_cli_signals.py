@@ -23,10 +23,19 @@ pytestmark = pytest.mark.slow  # each test here takes over 3 s under make test
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _as_a_terminal_does():
+    """In the child before it runs: SIGINT and SIGTERM at their defaults and unblocked, as in a
+    shell's foreground job, whatever the test process's own threads and libraries set."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def start(args, cwd):
     return subprocess.Popen([sys.executable, "-m", "rovlib", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=cwd,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            cwd=cwd, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            preexec_fn=_as_a_terminal_does)
 
 
 def rows(path: Path) -> int:
