@@ -143,6 +143,10 @@ class PipelineConfig:
     # klt: a distance that changed by more than this share since the last frame is invalid, and
     # the stereo matches are searched afresh (0: no test)
     max_distance_jump: float = 0.0
+    # klt: a distance whose standard error (``BottomPlane.distance_std``) exceeds this share of
+    # it is not valid (0: no test): the plane through a few points in one corner of the view has
+    # a tilt the points hardly tell, and the axis meets it far from them
+    max_distance_std: float = 0.0
     # klt: new points only where the last frame's disparity plane says the right camera sees
     # them (``_stereo_visible``), packed as densely as the whole image would be
     stereo_detect: bool = False
@@ -162,14 +166,15 @@ DESCRIPTOR = PipelineConfig()
 # larger LK window and the plane's depths close to the bottom, where the right camera sees under
 # half of the left image; a common row offset for a right camera that fires late; the twist's own
 # standard error as a validity test; no fixed depth range, LK's disparities refined along the row,
-# the images' shift as LK's guess, the distance from the twist's consensus, and the tilt-rate and
-# distance-jump tests against valid-but-wrong intervals. Each option's measured effect: the
+# the images' shift as LK's guess, the distance from the twist's consensus, and the tilt-rate,
+# distance-jump and distance-uncertainty tests against valid-but-wrong intervals (a standard error
+# of 1 % keeps a distance within the 2 % the distance controller is scored by, at 2 sigma). Each option's measured effect: the
 # envelope study, docs/design.md § Methods; the development split, docs/design.md § Out of sample.
 TRACKING = PipelineConfig(tracker="klt", enhancement="clahe", max_features=150,
                           klt_fast_window=31, plane_depth=True, max_row_offset_px=8.0,
                           max_speed_std=0.01, distance_range_m=None, shift_guess=True,
                           refine_stereo=True, consensus_distance=True, max_tilt_rate=0.5,
-                          max_distance_jump=0.15)
+                          max_distance_jump=0.15, max_distance_std=0.01)
 FAST = TRACKING
 # The gyro's standard error over one 0.2 s interval: a residual turn-on bias of 0.2 °/s and a noise
 # density of 0.03 °/s/√Hz (the low-cost MEMS gyro assumed by rovlib.sim.sensors.InertialUnit; a
@@ -662,6 +667,12 @@ class VisionPipeline:
         if distance is None:
             distance, altitude, distance_ok = self._distance(xyz[matched])
         jumped = False
+        # Development split, 0.25 m turning with the right camera 10 ms late: the distances 2-95 %
+        # off had a standard error over 1 % (11 of 12), against 6 of 1471 right ones
+        # (docs/design.md § Out of sample). Such a distance is not valid, nor the next frame's
+        # reference for the jump test; the twist, whose depths are the points' own, stands.
+        uncertain = distance_ok and s.max_distance_std > 0 and \
+            self._bottom.distance_std > s.max_distance_std * distance
         if s.max_distance_jump > 0 and distance_ok:
             last = self._last_distance
             if last is not None and abs(distance - last) > s.max_distance_jump * last:
@@ -670,10 +681,17 @@ class VisionPipeline:
                 # comes out 25-100 % long, the twist scaled with it, both self-consistent. The
                 # bottom does not move by that much in one frame: this frame says nothing, and the
                 # next searches its rows afresh (no disparity is carried over) and is believed.
+                # Tested before the uncertainty below: a far-off distance may be such a lock,
+                # and only a fresh search ends it.
                 jumped = True
                 valid, distance_ok = False, False
                 reason = f"distance jumped from {last:.3f} to {distance:.3f} m"
-            self._last_distance = None if jumped else distance
+            if jumped:
+                self._last_distance = None
+            elif not uncertain:
+                self._last_distance = distance
+        if uncertain and distance_ok:
+            distance_ok = False
         if valid and self._bias is not None and alone[0] is not None:
             self._bias.update(self._gyro, *alone)
         # The prediction keeps the last valid twist through a few lost frames: the vehicle does

@@ -261,3 +261,18 @@ def test_sensor_only_needs_a_vehicle_and_refuses_arm(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1
         assert not (tmp_path / "x.csv").exists()
+
+
+def test_a_plane_through_one_corner_says_its_distance_is_uncertain():
+    # Monte Carlo truth for fast's distance test (pipeline.PipelineConfig.max_distance_std): 30
+    # points in a 2 x 2 cm corner of the view 0.25 m below, 1 mm of depth noise each; the axis
+    # meets the fitted plane ~15 cm from them, through a tilt the points hardly tell
+    rng = np.random.default_rng(12)
+    xy = rng.uniform(0.10, 0.12, (30, 2))
+    fits = [pipeline.bottom_plane(np.column_stack([xy, 0.25 + rng.normal(0, 1e-3, 30)]))
+            for _ in range(300)]
+    errors = np.array([f.distance - 0.25 for f in fits])
+    stds = np.array([f.distance_std for f in fits])
+    assert np.median(stds) == pytest.approx(np.std(errors), rel=0.2)
+    assert np.mean(stds > 0.01 * 0.25) > 0.95  # fast would take almost none of them
+    assert np.mean(np.abs(errors) > 0.02 * 0.25) > 0.2  # and many of them are wrong
