@@ -19,11 +19,13 @@ import numpy as np
 
 MEMORY_FRAMES = 300  # the bias estimate forgets with a time constant of 300 intervals (60 s)
 GATE = 16.3  # chi-square, 3 degrees of freedom, 0.999: a gyro-vision gap beyond it is not bias
-# Learned only while turning slower than this (rad/s, ~3 °/s): the flow's linear model (eq. 13
+# Learned only while turning slower than this (rad/s, ~9 °/s): the flow's linear model (eq. 13
 # over a finite interval) and a late right camera's depths err with the turn, and vision's rates
-# with them; a bias learned there would carry that error into every later interval
-# (docs/design.md § Out of sample, the gyro's bias learned)
-STEADY_RAD_S = 0.05
+# with them; a bias learned there would carry that error into every later interval. At 0.05 rad/s
+# (3 °/s) the 2° roll and pitch wobble of a steady flight already crossed the limit, and a sweeping
+# turn left the bias learned too seldom where it matters most, far from the bottom (docs/design.md
+# § Out of sample, the gyro's bias learned)
+STEADY_RAD_S = 0.15
 
 
 class GyroBias:
