@@ -158,9 +158,9 @@ campaign: $(STAMP) $(PEERS_STAMP)
 	ROVLIB_SEEDS=5 $(EXECUTE) notebooks/07_comparison_methods.ipynb
 	@echo "five seeds flown: build/executed/07_comparison_methods.ipynb; flights in build/campaign/flights.csv"
 
-# Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/figures_check.py).
+# Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/studies/figures_check.py).
 check-figures: $(STAMP)
-	$(BIN)/python -m rovlib.figures_check --redrawn-since build/reproduce.started
+	$(BIN)/python -m rovlib.studies.figures_check --redrawn-since build/reproduce.started
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=notebooks

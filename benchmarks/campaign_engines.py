@@ -3,9 +3,9 @@
     python benchmarks/campaign_engines.py [--tables 2,3,4,5] [--seeds 3] [--duration S]
         [--method stereo-fast] [--rounds 1] [--json out.json]
 
-Engines (``rovlib.engine``): ``--jobs 1`` (one process), ``--jobs 2`` (joblib's loky processes)
+Engines (``rovlib.studies.engine``): ``--jobs 1`` (one process), ``--jobs 2`` (joblib's loky processes)
 and ``--scheduler local`` with two workers (a loopback ``dask.distributed.LocalCluster`` of two
-one-thread worker processes). Each run is timed from the call to ``rovlib.experiments.campaign``
+one-thread worker processes). Each run is timed from the call to ``rovlib.studies.experiments.campaign``
 to its return, so it includes starting the engine's processes (and, for the cluster, starting and
 closing it; joblib keeps its loky processes between calls, so after the first ``--jobs 2`` run its
 start-up is not paid again, while the cluster starts each time: seconds, beside a full campaign's
@@ -30,7 +30,7 @@ import time
 
 os.environ["ROVLIB_CACHE"] = "off"  # before rovlib is imported: every engine flies every flight
 
-from rovlib import experiments  # noqa: E402
+from rovlib.studies import experiments  # noqa: E402
 
 ENGINES = {"--jobs 1": {"n_jobs": 1}, "--jobs 2": {"n_jobs": 2},
            "--scheduler local (2 workers)": {"n_jobs": 2, "scheduler": "local"}}

@@ -4,7 +4,7 @@
         [--rate 5] [--jobs 2] [--only step-heading,...] [--out flights.jsonl]
 
 Every flight of Tables 2-5 (one constant flight per speed: the constant rows share it,
-``rovlib.missions.SAME_FLIGHT``) and the three steps of notebook 05 (90° heading, 0 -> 0.2
+``rovlib.control.missions.SAME_FLIGHT``) and the three steps of notebook 05 (90° heading, 0 -> 0.2
 m/s, 0.4 -> 0.25 m, 40 s) are flown at full length under both presets with the same seed, stereo
 vision in the loop by default (``--measurement truth``: perfect surge and distance). One JSON line
 per flight goes to ``--out`` as it lands (a rerun skips what the file has). The report, per row:
@@ -24,8 +24,9 @@ from pathlib import Path
 import numpy as np
 from joblib import Parallel, delayed
 
-from rovlib import experiments, loop, tuning
-from rovlib import missions
+from rovlib.live import loop
+from rovlib.studies import experiments, tuning
+from rovlib.control import missions
 
 QUANTITY = {"variable-heading": "heading", "constant-heading": "heading",
             "variable-surge": "surge", "constant-surge": "surge",

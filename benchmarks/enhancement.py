@@ -16,8 +16,9 @@ import sys
 import cv2
 import numpy as np
 
-from rovlib import data, enhance, features, timing
-from rovlib.timing import round_robin
+from rovlib.core import data, timing
+from rovlib.vision import enhance, features
+from rovlib.core.timing import round_robin
 
 SIZE = (768, 576)
 ENHANCEMENT_TARGET_MS = 2.0

@@ -22,8 +22,9 @@ import time
 
 import numpy as np
 
-from rovlib import fuzzy, timing
-from rovlib.timing import round_robin
+from rovlib.control import fuzzy
+from rovlib.core import timing
+from rovlib.core.timing import round_robin
 
 TARGET_US = 50.0
 TARGET_RATIO = 100.0

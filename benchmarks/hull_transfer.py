@@ -3,7 +3,7 @@
     python benchmarks/hull_transfer.py [--seeds 1,2,3] [--hulls bluerov2,videoray]
         [--models DIR] [--out build/hull_transfer.jsonl] [--md results/hull_transfer.md]
 
-Each flight: the constant-heading mission (``rovlib.missions``) at 0.2 m/s for 60 s, stereo vision
+Each flight: the constant-heading mission (``rovlib.control.missions``) at 0.2 m/s for 60 s, stereo vision
 in the loop, on the simulated hull ``--hulls`` names. Scored on the simulator's truth after 10 s:
 heading RMS (°), surge error mean and RMS (mm/s), distance error RMS (mm), vision valid share.
 
@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 from joblib import Parallel, delayed
 
-from rovlib import loop, missions, vehicle_model
+from rovlib.control import missions, vehicle_model
+from rovlib.live import loop
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 
 SETTLE_S = 10.0

@@ -4,11 +4,11 @@
         [--logs build/identification] [--out results/identification] [--fresh]
 
 Each hull (``LoopSettings(vehicle="bluerov2")`` and ``"videoray"``) flies the identification
-mission (``rovlib.missions``, 304 s) in closed loop under the paper's controllers with stereo vision
+mission (``rovlib.control.missions``, 304 s) in closed loop under the paper's controllers with stereo vision
 in the loop (the default pipeline), once per seed, and once the ``combined`` scenario (Table 5's
 flight, another profile: the validation flight). The run logs go to ``--logs`` (flown once; a
 rerun reads them back, ``--fresh`` flies them again) and are identified as a user's would be,
-from the files (``rovlib.identification.identify``, the thrusters' layout as the datasheet).
+from the files (``rovlib.control.identification.identify``, the thrusters' layout as the datasheet).
 
 Scored against the simulator's own hull (``rovlib.sim.vehicle.plant_model``, never an input to a
 fit): each term's fit ± σ, its % error, and (fit − truth)/σ. The mission and the fit were settled
@@ -37,11 +37,12 @@ from pathlib import Path
 import numpy as np
 from joblib import Parallel, delayed
 
-from rovlib import identification, loop, missions
-from rovlib.runlog import read_log
+from rovlib.control import identification, missions
+from rovlib.live import loop
+from rovlib.recordings.runlog import read_log
 from rovlib.sim.disturbances import TetherParams
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
-from rovlib.vehicle_model import AXES
+from rovlib.control.vehicle_model import AXES
 
 HULLS = ("bluerov2", "videoray")
 TERMS = ("inertia", "linear", "quadratic")  # the issue's bar: within BAR of the simulator's
@@ -182,11 +183,11 @@ def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: 
     seeds = ", ".join(map(str, tests))
     lines = ["# Identifying the hull from a logged flight", "",
              "```", command, "```", "",
-             f"Each hull flew the identification mission (`rovlib.missions`, "
+             f"Each hull flew the identification mission (`rovlib.control.missions`, "
              f"{missions.scenario('identification').duration_s:g} s: surge sweeps, heading steps "
              "and sweeps, distance steps and sweeps) in closed loop under the paper's controllers "
              "with stereo vision (`fast`) in the loop, and was identified from the run log by "
-             "`rovlib identify` (output error, `rovlib.identification`) with its thrusters' "
+             "`rovlib identify` (output error, `rovlib.control.identification`) with its thrusters' "
              "layout as the datasheet. Truth is the simulator's hull (`plant_model`), never an "
              f"input. The mission and the fit were settled on seed {dev} (development); seeds "
              f"{seeds} (test) were flown after. The bar: inertia and damping within "
@@ -273,7 +274,7 @@ def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: 
 NOTES = """## Reading the numbers
 
 σ is the larger of the Jacobian covariance scaled by the residual variance and the cluster-robust
-(sandwich) covariance over segments (`rovlib.identification`); it is the fit's scatter for this
+(sandwich) covariance over segments (`rovlib.control.identification`); it is the fit's scatter for this
 flight's noise, not a bound on a bias. Where |fit − truth|/σ is large the error is a bias: what the
 one-axis model leaves out moves the term. "spread / σ" is the standard deviation of the test seeds'
 fits over their median σ: about 1 or below where σ describes the scatter between flights, above

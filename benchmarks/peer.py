@@ -3,7 +3,7 @@
     python benchmarks/peer.py [--frames N] [--scenario NAME] [--start S] [--json out.json]
 
 The speed and accuracy reference: rovlib ``fast`` (KLT tracking), ``paper`` (ORB every
-frame, whole-row search) and ORB-SLAM3 stereo (the external peer, ``rovlib.orbslam3``; needs
+frame, whole-row search) and ORB-SLAM3 stereo (the external peer, ``rovlib.methods.orbslam3``; needs
 ``make peers``) run on the same 768 x 576 pairs, rendered before any timing. They are interleaved:
 each frame goes to each method in turn, the order rotating from frame to frame, so load on the
 shared machine hits them alike. Reported per method: the share of frames with a valid velocity and
@@ -25,8 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rovlib import orbslam3, pipeline, timing
-from rovlib import missions
+from rovlib.core import timing
+from rovlib.methods import orbslam3
+from rovlib.vision import pipeline
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.vocabulary_frames import training_images
 

@@ -24,10 +24,11 @@ import sys
 
 import numpy as np
 
-from rovlib import pipeline, timing
-from rovlib import missions
+from rovlib.core import timing
+from rovlib.vision import pipeline
+from rovlib.control import missions
 from rovlib.sim import recording
-from rovlib.timing import summary_ms
+from rovlib.core.timing import summary_ms
 
 CONFIGS = {
     "fast ccoeff": pipeline.FAST,

@@ -26,8 +26,9 @@ import time
 import numpy as np
 from scipy import stats
 
-from rovlib import missions, pipeline
-from rovlib.mavlink_sensor import DISTANCE_VARIANCE_SCALE, VARIANCE_SCALE
+from rovlib.control import missions
+from rovlib.vision import pipeline
+from rovlib.live.mavlink_sensor import DISTANCE_VARIANCE_SCALE, VARIANCE_SCALE
 from rovlib.sim import recording
 
 # (label, scenario, speed m/s, distance m or None, start s, frames at --frames 30, rig)

@@ -1,4 +1,4 @@
-"""Time and score ``rovlib.stereo.match``: each block-matching method, restricted and whole row.
+"""Time and score ``rovlib.vision.stereo.match``: each block-matching method, restricted and whole row.
 
     python benchmarks/stereo_matching.py [--repeats N] [--json out.json]
 
@@ -27,13 +27,14 @@ import sys
 import cv2
 import numpy as np
 
-from rovlib import stereo, timing
-from rovlib.data import data_path
-from rovlib.features import Method
-from rovlib.images import read_gray
+from rovlib.core import timing
+from rovlib.vision import stereo
+from rovlib.core.data import data_path
+from rovlib.vision.features import Method
+from rovlib.core.images import read_gray
 from rovlib.sim.camera import POOL, TURBID, Mount, StereoCamera, simulated_calibration
 from rovlib.sim.scene import Seabed, euvp_texture
-from rovlib.timing import round_robin
+from rovlib.core.timing import round_robin
 
 DEPTH = 2.0
 HEIGHT = 0.4

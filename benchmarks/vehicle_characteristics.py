@@ -16,7 +16,7 @@ import sys
 import time
 from dataclasses import asdict
 
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 from rovlib.sim.vehicle import KNOT, PARAMETER_SETS, characterise
 
 # Published figures for small inspection ROVs, with where they come from. The VideoRay Pro 4

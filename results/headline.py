@@ -51,7 +51,7 @@ def _range(values) -> str:
 
 
 def outofsample_markdown(test: dict) -> str:
-    from rovlib import envelope, outofsample
+    from rovlib.studies import envelope, outofsample
 
     peer = outofsample.PEER
     shown = [(key, label) for key, label in METHODS if all(key in c for c in test.values())]
@@ -96,7 +96,7 @@ def outofsample_markdown(test: dict) -> str:
 
 
 def loop_markdown(bench: dict) -> str:
-    from rovlib import experiments
+    from rovlib.studies import experiments
 
     paper_ms = experiments.PAPER_TABLE6_MS
     labels = {"rovlib fast": "rovlib `fast`", "rovlib paper": "the paper's configuration",
@@ -126,7 +126,7 @@ def _flights(path: Path) -> list[dict]:
 
 
 def closed_loop_markdown(folder: Path) -> str:
-    from rovlib import experiments
+    from rovlib.studies import experiments
 
     flights = _flights(folder / "flights.csv")
     differences = experiments.compare_columns(flights, "stereo-fast", "stereo-paper")

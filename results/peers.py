@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rovlib import experiments
+from rovlib.studies import experiments
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from publish import replace_section  # noqa: E402  (results/publish.py, a script beside this one)

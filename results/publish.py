@@ -21,7 +21,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from rovlib import experiments, tables
+from rovlib.core import tables
+from rovlib.studies import experiments
 
 BEGIN, END = "<!-- campaign:begin -->", "<!-- campaign:end -->"
 # (first, second, why the text compares them)
@@ -73,7 +74,7 @@ def campaign_markdown(flights: list[dict]) -> str:
         raise SystemExit(f"the flights come from {len(codes)} code versions ({', '.join(codes)}); "
                          "publish one campaign at a time")
     rows = experiments.aggregate(flights)
-    parts = [f"{len(flights)} flights, code version `{codes[0]}` (`rovlib.cache.code_version`).",
+    parts = [f"{len(flights)} flights, code version `{codes[0]}` (`rovlib.studies.cache.code_version`).",
              "", "Seeds flown per column and table (a cell averages exactly these):", "",
              seeds_markdown(flights), "", experiments.side_by_side(rows), "",
              "### Paired differences (same seed = same world; negative: the first column has the "

@@ -1,4 +1,4 @@
-"""Every test starts with an empty result cache of its own (``rovlib.cache``): a flight a test
+"""Every test starts with an empty result cache of its own (``rovlib.studies.cache``): a flight a test
 flies is flown by it, not served from what another test or an earlier run left, and the tests
 never write to the checkout's build/cache.
 

@@ -1,7 +1,7 @@
 """Run logs of a known plant for the identification tests: each axis's equation of
-``rovlib.vehicle_model`` integrated by scipy's ``solve_ivp`` (an integrator of its own, not
+``rovlib.control.vehicle_model`` integrated by scipy's ``solve_ivp`` (an integrator of its own, not
 rovlib's RK4: an independent truth) under random demands held for a loop period each, with the
-sensors' noise added, written as ``rovlib live`` writes a run log (``rovlib.runlog``).
+sensors' noise added, written as ``rovlib live`` writes a run log (``rovlib.recordings.runlog``).
 
 The thrust is per unit of demand (forward = reverse = 1, no propeller lag), so a fit without
 ``thrusters`` must find these numbers again.
@@ -14,9 +14,9 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from rovlib import runlog
-from rovlib.loop import LOG_COLUMNS
-from rovlib.vehicle_model import AxisModel, VehicleModel
+from rovlib.recordings import runlog
+from rovlib.live.loop import LOG_COLUMNS
+from rovlib.control.vehicle_model import AxisModel, VehicleModel
 
 # per unit of demand; time constants 0.3-1.5 s at the speeds flown, as small ROVs have
 KNOWN = VehicleModel(

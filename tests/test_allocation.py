@@ -1,12 +1,12 @@
-"""rovlib.allocation against independent truth: the k n|n| law written out, the published BlueROV2
+"""rovlib.control.allocation against independent truth: the k n|n| law written out, the published BlueROV2
 configuration matrix, and mixing as the inverse of allocation."""
 
 import numpy as np
 import pytest
 
-from rovlib.allocation import (BLUEROV2_HEAVY_THRUSTERS, LAYOUTS, VIDEORAY_PRO3_THRUSTERS,
+from rovlib.control.allocation import (BLUEROV2_HEAVY_THRUSTERS, LAYOUTS, VIDEORAY_PRO3_THRUSTERS,
                                ThrusterSpec)
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 from rovlib.sim.vehicle import PARAMETER_SETS
 
 VR = VIDEORAY_PRO3_THRUSTERS

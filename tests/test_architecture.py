@@ -1,5 +1,11 @@
-"""The code meant for a real vehicle does not depend on the simulator, and the package's modules
-import one another without a cycle.
+"""The package reads in one look: at most 15 entries at the top of ``rovlib/``, one subpackage per
+stage of the pipeline, each importing only the stages below it; the code meant for a real vehicle
+does not depend on the simulator; and the package's modules import one another without a cycle.
+
+``ALLOWED`` is the floor plan: each stage and the stages it may import (its own modules aside),
+written from what the code imports (``import_graph``), and said again in the last paragraph of each
+stage's ``__init__.py`` ("May import: ..."). ``EXCEPTIONS`` names the one module that may reach
+past its stage's floor, and why.
 
 The estimators (vision pipeline, comparison methods, filters), the controllers and what they share
 with the simulator (kinematics, thruster allocation, the rig, the sensors' sample types, the vehicle
@@ -12,6 +18,7 @@ nor the simulator the ORB-SLAM3 clients.
 
 import ast
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -20,28 +27,45 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "rovlib"
+MAX_TOP_ENTRIES = 15
 
-REAL_VEHICLE_MODULES = sorted(
-    [f"rovlib.{name}" for name in ("motion", "stereo", "tracking", "pipeline", "filters", "fuzzy",
-                                   "control", "rovlib_control", "odometry", "features", "enhance",
-                                   "calibration",
-                                   "calibration_io", "calibration_checks",
-                                   # what they share with the simulator
-                                   "kinematics", "allocation", "rig", "measurements", "vehicles",
-                                   "errors", "geometry", "config", "images", "gyro",
-                                   # the IMU's datasheet noise the methods are told
-                                   "imu_noise",
-                                   # the ORB-SLAM3 peer's clients, ArduSub over MAVLink
-                                   "orbslam3", "orbslam3_mono", "mavlink", "mavlink_sensor",
-                                   # real recordings in: bags, KITTI and EuRoC folders
-                                   "bags", "datasets", "sequences",
-                                   # the plant model a controller is given, the missions a
-                                   # real vehicle flies
-                                   "vehicle_model", "missions", "tables",
-                                   # a user's hull from their logs
-                                   "identification")]
-    + [f"rovlib.baselines.{path.stem}" for path in (PACKAGE / "baselines").glob("*.py")
-       if path.stem != "__init__"])
+# the code meant for a real vehicle, bottom up
+REAL_STAGES = ("core", "calibration", "vision", "estimation", "control", "methods", "recordings",
+               "live")
+# each stage: the stages it may import, lazily or not (its own modules aside)
+ALLOWED = {
+    "core": set(),
+    "calibration": {"core"},
+    "vision": {"core", "calibration"},
+    "estimation": {"core", "calibration", "vision"},
+    # identification fits a hull to a flight's run log (recordings.runlog)
+    "control": {"core", "recordings"},
+    # the IMU methods are told the inertial unit's datasheet noise (estimation.imu_noise)
+    "methods": {"core", "calibration", "vision", "estimation"},
+    "recordings": {"core", "calibration"},
+    "live": {"core", "calibration", "vision", "estimation", "control", "methods", "recordings"},
+    "sim": {"core", "calibration", "control", "recordings"},
+    "studies": set(REAL_STAGES) | {"sim"},
+    "cli": set(REAL_STAGES) | {"sim", "studies"},
+}
+# (module, stage): a module that may import a stage past its own stage's floor, and why
+EXCEPTIONS = {
+    # loop.run flies a scenario in the simulator, and the ORB-SLAM3 peer's vocabulary is trained
+    # on rendered frames: both load rovlib.sim inside the function, never at the top
+    # (tests/test_real_run_imports.py)
+    ("rovlib.live.loop", "sim"): "run() and with_peer_vocabulary() load the simulator lazily",
+}
+
+
+def stage_of(module: str) -> str | None:
+    """The stage ``module`` belongs to (``rovlib.vision.pipeline`` -> ``vision``); None for the
+    package itself and ``rovlib.__main__``."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] != "__main__" else None
+
+
+def stage_modules(*stages: str) -> list[str]:
+    return sorted(module for module in package_modules() if stage_of(module) in stages)
 
 
 def module_path(module: str) -> Path:
@@ -87,6 +111,17 @@ def rovlib_module(name: str) -> str | None:
     return name if module_path(name).exists() else None
 
 
+def package_modules() -> list[str]:
+    """Every module of the package (``rovlib/**/*.py``), by dotted name."""
+    return [".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+            for path in sorted(PACKAGE.rglob("*.py"))]
+
+
+# every module of the real-vehicle stages, but for the exceptions that may load the simulator
+REAL_VEHICLE_MODULES = [module for module in stage_modules(*REAL_STAGES)
+                        if (module, "sim") not in EXCEPTIONS]
+
+
 @pytest.mark.parametrize("module", REAL_VEHICLE_MODULES)
 def test_does_not_import_the_simulator(module):
     direct = sorted(m for m in imported_modules(module) if is_simulator(m))
@@ -109,7 +144,7 @@ def test_does_not_import_the_simulator(module):
 
 
 def test_the_check_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
-    fake = tmp_path / "rovlib" / "baselines"
+    fake = tmp_path / "rovlib" / "methods"
     fake.mkdir(parents=True)
     (fake / "lazy.py").write_text("def f():\n    from rovlib.sim import vehicle\n")
     (fake / "relative.py").write_text("from ..sim.camera import Mount\n")
@@ -117,7 +152,7 @@ def test_the_check_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
     (fake / "package.py").write_text("from rovlib import sim\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     for name in ("lazy", "relative", "dynamic", "package"):
-        assert any(is_simulator(m) for m in imported_modules(f"rovlib.baselines.{name}")), name
+        assert any(is_simulator(m) for m in imported_modules(f"rovlib.methods.{name}")), name
 
 
 @pytest.mark.slow
@@ -142,12 +177,6 @@ def test_no_rovlib_module_imports_the_gpl_peer():
                for name in imported_modules(module)):
             offenders.append(module)
     assert not offenders, f"imports the GPL peer: {offenders}"
-
-
-def package_modules() -> list[str]:
-    """Every module of the package (``rovlib/**/*.py``), by dotted name."""
-    return [".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
-            for path in sorted(PACKAGE.rglob("*.py"))]
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -190,8 +219,74 @@ def test_the_cycle_check_finds_a_lazy_cycle():
 
 
 def test_the_simulator_does_not_import_the_orbslam3_clients():
-    clients = ("rovlib.orbslam3", "rovlib.orbslam3_mono")
+    clients = ("rovlib.methods.orbslam3", "rovlib.methods.orbslam3_mono")
     offenders = {module: sorted(targets.intersection(clients))
                  for module, targets in import_graph().items()
                  if is_simulator(module) and targets.intersection(clients)}
     assert not offenders, f"the simulator imports an ORB-SLAM3 client: {offenders}"
+
+
+def test_the_top_of_the_package_reads_in_one_look():
+    entries = sorted(p.name for p in PACKAGE.iterdir() if p.name != "__pycache__")
+    assert len(entries) <= MAX_TOP_ENTRIES, f"{len(entries)} entries at the top of rovlib/: {entries}"
+    modules = [name for name in entries if name.endswith(".py")]
+    assert modules == ["__init__.py", "__main__.py"], f"modules outside a stage: {modules}"
+    assert set(entries) - set(modules) == set(ALLOWED), "every subpackage is a stage of ALLOWED"
+
+
+@pytest.mark.parametrize("stage", sorted(ALLOWED))
+def test_each_stage_says_its_job_and_what_it_may_import(stage):
+    doc = ast.get_docstring(ast.parse((PACKAGE / stage / "__init__.py").read_text())) or ""
+    assert len(doc.split("\n\n")) >= 2, f"rovlib.{stage}'s docstring does not say its job"
+    said = re.search(r"May import: ([^.;(]*)", doc)
+    assert said, f"rovlib.{stage}'s docstring does not say what it may import (May import: ...)"
+    text = said.group(1).replace("\n", " ").strip()
+    if text.startswith("anything of rovlib"):
+        named = set(ALLOWED) - {stage} - set(re.findall(r"but (\w+)", text))
+    elif text.startswith("nothing"):
+        named = set()
+    else:
+        named = {name.strip() for name in text.split(",") if name.strip()}
+    assert named == ALLOWED[stage], (f"rovlib.{stage}'s docstring says it may import "
+                                     f"{sorted(named)}, ALLOWED says {sorted(ALLOWED[stage])}")
+
+
+def test_every_module_imports_only_the_stages_below_it():
+    """Every module, every import (top level, in a function, relative, ``import_module``)."""
+    wrong = []
+    for module, targets in import_graph().items():
+        stage = stage_of(module)
+        for target in sorted(targets):
+            other = stage_of(target)
+            if module == "rovlib.__main__":
+                allowed = other == "cli"
+            elif other is None or other == stage:
+                allowed = True
+            elif stage is None:  # the package's __init__: RovlibError at the top
+                allowed = other == "core"
+            else:
+                allowed = other in ALLOWED[stage] or (module, other) in EXCEPTIONS
+            if not allowed:
+                wrong.append(f"{module} -> {target}")
+    assert not wrong, "imports past the stage's floor (ALLOWED):\n" + "\n".join(wrong)
+
+
+def test_the_exceptions_are_still_needed():
+    graph = import_graph()
+    stale = [f"{module} -> {stage}" for module, stage in EXCEPTIONS
+             if not any(stage_of(target) == stage for target in graph[module])]
+    assert not stale, f"EXCEPTIONS lists imports the code no longer makes: {stale}"
+
+
+def test_the_floor_check_sees_a_wrong_edge(tmp_path, monkeypatch):
+    for stage in ALLOWED:
+        (tmp_path / "rovlib" / stage).mkdir(parents=True)
+        (tmp_path / "rovlib" / stage / "__init__.py").write_text("")
+    (tmp_path / "rovlib" / "__init__.py").write_text("")
+    (tmp_path / "rovlib" / "core" / "low.py").write_text(
+        "def f():\n    from rovlib.vision import high\n")
+    (tmp_path / "rovlib" / "vision" / "high.py").write_text("from rovlib.core import low\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", tmp_path / "rovlib")
+    with pytest.raises(AssertionError, match="rovlib.core.low -> rovlib.vision.high"):
+        test_every_module_imports_only_the_stages_below_it()

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from rovlib import cache, runlog
+from rovlib.recordings import runlog
+from rovlib.studies import cache
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.images import numbering_gap, read_color, read_gray
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.core.images import numbering_gap, read_color, read_gray
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.recording import read_imu, read_truth
 
@@ -219,7 +220,7 @@ def test_a_long_lens_is_designed_for_not_crashed_on():
     """``rovlib geometry --focal-mm 1157`` raised scipy's "f(a) and f(b) must have different
     signs": its footprint, millimetres at unit distance, lost its digits in cv2's float32
     intersection. The largest baseline scales as 1 / f (the footprint does)."""
-    from rovlib.geometry import critical_ratio, paper_camera
+    from rovlib.calibration.geometry import critical_ratio, paper_camera
 
     short = paper_camera()
     long = dataclasses.replace(short, focal_length_m=1.157)

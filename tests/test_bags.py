@@ -1,4 +1,4 @@
-"""ROS bags in (``rovlib.bags``, ``rovlib odometry --bag``): a rendered flight written by the test
+"""ROS bags in (``rovlib.recordings.bags``, ``rovlib odometry --bag``): a rendered flight written by the test
 as a ROS 1 bag and as ROS 2 bags (sqlite3 and mcap) gives the same odometry as its folder, to the
 last digit, with the rig read from the camera_info topics; a gap in the stamps is measured over
 its real duration; unpaired frames are skipped and counted; and a wrong topic, stamps that go
@@ -10,10 +10,12 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import bags, odometry, pipeline
+from rovlib.estimation import odometry
+from rovlib.recordings import bags
+from rovlib.vision import pipeline
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim import recording
 
 pytest.importorskip("rosbags")

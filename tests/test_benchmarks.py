@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from rovlib import enhance, timing
+from rovlib.core import timing
+from rovlib.vision import enhance
 
 TOP = Path(__file__).resolve().parents[1]
 

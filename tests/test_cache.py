@@ -1,4 +1,4 @@
-"""The result cache (rovlib.cache) and the flights file: a flight is served again only to a flight
+"""The result cache (rovlib.studies.cache) and the flights file: a flight is served again only to a flight
 that would fly exactly as it did, by the same code; anything else is flown. Flights are counted by
 wrapping ``experiments._fly`` (one process: ``n_jobs=1`` runs in this one)."""
 
@@ -7,8 +7,9 @@ import shutil
 
 import pytest
 
-from rovlib import cache, experiments, loop
-from rovlib import missions
+from rovlib.live import loop
+from rovlib.studies import cache, experiments
+from rovlib.control import missions
 from rovlib.cli import main
 
 DURATION = 1.0  # s: five loops, enough to have a row and a log

@@ -1,6 +1,6 @@
-"""The result cache's single runs and study results (``rovlib.cache.run``, ``remember``): a run or a
+"""The result cache's single runs and study results (``rovlib.studies.cache.run``, ``remember``): a run or a
 result is read back only for exactly what made it, by the same code; what is read back is what
-computing it anew gives. Runs are counted by wrapping ``rovlib.loop.run``."""
+computing it anew gives. Runs are counted by wrapping ``rovlib.live.loop.run``."""
 
 import itertools
 import math
@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from rovlib import cache, envelope, feature_comparison, loop, tuning
-from rovlib.images import Frame
-from rovlib import missions
+from rovlib.live import loop
+from rovlib.studies import cache, envelope, feature_comparison, tuning
+from rovlib.core.images import Frame
+from rovlib.control import missions
 
 SECONDS = 1.0  # five loops
 

@@ -1,4 +1,4 @@
-"""rovlib.calibration on the real OpenCV stereo sample (against OpenCV's own reference calibration
+"""rovlib.calibration.rectification on the real OpenCV stereo sample (against OpenCV's own reference calibration
 and the true 25 mm squares) and on renders of a rig whose parameters are known."""
 
 import os
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from rovlib import calibration_io
-from rovlib.calibration import (Views, adjacent_distances, calibrate,
+from rovlib.calibration import formats as calibration_io
+from rovlib.calibration.rectification import (Views, adjacent_distances, calibrate,
                                 calibrate_files, find_corners, rotation_angle_deg, triangulate)
 from rovlib.sim.chessboard import board_poses, example_rig, render_pair
 

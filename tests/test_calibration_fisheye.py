@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 import yaml
 
-from rovlib import calibration_io, orbslam3
-from rovlib.calibration import (project_points, rectified, rectify_points,
+from rovlib.calibration import formats as calibration_io
+from rovlib.methods import orbslam3
+from rovlib.calibration.rectification import (project_points, rectified, rectify_points,
                                 triangulate)
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 from rovlib.sim import conditions
 from rovlib.sim.camera import StereoCamera
-from rovlib.tracking import HalfRectifier
+from rovlib.vision.tracking import HalfRectifier
 
 SIZE = (768, 576)
 # a 130-degree lens (f 330 px on 768 px), the cameras 100 mm apart, slightly toed and rolled

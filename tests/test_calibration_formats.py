@@ -1,4 +1,4 @@
-"""Calibrations from other tools (``rovlib.calibration_io``): the rendered rig's calibration
+"""Calibrations from other tools (``rovlib.calibration.formats``): the rendered rig's calibration
 written by hand in each format (rovlib's full file, a minimal OpenCV file, Kalibr's camchain, a
 ROS camera_info pair) gives the same rectification and the same odometry, and a missing or
 malformed key is named."""
@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 import yaml
 
-from rovlib import calibration_io, odometry as odometry_module
-from rovlib.calibration import pair_files
+from rovlib.calibration import formats as calibration_io
+from rovlib.estimation import odometry as odometry_module
+from rovlib.calibration.rectification import pair_files
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.images import read_gray
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.core.images import read_gray
+from rovlib.control import missions
 from rovlib.sim import recording
 
 COLUMNS = ("u", "v", "w", "p", "q", "r", "distance_m", "surge_filtered_m_s")

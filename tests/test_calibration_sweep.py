@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from malformed import variants
-from rovlib import calibration_io
+from rovlib.calibration import formats as calibration_io
 from rovlib.cli import main
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 
 SEEDS = Path(__file__).parent / "data" / "real_rig"
 # What a rig is known without: the YAML header, the RMS, Kalibr's overlaps and topics, ROS's name.

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from rovlib.cli import main
-from rovlib.geometry import paper_camera
+from rovlib.calibration.geometry import paper_camera
 
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import identification_logs
-from rovlib import vehicle_model
+from rovlib.control import vehicle_model
 from rovlib.cli import PIPE_CLOSED
 
 pytestmark = pytest.mark.slow  # each test here takes over 3 s under make test

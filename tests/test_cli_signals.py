@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from rovlib import runlog
+from rovlib.recordings import runlog
 from rovlib.cli import INTERRUPTED, TERMINATED
-from rovlib import missions
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.ardusub import ArduSubStub
 from test_mavlink import free_port, wait_for

@@ -4,10 +4,11 @@ tables (Tables 2-6)."""
 import numpy as np
 import pytest
 
-from rovlib import cache, experiments, loop
-from rovlib.baselines.imu_mono import ImuMonoOdometry
+from rovlib.live import loop
+from rovlib.studies import cache, experiments
+from rovlib.methods.imu_mono import ImuMonoOdometry
 from rovlib.cli import main
-from rovlib import missions
+from rovlib.control import missions
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
 # |distance_raw - truth| (median, p90) in mm per method, over the whole 36 s run and over the 4 s
@@ -55,7 +56,7 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
 
 @pytest.mark.slow
 def test_imu_mono_reports_no_distance_before_its_scale_converges(distance_runs):
-    # at constant speed the IMU method's D is not observable (rovlib.baselines.inertial): it
+    # at constant speed the IMU method's D is not observable (rovlib.methods.inertial): it
     # must say so rather than report its prior, and the loop holds depth meanwhile
     log = distance_runs["imu"]
     assert log.summary["non_finite_commands"] == 0
@@ -77,7 +78,7 @@ def test_mono_methods_process_one_image(distance_runs):
 
 def test_imu_mono_prior_is_not_the_start():
     # the filter's prior is its own, not the distance the run starts at (no truth leaks in)
-    from rovlib.baselines.imu_mono import PRIOR_DISTANCE_M
+    from rovlib.methods.imu_mono import PRIOR_DISTANCE_M
     from rovlib.sim import recording
 
     s = missions.scenario("constant-surge", 0.2)

@@ -1,4 +1,4 @@
-"""Dataset folders in (``rovlib.datasets``, ``rovlib odometry --dataset``): a rendered flight
+"""Dataset folders in (``rovlib.recordings.datasets``, ``rovlib odometry --dataset``): a rendered flight
 written by the test in KITTI's layout (rectified images, calib.txt, times.txt, poses.txt) and in
 EuRoC's (mav0/cam0, cam1, sensor.yaml with the cameras placed in a body, the body's ground truth):
 the rig, the frame times and ``--truth-out`` come out as the simulator's own truth, the odometry
@@ -10,10 +10,11 @@ import csv
 import numpy as np
 import pytest
 
-from rovlib import datasets, trajectory
+from rovlib.estimation import trajectory
+from rovlib.recordings import datasets
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim import recording
 
 FRAMES = 8
@@ -157,7 +158,7 @@ def test_euroc_rig_through_sensor_yaml_and_its_truth_in_the_left_camera(flight, 
     kept = [k for k in range(FRAMES) if k != 5]
     for row, (a, b) in zip(got, zip(kept, kept[1:])):
         first, second = flight["frames"][a], flight["frames"][b]
-        from rovlib.kinematics import interval_twist
+        from rovlib.core.kinematics import interval_twist
 
         expected = interval_twist(first.left_rotation, first.left_position,
                                   second.left_rotation, second.left_position,

@@ -1,4 +1,4 @@
-"""Campaigns on a Dask cluster (rovlib.engine): on the loopback interface only, each test bounded
+"""Campaigns on a Dask cluster (rovlib.studies.engine): on the loopback interface only, each test bounded
 in time and closing all it starts. The same flights as joblib's, to the bit (they are seeded and
 flown in lockstep), and a worker killed mid-campaign costs nothing but its running flights."""
 
@@ -10,7 +10,8 @@ import time
 
 import pytest
 
-from rovlib import engine, experiments, tables
+from rovlib.core import tables
+from rovlib.studies import engine, experiments
 from rovlib.cli import main
 
 pytest.importorskip("distributed")

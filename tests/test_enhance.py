@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from rovlib import data, enhance
-from rovlib.errors import RovlibError
+from rovlib.core import data
+from rovlib.vision import enhance
+from rovlib.core.errors import RovlibError
 
 
 @pytest.fixture(scope="module")

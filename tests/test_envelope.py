@@ -1,4 +1,4 @@
-"""The envelope study (rovlib.envelope): its grid of cells against the scenarios' own axes and the
+"""The envelope study (rovlib.studies.envelope): its grid of cells against the scenarios' own axes and the
 published results' names, its metrics against numbers worked out here, a fast-yaw cell against the
 heading the vehicle actually flew, and the command line's options and one-line errors."""
 
@@ -13,9 +13,9 @@ import matplotlib
 import numpy as np
 import pytest
 
-from rovlib import envelope
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.studies import envelope
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim import conditions
 from rovlib.sim.camera import camera_twist
 
@@ -166,7 +166,7 @@ def test_a_bad_option_is_one_line_naming_it(chosen, capsys, argv, says):
         envelope.main(argv + ["--no-peer"])
     err = capsys.readouterr().err
     assert exit_.value.code == 2 and err.count("\n") == 1 and not chosen
-    assert err.startswith("rovlib.envelope: ") and says in err
+    assert err.startswith("rovlib.studies.envelope: ") and says in err
 
 
 def test_against_lists_where_the_reference_tracks_and_what_is_worse():

@@ -16,7 +16,7 @@ TOP = Path(__file__).resolve().parents[1]
 # version whose mutants mutation/sample.txt names; pymavlink (its generated dialects) and evo as the
 # wheels the pip environment is tested with; selenium, exact, as the client tested against Debian's
 # chromium-driver (tests/test_notebook_sliders_browser.py); dask and distributed as those wheels too
-# (conda-forge's dask is a metapackage of pandas, pyarrow, bokeh...); rosbags (rovlib.bags) as the
+# (conda-forge's dask is a metapackage of pandas, pyarrow, bokeh...); rosbags (rovlib.recordings.bags) as the
 # wheel evo brings into the pip environment
 PIP_ONLY = {"opencv-contrib-python-headless", "cosmic-ray", "pymavlink", "evo", "selenium",
             "dask", "distributed", "rosbags"}

@@ -7,9 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import data, feature_comparison as fc
+from rovlib.core import data
+from rovlib.studies import feature_comparison as fc
 from rovlib.cli import main
-from rovlib.images import Frame
+from rovlib.core.images import Frame
 
 
 @pytest.fixture(scope="module")

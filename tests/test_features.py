@@ -6,8 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import data, enhance, features
-from rovlib.errors import RovlibError
+from rovlib.core import data
+from rovlib.vision import enhance, features
+from rovlib.core.errors import RovlibError
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 from PIL import Image
 
-from rovlib import figures_check
+from rovlib.studies import figures_check
 
 
 def png(pixels: np.ndarray) -> bytes:

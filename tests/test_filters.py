@@ -4,8 +4,8 @@ their behaviour when frames give no measurement."""
 import numpy as np
 import pytest
 
-from rovlib import filters
-from rovlib.errors import RovlibError
+from rovlib.estimation import filters
+from rovlib.core.errors import RovlibError
 
 
 # The paper's matrices as printed (§2.5, eqs. 21-25), read in mm (docs/design.md, § Methods), so

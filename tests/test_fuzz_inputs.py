@@ -15,11 +15,12 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rovlib import calibration_io, runlog
+from rovlib.calibration import formats as calibration_io
+from rovlib.recordings import runlog
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.images import read_gray
-from rovlib.mavlink import parse_vehicle
+from rovlib.core.errors import RovlibError
+from rovlib.core.images import read_gray
+from rovlib.live.mavlink import parse_vehicle
 from rovlib.sim.recording import read_imu, read_truth
 
 SEEDS = Path(__file__).parent / "data" / "real_rig"

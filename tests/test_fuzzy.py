@@ -1,4 +1,4 @@
-"""rovlib.fuzzy against scikit-fuzzy (the reference), Table 1 read cell by cell, and closed loops on
+"""rovlib.control.fuzzy against scikit-fuzzy (the reference), Table 1 read cell by cell, and closed loops on
 plants written out here (Euler integration, controller sampled every 0.2 s)."""
 
 import json
@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rovlib import fuzzy
-from rovlib.errors import RovlibError
+from rovlib.control import fuzzy
+from rovlib.core.errors import RovlibError
 
 TERMS = ["UD", "US", "Z", "DS", "DD"]
 PEAK = {"UD": -1.0, "US": -0.5, "Z": 0.0, "DS": 0.5, "DD": 1.0}

@@ -1,4 +1,4 @@
-"""rovlib.geometry against independent truth: closed forms at zero tilt, brute-force ray casting
+"""rovlib.calibration.geometry against independent truth: closed forms at zero tilt, brute-force ray casting
 with tilt, and the direct computation of Z = b f / d for eq. (7)."""
 
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from rovlib.errors import RovlibError
-from rovlib.geometry import (Camera, critical_ratio, depth_uncertainty, design_rig,
+from rovlib.core.errors import RovlibError
+from rovlib.calibration.geometry import (Camera, critical_ratio, depth_uncertainty, design_rig,
                              footprint, frame_overlap, min_distance, mount_rotation, overlap,
                              paper_camera, paper_conclusions, stereo_overlap)
 

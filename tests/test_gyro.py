@@ -1,8 +1,8 @@
-"""The gyro's bias learned against vision (rovlib.gyro): the truth is the bias the test draws."""
+"""The gyro's bias learned against vision (rovlib.vision.gyro): the truth is the bias the test draws."""
 
 import numpy as np
 
-from rovlib import gyro
+from rovlib.vision import gyro
 
 
 def test_the_bias_is_learned_to_within_its_stated_spread_and_the_prior_tightens():

@@ -1,4 +1,4 @@
-"""Identifying a hull from a logged flight (``rovlib.identification``, ``rovlib identify``) and
+"""Identifying a hull from a logged flight (``rovlib.control.identification``, ``rovlib identify``) and
 the mission that makes the flight (``missions.scenario("identification")``).
 
 The truths are independent of the fit: a known model integrated by scipy's ``solve_ivp``
@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 import identification_logs
-from rovlib import fuzzy, identification, loop, missions, vehicle_model
+from rovlib.control import fuzzy, identification, missions, vehicle_model
+from rovlib.live import loop
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.runlog import RunLog
+from rovlib.core.errors import RovlibError
+from rovlib.recordings.runlog import RunLog
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 
 
@@ -100,7 +101,7 @@ def test_a_constant_heading_flight_is_refused_for_yaw():
 def test_the_truth_columns_are_never_read(known_log, tmp_path):
     """A log whose truth columns hold garbage gives the same model: only the demands, vision,
     the compass and the depth are read."""
-    from rovlib.runlog import read_log
+    from rovlib.recordings.runlog import read_log
 
     record = read_log(known_log)
     for column in ("heading_deg", "surge_m_s", "distance_m"):

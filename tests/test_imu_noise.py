@@ -1,4 +1,4 @@
-"""``rovlib.imu_noise``: the inertial unit's datasheet noise, the Kalibr file a user gives, and
+"""``rovlib.estimation.imu_noise``: the inertial unit's datasheet noise, the Kalibr file a user gives, and
 that both IMU methods are given the same numbers, not the simulator's unit's.
 
 The truth here is the datasheet itself, converted by hand: the ICM-20602's 4 mdps/√Hz and
@@ -6,10 +6,11 @@ The truth here is the datasheet itself, converted by hand: the ICM-20602's 4 mdp
 
 import pytest
 
-from rovlib import imu_noise, loop
+from rovlib.estimation import imu_noise
+from rovlib.live import loop
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.imu_noise import ImuNoise
+from rovlib.core.errors import RovlibError
+from rovlib.estimation.imu_noise import ImuNoise
 from rovlib.sim import sensors
 from rovlib.sim.camera import simulated_calibration
 
@@ -76,7 +77,7 @@ def test_live_takes_the_file_and_says_so_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("rovlib: error: IMU noise file") and err.count("\n") == 1
     assert not (tmp_path / "a.csv").exists()
-    with pytest.raises(RovlibError, match="imu_noise must be a rovlib.imu_noise.ImuNoise"):
+    with pytest.raises(RovlibError, match="imu_noise must be a rovlib.estimation.imu_noise.ImuNoise"):
         loop.LoopSettings(imu_noise={"rate_hz": 100}).check()
 
 
@@ -96,7 +97,7 @@ def test_both_imu_methods_are_given_the_same_datasheet_noise(monkeypatch):
                               simulated_calibration())
     assert told.filter.accel_noise_density == 1e-2 and told.filter.accel_bias_walk == 5e-3
     # ORB-SLAM3's monocular-inertial column: the same object reaches its settings file
-    from rovlib import orbslam3_mono
+    from rovlib.methods import orbslam3_mono
 
     given = {}
 

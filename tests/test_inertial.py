@@ -1,4 +1,4 @@
-"""rovlib.sim.sensors.InertialUnit and rovlib.baselines.inertial.ScaleFilter.
+"""rovlib.sim.sensors.InertialUnit and rovlib.methods.inertial.ScaleFilter.
 
 Truth is independent of the code under test: the specific force from second differences of the
 simulated NED position, f = Rᵀ (p̈ − g_n); the axis distance from the flat floor's geometry; the
@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from rovlib.baselines.inertial import ScaleFilter
-from rovlib.errors import RovlibError
-from rovlib.kinematics import rotation_matrix
-from rovlib.measurements import InertialSample
-from rovlib.rig import Mount
+from rovlib.methods.inertial import ScaleFilter
+from rovlib.core.errors import RovlibError
+from rovlib.core.kinematics import rotation_matrix
+from rovlib.core.measurements import InertialSample
+from rovlib.calibration.rig import Mount
 from rovlib.sim.camera import camera_twist
 from rovlib.sim.sensors import GRAVITY, InertialUnit
 from rovlib.sim.vehicle import VIDEORAY_PRO3, Vehicle

@@ -1,4 +1,4 @@
-"""rovlib.kinematics against independent truth: rotations from scipy, exact rotation under constant
+"""rovlib.core.kinematics against independent truth: rotations from scipy, exact rotation under constant
 body rates (matrix exponential) differentiated numerically, and the paper's eq. (20) misprint."""
 
 import math
@@ -9,8 +9,8 @@ from scipy.integrate import quad_vec
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from rovlib.errors import RovlibError
-from rovlib.kinematics import attitude_transform, kinematics_J, rotation_matrix, skew
+from rovlib.core.errors import RovlibError
+from rovlib.core.kinematics import attitude_transform, kinematics_J, rotation_matrix, skew
 
 
 def test_T_zyx_33_is_cos_phi_over_cos_theta():

@@ -11,13 +11,13 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import motion
-from rovlib.baselines.laser_mono import LaserMonoOdometry
-from rovlib.baselines.mono import MonoOdometry
-from rovlib.errors import RovlibError
-from rovlib.measurements import ImuSample
-from rovlib.rig import Lasers, Mount
-from rovlib import missions
+from rovlib.vision import motion
+from rovlib.methods.laser_mono import LaserMonoOdometry
+from rovlib.methods.mono import MonoOdometry
+from rovlib.core.errors import RovlibError
+from rovlib.core.measurements import ImuSample
+from rovlib.calibration.rig import Lasers, Mount
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.camera import StereoCamera, simulated_calibration
 from rovlib.sim.recording import Rig, build_camera

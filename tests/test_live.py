@@ -13,11 +13,13 @@ import time
 import numpy as np
 import pytest
 
-from rovlib import control, loop, runlog, sources
+from rovlib.control import mixing as control
+from rovlib.live import loop, sources
+from rovlib.recordings import runlog
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib import missions
-from rovlib.vehicles import DryRunVehicle
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
+from rovlib.control.vehicles import DryRunVehicle
 from rovlib.sim import recording
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
@@ -146,7 +148,7 @@ def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypa
 def test_the_same_loop_runs_on_a_recording(tmp_path):
     folder = recording.simulate(missions.scenario("survey", 0.15), tmp_path / "rec", 3.0)
     source = sources.RecordingSource(folder / "left", folder / "right")
-    from rovlib import calibration_io
+    from rovlib.calibration import formats as calibration_io
 
     calibration = calibration_io.load(folder / "calib.yaml")
     vehicle = DryRunVehicle()
@@ -162,7 +164,7 @@ def test_the_same_loop_runs_on_a_recording(tmp_path):
 
 def test_a_camera_that_stops_delivering_ends_in_the_safe_state(tmp_path):
     folder = recording.simulate(missions.scenario("constant-surge", 0.2), tmp_path / "rec", 2.0)
-    from rovlib import calibration_io
+    from rovlib.calibration import formats as calibration_io
 
     source = sources.RecordingSource(folder / "left", folder / "right")  # 11 frames, then none
     log = loop.fly(source, DryRunVehicle(), missions.scenario("constant-surge").setpoints,

@@ -5,10 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from rovlib import control, experiments, loop, pipeline
+from rovlib.control import mixing as control
+from rovlib.live import loop
+from rovlib.studies import experiments
+from rovlib.vision import pipeline
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim.vehicle import VIDEORAY_PRO3
 
 LAYOUT = VIDEORAY_PRO3.thrusters
@@ -148,7 +151,7 @@ def test_the_loops_cpu_time_leaves_out_waiting_which_its_wall_time_counts(monkey
     spends not running (here a sleep inside vision, as when other processes share the cores)."""
     import time
 
-    from rovlib import pipeline
+    from rovlib.vision import pipeline
 
     process = pipeline.VisionPipeline.process
 

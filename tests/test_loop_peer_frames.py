@@ -1,19 +1,19 @@
-"""The loop's side of the monocular SLAM peers (``rovlib.orbslam3_mono``): frames between loops
+"""The loop's side of the monocular SLAM peers (``rovlib.methods.orbslam3_mono``): frames between loops
 and the initialisation phase, checked with a stand-in method against the simulated vehicle's own
 clock and inertial unit (no rendering, no peer process)."""
 
 import numpy as np
 import pytest
 
-from rovlib import loop
-from rovlib.errors import RovlibError
-from rovlib.measurements import InertialSample
-from rovlib.orbslam3 import frames_per_loop
-from rovlib.pipeline import Estimate
-from rovlib import missions
+from rovlib.live import loop
+from rovlib.core.errors import RovlibError
+from rovlib.core.measurements import InertialSample
+from rovlib.methods.orbslam3 import frames_per_loop
+from rovlib.vision.pipeline import Estimate
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.simulated_vehicle import SimulatedVehicle
-from rovlib.sources import StereoFrame
+from rovlib.live.sources import StereoFrame
 
 
 class ClockSource:

@@ -1,4 +1,4 @@
-"""The MAVLink vehicle (``rovlib.mavlink``) against an ArduSub-like endpoint on the loopback
+"""The MAVLink vehicle (``rovlib.live.mavlink``) against an ArduSub-like endpoint on the loopback
 interface (``rovlib.sim.ardusub``): what the stub received and did is the truth, and the expected
 MANUAL_CONTROL values are written out here by hand from ArduSub's conventions, not taken from
 rovlib. Every wait is bounded; every stub, vehicle and process ends in the test's teardown."""
@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rovlib import runlog
+from rovlib.recordings import runlog
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.mavlink import MavlinkVehicle, manual_control, parse_vehicle
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.live.mavlink import MavlinkVehicle, manual_control, parse_vehicle
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.ardusub import ArduSubStub
 
@@ -178,7 +178,7 @@ def test_the_vehicles_silence_stops_commanding_and_its_failsafe_takes_over(link)
 @pytest.mark.slow
 def test_rovlibs_heartbeat_is_its_own_and_its_silence_trips_ardusubs_failsafe(link):
     stub = link.stub(gcs_timeout_s=1.2, pilot_timeout_s=60.0)
-    script = ("import sys, time; from rovlib.mavlink import MavlinkVehicle; "
+    script = ("import sys, time; from rovlib.live.mavlink import MavlinkVehicle; "
               f"v = MavlinkVehicle('udpin:127.0.0.1:{link.port}', arm=True); v.start(); "
               "print('armed', flush=True); time.sleep(30)")
     process = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,

@@ -1,4 +1,4 @@
-"""A crowded MAVLink link (``rovlib.mavlink``, "Which vehicle"): beside the submarine (system 1,
+"""A crowded MAVLink link (``rovlib.live.mavlink``, "Which vehicle"): beside the submarine (system 1,
 MAV_TYPE_SUBMARINE on ArduPilot) a quadcopter heartbeats on the same link (system 2,
 MAV_TYPE_QUADROTOR, in STABILIZE). The submarine is found by its type and autopilot, or by
 ``?system=N``; the quadcopter is never commanded; two submarines without an id are refused,
@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from rovlib.errors import RovlibError
-from rovlib.mavlink import parse_vehicle, split_connection
+from rovlib.core.errors import RovlibError
+from rovlib.live.mavlink import parse_vehicle, split_connection
 from test_mavlink import FAST_HEARTBEAT, free_port, link, wait_for  # noqa: F401 (the fixture)
 
 
@@ -123,7 +123,7 @@ def fake_link():
 
 
 def test_readings_out_of_range_are_counted_and_never_passed_on(fake_link):
-    from rovlib.mavlink import MavlinkVehicle
+    from rovlib.live.mavlink import MavlinkVehicle
 
     with MavlinkVehicle(fake_link.address, discovery_s=0.2) as vehicle:
         def settle(kind, *fields):

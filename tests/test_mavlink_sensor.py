@@ -1,4 +1,4 @@
-"""rovlib as ArduSub's velocity and distance sensor (``rovlib.mavlink_sensor``, ``--sensor-only``)
+"""rovlib as ArduSub's velocity and distance sensor (``rovlib.live.mavlink_sensor``, ``--sensor-only``)
 against the ArduSub-like endpoint on the loopback interface (``rovlib.sim.ardusub``): what the
 stub received is the truth for the messages, the rendered flight's ``truth.csv`` for their
 values, and the expected fields are written out here by hand from the MAVLink definitions and
@@ -11,14 +11,17 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rovlib import loop, missions, pipeline, runlog, sources
+from rovlib.control import missions
+from rovlib.live import loop, sources
+from rovlib.recordings import runlog
+from rovlib.vision import pipeline
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.geometry import mount_rotation
-from rovlib.kinematics import rotation_matrix
-from rovlib.mavlink_sensor import MavlinkSensor, confidence, sensor_messages
+from rovlib.core.errors import RovlibError
+from rovlib.calibration.geometry import mount_rotation
+from rovlib.core.kinematics import rotation_matrix
+from rovlib.live.mavlink_sensor import MavlinkSensor, confidence, sensor_messages
 from rovlib.sim import recording
-from rovlib.vehicles import DryRunVehicle, Readings
+from rovlib.control.vehicles import DryRunVehicle, Readings
 from test_mavlink import FAST_HEARTBEAT, link, wait_for  # noqa: F401 (the fixture)
 
 SENSOR_KINDS = {"HEARTBEAT", "VISION_POSITION_DELTA", "DISTANCE_SENSOR"}

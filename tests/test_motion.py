@@ -5,10 +5,10 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import motion
-from rovlib.errors import RovlibError
-from rovlib.kinematics import kinematics_J
-from rovlib.rig import Mount
+from rovlib.vision import motion
+from rovlib.core.errors import RovlibError
+from rovlib.core.kinematics import kinematics_J
+from rovlib.calibration.rig import Mount
 from rovlib.sim.camera import camera_twist
 
 

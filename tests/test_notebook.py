@@ -1,9 +1,9 @@
-"""rovlib.notebook: the set-up switch and the check of numbers stated in a notebook's prose."""
+"""rovlib.studies.notebook: the set-up switch and the check of numbers stated in a notebook's prose."""
 
 import pytest
 
-from rovlib import notebook
-from rovlib.errors import RovlibError
+from rovlib.studies import notebook
+from rovlib.core.errors import RovlibError
 
 
 def test_quick_mode_follows_the_environment(monkeypatch):

@@ -247,7 +247,7 @@ def test_moving_a_scaling_factor_slider_changes_the_plotted_step_and_its_iae(lab
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.keys import Keys
 
-    from rovlib import tuning
+    from rovlib.studies import tuning
 
     process, base, token, name, leftovers = lab
     deadline = Deadline(BUDGET_S)

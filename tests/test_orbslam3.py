@@ -21,12 +21,13 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import calibration_io, orbslam3
-from rovlib.errors import RovlibError
-from rovlib.images import read_gray
+from rovlib.calibration import formats as calibration_io
+from rovlib.methods import orbslam3
+from rovlib.core.errors import RovlibError
+from rovlib.core.images import read_gray
 from rovlib.sim.camera import simulated_calibration
 from rovlib.sim.recording import Frame, interval_twist, read_truth, simulate
-from rovlib.missions import scenario
+from rovlib.control.missions import scenario
 from rovlib.sim.vocabulary_frames import SEEDS, training_images
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -386,7 +387,7 @@ def _exchange(process, request: dict, payload: bytes = b"") -> dict:
 @needs_peer
 @pytest.mark.parametrize("mode", ["monocular", "imu_monocular"])
 def test_the_protocol_checks_what_each_monocular_mode_is_fed(vocabulary, tmp_path, mode):
-    from rovlib.orbslam3_mono import ImuNoise, imu_settings_text
+    from rovlib.methods.orbslam3_mono import ImuNoise, imu_settings_text
 
     calibration = simulated_calibration()
     text = orbslam3.settings_text(calibration)
@@ -502,7 +503,7 @@ def test_a_skipped_frame_is_one_longer_interval_as_the_loop_sets_dt(vocabulary, 
 def peer_settings(vocabulary, **changes):
     import dataclasses
 
-    from rovlib import experiments
+    from rovlib.studies import experiments
 
     return dataclasses.replace(experiments.column_settings("orbslam3-stereo"),
                                vocabulary=str(vocabulary), **changes)
@@ -534,8 +535,8 @@ def assert_no_peer_left(watch):
 @pytest.mark.slow
 @needs_peer
 def test_orbslam3_stereo_in_the_closed_loop_measures_against_truth(vocabulary):
-    from rovlib import loop
-    from rovlib import missions
+    from rovlib.live import loop
+    from rovlib.control import missions
 
     watch = PeerWatch()
     log = loop.run(missions.scenario("variable-surge", 0.2), 8.0, peer_settings(vocabulary),
@@ -569,8 +570,8 @@ def test_orbslam3_stereo_in_the_closed_loop_measures_against_truth(vocabulary):
 @needs_peer
 @pytest.mark.parametrize("fault", ["kill", "hang"])
 def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(vocabulary, fault):
-    from rovlib import loop
-    from rovlib import missions
+    from rovlib.live import loop
+    from rovlib.control import missions
 
     def strike(t, process):
         if abs(t - 1.0) < 1e-6:
@@ -603,8 +604,8 @@ def test_a_peer_that_dies_or_hangs_mid_flight_gives_the_safe_state_never_nan(voc
 def test_a_peer_hung_in_real_time_brings_the_safe_state_within_the_vision_timeout(vocabulary):
     # paced by the wall clock, the loop cannot wait the lockstep's 10 s for a silent peer:
     # it gives up after the vision timeout less a period, and the next loop is safe
-    from rovlib import loop
-    from rovlib import missions
+    from rovlib.live import loop
+    from rovlib.control import missions
 
     def strike(t, process):
         if t >= 1.0 and not watch.struck:
@@ -629,8 +630,8 @@ def test_a_peer_hung_in_real_time_brings_the_safe_state_within_the_vision_timeou
 @needs_peer
 @pytest.mark.parametrize("interruption", [KeyboardInterrupt, RuntimeError])
 def test_the_peer_ends_with_a_run_that_is_interrupted_or_fails(vocabulary, interruption):
-    from rovlib import loop
-    from rovlib import missions
+    from rovlib.live import loop
+    from rovlib.control import missions
 
     def stop(t, process):
         if t >= 0.4:
@@ -661,7 +662,8 @@ def test_without_the_peer_asking_for_it_is_one_line_naming_make_peers(monkeypatc
 
 
 def test_the_real_orbslam3_and_its_analogue_are_two_labelled_columns():
-    from rovlib import experiments, loop
+    from rovlib.live import loop
+    from rovlib.studies import experiments
 
     real, analogue = experiments.COLUMNS["orbslam3-stereo"], experiments.COLUMNS["stereo-vo"]
     assert real.paper == analogue.paper == "stereo-vo"  # both the paper's "SLAM stereo"

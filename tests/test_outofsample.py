@@ -1,10 +1,11 @@
-"""The out-of-sample study's flights, scoring and command line (rovlib.outofsample)."""
+"""The out-of-sample study's flights, scoring and command line (rovlib.studies.outofsample)."""
 
 import numpy as np
 import pytest
 
-from rovlib import outofsample, pipeline
-from rovlib.errors import RovlibError
+from rovlib.studies import outofsample
+from rovlib.vision import pipeline
+from rovlib.core.errors import RovlibError
 
 
 def test_a_flight_flies_what_its_cell_says():

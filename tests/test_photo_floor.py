@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import stereo
-from rovlib.errors import RovlibError
-from rovlib.geometry import mount_rotation
+from rovlib.vision import stereo
+from rovlib.core.errors import RovlibError
+from rovlib.calibration.geometry import mount_rotation
 from rovlib.sim import photo_floor
 from rovlib.sim.camera import simulated_calibration
 

@@ -9,13 +9,15 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import calibration_io, odometry, pipeline
-from rovlib.baselines.stereo_vo import StereoOdometry
-from rovlib.calibration import pair_files
+from rovlib.calibration import formats as calibration_io
+from rovlib.estimation import odometry
+from rovlib.vision import pipeline
+from rovlib.methods.stereo_vo import StereoOdometry
+from rovlib.calibration.rectification import pair_files
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.geometry import mount_rotation
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.calibration.geometry import mount_rotation
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.camera import simulated_calibration
 
@@ -312,7 +314,7 @@ def test_the_stereo_search_narrows_to_the_last_bottom(windows, camera):
 
 
 def test_lk_patch_correlation_is_the_correlation_coefficient_of_cv2():
-    from rovlib import tracking
+    from rovlib.vision import tracking
     rng = np.random.default_rng(3)
     first = cv2.GaussianBlur(rng.integers(0, 256, (80, 90), dtype=np.uint8), (5, 5), 1.5)
     second = rng.integers(0, 256, (80, 90), dtype=np.uint8)

@@ -6,7 +6,7 @@ a fresh interpreter, against an ArduSub-like endpoint on the loopback interface
 interpreter then lists every ``rovlib.sim`` module it has loaded: none may be. The same for the dry
 run on a recording without a vehicle. The recording is a short one written by the simulator with
 its calibration and ``truth.csv``, as a user's own folder could be (a truth file is read by the
-recording's reader, ``rovlib.sequences``, not by the simulator). Every wait is bounded; the stub and
+recording's reader, ``rovlib.recordings.sequences``, not by the simulator). Every wait is bounded; the stub and
 the subprocess end in the test.
 """
 
@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from rovlib import missions, runlog, vehicle_model
+from rovlib.control import missions, vehicle_model
+from rovlib.recordings import runlog
 from rovlib.sim import recording
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 from rovlib.sim.ardusub import ArduSubStub

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from rovlib import experiments
+from rovlib.studies import experiments
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""The rovlib controller preset (``rovlib.rovlib_control``; docs/design.md, § Methods) against
+"""The rovlib controller preset (``rovlib.control.preset``; docs/design.md, § Methods) against
 independent truth: hand-computed fuzzy outputs, finite differences, exact integrals, and the
 simulated vehicle's true state."""
 
@@ -7,11 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from rovlib import loop, rovlib_control, tuning
-from rovlib.errors import RovlibError
-from rovlib.measurements import ImuSample
-from rovlib import missions
-from rovlib.vehicles import Readings
+from rovlib.control import preset as rovlib_control
+from rovlib.live import loop
+from rovlib.studies import tuning
+from rovlib.core.errors import RovlibError
+from rovlib.core.measurements import ImuSample
+from rovlib.control import missions
+from rovlib.control.vehicles import Readings
 
 
 def test_fuzzy_pd_plus_i_by_hand():
@@ -73,7 +75,7 @@ def test_nan_gyro_and_compass_never_reach_a_thruster():
     ctl = rovlib_control.RovlibController(0.2)  # no layout: no feedforward
     assert math.isfinite(ctl.yaw(0.0, math.nan, math.nan))
     assert math.isfinite(ctl.yaw(0.5, 0.1, math.nan))
-    from rovlib.allocation import VIDEORAY_PRO3_THRUSTERS
+    from rovlib.control.allocation import VIDEORAY_PRO3_THRUSTERS
     assert np.all(np.isfinite(rovlib_control.mix(VIDEORAY_PRO3_THRUSTERS, math.nan, math.nan,
                                                  math.inf)))
     readings = Readings(0.0, math.nan, 0.0, 0.0, 0.4, (ImuSample(0.0, 0.0, 0.0, math.nan),))
@@ -109,7 +111,7 @@ def test_heading_estimate_learns_a_constant_gyro_bias():
 
 
 def test_gyro_heading_change_is_the_euler_rate_integral():
-    from rovlib.measurements import InertialSample
+    from rovlib.core.measurements import InertialSample
 
     roll, pitch, q, r = 0.3, -0.2, 0.05, 0.4  # rad, rad/s
     samples = tuple(InertialSample(0.01 * (k + 1), np.zeros(3), np.array([0.0, q, r]), roll,
@@ -146,7 +148,7 @@ def test_distance_reference_ramps_and_brakes_without_integrating():
 
 
 def test_the_least_iae_of_a_step_is_the_triangle_a_rate_limited_chase_leaves():
-    from rovlib.missions import Scenario
+    from rovlib.control.missions import Scenario
 
     rates = {"heading": 45.0}
     step = tuning.step_scenario("heading", 40.0)  # 0 -> 90 deg at 2 s

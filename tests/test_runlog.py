@@ -12,9 +12,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from rovlib.errors import RovlibError  # noqa: E402
-from rovlib.loop import LOG_COLUMNS, iae  # noqa: E402
-from rovlib.runlog import RunLog, plot_log, plot_run, read_log  # noqa: E402
+from rovlib.core.errors import RovlibError  # noqa: E402
+from rovlib.live.loop import LOG_COLUMNS, iae  # noqa: E402
+from rovlib.recordings.runlog import RunLog, plot_log, plot_run, read_log  # noqa: E402
 
 COLUMNS = ("t", "value", "mode")
 
@@ -59,7 +59,7 @@ def test_bad_rows_existing_files_and_missing_folders_are_refused(tmp_path):
 
 KILLED_WRITER = """
 import os, signal, sys
-from rovlib.runlog import RunLog
+from rovlib.recordings.runlog import RunLog
 log = RunLog(sys.argv[1], ("t", "value"), {"killed": True})
 for k in range(int(sys.argv[2])):
     log.write({"t": 0.2 * k, "value": k * k})

@@ -11,17 +11,19 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import calibration_io, kinematics, loop
-from rovlib.calibration import rotation_angle_deg
+from rovlib.calibration import formats as calibration_io
+from rovlib.core import kinematics
+from rovlib.live import loop
+from rovlib.calibration.rectification import rotation_angle_deg
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim import conditions, recording
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import CLEAR_WATER, POOL, StereoCamera
 from rovlib.sim.scene import Box, Seabed, uniform_texture
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
-from rovlib.sources import SimulatedSource
+from rovlib.live.sources import SimulatedSource
 
 ETA = np.array([0.3, -0.2, 1.6, 0.01, -0.02, 0.2])   # left camera ~0.4 m above the pool floor
 NU = np.array([0.25, 0.02, 0.0, 0.0, 0.0, 0.6])       # surge and a brisk turn

@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.geometry import mount_rotation
-from rovlib import calibration_io, missions
+from rovlib.core.errors import RovlibError
+from rovlib.calibration.geometry import mount_rotation
+from rovlib.calibration import formats as calibration_io
+from rovlib.control import missions
 from rovlib.sim import conditions, recording
 from rovlib.sim.sensors import InertialUnit
-from rovlib.kinematics import rotation_matrix
+from rovlib.core.kinematics import rotation_matrix
 
 
 def test_scenarios_span_the_papers_ranges():

@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import calibration_io
-from rovlib.errors import RovlibError
-from rovlib.geometry import mount_rotation
-from rovlib.rig import Mount
+from rovlib.calibration import formats as calibration_io
+from rovlib.core.errors import RovlibError
+from rovlib.calibration.geometry import mount_rotation
+from rovlib.calibration.rig import Mount
 from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lamp, Optics, StereoCamera, camera_twist,
                                simulated_calibration)
 from rovlib.sim.scene import Box, Marker, Rock, Seabed, euvp_texture, uniform_texture

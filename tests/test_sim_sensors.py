@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 from rovlib.sim.sensors import Compass, DepthSensor, Imu, wrap_2pi
 
 N = 20000

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rovlib.allocation import VIDEORAY_PRO3_THRUSTERS, ThrusterLayout, ThrusterSpec
-from rovlib.errors import RovlibError
+from rovlib.control.allocation import VIDEORAY_PRO3_THRUSTERS, ThrusterLayout, ThrusterSpec
+from rovlib.core.errors import RovlibError
 from rovlib.sim.thrusters import PropellerLag, Thrusters
 
 VR = VIDEORAY_PRO3_THRUSTERS

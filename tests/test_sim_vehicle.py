@@ -9,8 +9,8 @@ import pytest
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
-from rovlib.errors import RovlibError
-from rovlib.kinematics import kinematics_J
+from rovlib.core.errors import RovlibError
+from rovlib.core.kinematics import kinematics_J
 from rovlib.sim.disturbances import TetherDrag, TetherParams, WaterCurrent
 from rovlib.sim.vehicle import (BLUEROV2, VIDEORAY_PRO3, Vehicle, VehicleParams, characterise,
                                 coriolis_from_mass)

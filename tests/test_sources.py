@@ -6,12 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib.errors import RovlibError
-from rovlib.images import read_gray
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.core.images import read_gray
+from rovlib.control import missions
 from rovlib.sim import recording
-from rovlib import sources
-from rovlib.sources import (CameraSource, FaultySource, RecordingSource, SimulatedSource,
+from rovlib.live import sources
+from rovlib.live.sources import (CameraSource, FaultySource, RecordingSource, SimulatedSource,
                             StereoFrame, StereoSource)
 
 

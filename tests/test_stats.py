@@ -1,11 +1,11 @@
-"""rovlib.stats against closed forms and a brute-force reference."""
+"""rovlib.core.stats against closed forms and a brute-force reference."""
 
 import itertools
 import math
 
 import numpy as np
 
-from rovlib import stats
+from rovlib.core import stats
 
 
 def test_wilson_matches_its_closed_form():

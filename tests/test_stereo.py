@@ -1,4 +1,4 @@
-"""rovlib.stereo against truth that does not come from the matcher.
+"""rovlib.vision.stereo against truth that does not come from the matcher.
 
 - Rendered pairs over a flat floor: the disparity of a plane in the rectified left frame is
   d(x, y) = b f (n . ((x - cx)/f, (y - cy)/f, 1)) / h, with n the floor normal rotated into that
@@ -17,12 +17,12 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import stereo
-from rovlib.data import data_path
-from rovlib.errors import RovlibError
-from rovlib.features import Method
-from rovlib.images import read_gray
-from rovlib.rig import Mount
+from rovlib.vision import stereo
+from rovlib.core.data import data_path
+from rovlib.core.errors import RovlibError
+from rovlib.vision.features import Method
+from rovlib.core.images import read_gray
+from rovlib.calibration.rig import Mount
 from rovlib.sim.camera import CLEAR_WATER, POOL, StereoCamera, simulated_calibration
 from rovlib.sim.scene import Rock, Seabed, euvp_texture
 

@@ -3,11 +3,13 @@
 import numpy as np
 import pytest
 
-from rovlib import calibration_io, experiments, loop
-from rovlib.baselines.stereo_vo import StereoOdometry
-from rovlib.calibration import pair_files
-from rovlib.images import read_gray
-from rovlib import missions
+from rovlib.calibration import formats as calibration_io
+from rovlib.live import loop
+from rovlib.studies import experiments
+from rovlib.methods.stereo_vo import StereoOdometry
+from rovlib.calibration.rectification import pair_files
+from rovlib.core.images import read_gray
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.camera import simulated_calibration
 

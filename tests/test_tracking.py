@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import pipeline, tracking
-from rovlib.baselines.stereo_vo import StereoOdometry
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.vision import pipeline, tracking
+from rovlib.methods.stereo_vo import StereoOdometry
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim import recording
 
 

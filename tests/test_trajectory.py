@@ -1,4 +1,4 @@
-"""Trajectories out (``rovlib.trajectory``): ``rovlib odometry --tum`` on a rendered flight,
+"""Trajectories out (``rovlib.estimation.trajectory``): ``rovlib odometry --tum`` on a rendered flight,
 scored by evo (the SLAM papers' tool, as a reference library) against the true camera poses, which
 this test builds itself from the simulator's truth (scipy's matrix exponential of each interval's
 twist, independent of rovlib's integration); evo's APE and RPE equal rovlib's own scores."""
@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from rovlib import runlog, trajectory
+from rovlib.estimation import trajectory
+from rovlib.recordings import runlog
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim import recording
 
 evo_metrics = pytest.importorskip("evo.core.metrics")

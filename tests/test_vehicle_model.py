@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from rovlib import control, loop, missions, rovlib_control, vehicle_model
+from rovlib.control import mixing as control, missions, preset as rovlib_control, vehicle_model
+from rovlib.live import loop
 from rovlib.cli import main
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 from rovlib.sim.vehicle import BLUEROV2, PARAMETER_SETS, VIDEORAY_PRO3, Vehicle, plant_model
 
 

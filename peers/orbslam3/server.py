@@ -1,7 +1,7 @@
 """ORB-SLAM3 as a peer process: requests on stdin, replies on stdout (GPL-3.0, see LICENSE).
 
 Run by the peer's own interpreter (``.venv-peers/bin/python peers/orbslam3/server.py``); rovlib's
-client (``rovlib.orbslam3``) starts it and is the only one that needs to know the protocol, which
+client (``rovlib.methods.orbslam3``) starts it and is the only one that needs to know the protocol, which
 README.md in this folder documents. In short: every request is one line of JSON (a header),
 followed, for ``track``, by the raw image bytes it announces; every reply is one line of JSON.
 

@@ -1,4 +1,4 @@
-# m/s surge, rad/s yaw, m/s heave (+ down); see rovlib.vehicle_model
+# m/s surge, rad/s yaw, m/s heave (+ down); see rovlib.control.vehicle_model
 rovlib_vehicle_model: 1
 name: simulated bluerov2, identification flight seed 1
 thrust_known: true

@@ -1,4 +1,4 @@
-"""An ArduSub-like MAVLink endpoint on the loopback interface, for testing ``rovlib.mavlink``
+"""An ArduSub-like MAVLink endpoint on the loopback interface, for testing ``rovlib.live.mavlink``
 without a vehicle (the tests, notebook 06, and ``python -m rovlib.sim.ardusub``).
 
 Written with pymavlink (MAVLink 2, ardupilotmega dialect), it behaves as ArduSub does towards a
@@ -41,7 +41,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 
 MAVLINK_GCS_SYSTEM = 255
 RATES_HZ = {"HEARTBEAT": 1.0, "ATTITUDE": 10.0, "SCALED_PRESSURE2": 5.0, "RAW_IMU": 5.0,

@@ -3,7 +3,7 @@ true state.
 
 It lets ``rovlib simulate`` fly a scenario and record what the cameras see, with no vision in the
 loop, so that recorded sequences are independent of the method under test. The paper's controllers
-(fuzzy PD fed by stereo vision, ``rovlib.fuzzy``) are a separate thing and replace this in the
+(fuzzy PD fed by stereo vision, ``rovlib.control.fuzzy``) are a separate thing and replace this in the
 closed loop. The gains are chosen for the VideoRay Pro III parameter set (``rovlib.sim.vehicle``):
 about 5.5 kg effective surge mass, 12 N of surge thrust, 2-3 N vertical, 0.45 N m of yaw moment.
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rovlib.missions import Setpoints
+from rovlib.control.missions import Setpoints
 
 
 def wrap_pi(angle: float) -> float:

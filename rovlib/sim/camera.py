@@ -2,9 +2,9 @@
 
 Frames (docs/design.md, § Frames). World = NED (x north, y east, z down). Body = SNAME/Fossen
 (x forward, y starboard, z down); the vehicle pose eta = (x, y, z, phi, theta, psi) gives
-R_nb = R_zyx(phi, theta, psi) (Fossen 2011, eq. 2.18; ``rovlib.kinematics``) and the body origin's
+R_nb = R_zyx(phi, theta, psi) (Fossen 2011, eq. 2.18; ``rovlib.core.kinematics``) and the body origin's
 position. Camera = OpenCV (x right, y down, z along the optical axis). The mount
-(``rovlib.rig.Mount``) gives R_bc = ``rovlib.geometry.mount_rotation(tilt)`` (at zero tilt camera
+(``rovlib.calibration.rig.Mount``) gives R_bc = ``rovlib.calibration.geometry.mount_rotation(tilt)`` (at zero tilt camera
 x = body y, camera y = -body x, camera z = body z; a positive tilt pitches the optical axis forward)
 and r_bc, the left camera's optical centre in the body frame (the lever arm). The right camera
 follows from the calibration, x_r = R x_l + T: R_b,right = R_bc R^T, r_b,right = r_bc - R_bc R^T T.
@@ -61,7 +61,7 @@ they produce at this standoff), and noise is signal-independent: both are stated
 
 Timing within a frame (``StereoCamera(exposure_s=..., trigger_skew_s=...)``, both 0 by default;
 ``rovlib.sim.conditions`` sets them). Poses within a frame are the frame's pose carried by the body
-twist held constant (``rovlib.kinematics.advance``). A late right trigger renders the right view,
+twist held constant (``rovlib.core.kinematics.advance``). A late right trigger renders the right view,
 lamps included, at the pose that much later. An exposure of T s centres on the frame's instant: the
 albedo image is averaged over sub-exposure instants, each pixel shifted back along the image motion
 d(tau) of the bottom point it sees (coarse-grid points projected through the lens at +-T/2, linear
@@ -69,7 +69,7 @@ in tau on each half), so the blur follows the true motion (longer where the bott
 circles in a turn), not a fixed kernel (``StereoCamera._motion_blur``; tested against the mean of
 sub-exposure renders).
 
-Laser scalers (optional, ``rovlib.rig.Lasers``). Two laser pointers parallel to the left optical axis start at the
+Laser scalers (optional, ``rovlib.calibration.rig.Lasers``). Two laser pointers parallel to the left optical axis start at the
 left optical centre +-separation/2 along the left camera's x axis (the usual two-dot scaler of
 inspection ROVs, the paper's "SLAM lasers" rig). Each beam is ray-cast to the bottom like the optical
 axis; its spot is a Gaussian of 1/e^2 radius ``spot_radius_m`` (sigma = radius / 2) on the bottom's
@@ -97,12 +97,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from rovlib import config
-from rovlib.calibration import StereoCalibration, require_pinhole
-from rovlib.errors import (RovlibError, as_finite, finite_vector, require_non_negative,
+from rovlib.core import config
+from rovlib.calibration.rectification import StereoCalibration, require_pinhole
+from rovlib.core.errors import (RovlibError, as_finite, finite_vector, require_non_negative,
                            require_positive)
-from rovlib.kinematics import advance, rotation_matrix, skew
-from rovlib.rig import Lasers, Mount
+from rovlib.core.kinematics import advance, rotation_matrix, skew
+from rovlib.calibration.rig import Lasers, Mount
 from rovlib.sim.chessboard import cached_pixel_rays
 from rovlib.sim.scene import TEXTURE_MARGIN, Seabed
 
@@ -260,7 +260,7 @@ def simulated_calibration(baseline: float = config.STEREO_BASELINE_M,
     distortion (k1 about -0.12: 3.5 % at the corners) scaled by ``distortion``; small differences
     between the cameras (principal points a few px off centre, focal lengths 0.1-0.4 % apart, a
     0.5 degree relative rotation, T off the x axis by 1-1.5 % of the baseline) scaled by
-    ``misalignment``. Rectification as ``rovlib.calibration`` does it (Bouguet, zero disparity at
+    ``misalignment``. Rectification as ``rovlib.calibration.rectification`` does it (Bouguet, zero disparity at
     infinity, alpha 0). Use ``distortion=0, misalignment=0`` for an ideal rig. ``rms`` is 0.
     """
     baseline = require_positive("baseline", baseline)
@@ -345,7 +345,7 @@ class StereoCamera:
     image is the mean over the exposure (motion blur; ``_motion_blur``). ``trigger_skew_s``: the
     right camera fires that much later than the left (``RenderTruth.right_*`` are its pose then).
     Either needs the body twist ``nu`` in ``render``: poses within the frame are η carried by ν
-    held constant (``rovlib.kinematics.advance``).
+    held constant (``rovlib.core.kinematics.advance``).
 
     ``calibration`` is the rig's true geometry, the one rendered through. ``reported_calibration``
     is the one its user is given (the file beside a recording, the closed loop's); by default the

@@ -1,8 +1,8 @@
 """Chessboard views through a known, distorted stereo rig, with an underwater look.
 
-Ground truth for ``rovlib.calibration``: the tests calibrate these renders and must recover the rig.
+Ground truth for ``rovlib.calibration.rectification``: the tests calibrate these renders and must recover the rig.
 Each output pixel of a camera is traced back through the lens (``cv2.undistortPoints`` inverts the
-Brown–Conrady model of ``rovlib.calibration``) to a ray, the ray meets the board plane through the
+Brown–Conrady model of ``rovlib.calibration.rectification``) to a ray, the ray meets the board plane through the
 board's homography, and the board is sampled there with 3x3 supersampling, so the image is distorted
 exactly as OpenCV's model says. The underwater look is a crude form of the image-formation model
 (Jaffe–McGlamery): the board's contrast is scaled down and a veiling backscatter added, then a
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rovlib import config
-from rovlib.calibration import board_points
-from rovlib.errors import RovlibError
+from rovlib.core import config
+from rovlib.calibration.rectification import board_points
+from rovlib.core.errors import RovlibError
 
 SUPERSAMPLE = 3
 

@@ -12,12 +12,12 @@ Use a name (or several joined by ``+``, applied left to right, e.g. ``relief+tur
 
 * recordings: ``rovlib simulate --scenario NAME --condition relief`` (or
   ``recording.simulate(..., rig=Rig(condition="relief"))``);
-* closed loop: ``rovlib.loop.run(scenario, settings=LoopSettings(rig=Rig(condition="relief")))``,
+* closed loop: ``rovlib.live.loop.run(scenario, settings=LoopSettings(rig=Rig(condition="relief")))``,
   or ``rovlib live --condition relief``;
 * a camera of your own: ``rovlib.sim.recording.build_camera(Rig(condition=...), seed)``.
 
 Conditions are orthogonal to the flight: the distance x speed grid and the fast yaw of the
-envelope are scenarios (``rovlib.missions.envelope``), so any condition can be flown in any
+envelope are scenarios (``rovlib.control.missions.envelope``), so any condition can be flown in any
 cell. Whatever the condition, ``truth.csv`` and the loop's truth are those of the left camera at
 the frame's instant (the middle of the exposure; the right camera may fire late, the left never
 does), and the images are rendered with the true rig; only ``calib.yaml`` / the loop's
@@ -57,9 +57,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rovlib.calibration import StereoCalibration, calibrate_files, require_pinhole
-from rovlib.errors import RovlibError
-from rovlib.kinematics import skew
+from rovlib.calibration.rectification import StereoCalibration, calibrate_files, require_pinhole
+from rovlib.core.errors import RovlibError
+from rovlib.core.kinematics import skew
 from rovlib.sim import chessboard
 from rovlib.sim.camera import TURBID, Lamp, Optics
 from rovlib.sim.scene import obstacle_field, sand_texture, tiled_texture
@@ -182,7 +182,7 @@ def rotated(calibration: StereoCalibration, degrees: float = WRONG_ROTATION_DEG,
 
 def rectified(calibration: StereoCalibration, **changes) -> StereoCalibration:
     """``calibration`` with some of K1, D1, K2, D2, R, T replaced and E, F, R1, R2, P1, P2, Q
-    recomputed as ``rovlib.calibration`` does (Bouguet, zero disparity at infinity, alpha 0)."""
+    recomputed as ``rovlib.calibration.rectification`` does (Bouguet, zero disparity at infinity, alpha 0)."""
     require_pinhole(calibration, "the simulated calibration conditions")
     c = {name: np.asarray(getattr(calibration, name), float)
          for name in ("K1", "D1", "K2", "D2", "R", "T")}

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rovlib.errors import RovlibError, finite_array, require_non_negative, require_positive
+from rovlib.core.errors import RovlibError, finite_array, require_non_negative, require_positive
 
 
 def _rng(seed) -> np.random.Generator:

@@ -1,9 +1,9 @@
 """A second, independent renderer: a flat bottom papered with real photographs, seen by a stereo rig.
 
-The out-of-sample study (``rovlib.outofsample``) flies its test flights here, so that what ``fast``
+The out-of-sample study (``rovlib.studies.outofsample``) flies its test flights here, so that what ``fast``
 was tuned on (``rovlib.sim.camera``'s ray caster over ``rovlib.sim.scene``'s EUVP mosaic) and what it
 is judged on share no rendering code, no texture and no trajectory generator. It shares with the
-simulator only the calibration it is handed (``StereoCalibration``) and ``rovlib.geometry``'s camera
+simulator only the calibration it is handed (``StereoCalibration``) and ``rovlib.calibration.geometry``'s camera
 mount.
 
 Geometry. The bottom is the plane z = ``depth_m`` of the NED world. Each pixel's ray is found once
@@ -39,9 +39,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rovlib.calibration import StereoCalibration
-from rovlib.data import data_path
-from rovlib.errors import RovlibError
+from rovlib.calibration.rectification import StereoCalibration
+from rovlib.core.data import data_path
+from rovlib.core.errors import RovlibError
 
 TEXEL_M = 0.5e-3  # metres of bottom per texel of the mosaic's finest level
 MOSAIC_TEXELS = 6144  # the mosaic's period: 3.07 m, more than the view from 2 m (1.8 x 1.3 m)
@@ -87,7 +87,7 @@ def photographs(split: str, family: str) -> list[np.ndarray]:
         image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         if image is None:
             raise RovlibError(f"cannot read photograph {path}")
-        if family == "pool":  # SUBVO's burnt-in clock, top left (rovlib.data.SUBVO_OVERLAY)
+        if family == "pool":  # SUBVO's burnt-in clock, top left (rovlib.core.data.SUBVO_OVERLAY)
             image = image[40:, :]
         photos.append(image.astype(np.float32) / 255.0)
     return photos

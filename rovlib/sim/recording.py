@@ -43,12 +43,12 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-from rovlib import config, kinematics
-from rovlib.errors import RovlibError, require_non_negative, require_positive
-from rovlib.missions import Scenario
+from rovlib.core import config, kinematics
+from rovlib.core.errors import RovlibError, require_non_negative, require_positive
+from rovlib.control.missions import Scenario
 # truth.csv's reader lives with the truth contract (a recording's file, not the simulator's);
 # kept importable from here
-from rovlib.sequences import csv_numbers as _numbers, read_truth  # noqa: F401 (kept importable)
+from rovlib.recordings.sequences import csv_numbers as _numbers, read_truth  # noqa: F401 (kept importable)
 from rovlib.sim.autopilot import Autopilot
 from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoCamera,
                                simulated_calibration)
@@ -99,7 +99,7 @@ class Frame:
 def build_camera(rig: Rig | None = Rig(), seed: int = 0,
                  seabed: Seabed | None = None) -> StereoCamera:
     """The simulated stereo camera over the pool floor (EUVP texture) for ``rig`` (None: the
-    default ``Rig()``, as ``rovlib.loop.LoopSettings.rig`` leaves it), with its condition applied
+    default ``Rig()``, as ``rovlib.live.loop.LoopSettings.rig`` leaves it), with its condition applied
     (``rovlib.sim.conditions``): the floor (unless ``seabed`` is given), the optics, the
     calibration reported to the method (``StereoCamera.reported_calibration``; the images are
     rendered with the true one), the exposure time and the trigger skew."""
@@ -197,7 +197,7 @@ def fly(scenario: Scenario, duration: float | None = None, rate: float = config.
 
 def interval_twist(first: Frame, second: Frame) -> np.ndarray:
     """(u, v, w, p, q, r) of the left camera from frame ``first`` to ``second``, in its own
-    frame at ``first`` (see the module docstring; ``rovlib.kinematics.interval_twist``)."""
+    frame at ``first`` (see the module docstring; ``rovlib.core.kinematics.interval_twist``)."""
     return kinematics.interval_twist(first.left_rotation, first.left_position,
                                      second.left_rotation, second.left_position,
                                      second.t - first.t)
@@ -277,7 +277,7 @@ def write_truth(rows: list[dict], path: Path) -> None:
 def write_imu(samples, path: Path) -> None:
     """imu.csv: one row per accelerometer and gyro sample, ``IMU_COLUMNS``: time (s, the frames'
     clock), gyro (rad/s) and specific force (m/s²) in body axes (x forward, y starboard, z down;
-    ``rovlib.measurements.InertialSample``), at the unit's rate (100 Hz)."""
+    ``rovlib.core.measurements.InertialSample``), at the unit's rate (100 Hz)."""
     with open(path, "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(IMU_COLUMNS)
@@ -287,7 +287,7 @@ def write_imu(samples, path: Path) -> None:
 
 def read_imu(path: str | os.PathLike) -> np.ndarray:
     """imu.csv as an N x 7 array, rows (t, gx, gy, gz, ax, ay, az): what ORB-SLAM3's
-    monocular-inertial mode takes (``rovlib.orbslam3_mono``)."""
+    monocular-inertial mode takes (``rovlib.methods.orbslam3_mono``)."""
     with open(path, newline="") as file:
         reader = csv.reader(file)
         header = tuple(next(reader, ()))

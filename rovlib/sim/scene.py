@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from rovlib.calibration import read_gray
-from rovlib.data import data_path
-from rovlib.errors import RovlibError, as_finite, require_non_negative, require_positive
+from rovlib.calibration.rectification import read_gray
+from rovlib.core.data import data_path
+from rovlib.core.errors import RovlibError, as_finite, require_non_negative, require_positive
 
 TEXEL_M = 0.5e-3       # metres of bottom per texel of the default texture
 TILE_SIZE = 240        # texels of photo per placement of the EUVP mosaic (a crop of 256)
@@ -505,7 +505,7 @@ def obstacle_field(seed: int = 0, north=(-8.0, 62.0), east=(-10.0, 10.0), pitch:
 
     Rocks have radius 4-15 cm, boxes are 10-30 x 6-20 cm at any yaw with 1.5 cm edges; heights
     within ``height``. The default region holds every paper scenario flown from the origin at up
-    to 0.3 m/s (rovlib.missions); outside it the bottom is free of obstacles.
+    to 0.3 m/s (rovlib.control.missions); outside it the bottom is free of obstacles.
     """
     require_positive("pitch", pitch)
     rng = np.random.default_rng(seed)

@@ -7,7 +7,7 @@ from an ADXL330 accelerometer (§3), and whose built-in pressure sensor read dep
 the simulation time and the true state (η, ν) as often as one likes, takes a new sample only when
 one is due (every 1/rate seconds on a fixed grid from the first call; a sample is taken at the first
 call at or after each due time) and returns the latest sample with the time it was taken (one of
-the sample types of ``rovlib.measurements``, which a real vehicle's adapter delivers too).
+the sample types of ``rovlib.core.measurements``, which a real vehicle's adapter delivers too).
 
 Measurement models (additive Gaussian noise from a seeded ``numpy.random.Generator``, constant
 bias):
@@ -52,10 +52,10 @@ import math
 
 import numpy as np
 
-from rovlib.errors import (RovlibError, as_finite, finite_array, require_non_negative,
+from rovlib.core.errors import (RovlibError, as_finite, finite_array, require_non_negative,
                            require_positive)
-from rovlib.kinematics import rotation_matrix
-from rovlib.measurements import CompassSample, DepthSample, ImuSample, InertialSample
+from rovlib.core.kinematics import rotation_matrix
+from rovlib.core.measurements import CompassSample, DepthSample, ImuSample, InertialSample
 
 TWO_PI = 2.0 * math.pi
 GRAVITY = 9.81  # m/s², g_n = (0, 0, g) in NED

@@ -1,8 +1,8 @@
-"""The simulated vehicle the closed loop (``rovlib.loop``) drives: Fossen dynamics
+"""The simulated vehicle the closed loop (``rovlib.live.loop``) drives: Fossen dynamics
 (``rovlib.sim.vehicle``), the tether (``rovlib.sim.disturbances``), compass, IMU, pressure sensor
 and, for the IMU + mono method, the inertial unit (``rovlib.sim.sensors``), a bottom it can touch,
-and the true state for the log. It has the loop's ``rovlib.vehicles.VehicleInterface`` shape;
-``rovlib.loop.run`` builds it for a scenario.
+and the true state for the log. It has the loop's ``rovlib.control.vehicles.VehicleInterface`` shape;
+``rovlib.live.loop.run`` builds it for a scenario.
 
 The bottom stops the vehicle: a camera may come no closer to it than ``BOTTOM_CLEARANCE_M`` (the
 frame's skids), and the downward velocity is lost (an inelastic touch), so a method that misjudges
@@ -15,12 +15,12 @@ import math
 
 import numpy as np
 
-from rovlib.errors import RovlibError
+from rovlib.core.errors import RovlibError
 from rovlib.sim import recording
 from rovlib.sim.disturbances import TetherDrag
 from rovlib.sim.sensors import Compass, DepthSensor, Imu, InertialUnit
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
-from rovlib.vehicles import Readings
+from rovlib.control.vehicles import Readings
 
 BOTTOM_CLEARANCE_M = 0.05  # the simulated frame's skids: cameras no closer to the bottom
 
@@ -28,10 +28,10 @@ BOTTOM_CLEARANCE_M = 0.05  # the simulated frame's skids: cameras no closer to t
 class SimulatedVehicle:
     """The simulated vehicle (``VehicleInterface``): Fossen dynamics, tether, compass, IMU and
     pressure sensor, and the true state for the log. ``settings`` is the loop's
-    (``rovlib.loop.LoopSettings``: its vehicle, seed and method); ``sensor_faults`` maps a sensor
+    (``rovlib.live.loop.LoopSettings``: its vehicle, seed and method); ``sensor_faults`` maps a sensor
     name ("compass", "depth", "imu") to loop times (s) at which it reads NaN (fault injection)."""
 
-    # the missions' headings as they are (``rovlib.loop.fly``): this world's north is theirs, and
+    # the missions' headings as they are (``rovlib.live.loop.fly``): this world's north is theirs, and
     # its runs start at the scenario's first heading, not at a heading a pilot armed at
     headings = "absolute"
 
@@ -90,7 +90,7 @@ class SimulatedVehicle:
 
     def inertial_samples(self) -> list:
         """The accelerometer and gyro samples since the last ``readings`` or call (for a method
-        fed between two loops, ``rovlib.loop``), without reading the other sensors."""
+        fed between two loops, ``rovlib.live.loop``), without reading the other sensors."""
         return self.inertial.drain() if self.inertial is not None else []
 
     def truth(self) -> tuple[float, float, float]:

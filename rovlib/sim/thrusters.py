@@ -2,7 +2,7 @@
 saturation.
 
 What the thrusters are — where each sits, which way it pushes, the thrust law F = k n|n| with its
-limits, the allocation matrix and the mixing — is ``rovlib.allocation``, shared with the
+limits, the allocation matrix and the mixing — is ``rovlib.control.allocation``, shared with the
 controllers. The simulator adds how a propeller responds to a command (Fossen, *Handbook of Marine
 Craft Hydrodynamics and Motion Control*, 2011/2021; the shape of cybergalactic/
 PythonVehicleSimulator's thrusters):
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rovlib.allocation import ThrusterLayout
-from rovlib.errors import finite_array, require_positive
+from rovlib.control.allocation import ThrusterLayout
+from rovlib.core.errors import finite_array, require_positive
 
 
 class PropellerLag:

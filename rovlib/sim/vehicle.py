@@ -9,7 +9,7 @@ Conventions (Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*
   y starboard, z down, origin CO at the centre of buoyancy unless the parameters say otherwise.
 * τ = [X, Y, Z, K, M, N]: body-frame forces (N) and moments about CO (N m).
 
-Kinematics (Fossen Ch. 2, Euler angles; the paper's eqs. 17–20; ``rovlib.kinematics``):
+Kinematics (Fossen Ch. 2, Euler angles; the paper's eqs. 17–20; ``rovlib.core.kinematics``):
 
     η̇ = J(η) ν,   J = diag(R_zyx(Θ), T_zyx(Θ)),
 
@@ -44,7 +44,7 @@ with M = M_RB + M_A symmetric positive definite (checked),
 Numerically ν̇ = M⁻¹ (τ - C_RB(ν)ν - C_A(ν_r)ν_r - D(ν_r)ν_r - g(η) + M_A ν̇_c), integrated with a
 fixed-step classical Runge–Kutta (RK4), default dt = 0.01 s, with the thrusters' propeller lag in
 the same state vector (``rovlib.sim.thrusters``; the thrust law and layouts are
-``rovlib.allocation``'s), tether drag and current from
+``rovlib.control.allocation``'s), tether drag and current from
 ``rovlib.sim.disturbances``.
 
 Parameter sets (frozen dataclasses, swappable):
@@ -71,9 +71,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rovlib.allocation import BLUEROV2_HEAVY_THRUSTERS, VIDEORAY_PRO3_THRUSTERS, ThrusterLayout
-from rovlib.errors import RovlibError, as_finite, finite_array, require_positive
-from rovlib.kinematics import attitude_transform, rotation_matrix, skew
+from rovlib.control.allocation import BLUEROV2_HEAVY_THRUSTERS, VIDEORAY_PRO3_THRUSTERS, ThrusterLayout
+from rovlib.core.errors import RovlibError, as_finite, finite_array, require_positive
+from rovlib.core.kinematics import attitude_transform, rotation_matrix, skew
 from rovlib.sim.disturbances import TetherDrag, WaterCurrent
 from rovlib.sim.thrusters import PropellerLag
 
@@ -314,13 +314,13 @@ PARAMETER_SETS = {"videoray": VIDEORAY_PRO3, "bluerov2": BLUEROV2}
 
 
 def plant_model(params: VehicleParams):
-    """The simulated hull as the controller's axis models (``rovlib.vehicle_model``): the truth
+    """The simulated hull as the controller's axis models (``rovlib.control.vehicle_model``): the truth
     an identification is scored against, never what a controller is given. Inertia is the
     rigid-body plus added term (m − X_u̇, I_z − N_ṙ, m − Z_ẇ); the heave bias is W − B (+ sinks);
-    the thrust at full demand is the layout's (``rovlib.control.capacity``). The tether and the
+    the thrust at full demand is the layout's (``rovlib.control.mixing.capacity``). The tether and the
     couplings between axes are not in it: they are what an identified model absorbs."""
-    from rovlib import control
-    from rovlib.vehicle_model import AxisModel, VehicleModel
+    from rovlib.control import mixing as control
+    from rovlib.control.vehicle_model import AxisModel, VehicleModel
 
     limits = control.capacity(params.thrusters)
     # the slowest propeller that acts on the axis (an axis's column of the allocation matrix)

@@ -1,7 +1,7 @@
 """The training images of the ORB-SLAM3 peer's vocabulary: real photographs and rendered frames.
 
 ORB-SLAM3 (the external peer, ``peers/orbslam3/``) needs a DBoW2 vocabulary; its builder
-(``peers/orbslam3/vocabulary.py``, run by ``rovlib.orbslam3.peer_vocabulary``) takes image
+(``peers/orbslam3/vocabulary.py``, run by ``rovlib.methods.orbslam3.peer_vocabulary``) takes image
 files. This module says which: the real underwater
 photographs in ``data/`` (the 12 EUVP raw images and their 12 reference enhancements, the 12 SUBVO
 pool-floor frames) and left images rendered by the simulator along the ``combined`` scenario
@@ -26,10 +26,10 @@ from pathlib import Path
 
 import cv2
 
-from rovlib import config, data
-from rovlib.errors import RovlibError
+from rovlib.core import config, data
+from rovlib.core.errors import RovlibError
 from rovlib.sim.recording import build_camera, fly
-from rovlib.missions import scenario
+from rovlib.control.missions import scenario
 
 SEEDS = (100, 101, 102)
 SCENARIO = "combined"

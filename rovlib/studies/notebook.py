@@ -1,0 +1,87 @@
+"""What the first cell of every notebook calls: style, seed and the reduced-work switch.
+
+The switch follows RussTedrake/manipulation's ``running_as_notebook``: people get full-size runs;
+``make test`` sets ``ROVLIB_QUICK=1`` so that nbval executes the same notebooks on reduced work.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from rovlib.core.errors import RovlibError
+from rovlib.core.plots import use_style
+
+
+@dataclass(frozen=True)
+class Session:
+    """``full``: run at full size (False under test). ``rng``: the notebook's only randomness."""
+
+    full: bool
+    rng: np.random.Generator
+
+
+def quick_mode() -> bool:
+    """True when the environment asks for reduced work (``ROVLIB_QUICK`` set and not 0)."""
+    return os.environ.get("ROVLIB_QUICK", "0") not in ("", "0")
+
+
+def seeds(full_size: int) -> int:
+    """How many paired seeds a campaign notebook flies at full size: ``ROVLIB_SEEDS`` if set (a
+    whole number >= 1; ``make reproduce`` sets 1, ``make campaign`` the notebook's own number),
+    else ``full_size``. A malformed value is a one-line RovlibError naming it."""
+    text = os.environ.get("ROVLIB_SEEDS", "").strip()
+    if not text:
+        return int(full_size)
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise RovlibError(f"ROVLIB_SEEDS must be a whole number of seeds, at least 1; got {text!r}")
+    return value
+
+
+def setup(seed: int = 0) -> Session:
+    """Set the figure style and return the run size and a seeded random generator."""
+    use_style()
+    np.set_printoptions(precision=4, suppress=True)
+    return Session(full=not quick_mode(), rng=np.random.default_rng(seed))
+
+
+def stated(claims: dict, enforce: bool = True) -> None:
+    """Each number a notebook's prose states beside the one measured in this run; with ``enforce``
+    (``session.full``) any that disagree raise one AssertionError naming them all.
+
+    ``claims`` maps a description to ``(measured, stated, tolerance)`` (within ``tolerance`` of
+    ``stated``), ``(measured, (low, high))`` (inside the closed range) or ``(measured, stated)``
+    (equal). Prints one line per claim, marking those that disagree (returns nothing, so that a
+    notebook cell ending with it shows only the table).
+    """
+    wrong = []
+    print(f"{'stated in the text':58s} {'stated':>14s} {'measured':>12s}")
+    for claim, spec in claims.items():
+        measured, expected, *tolerance = spec
+        if tolerance:
+            ok, shown = abs(measured - expected) <= tolerance[0], f"{_fmt(expected)} ± {_fmt(tolerance[0])}"
+        elif isinstance(expected, tuple) and len(expected) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in expected):
+            ok, shown = expected[0] <= measured <= expected[1], f"{_fmt(expected[0])} to {_fmt(expected[1])}"
+        else:
+            ok, shown = measured == expected, _fmt(expected)
+        ok = bool(ok)
+        if not ok:
+            wrong.append(claim)
+        print(f"{claim:58s} {shown:>14s} {_fmt(measured):>12s}  {'ok' if ok else 'DIFFERS'}")
+    if not enforce:
+        print("(a reduced run: the stated numbers are those of the full run and are not checked)")
+    elif wrong:
+        raise AssertionError("the text states numbers this run does not give: " + "; ".join(wrong))
+
+
+def _fmt(value) -> str:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return str(value)
+    return f"{value:.4g}"
