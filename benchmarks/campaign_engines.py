@@ -5,7 +5,7 @@
 
 Engines (``rovlib.studies.engine``): ``--jobs 1`` (one process), ``--jobs 2`` (joblib's loky processes)
 and ``--scheduler local`` with two workers (a loopback ``dask.distributed.LocalCluster`` of two
-one-thread worker processes). Each run is timed from the call to ``rovlib.studies.experiments.campaign``
+one-thread worker processes). Each run is timed from the call to ``rovlib.studies.campaigns.campaign``
 to its return, so it includes starting the engine's processes (and, for the cluster, starting and
 closing it; joblib keeps its loky processes between calls, so after the first ``--jobs 2`` run its
 start-up is not paid again, while the cluster starts each time: seconds, beside a full campaign's
@@ -30,7 +30,7 @@ import time
 
 os.environ["ROVLIB_CACHE"] = "off"  # before rovlib is imported: every engine flies every flight
 
-from rovlib.studies import experiments  # noqa: E402
+from rovlib.studies import campaigns  # noqa: E402
 
 ENGINES = {"--jobs 1": {"n_jobs": 1}, "--jobs 2": {"n_jobs": 2},
            "--scheduler local (2 workers)": {"n_jobs": 2, "scheduler": "local"}}
@@ -39,7 +39,7 @@ IAE = ("iae_heading", "iae_surge", "iae_distance")
 
 def fly(tables, seeds, duration, method, options) -> tuple[float, list[dict]]:
     start = time.perf_counter()
-    _, flights = experiments.campaign(tables, (method,), seeds, duration, **options)
+    _, flights = campaigns.campaign(tables, (method,), seeds, duration, **options)
     return time.perf_counter() - start, flights
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rovlib.studies import experiments
+from rovlib.studies import comparison_columns, experiments
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from publish import replace_section  # noqa: E402  (results/publish.py, a script beside this one)
@@ -57,7 +57,7 @@ def ranking_markdown(rows: list[dict]) -> str:
              "|---|---|---|---|---|"]
     for peer in PEERS:
         n = experiments.one_seed_ranking(rows, "stereo-paper", peer, TIE)
-        paper = experiments.PAPER_NAMES[experiments.COLUMNS[peer].paper]
+        paper = experiments.PAPER_NAMES[comparison_columns.COLUMNS[peer].paper]
         lines.append(f"| {peer} ({paper}) | {n['lower']} | {n['higher']} | {n['within']} | "
                      f"{n['rows']} |")
     return "\n".join(lines)

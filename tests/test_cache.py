@@ -1,6 +1,6 @@
 """The result cache (rovlib.studies.cache) and the flights file: a flight is served again only to a flight
 that would fly exactly as it did, by the same code; anything else is flown. Flights are counted by
-wrapping ``experiments._fly`` (one process: ``n_jobs=1`` runs in this one)."""
+wrapping ``campaigns._fly`` (one process: ``n_jobs=1`` runs in this one)."""
 
 import csv
 import shutil
@@ -8,7 +8,7 @@ import shutil
 import pytest
 
 from rovlib.live import loop
-from rovlib.studies import cache, experiments
+from rovlib.studies import cache, campaigns
 from rovlib.control import missions
 from rovlib.cli import main
 
@@ -19,19 +19,19 @@ DURATION = 1.0  # s: five loops, enough to have a row and a log
 def flown(monkeypatch):
     """The flights actually flown, in order, by the campaigns of a test."""
     flights = []
-    fly = experiments._fly
+    fly = campaigns._fly
 
     def counting(flight, settings):
         flights.append((flight, settings.controller, dict(settings.gains)))
         return fly(flight, settings)
 
-    monkeypatch.setattr(experiments, "_fly", counting)
+    monkeypatch.setattr(campaigns, "_fly", counting)
     return flights
 
 
 def run(tables=(5,), seeds=1, **options):
     """Table 5 is one flight a seed (its three rows share it)."""
-    return experiments.campaign(tables, ("stereo-fast",), seeds, DURATION, **options)
+    return campaigns.campaign(tables, ("stereo-fast",), seeds, DURATION, **options)
 
 
 def test_a_second_identical_campaign_flies_nothing_and_serves_the_same(flown):
@@ -81,8 +81,8 @@ def test_a_result_of_other_code_is_never_served(flown, monkeypatch):
     assert len(flown) == 2  # other code: flown again
     # an entry of one code copied under another code's name is not served either: the entry
     # holds the whole description it was flown for
-    flight = experiments.Flight("combined", 0.2, "stereo-fast", 0, DURATION)
-    ours = experiments.flight_description(flight, loop.LoopSettings(), code)
+    flight = campaigns.Flight("combined", 0.2, "stereo-fast", 0, DURATION)
+    ours = campaigns.flight_description(flight, loop.LoopSettings(), code)
     theirs = {**ours, "code": "1" * 16}
     shutil.copy(cache.path_of(ours), cache.path_of(theirs))
     assert cache.load(ours) is not None and cache.load(theirs) is None
@@ -124,7 +124,7 @@ def test_the_flights_file_serves_only_flights_flown_with_the_same_settings(flown
     assert [r["iae"] for r in again] == pytest.approx([r["iae"] for r in paper], rel=1e-8)
     with open(path, newline="") as file:
         assert len(list(csv.DictReader(file))) == 4  # each flight once, in the file's format
-    assert path.read_text().splitlines()[0].split(",") == list(experiments.FLIGHT_COLUMNS)
+    assert path.read_text().splitlines()[0].split(",") == list(campaigns.FLIGHT_COLUMNS)
 
 
 @pytest.mark.slow
@@ -135,7 +135,7 @@ def test_a_killed_campaign_resumes_without_the_cache(flown, tmp_path, monkeypatc
     assert len(flown) == 3
     kept = path.read_text().splitlines()[:-1]  # killed mid-write: a torn line, a flight lost
     path.write_text("\n".join(kept) + "\n" + kept[-1][:20])
-    keys = experiments._keys_file(path)
+    keys = campaigns._keys_file(path)
     keys.write_text(keys.read_text() + '{"line": 4')  # and a torn line beside it
     run(seeds=3, flights_path=path)
     assert len(flown) == 4 and flown[-1][0].seed == 2  # only the lost one
@@ -186,7 +186,7 @@ def test_a_description_that_json_cannot_say_exactly_is_refused():
 def test_a_flight_flown_by_other_code_or_libraries_is_refused_not_kept(monkeypatch, tmp_path):
     """A worker of a cluster may run another rovlib, or another OpenCV: what it flew is not this
     code's result, so the campaign stops in one line and keeps nothing of it."""
-    task = experiments._task
+    task = campaigns._task
     path = tmp_path / "flights.csv"
     for change in ({"code": "0" * 16},
                    {"environment": {**cache.environment_version(), "numpy": "1.0"}}):
@@ -194,10 +194,10 @@ def test_a_flight_flown_by_other_code_or_libraries_is_refused_not_kept(monkeypat
             flight, log, versions = task(flight, settings)
             return flight, log, {**versions, **change}
 
-        monkeypatch.setattr(experiments, "_task", elsewhere)
-        with pytest.raises(experiments.RovlibError, match="install the same rovlib"):
+        monkeypatch.setattr(campaigns, "_task", elsewhere)
+        with pytest.raises(campaigns.RovlibError, match="install the same rovlib"):
             run(flights_path=path)
-        assert cache.entries() == [] and len(experiments._read_flights(
+        assert cache.entries() == [] and len(campaigns._read_flights(
             path, cache.code_version())) == 0
 
 
@@ -212,7 +212,7 @@ def test_the_scenarios_said_to_share_a_flight_ask_for_the_same_setpoints_all_alo
 
 @pytest.mark.slow
 def test_the_constant_rows_are_flown_once_and_score_as_each_flown_on_its_own(flown):
-    rows, flights = experiments.campaign((2, 3, 4), ("stereo-fast",), 1, DURATION)
+    rows, flights = campaigns.campaign((2, 3, 4), ("stereo-fast",), 1, DURATION)
     assert len(rows) == 12
     # two variable flights a table and one constant flight a speed, not two a table
     assert sorted((f.scenario, f.speed) for f, _, _ in flown if "constant" in f.scenario) == \
@@ -221,8 +221,8 @@ def test_the_constant_rows_are_flown_once_and_score_as_each_flown_on_its_own(flo
     for name, quantity in (("constant-heading", "heading"), ("constant-surge", "surge"),
                            ("constant-distance", "distance")):
         # the truth: the scenario flown on its own, by the loop, outside any campaign
-        alone = experiments.Flight(name, 0.2, "stereo-fast", 0, DURATION)
+        alone = campaigns.Flight(name, 0.2, "stereo-fast", 0, DURATION)
         log = loop.run(missions.scenario(name, 0.2), DURATION,
-                       experiments.flight_settings(alone, loop.LoopSettings()))
+                       campaigns.flight_settings(alone, loop.LoopSettings()))
         row = next(f for f in flights if f["scenario"] == name and f["speed_m_s"] == 0.2)
         assert row[f"iae_{quantity}"] == loop.iae(log, quantity)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from rovlib.live import loop
-from rovlib.studies import cache, experiments
+from rovlib.studies import cache, campaigns, comparison_columns, experiments
 from rovlib.methods.imu_mono import ImuMonoOdometry
 from rovlib.cli import main
 from rovlib.control import missions
@@ -106,11 +106,11 @@ def test_side_by_side_tables_and_table6(tmp_path, capsys):
     assert "SLAM lasers" in text and "SLAM IMU" in text and "descriptor front end" in text
     lines = out.read_text().splitlines()
     # "all" is rovlib's own columns: the real ORB-SLAM3 is asked for by name (needs make peers)
-    assert len(lines) == 1 + 4 * len(experiments.ROVLIB_COLUMNS)
+    assert len(lines) == 1 + 4 * len(comparison_columns.ROVLIB_COLUMNS)
     assert "orbslam3" not in text
     flights = (tmp_path / "all_flights.csv").read_text().splitlines()
-    assert len(flights) == 1 + 4 * len(experiments.ROVLIB_COLUMNS)  # Table 4: four a column
-    rows, flights = experiments.campaign((4,), ("laser",), 1, 1.0)
+    assert len(flights) == 1 + 4 * len(comparison_columns.ROVLIB_COLUMNS)  # Table 4: four a column
+    rows, flights = campaigns.campaign((4,), ("laser",), 1, 1.0)
     times = experiments.loop_times(flights, ["laser"])
     # Table 6's mean is over every loop of every flight (the first loop, without a previous
     # frame, left out), weighted by the loops flown
@@ -124,37 +124,37 @@ def test_side_by_side_tables_and_table6(tmp_path, capsys):
 
 
 def test_each_column_flies_its_own_front_end():
-    for name, c in experiments.COLUMNS.items():
-        settings = experiments.column_settings(name)
+    for name, c in comparison_columns.COLUMNS.items():
+        settings = comparison_columns.column_settings(name)
         assert settings.method == c.method
-        if c.config in experiments.PEER_FRONT_ENDS:  # ORB-SLAM3's own front end, not rovlib's
+        if c.config in comparison_columns.PEER_FRONT_ENDS:  # ORB-SLAM3's own front end, not rovlib's
             assert c.method in loop.PEER_METHODS
         else:
-            assert settings.pipeline == experiments.CONFIGS[c.config]
+            assert settings.pipeline == comparison_columns.CONFIGS[c.config]
     # the comparison methods and stereo-descriptor share one front end: the fair comparison
-    shared = {c.config for c in experiments.COLUMNS.values() if c.method != "stereo"
-              and c.config not in experiments.PEER_FRONT_ENDS}
-    assert shared == {experiments.COLUMNS["stereo-descriptor"].config}
-    assert experiments.column("stereo").name == "stereo-fast"
+    shared = {c.config for c in comparison_columns.COLUMNS.values() if c.method != "stereo"
+              and c.config not in comparison_columns.PEER_FRONT_ENDS}
+    assert shared == {comparison_columns.COLUMNS["stereo-descriptor"].config}
+    assert comparison_columns.column("stereo").name == "stereo-fast"
 
 
 @pytest.mark.slow
 def test_a_killed_campaign_resumes_from_its_flights_file(tmp_path):
     path = tmp_path / "flights.csv"
-    rows, flights = experiments.campaign((4,), ("stereo-fast",), 2, 1.0, flights_path=path)
+    rows, flights = campaigns.campaign((4,), ("stereo-fast",), 2, 1.0, flights_path=path)
     assert len(flights) == 8 and [r["seeds"] for r in rows] == [2] * 4
     text = path.read_text()
     # a campaign killed mid-write: a torn last line, and one flight missing
     kept = text.splitlines()[:-1]
     path.write_text("\n".join(kept) + "\n" + kept[-1][:20])
     logs = {}
-    again, _ = experiments.campaign((4,), ("stereo-fast",), 2, 1.0, flights_path=path, logs=logs)
+    again, _ = campaigns.campaign((4,), ("stereo-fast",), 2, 1.0, flights_path=path, logs=logs)
     assert len(logs) == 0 or all(key[1] == "stereo-fast" for key in logs)
     assert [r["iae"] for r in again] == pytest.approx([r["iae"] for r in rows], rel=1e-6)
     # a flight of other code is never reused
     rows_other = path.read_text().replace(cache.code_version(), "0" * 16)
     path.write_text(rows_other)
-    assert experiments._read_flights(path, cache.code_version()) == {}
+    assert campaigns._read_flights(path, cache.code_version()) == {}
 
 
 def test_paired_difference_and_interval():

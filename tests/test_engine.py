@@ -11,7 +11,7 @@ import time
 import pytest
 
 from rovlib.core import tables
-from rovlib.studies import engine, experiments
+from rovlib.studies import campaigns, engine
 from rovlib.cli import main
 
 pytest.importorskip("distributed")
@@ -54,7 +54,7 @@ def test_a_local_cluster_flies_a_table_as_joblib_does(tmp_path, monkeypatch):
                                  "--scheduler", "local", "--jobs", "2", "--out", str(out),
                                  "--flights", str(flights)])) == 0
     on_cluster = {(r["scenario"], r["speed_m_s"]): r for r in flight_rows(flights)}
-    _, joblib_flights = experiments.campaign((4,), ("stereo-fast",), 1, DURATION, n_jobs=1)
+    _, joblib_flights = campaigns.campaign((4,), ("stereo-fast",), 1, DURATION, n_jobs=1)
     assert len(on_cluster) == len(joblib_flights) == 4
     for f in joblib_flights:  # identical IAEs, as the flights file writes them
         row = on_cluster[(f["scenario"], tables._cell(f["speed_m_s"]))]
@@ -75,7 +75,7 @@ def test_a_worker_killed_mid_campaign_costs_only_its_running_flights(tmp_path, m
         outcome = {}
 
         def fly():
-            outcome["result"] = experiments.campaign(  # Table 5: one flight a seed
+            outcome["result"] = campaigns.campaign(  # Table 5: one flight a seed
                 (5,), ("stereo-fast",), 4, DURATION, flights_path=path,
                 scheduler=client.scheduler.address)
 

@@ -7,7 +7,7 @@ import pytest
 
 from rovlib.control import mixing as control
 from rovlib.live import loop
-from rovlib.studies import experiments
+from rovlib.studies import campaigns, experiments
 from rovlib.vision import pipeline
 from rovlib.cli import main
 from rovlib.core.errors import RovlibError
@@ -124,14 +124,14 @@ def test_blind_cameras_never_reach_the_thrusters_as_nan(monkeypatch):
 
 @pytest.mark.slow
 def test_experiment_table_rows_carry_the_papers_numbers():
-    rows = experiments.run_table(5, seeds=1, duration=3.0)
+    rows = campaigns.run_table(5, seeds=1, duration=3.0)
     assert [r["condition"] for r in rows] == [r.condition for r in experiments.TABLES[5]]
     assert [r["paper_iae"] for r in rows] == [57.268, 34.1, 1283.5]
     assert all(np.isfinite(r["iae"]) and r["iae"] >= 0 for r in rows)
     with pytest.raises(RovlibError, match="table must be one of 2, 3, 4, 5"):
-        experiments.run_table(7)
+        campaigns.run_table(7)
     with pytest.raises(RovlibError, match="unknown method 'mono'; known: stereo-paper, stereo-descriptor"):
-        experiments.run_table(2, method="mono")
+        campaigns.run_table(2, method="mono")
 
 
 @pytest.mark.slow

@@ -503,9 +503,9 @@ def test_a_skipped_frame_is_one_longer_interval_as_the_loop_sets_dt(vocabulary, 
 def peer_settings(vocabulary, **changes):
     import dataclasses
 
-    from rovlib.studies import experiments
+    from rovlib.studies import comparison_columns
 
-    return dataclasses.replace(experiments.column_settings("orbslam3-stereo"),
+    return dataclasses.replace(comparison_columns.column_settings("orbslam3-stereo"),
                                vocabulary=str(vocabulary), **changes)
 
 
@@ -663,13 +663,13 @@ def test_without_the_peer_asking_for_it_is_one_line_naming_make_peers(monkeypatc
 
 def test_the_real_orbslam3_and_its_analogue_are_two_labelled_columns():
     from rovlib.live import loop
-    from rovlib.studies import experiments
+    from rovlib.studies import comparison_columns, experiments
 
-    real, analogue = experiments.COLUMNS["orbslam3-stereo"], experiments.COLUMNS["stereo-vo"]
+    real, analogue = comparison_columns.COLUMNS["orbslam3-stereo"], comparison_columns.COLUMNS["stereo-vo"]
     assert real.paper == analogue.paper == "stereo-vo"  # both the paper's "SLAM stereo"
     assert real.method in loop.PEER_METHODS and real.config == "orbslam3"
-    assert "orbslam3-stereo" not in experiments.parse_methods("all")  # all: no peer needed
-    assert experiments.parse_methods("all,orbslam3-stereo")[-1] == "orbslam3-stereo"
+    assert "orbslam3-stereo" not in comparison_columns.parse_methods("all")  # all: no peer needed
+    assert comparison_columns.parse_methods("all,orbslam3-stereo")[-1] == "orbslam3-stereo"
     assert "real ORB-SLAM3" in experiments._label("orbslam3-stereo")
     assert "analogue" in experiments._label("stereo-vo")
     assert "analogue" not in experiments._label("stereo-fast")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from rovlib.studies import experiments
+from rovlib.studies import campaigns, experiments
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,7 +28,7 @@ def publish():
 def flights_file(path, iae, code="abc"):
     row = experiments.TABLES[3][0]  # u = 0.1 m/s, variable course: IAE of surge
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, experiments.FLIGHT_COLUMNS)
+        writer = csv.DictWriter(f, campaigns.FLIGHT_COLUMNS)
         writer.writeheader()
         for column, values in iae.items():
             for seed, value in enumerate(values):

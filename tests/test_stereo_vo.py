@@ -5,7 +5,7 @@ import pytest
 
 from rovlib.calibration import formats as calibration_io
 from rovlib.live import loop
-from rovlib.studies import experiments
+from rovlib.studies import campaigns
 from rovlib.methods.stereo_vo import StereoOdometry
 from rovlib.calibration.rectification import pair_files
 from rovlib.core.images import read_gray
@@ -52,7 +52,7 @@ def test_blank_frames_restart_the_keyframe_without_nan():
 
 @pytest.mark.slow
 def test_experiments_accept_the_stereo_vo_method():
-    rows = experiments.run_table(4, duration=2.0, method="stereo-vo")
+    rows = campaigns.run_table(4, duration=2.0, method="stereo-vo")
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4
     assert all(np.isfinite(r["iae"]) and r["loop_ms_mean"] > 0 for r in rows)
     with pytest.raises(Exception, match="unknown method"):

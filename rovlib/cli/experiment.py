@@ -59,16 +59,16 @@ def add_parser(commands) -> None:
 def _run_experiment(args: argparse.Namespace) -> int:
     from rovlib.core import tables
     from rovlib.live import loop
-    from rovlib.studies import cache, experiments
+    from rovlib.studies import cache, campaigns, comparison_columns, experiments
 
     out = tables.check_csv_path(args.out)
     cache.folder()  # a ROVLIB_CACHE that cannot be one fails now, not after the flights
     numbers = list(experiments.TABLES) if args.table == "all" else [int(args.table)]
-    methods = experiments.parse_methods(args.method)
+    methods = comparison_columns.parse_methods(args.method)
     flights_path = args.flights or out.with_name(out.stem + "_flights.csv")
     logs = {}
     settings = loop.LoopSettings(controller=args.controller)
-    rows, flights = experiments.campaign(numbers, methods, args.seeds, args.duration,
+    rows, flights = campaigns.campaign(numbers, methods, args.seeds, args.duration,
                                          settings=settings, n_jobs=args.jobs, flights_path=flights_path, logs=logs,
                                          progress=sys.stderr.isatty(), scheduler=args.scheduler)
     tables.write_csv(rows, out, experiments.CSV_COLUMNS)

@@ -1,6 +1,6 @@
 """The result cache: every finished flight, found again by everything that determines it.
 
-A flight's result (its measured values, ``rovlib.studies.experiments.FLIGHT_COLUMNS``, and for seed 0 its
+A flight's result (its measured values, ``rovlib.studies.campaigns.FLIGHT_COLUMNS``, and for seed 0 its
 log) is stored under the SHA-256 of its *description*: the flight (scenario, speed, column, seed,
 duration), the fully resolved ``rovlib.live.loop.LoopSettings`` it flies with (the column's method and
 pipeline configuration, the seed, the controller preset and its gains, the condition, the loop's
