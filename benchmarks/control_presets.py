@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from joblib import Parallel, delayed
 
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, scoring
 from rovlib.studies import experiments, tuning
 from rovlib.control import missions
 
@@ -45,8 +45,8 @@ def flights() -> list[tuple[str, float]]:
 def metrics(log) -> dict:
     t = np.asarray(log["t"], float)
     late = t > SETTLE_S
-    out = {q: loop.iae(log, q) for q in tuning.STEPS}
-    out.update({f"overshoot_{q}": loop.step_overshoot(log, q) for q in tuning.STEPS})
+    out = {q: scoring.iae(log, q) for q in tuning.STEPS}
+    out.update({f"overshoot_{q}": scoring.step_overshoot(log, q) for q in tuning.STEPS})
     out.update({f"tv_{c}": float(np.abs(np.diff(log[f"{c}_command"])).sum()) for c in COMMANDS})
     heading = (np.asarray(log["heading_setpoint_deg"]) - np.asarray(log["heading_deg"]) + 180) \
         % 360 - 180
@@ -62,7 +62,7 @@ def metrics(log) -> dict:
 
 
 def fly(name: str, speed: float, preset: str, seed: int, measurement: str, rate: float) -> dict:
-    settings = loop.LoopSettings(measurement=measurement, controller=preset, seed=seed,
+    settings = loop_settings.LoopSettings(measurement=measurement, controller=preset, seed=seed,
                                  period_s=1.0 / rate)
     flight = tuning.step_scenario(name[5:], 40.0) if name.startswith("step-") else \
         missions.scenario(name, speed)

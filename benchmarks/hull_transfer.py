@@ -33,7 +33,7 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from rovlib.control import missions, vehicle_model
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 
 SETTLE_S = 10.0
@@ -73,7 +73,7 @@ def metrics(log) -> dict:
 
 
 def fly(hull: str, controller: str, seed: int, models: Path | None) -> dict:
-    settings = loop.LoopSettings(vehicle=hull, seed=seed,
+    settings = loop_settings.LoopSettings(vehicle=hull, seed=seed,
                                  controller="paper" if controller == "paper" else "rovlib",
                                  model=model_for(controller, hull, models))
     record = {"hull": hull, "controller": controller, "seed": seed}

@@ -38,7 +38,7 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from rovlib.control import identification, missions
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings
 from rovlib.recordings.runlog import read_log
 from rovlib.sim.disturbances import TetherParams
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
@@ -53,8 +53,8 @@ VALIDATION = ("combined", 0.2, 100)  # scenario, speed, seed
 PHASES = {"surge": (0.0, 114.0), "yaw": (114.0, 214.0), "heave": (214.0, 304.0)}
 
 
-def settings(hull: str, seed: int) -> loop.LoopSettings:
-    return loop.LoopSettings(vehicle=hull, seed=seed, factors=FACTORS[hull])
+def settings(hull: str, seed: int) -> loop_settings.LoopSettings:
+    return loop_settings.LoopSettings(vehicle=hull, seed=seed, factors=FACTORS[hull])
 
 
 def log_path(folder: Path, hull: str, scenario: str, seed: int) -> Path:

@@ -4,8 +4,8 @@ does not depend on the simulator; and the package's modules import one another w
 
 ``ALLOWED`` is the floor plan: each stage and the stages it may import (its own modules aside),
 written from what the code imports (``import_graph``), and said again in the last paragraph of each
-stage's ``__init__.py`` ("May import: ..."). ``EXCEPTIONS`` names the one module that may reach
-past its stage's floor, and why.
+stage's ``__init__.py`` ("May import: ..."). ``EXCEPTIONS`` names the modules that may reach past
+their stage's floor, and why.
 
 The estimators (vision pipeline, comparison methods, filters), the controllers and what they share
 with the simulator (kinematics, thruster allocation, the rig, the sensors' sample types, the vehicle
@@ -50,10 +50,13 @@ ALLOWED = {
 }
 # (module, stage): a module that may import a stage past its own stage's floor, and why
 EXCEPTIONS = {
-    # loop.run flies a scenario in the simulator, and the ORB-SLAM3 peer's vocabulary is trained
-    # on rendered frames: both load rovlib.sim inside the function, never at the top
-    # (tests/test_real_run_imports.py)
-    ("rovlib.live.loop", "sim"): "run() and with_peer_vocabulary() load the simulator lazily",
+    # loop.run flies a scenario in the simulator: it loads rovlib.sim inside the function, never
+    # at the top (tests/test_real_run_imports.py)
+    ("rovlib.live.loop", "sim"): "run() loads the simulator lazily",
+    # the ORB-SLAM3 peer's vocabulary is trained on rendered frames, also for a real vehicle
+    ("rovlib.live.piloting", "sim"): "with_peer_vocabulary() loads the training frames lazily",
+    # LoopSettings.rig is the simulated rig: its type, under TYPE_CHECKING only
+    ("rovlib.live.loop_settings", "sim"): "the type of LoopSettings.rig, for type checkers",
 }
 
 
@@ -120,6 +123,7 @@ def package_modules() -> list[str]:
 # every module of the real-vehicle stages, but for the exceptions that may load the simulator
 REAL_VEHICLE_MODULES = [module for module in stage_modules(*REAL_STAGES)
                         if (module, "sim") not in EXCEPTIONS]
+# and every one of them, the exceptions too, loads no simulator module when imported
 
 
 @pytest.mark.parametrize("module", REAL_VEHICLE_MODULES)
@@ -158,7 +162,7 @@ def test_the_check_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_importing_them_loads_no_simulator_module():
     code = ("import importlib, sys\n"
-            f"for name in {REAL_VEHICLE_MODULES!r}:\n"
+            f"for name in {stage_modules(*REAL_STAGES)!r}:\n"
             "    importlib.import_module(name)\n"
             "print(' '.join(sorted(m for m in sys.modules if m == 'rovlib.sim' "
             "or m.startswith('rovlib.sim.'))))\n")

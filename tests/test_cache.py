@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, scoring
 from rovlib.studies import cache, campaigns
 from rovlib.control import missions
 from rovlib.cli import main
@@ -49,9 +49,9 @@ def test_a_second_identical_campaign_flies_nothing_and_serves_the_same(flown):
 
 @pytest.mark.slow
 def test_a_changed_preset_gain_or_seed_count_flies_only_what_it_touches(flown):
-    paper = loop.LoopSettings()
-    rovlib_preset = loop.LoopSettings(controller="rovlib")
-    other_gain = loop.LoopSettings(controller="rovlib", gains={"surge_ki": 0.3})
+    paper = loop_settings.LoopSettings()
+    rovlib_preset = loop_settings.LoopSettings(controller="rovlib")
+    other_gain = loop_settings.LoopSettings(controller="rovlib", gains={"surge_ki": 0.3})
     base, _ = run(settings=paper)
     assert len(flown) == 1
     preset, _ = run(settings=rovlib_preset)
@@ -82,7 +82,7 @@ def test_a_result_of_other_code_is_never_served(flown, monkeypatch):
     # an entry of one code copied under another code's name is not served either: the entry
     # holds the whole description it was flown for
     flight = campaigns.Flight("combined", 0.2, "stereo-fast", 0, DURATION)
-    ours = campaigns.flight_description(flight, loop.LoopSettings(), code)
+    ours = campaigns.flight_description(flight, loop_settings.LoopSettings(), code)
     theirs = {**ours, "code": "1" * 16}
     shutil.copy(cache.path_of(ours), cache.path_of(theirs))
     assert cache.load(ours) is not None and cache.load(theirs) is None
@@ -117,7 +117,7 @@ def test_the_flights_file_serves_only_flights_flown_with_the_same_settings(flown
     paper, _ = run(seeds=2, flights_path=path)
     assert len(flown) == 2
     rovlib_preset, _ = run(seeds=2, flights_path=path,
-                           settings=loop.LoopSettings(controller="rovlib"))
+                           settings=loop_settings.LoopSettings(controller="rovlib"))
     assert len(flown) == 4 and [r["iae"] for r in rovlib_preset] != [r["iae"] for r in paper]
     again, _ = run(seeds=2, flights_path=path)  # the paper's preset again: resumed from the file
     assert len(flown) == 4
@@ -223,6 +223,6 @@ def test_the_constant_rows_are_flown_once_and_score_as_each_flown_on_its_own(flo
         # the truth: the scenario flown on its own, by the loop, outside any campaign
         alone = campaigns.Flight(name, 0.2, "stereo-fast", 0, DURATION)
         log = loop.run(missions.scenario(name, 0.2), DURATION,
-                       campaigns.flight_settings(alone, loop.LoopSettings()))
+                       campaigns.flight_settings(alone, loop_settings.LoopSettings()))
         row = next(f for f in flights if f["scenario"] == name and f["speed_m_s"] == 0.2)
-        assert row[f"iae_{quantity}"] == loop.iae(log, quantity)
+        assert row[f"iae_{quantity}"] == scoring.iae(log, quantity)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings
 from rovlib.studies import cache, envelope, feature_comparison, tuning
 from rovlib.core.images import Frame
 from rovlib.control import missions
@@ -22,7 +22,7 @@ def flown(monkeypatch):
     runs = []
     fly = loop.run
 
-    def counting(scenario, duration=None, settings=loop.LoopSettings(), *args, **kwargs):
+    def counting(scenario, duration=None, settings=loop_settings.LoopSettings(), *args, **kwargs):
         runs.append((scenario.name, duration, settings))
         return fly(scenario, duration, settings, *args, **kwargs)
 
@@ -46,7 +46,7 @@ def same_log(a, b, timings=True):
 
 
 def test_a_run_is_flown_once_and_read_back_as_flown(flown):
-    truth = loop.LoopSettings(measurement="truth")
+    truth = loop_settings.LoopSettings(measurement="truth")
     first = cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     again = cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     assert len(flown) == 1 and same_log(first, again)
@@ -57,16 +57,16 @@ def test_a_run_is_flown_once_and_read_back_as_flown(flown):
 
 @pytest.mark.slow
 def test_anything_that_changes_a_run_flies_it_anew(flown):
-    truth = loop.LoopSettings(measurement="truth")
+    truth = loop_settings.LoopSettings(measurement="truth")
     cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     changed = [(missions.scenario("combined", 0.1), SECONDS, truth),  # the scenario's speed
                (missions.scenario("survey", 0.2), SECONDS, truth),  # another scenario
                (missions.scenario("combined", 0.2), 2 * SECONDS, truth),  # the duration
                (missions.scenario("combined", 0.2), SECONDS,  # a setting deep inside
-                loop.LoopSettings(measurement="truth", gains={"surge_ki": 0.3},
+                loop_settings.LoopSettings(measurement="truth", gains={"surge_ki": 0.3},
                                   controller="rovlib")),
                (missions.scenario("combined", 0.2), SECONDS,
-                loop.LoopSettings(measurement="truth", seed=1)),
+                loop_settings.LoopSettings(measurement="truth", seed=1)),
                (missions.envelope(0.3, 0.2), SECONDS, truth),
                (missions.envelope(0.3, 0.2, fast_yaw=True), SECONDS, truth),
                (tuning.step_scenario("heading", SECONDS), SECONDS, truth)]
@@ -79,7 +79,7 @@ def test_anything_that_changes_a_run_flies_it_anew(flown):
 
 
 def test_a_run_of_other_code_or_a_torn_entry_is_flown_again(flown, monkeypatch):
-    truth = loop.LoopSettings(measurement="truth")
+    truth = loop_settings.LoopSettings(measurement="truth")
     cache.run(missions.scenario("combined", 0.2), SECONDS, truth)
     [entry] = cache.entries(kinds=(cache.RUNS,))
     entry.write_bytes(entry.read_bytes()[:100])  # torn
@@ -91,7 +91,7 @@ def test_a_run_of_other_code_or_a_torn_entry_is_flown_again(flown, monkeypatch):
 
 
 def test_a_scenario_made_by_hand_or_the_cache_off_flies_every_time(flown, monkeypatch):
-    truth = loop.LoopSettings(measurement="truth")
+    truth = loop_settings.LoopSettings(measurement="truth")
     made = missions.scenario("combined", 0.2)
     by_hand = missions.Scenario("mine", None, ("heading",), 0.1, 5.0, "", made._profile)
     cache.run(by_hand, SECONDS, truth)

@@ -4,7 +4,7 @@ tables (Tables 2-6)."""
 import numpy as np
 import pytest
 
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, piloting
 from rovlib.studies import cache, campaigns, comparison_columns, experiments
 from rovlib.methods.imu_mono import ImuMonoOdometry
 from rovlib.cli import main
@@ -25,11 +25,11 @@ DISTANCE_TOLERANCE_MM = {
 @pytest.fixture(scope="module")
 def distance_runs():
     s = missions.scenario("variable-distance", 0.1)
-    return {m: loop.run(s, 36.0, loop.LoopSettings(method=m)) for m in loop.VISION_METHODS}
+    return {m: loop.run(s, 36.0, loop_settings.LoopSettings(method=m)) for m in loop_settings.VISION_METHODS}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", [m for m in loop.VISION_METHODS if m != "imu"])
+@pytest.mark.parametrize("method", [m for m in loop_settings.VISION_METHODS if m != "imu"])
 def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, method):
     log = distance_runs[method]
     assert log.summary["non_finite_commands"] == 0
@@ -84,7 +84,7 @@ def test_imu_mono_prior_is_not_the_start():
     s = missions.scenario("constant-surge", 0.2)
     camera = recording.build_camera(recording.Rig(), 0)
     start = recording.axis_distance(camera, recording.start_pose(camera, s))
-    pilot = loop.Pilot(loop.LoopSettings(method="imu"), camera.calibration,
+    pilot = piloting.Pilot(loop_settings.LoopSettings(method="imu"), camera.calibration,
                        camera_layout(), mount=camera.mount)
     assert isinstance(pilot.vision, ImuMonoOdometry)
     assert pilot.vision.filter.distance == PRIOR_DISTANCE_M
@@ -128,7 +128,7 @@ def test_each_column_flies_its_own_front_end():
         settings = comparison_columns.column_settings(name)
         assert settings.method == c.method
         if c.config in comparison_columns.PEER_FRONT_ENDS:  # ORB-SLAM3's own front end, not rovlib's
-            assert c.method in loop.PEER_METHODS
+            assert c.method in loop_settings.PEER_METHODS
         else:
             assert settings.pipeline == comparison_columns.CONFIGS[c.config]
     # the comparison methods and stereo-descriptor share one front end: the fair comparison

@@ -12,7 +12,7 @@ import pytest
 
 import identification_logs
 from rovlib.control import fuzzy, identification, missions, vehicle_model
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings
 from rovlib.cli import main
 from rovlib.core.errors import RovlibError
 from rovlib.recordings.runlog import RunLog
@@ -62,7 +62,7 @@ def bluerov2_flight(tmp_path_factory):
     ones), its run log written as ``rovlib live`` writes it."""
     path = tmp_path_factory.mktemp("bluerov2") / "identification.csv"
     loop.run(missions.scenario("identification"), log_path=path,
-             settings=loop.LoopSettings(vehicle="bluerov2", measurement="truth",
+             settings=loop_settings.LoopSettings(vehicle="bluerov2", measurement="truth",
                                         factors=missions.IDENTIFICATION_FACTORS["bluerov2"]))
     return path
 
@@ -90,7 +90,7 @@ def test_a_simulated_bluerov2_flight_gives_its_hull(bluerov2_flight):
 @pytest.mark.slow
 def test_a_constant_heading_flight_is_refused_for_yaw():
     log = loop.run(missions.scenario("constant-heading", 0.2), 40.0,
-                   loop.LoopSettings(measurement="truth"))
+                   loop_settings.LoopSettings(measurement="truth"))
     with pytest.raises(RovlibError, match=r"^yaw: .*fly heading steps"):
         identification.identify([log], "videoray", axes=("yaw",))
     with pytest.raises(RovlibError, match=r"^heave: .*fly distance steps"):

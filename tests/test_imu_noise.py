@@ -7,7 +7,7 @@ The truth here is the datasheet itself, converted by hand: the ICM-20602's 4 mdp
 import pytest
 
 from rovlib.estimation import imu_noise
-from rovlib.live import loop
+from rovlib.live import loop_settings, piloting
 from rovlib.cli import main
 from rovlib.core.errors import RovlibError
 from rovlib.estimation.imu_noise import ImuNoise
@@ -78,21 +78,21 @@ def test_live_takes_the_file_and_says_so_in_one_line(tmp_path, capsys):
     assert err.startswith("rovlib: error: IMU noise file") and err.count("\n") == 1
     assert not (tmp_path / "a.csv").exists()
     with pytest.raises(RovlibError, match="imu_noise must be a rovlib.estimation.imu_noise.ImuNoise"):
-        loop.LoopSettings(imu_noise={"rate_hz": 100}).check()
+        loop_settings.LoopSettings(imu_noise={"rate_hz": 100}).check()
 
 
 def test_both_imu_methods_are_given_the_same_datasheet_noise(monkeypatch):
     noise = ImuNoise(2e-4, 3e-3, 4e-5, 5e-3, 200.0, name="a user's unit")
-    settings = loop.LoopSettings(method="imu", imu_noise=noise)
-    analogue = loop.vision_method(settings, simulated_calibration())
+    settings = loop_settings.LoopSettings(method="imu", imu_noise=noise)
+    analogue = piloting.vision_method(settings, simulated_calibration())
     assert analogue.filter.accel_noise_density == 3e-3
     assert analogue.filter.accel_bias_walk == 5e-3
     # the defaults: the datasheet's, not the simulated unit's
-    default = loop.vision_method(loop.LoopSettings(method="imu"), simulated_calibration())
+    default = piloting.vision_method(loop_settings.LoopSettings(method="imu"), simulated_calibration())
     assert default.filter.accel_noise_density == imu_noise.DATASHEET.accel_noise_density
     assert default.filter.accel_noise_density != sensors.ACCEL_NOISE_DENSITY
     # ``imu_filter`` still overrides it (notebook 07 tells the filter other noise models)
-    told = loop.vision_method(loop.LoopSettings(method="imu", imu_noise=noise,
+    told = piloting.vision_method(loop_settings.LoopSettings(method="imu", imu_noise=noise,
                                                 imu_filter={"accel_noise_density": 1e-2}),
                               simulated_calibration())
     assert told.filter.accel_noise_density == 1e-2 and told.filter.accel_bias_walk == 5e-3
@@ -106,7 +106,7 @@ def test_both_imu_methods_are_given_the_same_datasheet_noise(monkeypatch):
             given["imu"] = imu
 
     monkeypatch.setattr(orbslam3_mono, "OrbSlam3MonoImu", Recorder)
-    loop.vision_method(loop.LoopSettings(method="orbslam3-mono-imu", vocabulary="unused",
+    piloting.vision_method(loop_settings.LoopSettings(method="orbslam3-mono-imu", vocabulary="unused",
                                          imu_noise=noise), simulated_calibration())
     assert given["imu"] is noise
     text = orbslam3_mono.imu_settings_text(noise, [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],

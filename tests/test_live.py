@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from rovlib.control import mixing as control
-from rovlib.live import loop, sources
+from rovlib.live import loop, loop_settings, piloting, scoring, sources
 from rovlib.recordings import runlog
 from rovlib.cli import main
 from rovlib.core.errors import RovlibError
 from rovlib.control import missions
-from rovlib.control.vehicles import DryRunVehicle
+from rovlib.control.vehicles import DryRunVehicle, Readings
 from rovlib.sim import recording
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
@@ -33,7 +33,7 @@ def test_run_log_is_written_as_the_loop_runs_and_matches_the_log(tmp_path):
     assert record.metadata["scenario"] == "constant-surge"
     for column in ("t", "surge_filtered_m_s", "distance_raw_m", "heave_command", "ms_detect"):
         assert np.allclose(record[column], log[column], equal_nan=True)
-    assert loop.iae(record, "distance") == pytest.approx(loop.iae(log, "distance"))
+    assert scoring.iae(record, "distance") == pytest.approx(scoring.iae(log, "distance"))
     with pytest.raises(RovlibError, match="exists"):
         loop.run(missions.scenario("constant-surge", 0.2), 1.0, log_path=path)
     assert len(runlog.read_log(path)) == 16  # the refused run touched nothing
@@ -85,7 +85,7 @@ def test_injected_faults_are_counted_and_never_reach_a_thruster():
 @pytest.mark.slow
 def test_lost_vision_holds_then_goes_safe_holding_depth_and_recovers():
     black = set(range(20, 45))  # frames 4.0-8.8 s black
-    settings = loop.LoopSettings(vision_timeout_s=1.0)
+    settings = loop_settings.LoopSettings(vision_timeout_s=1.0)
     log = loop.run(missions.scenario("constant-surge", 0.2), 14.0, settings,
                    frame_faults={"black": black})
     t, safe, status = log["t"], log["safe"] == 1, log["status"]
@@ -105,7 +105,7 @@ def test_lost_vision_holds_then_goes_safe_holding_depth_and_recovers():
 def test_a_setpoint_change_mid_run_is_followed():
     s = missions.scenario("constant-surge", 0.2)
     changed = missions.with_changes(s, ["6:surge=0.1", "6:distance=0.3"])
-    log = loop.run(s, 20.0, loop.LoopSettings(measurement="truth"), setpoints=changed)
+    log = loop.run(s, 20.0, loop_settings.LoopSettings(measurement="truth"), setpoints=changed)
     t = log["t"]
     assert np.all(log["surge_setpoint_m_s"][t < 6] == 0.2)
     assert np.all(log["surge_setpoint_m_s"][t >= 6] == 0.1)
@@ -133,8 +133,8 @@ class _SlowVision:
 
 @pytest.mark.slow
 def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypatch):
-    original = loop.vision_method
-    monkeypatch.setattr(loop, "vision_method",
+    original = piloting.vision_method
+    monkeypatch.setattr(piloting, "vision_method",
                         lambda *args, **kwargs: _SlowVision(original(*args, **kwargs), 0.45))
     log = loop.run(missions.scenario("constant-surge", 0.2), 1.0)
     assert log.summary["overruns"] == len(log) == 6
@@ -153,7 +153,7 @@ def test_the_same_loop_runs_on_a_recording(tmp_path):
     calibration = calibration_io.load(folder / "calib.yaml")
     vehicle = DryRunVehicle()
     s = missions.scenario("survey", 0.15)
-    log = loop.fly(source, vehicle, s.setpoints, 3.0, loop.LoopSettings(), calibration)
+    log = loop.fly(source, vehicle, s.setpoints, 3.0, loop_settings.LoopSettings(), calibration)
     truth = recording.read_truth(folder / "truth.csv")
     valid = log["vision_valid"][1:-1] == 1
     assert valid.mean() > 0.8
@@ -168,7 +168,7 @@ def test_a_camera_that_stops_delivering_ends_in_the_safe_state(tmp_path):
 
     source = sources.RecordingSource(folder / "left", folder / "right")  # 11 frames, then none
     log = loop.fly(source, DryRunVehicle(), missions.scenario("constant-surge").setpoints,
-                   6.0, loop.LoopSettings(vision_timeout_s=1.0),
+                   6.0, loop_settings.LoopSettings(vision_timeout_s=1.0),
                    calibration_io.load(folder / "calib.yaml"))
     t, status = log["t"], log["status"]
     assert log["vision_valid"][1:11].all() and not log["vision_valid"][11:].any()
@@ -234,7 +234,7 @@ def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
 
 
 def test_the_bottom_stops_the_vehicle_and_the_touch_is_counted():
-    settings = loop.LoopSettings()
+    settings = loop_settings.LoopSettings()
     camera = recording.build_camera(settings.rig, 0)
     eta = recording.start_pose(camera, missions.scenario("constant-distance"))
     eta[2] += 0.4 - 0.07  # cameras 7 cm above the bottom
@@ -252,13 +252,13 @@ def test_surge_integral_action_removes_the_pds_drag_offset():
     s = missions.scenario("constant-surge", 0.2)
 
     def offset(ki):
-        log = loop.run(s, 40.0, loop.LoopSettings(measurement="truth", surge_integral=ki))
+        log = loop.run(s, 40.0, loop_settings.LoopSettings(measurement="truth", surge_integral=ki))
         return np.mean(log["surge_m_s"][log["t"] >= 15] - 0.2)
 
     assert offset(0.0) < -0.01  # the paper's PD pushes against the drag with a steady error
     assert abs(offset(1.0)) < 0.003
     with pytest.raises(RovlibError, match="surge integral gain"):
-        loop.LoopSettings(surge_integral=-1.0).check()
+        loop_settings.LoopSettings(surge_integral=-1.0).check()
 
 
 class ArmedVehicle:
@@ -281,7 +281,7 @@ class ArmedVehicle:
     def readings(self):
         self.sample += 1
         heading = math.radians(self.heading_deg) if self.started and self.sample > 2 else math.nan
-        return loop.Readings(self.t, heading_rad=heading, depth_m=self.depth_m,
+        return Readings(self.t, heading_rad=heading, depth_m=self.depth_m,
                              samples=(("sample", self.sample),))
 
     def apply(self, commands, period_s):
@@ -306,32 +306,32 @@ class Samples:
 
 def test_headings_are_relative_to_the_first_compass_reading_after_arming(monkeypatch):
     method = Samples()
-    monkeypatch.setattr(loop, "vision_method", lambda *args, **kwargs: method)
+    monkeypatch.setattr(piloting, "vision_method", lambda *args, **kwargs: method)
     mission = missions.with_changes(missions.scenario("constant-surge"), ["0.4:heading_deg=300"])
     vehicle = ArmedVehicle(heading_deg=200.0, depth_m=3.0)
-    log = loop.fly(None, vehicle, mission, 1.0, loop.LoopSettings(), object())
+    log = loop.fly(None, vehicle, mission, 1.0, loop_settings.LoopSettings(), object())
     # the compass read NaN twice after arming, then 200 deg: 200 + 0, then 200 + 300 - 360
     expected = np.where(log["t"] < 0.4 - 1e-9, 200.0, 140.0)
     np.testing.assert_allclose(log["heading_setpoint_deg"], expected, atol=1e-9)
     assert log.summary["heading_reference"] == "arming"
     assert log.summary["heading_at_arming_deg"] == pytest.approx(200.0)
-    assert "the mission's + 200.0°, the heading at arming" in loop.describe_summary(log.summary)
+    assert "the mission's + 200.0°, the heading at arming" in scoring.describe_summary(log.summary)
     # the samples read while waiting for the heading reach the method, each once, in order
     assert method.seen == list(range(1, vehicle.sample + 1))
     # the simulator's vehicle (or any that says so) keeps the mission's absolute headings
     absolute = loop.fly(None, ArmedVehicle(200.0, 3.0, headings="absolute"), mission, 1.0,
-                        loop.LoopSettings(), object())
+                        loop_settings.LoopSettings(), object())
     np.testing.assert_allclose(absolute["heading_setpoint_deg"],
                                np.where(log["t"] < 0.4 - 1e-9, 0.0, 300.0), atol=1e-9)
     assert "heading_reference" not in absolute.summary
     with pytest.raises(RovlibError, match="unknown heading reference"):
-        loop.fly(None, vehicle, mission, 1.0, loop.LoopSettings(), object(), headings="north")
+        loop.fly(None, vehicle, mission, 1.0, loop_settings.LoopSettings(), object(), headings="north")
 
 
 def test_with_no_vision_the_safe_state_holds_the_depth_of_the_start(monkeypatch):
     # the depth hold is relative to the vehicle's own pressure reading at the start, whatever
     # the surface pressure or the mission: 3.0 m here, held when the vehicle sinks to 3.2 m
-    monkeypatch.setattr(loop, "vision_method", lambda *args, **kwargs: Samples())
+    monkeypatch.setattr(piloting, "vision_method", lambda *args, **kwargs: Samples())
     vehicle = ArmedVehicle(heading_deg=10.0, depth_m=3.0)
     original = vehicle.readings
 
@@ -341,7 +341,7 @@ def test_with_no_vision_the_safe_state_holds_the_depth_of_the_start(monkeypatch)
 
     vehicle.readings = sinking
     log = loop.fly(None, vehicle, missions.scenario("constant-distance").setpoints, 4.0,
-                   loop.LoopSettings(vision_timeout_s=0.5), object())
+                   loop_settings.LoopSettings(vision_timeout_s=0.5), object())
     t, safe = log["t"], log["safe"] == 1
     assert safe[t > 0.6].all()
     assert np.all(log["heave_command"][safe & (t < 1.0 - 1e-9)] == pytest.approx(0.0, abs=1e-9))

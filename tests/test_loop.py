@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rovlib.control import mixing as control
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, scoring
 from rovlib.studies import campaigns, experiments
 from rovlib.vision import pipeline
 from rovlib.cli import main
@@ -31,16 +31,16 @@ def test_step_overshoot_past_each_new_setpoint():
     t = np.arange(8) * 0.2
     log = {"t": t, "distance_setpoint_m": np.array([0.4, 0.4, 0.2, 0.2, 0.2, 0.6, 0.6, 0.6]),
            "distance_m": np.array([0.4, 0.4, 0.3, 0.19, 0.2, 0.3, 0.62, 0.61])}
-    assert loop.step_overshoot(log, "distance") == pytest.approx(0.02)  # 0.01 below 0.2, 0.02 above 0.6
+    assert scoring.step_overshoot(log, "distance") == pytest.approx(0.02)  # 0.01 below 0.2, 0.02 above 0.6
     log["distance_m"] = np.array([0.4, 0.5, 0.3, 0.21, 0.2, 0.3, 0.5, 0.6])  # no step passed (0.5 is before one)
-    assert loop.step_overshoot(log, "distance") == 0.0
+    assert scoring.step_overshoot(log, "distance") == 0.0
     heading = {"t": t, "heading_setpoint_deg": np.array([270, 270, 0, 0, 0, 0, 0, 0.0]),  # +90 through 360
                "heading_deg": np.array([270, 270, 300, 355, 3, 1, 359, 0.0])}
-    assert loop.step_overshoot(heading, "heading") == pytest.approx(3.0)
-    assert loop.step_overshoot({"t": t, "surge_setpoint_m_s": np.full(8, 0.2), "surge_m_s": np.full(8, 0.3)},
+    assert scoring.step_overshoot(heading, "heading") == pytest.approx(3.0)
+    assert scoring.step_overshoot({"t": t, "surge_setpoint_m_s": np.full(8, 0.2), "surge_m_s": np.full(8, 0.3)},
                                "surge") == 0.0  # no step: nothing to overshoot
     with pytest.raises(RovlibError, match="unknown quantity"):
-        loop.step_overshoot(log, "roll")
+        scoring.step_overshoot(log, "roll")
 
 
 def test_ratios_between_table_rows():
@@ -77,15 +77,15 @@ def test_iae_against_a_hand_computed_integral():
         row.update(t=0.2 * k, heading_setpoint_deg=sp, heading_deg=value)
         log.add(**row)
     # |10-0|*0.2 + |10-5|*0.2 + |wrap(350-10)| = 20 deg * 0.2 (the last sample closes the interval)
-    assert loop.iae(log, "heading") == pytest.approx(2.0 + 1.0 + 4.0)
+    assert scoring.iae(log, "heading") == pytest.approx(2.0 + 1.0 + 4.0)
     with pytest.raises(RovlibError, match="known: heading, surge, distance"):
-        loop.iae(log, "roll")
+        scoring.iae(log, "roll")
 
 
 @pytest.mark.slow
 def test_heading_step_settles_with_the_papers_factors():
     log = loop.run(missions.scenario("variable-heading", 0.2), 58.0,
-                   loop.LoopSettings(measurement="truth"))
+                   loop_settings.LoopSettings(measurement="truth"))
     late = (log["t"] > 50) & (log["t"] < 58)
     error = (log["heading_setpoint_deg"] - log["heading_deg"] + 180) % 360 - 180
     # the 90 deg step of t = 30 s has settled to a few degrees (compass noise 1 deg, tether pull)
@@ -95,7 +95,7 @@ def test_heading_step_settles_with_the_papers_factors():
 
 @pytest.mark.slow
 def test_stereo_in_the_loop_measures_and_commands_finite(monkeypatch):
-    log = loop.run(missions.scenario("constant-distance", 0.1), 6.0, loop.LoopSettings())
+    log = loop.run(missions.scenario("constant-distance", 0.1), 6.0, loop_settings.LoopSettings())
     assert log["vision_valid"][1:].mean() > 0.9
     for column in ("yaw_command", "surge_command", "heave_command", "surge_filtered_m_s",
                    "distance_filtered_m"):
@@ -112,7 +112,7 @@ def test_blind_cameras_never_reach_the_thrusters_as_nan(monkeypatch):
         return image, image, None
 
     monkeypatch.setattr(StereoCamera, "render", black)
-    log = loop.run(missions.scenario("constant-surge", 0.2), 4.0, loop.LoopSettings())
+    log = loop.run(missions.scenario("constant-surge", 0.2), 4.0, loop_settings.LoopSettings())
     assert not log["vision_valid"].any()
     for column in ("yaw_command", "surge_command", "heave_command"):
         assert np.all(np.isfinite(log[column]))
@@ -165,7 +165,7 @@ def test_the_loops_cpu_time_leaves_out_waiting_which_its_wall_time_counts(monkey
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # one thread: its CPU time cannot exceed the wall time it runs in
     try:
-        log = loop.run(missions.scenario("combined", 0.2), 1.0, loop.LoopSettings())
+        log = loop.run(missions.scenario("combined", 0.2), 1.0, loop_settings.LoopSettings())
     finally:
         cv2.setNumThreads(threads)
     wall, cpu = np.asarray(log["loop_ms"]), np.asarray(log["loop_cpu_ms"])
@@ -184,7 +184,7 @@ def test_fast_gyro_in_the_loop_is_given_the_gyro_turned_into_the_camera(monkeypa
         seen.append(None if gyro is None else np.array(gyro))
         return process(self, left, right, gyro=gyro)
     monkeypatch.setattr(pipeline.VisionPipeline, "process", spy)
-    settings = loop.LoopSettings(pipeline=pipeline.FAST_GYRO)
+    settings = loop_settings.LoopSettings(pipeline=pipeline.FAST_GYRO)
     log = loop.run(missions.scenario("constant-heading", 0.2), 12.0, settings,
                    setpoints=lambda t: missions.Setpoints(math.radians(60.0 if t >= 2 else 0.0),
                                                           0.2, 0.4))

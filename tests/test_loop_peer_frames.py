@@ -5,7 +5,7 @@ clock and inertial unit (no rendering, no peer process)."""
 import numpy as np
 import pytest
 
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, piloting
 from rovlib.core.errors import RovlibError
 from rovlib.core.measurements import InertialSample
 from rovlib.methods.orbslam3 import frames_per_loop
@@ -66,12 +66,12 @@ class StandIn:
 
 
 def fly_stand_in(monkeypatch, duration=2.0):
-    settings = loop.LoopSettings(method="orbslam3-mono-imu", vocabulary="unused")
+    settings = loop_settings.LoopSettings(method="orbslam3-mono-imu", vocabulary="unused")
     camera = recording.build_camera()
     scenario = missions.scenario("constant-surge", 0.1)
     vehicle = SimulatedVehicle(settings, camera, recording.start_pose(camera, scenario))
     method = StandIn(vehicle)
-    monkeypatch.setattr(loop, "vision_method", lambda *args, **kwargs: method)
+    monkeypatch.setattr(piloting, "vision_method", lambda *args, **kwargs: method)
     log = loop.fly(ClockSource(vehicle), vehicle, scenario.setpoints, duration, settings,
                    camera.calibration)
     return log, method, vehicle

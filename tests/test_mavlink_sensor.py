@@ -12,7 +12,7 @@ import pytest
 from scipy import stats
 
 from rovlib.control import missions
-from rovlib.live import loop, sources
+from rovlib.live import loop_settings, piloting, sources
 from rovlib.recordings import runlog
 from rovlib.vision import pipeline
 from rovlib.cli import main
@@ -58,7 +58,7 @@ def decision(**fields):
                 surge_filtered=math.nan, distance_raw=math.nan, distance_filtered=math.nan,
                 vision_valid=True, distance_valid=True, safe=False, status="ok", n_features=0,
                 n_tracked=0, timings_ms={})
-    return loop.Decision(**{**base, **fields})
+    return piloting.Decision(**{**base, **fields})
 
 
 def test_the_fields_by_hand():
@@ -157,8 +157,8 @@ def test_the_body_velocity_and_its_covariance_cover_the_true_error():
     camera = recording.build_camera(recording.Rig(tilt_rad=tilt))
     frames = recording.fly_window(missions.scenario("survey", 0.15), 29.6, 18, camera=camera)
     truth = recording.truth_rows(frames)
-    settings = loop.LoopSettings(rig=recording.Rig(tilt_rad=tilt))
-    pilot = loop.Pilot(settings, camera.calibration, DryRunVehicle().layout)
+    settings = loop_settings.LoopSettings(rig=recording.Rig(tilt_rad=tilt))
+    pilot = piloting.Pilot(settings, camera.calibration, DryRunVehicle().layout)
     c, s = math.cos(tilt), math.sin(tilt)
     # body axes of the camera's (x right, y down the image, z optical axis) at a forward tilt:
     # camera x = body y; camera z = down tilted forward; camera y = the rest (right-handed)

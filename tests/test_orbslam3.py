@@ -662,12 +662,12 @@ def test_without_the_peer_asking_for_it_is_one_line_naming_make_peers(monkeypatc
 
 
 def test_the_real_orbslam3_and_its_analogue_are_two_labelled_columns():
-    from rovlib.live import loop
+    from rovlib.live import loop_settings
     from rovlib.studies import comparison_columns, experiments
 
     real, analogue = comparison_columns.COLUMNS["orbslam3-stereo"], comparison_columns.COLUMNS["stereo-vo"]
     assert real.paper == analogue.paper == "stereo-vo"  # both the paper's "SLAM stereo"
-    assert real.method in loop.PEER_METHODS and real.config == "orbslam3"
+    assert real.method in loop_settings.PEER_METHODS and real.config == "orbslam3"
     assert "orbslam3-stereo" not in comparison_columns.parse_methods("all")  # all: no peer needed
     assert comparison_columns.parse_methods("all,orbslam3-stereo")[-1] == "orbslam3-stereo"
     assert "real ORB-SLAM3" in experiments._label("orbslam3-stereo")

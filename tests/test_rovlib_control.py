@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rovlib.control import preset as rovlib_control
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, piloting
 from rovlib.studies import tuning
 from rovlib.core.errors import RovlibError
 from rovlib.core.measurements import ImuSample
@@ -62,9 +62,9 @@ def test_heading_estimate_integrates_the_gyro_and_follows_the_compass():
 
 def test_bad_settings_are_one_line_errors():
     with pytest.raises(RovlibError, match="unknown controller preset 'pid'; known: paper, rovlib"):
-        loop.LoopSettings(controller="pid").check()
+        loop_settings.LoopSettings(controller="pid").check()
     with pytest.raises(RovlibError, match="unknown gain 'kp'"):
-        loop.LoopSettings(controller="rovlib", gains={"kp": 1.0}).check()
+        loop_settings.LoopSettings(controller="rovlib", gains={"kp": 1.0}).check()
     with pytest.raises(RovlibError, match="heading_scaling must be three positive"):
         rovlib_control.gains({"heading_scaling": (0.03, -1.0, 1.0)})
     with pytest.raises(RovlibError, match="yaw_share must be in"):
@@ -79,13 +79,13 @@ def test_nan_gyro_and_compass_never_reach_a_thruster():
     assert np.all(np.isfinite(rovlib_control.mix(VIDEORAY_PRO3_THRUSTERS, math.nan, math.nan,
                                                  math.inf)))
     readings = Readings(0.0, math.nan, 0.0, 0.0, 0.4, (ImuSample(0.0, 0.0, 0.0, math.nan),))
-    assert loop._yaw_rate(readings) is None
+    assert piloting._yaw_rate(readings) is None
 
 
 @pytest.mark.slow
 def test_rovlib_preset_holds_surge_and_heading_on_the_true_state():
     log = loop.run(missions.scenario("constant-surge", 0.2), 24.0,
-                   loop.LoopSettings(measurement="truth", controller="rovlib"))
+                   loop_settings.LoopSettings(measurement="truth", controller="rovlib"))
     late = log["t"] > 12
     surge_error = log["surge_m_s"][late] - 0.2
     heading_error = (log["heading_deg"][late] + 180) % 360 - 180  # setpoint 0
@@ -118,12 +118,12 @@ def test_gyro_heading_change_is_the_euler_rate_integral():
                                    pitch) for k in range(20))
     readings = Readings(0.2, 0.0, roll, pitch, 0.4, samples)
     expected = 0.2 * (q * math.sin(roll) + r * math.cos(roll)) / math.cos(pitch)  # Fossen eq. 2.29
-    assert loop.gyro_heading_change(readings, 0.0) == pytest.approx(expected, rel=1e-12)
-    assert loop.gyro_heading_change(readings, None) is None  # no previous sample: no interval
-    assert loop._yaw_rate(readings) == pytest.approx(expected / 0.2, rel=1e-12)
+    assert piloting.gyro_heading_change(readings, 0.0) == pytest.approx(expected, rel=1e-12)
+    assert piloting.gyro_heading_change(readings, None) is None  # no previous sample: no interval
+    assert piloting._yaw_rate(readings) == pytest.approx(expected / 0.2, rel=1e-12)
     nan = samples[:-1] + (InertialSample(0.2, np.zeros(3), np.array([0.0, q, math.nan]), roll,
                                          pitch),)
-    assert loop.gyro_heading_change(Readings(0.2, 0.0, roll, pitch, 0.4, nan), 0.0) is None
+    assert piloting.gyro_heading_change(Readings(0.2, 0.0, roll, pitch, 0.4, nan), 0.0) is None
 
 
 def test_distance_reference_ramps_and_brakes_without_integrating():

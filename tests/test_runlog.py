@@ -13,7 +13,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from rovlib.core.errors import RovlibError  # noqa: E402
-from rovlib.live.loop import LOG_COLUMNS, iae  # noqa: E402
+from rovlib.live.loop import LOG_COLUMNS
+from rovlib.live.scoring import iae  # noqa: E402
 from rovlib.recordings.runlog import RunLog, plot_log, plot_run, read_log  # noqa: E402
 
 COLUMNS = ("t", "value", "mode")

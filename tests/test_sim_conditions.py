@@ -13,7 +13,7 @@ import pytest
 
 from rovlib.calibration import formats as calibration_io
 from rovlib.core import kinematics
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, piloting
 from rovlib.calibration.rectification import rotation_angle_deg
 from rovlib.cli import main
 from rovlib.core.errors import RovlibError
@@ -294,15 +294,15 @@ def test_relief_has_obstacles_under_the_camera(pool):
 
 def test_closed_loop_flies_a_condition_with_its_calibration_and_skew(monkeypatch):
     given, frames = [], []
-    method = loop.vision_method
+    method = piloting.vision_method
 
     def spy(settings, calibration, mount):
         given.append(calibration)
         return method(settings, calibration, mount)
 
-    monkeypatch.setattr(loop, "vision_method", spy)
+    monkeypatch.setattr(piloting, "vision_method", spy)
     rig = recording.Rig(condition="wrong-baseline+skew-10ms")
-    log = loop.run(missions.envelope(0.3, 0.2), duration=0.4, settings=loop.LoopSettings(rig=rig),
+    log = loop.run(missions.envelope(0.3, 0.2), duration=0.4, settings=loop_settings.LoopSettings(rig=rig),
                    on_loop=lambda row, frame, pilot: frames.append(frame))
     assert frames[-1].skew_s == pytest.approx(0.01) and len(log) == 3
     true = recording.build_camera(recording.Rig(), 0).calibration

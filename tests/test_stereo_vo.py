@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rovlib.calibration import formats as calibration_io
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings
 from rovlib.studies import campaigns
 from rovlib.methods.stereo_vo import StereoOdometry
 from rovlib.calibration.rectification import pair_files
@@ -56,4 +56,4 @@ def test_experiments_accept_the_stereo_vo_method():
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4
     assert all(np.isfinite(r["iae"]) and r["loop_ms_mean"] > 0 for r in rows)
     with pytest.raises(Exception, match="unknown method"):
-        loop.run(missions.scenario("combined"), 1.0, loop.LoopSettings(method="mono"))
+        loop.run(missions.scenario("combined"), 1.0, loop_settings.LoopSettings(method="mono"))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rovlib.control import mixing as control, missions, preset as rovlib_control, vehicle_model
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings
 from rovlib.cli import main
 from rovlib.core.errors import RovlibError
 from rovlib.sim.vehicle import BLUEROV2, PARAMETER_SETS, VIDEORAY_PRO3, Vehicle, plant_model
@@ -71,7 +71,7 @@ def test_derived_gains_on_the_videoray_are_its_hand_tuned_defaults():
 
 
 def _fly(hull, model, seconds=30.0):
-    settings = loop.LoopSettings(vehicle=hull, controller="rovlib", model=model,
+    settings = loop_settings.LoopSettings(vehicle=hull, controller="rovlib", model=model,
                                  measurement="truth")
     log = loop.run(missions.scenario("constant-heading", 0.2), seconds, settings)
     late = log["t"] > 10.0

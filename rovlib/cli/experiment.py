@@ -58,7 +58,7 @@ def add_parser(commands) -> None:
 
 def _run_experiment(args: argparse.Namespace) -> int:
     from rovlib.core import tables
-    from rovlib.live import loop
+    from rovlib.live import loop_settings
     from rovlib.studies import cache, campaigns, comparison_columns, experiments
 
     out = tables.check_csv_path(args.out)
@@ -67,7 +67,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
     methods = comparison_columns.parse_methods(args.method)
     flights_path = args.flights or out.with_name(out.stem + "_flights.csv")
     logs = {}
-    settings = loop.LoopSettings(controller=args.controller)
+    settings = loop_settings.LoopSettings(controller=args.controller)
     rows, flights = campaigns.campaign(numbers, methods, args.seeds, args.duration,
                                          settings=settings, n_jobs=args.jobs, flights_path=flights_path, logs=logs,
                                          progress=sys.stderr.isatty(), scheduler=args.scheduler)

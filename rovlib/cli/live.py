@@ -110,7 +110,7 @@ def _run_live(args: argparse.Namespace) -> int:
 
     from rovlib.control import missions
     from rovlib.estimation import imu_noise
-    from rovlib.live import loop
+    from rovlib.live import loop, loop_settings, scoring
     from rovlib.recordings import runlog
     from rovlib.vision import pipeline
 
@@ -118,7 +118,7 @@ def _run_live(args: argparse.Namespace) -> int:
     scenario = missions.scenario(args.scenario, args.speed)
     log_path = runlog.check_log_path(args.log)
     _check_tum(args.tum)
-    settings = loop.LoopSettings(
+    settings = loop_settings.LoopSettings(
         period_s=args.period, method=args.method, seed=args.seed,
         pipeline={"fast": pipeline.FAST, "fast-gyro": pipeline.FAST_GYRO,
                   "paper": pipeline.PAPER}[args.config],
@@ -150,7 +150,7 @@ def _run_live(args: argparse.Namespace) -> int:
                        log_path=log_path, frame_faults=faults or None,
                        sensor_faults=sensor_faults or None, realtime=args.realtime,
                        setpoints=changes)
-    print(loop.describe_summary(log.summary))
+    print(scoring.describe_summary(log.summary))
     print(f"wrote {log_path}")
     if args.tum:
         from rovlib.estimation import trajectory
@@ -168,14 +168,14 @@ def _dry_run(args, scenario, settings, setpoints, log_path, faults):
     on MAVLink (``--vehicle``; it sends commands only with ``--arm``)."""
     from rovlib.calibration import formats as calibration_io
     from rovlib.control import vehicles
-    from rovlib.live import loop, sources
+    from rovlib.live import loop, piloting, sources
 
     if args.recording and args.cameras:
         raise RovlibError("give --recording or --cameras, not both")
     if not args.calib:
         raise RovlibError("--recording and --cameras need the rig's --calib file")
     calibration = calibration_io.load(args.calib)
-    settings = loop.with_peer_vocabulary(settings.check())  # before a camera is opened
+    settings = piloting.with_peer_vocabulary(settings.check())  # before a camera is opened
     vehicle = vehicles.DryRunVehicle(settings.vehicle)
     if args.vehicle:  # before the cameras: no heartbeat, no run
         from rovlib.live import mavlink

@@ -290,7 +290,7 @@ BLUEROV2_HEAVY_THRUSTERS = ThrusterLayout(
 )
 
 #: The layouts by the names of the simulator's parameter sets (``rovlib.sim.vehicle.PARAMETER_SETS``
-#: carries the same objects) and of ``rovlib.live.loop.LoopSettings.vehicle``.
+#: carries the same objects) and of ``rovlib.live.loop_settings.LoopSettings.vehicle``.
 LAYOUTS = {"videoray": VIDEORAY_PRO3_THRUSTERS, "bluerov2": BLUEROV2_HEAVY_THRUSTERS}
 
 __all__ = ["BLUEROV2_HEAVY_THRUSTERS", "DOF_NAMES", "LAYOUTS", "ThrusterLayout", "ThrusterSpec",

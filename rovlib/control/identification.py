@@ -16,7 +16,7 @@ what a real vehicle logs — never the simulator's truth columns (``heading_deg`
 
 * the loop's normalised demands ``surge_command``, ``yaw_command``, ``heave_command``: row k's is
   what the thrusters were given from t_k to t_{k+1} (``rovlib.live.loop.fly`` reads the sensors,
-  decides, then applies the commands for one period). Signs (``rovlib.live.loop.Pilot.step``,
+  decides, then applies the commands for one period). Signs (``rovlib.live.piloting.Pilot.step``,
   ``rovlib.control.mixing.normalised_mix``): heave + pushes down (w and the depth grow), yaw + turns the
   heading up (the compass clockwise, r > 0);
 * surge: the vision's raw surge ``surge_raw_m_s`` (NaN where vision was not valid). Raw, not the

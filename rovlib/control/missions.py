@@ -209,7 +209,7 @@ IDENTIFICATION_DISTANCES = _profile(
     (5, 0.4), (6, 0.25), (6, 0.8), (6, 0.3), (6, 1.0), (10, 1.0, 0.7), (7.5, 0.7, 0.25), (3, 0.25),
     (6, 0.25, 0.85), (3, 0.85), (4, 0.85, 0.25), (3, 0.25), (3.75, 0.25, 1.0), (3, 1.0),
     (3.75, 1.0, 0.25), (3, 0.25), (10, 0.25, 0.55), (2.5, 0.55, 0.4), (4.5, 0.4))
-#: The scaling-factor overrides (``rovlib.live.loop.LoopSettings.factors``) the simulated hulls fly the
+#: The scaling-factor overrides (``rovlib.live.loop_settings.LoopSettings.factors``) the simulated hulls fly the
 #: identification mission with: the paper's on the VideoRay, the paper's kind of vehicle; on the
 #: BlueROV2 the output factors reduced, as a pilot would on a new vehicle — with the paper's, its
 #: eight T200s (lag 0.43 s, 4-20 times the VideoRay's thrust per unit of inertia) limit-cycle in

@@ -8,7 +8,7 @@ and what is added to it:
 * **Heading on a gyro-aided estimate.** The paper differences compass readings (σ = 1°) at 5 Hz,
   a derivative noise of ~7 °/s, and acts on the raw compass. Here the heading is a
   complementary filter (``HeadingEstimate``) of the gyro and the compass: the inertial unit's
-  samples are integrated over each loop (``rovlib.live.loop.gyro_heading_change``; the one
+  samples are integrated over each loop (``rovlib.live.piloting.gyro_heading_change``; the one
   ``ImuSample.yaw_rate`` times Δt where a vehicle gives no samples), the compass pulls the
   estimate by ``compass_gain`` of the innovation per loop (a time constant of Δt/gain), and a
   gyro-bias state integrates the innovation, so a constant gyro bias leaves no offset. The

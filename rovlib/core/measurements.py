@@ -1,7 +1,7 @@
 """What a vehicle's sensors deliver, one sample type per sensor: compass, IMU attitude, inertial
 unit (accelerometer + gyro) and pressure depth.
 
-The methods and the loop read these (``rovlib.live.loop.Readings.samples``, ``observe`` of the IMU +
+The methods and the loop read these (``rovlib.control.vehicles.Readings.samples``, ``observe`` of the IMU +
 mono method); the simulator's sensors (``rovlib.sim.sensors``) produce them from the true state,
 and an adapter to a real vehicle would produce them from its own. Units are SI, angles in radians,
 vectors in body axes (SNAME/Fossen: x forward, y starboard, z down; docs/design.md, § Frames).

@@ -3,7 +3,7 @@
 A method that fuses an accelerometer and a gyro weighs their samples by the noise it is told the
 unit has: the IMU analogue's scale filter (``rovlib.methods.inertial``, the column ``imu``) and
 the real ORB-SLAM3 monocular-inertial (``rovlib.methods.orbslam3_mono``, ``orbslam3-mono-imu``) are both
-given one ``ImuNoise``, ``rovlib.live.loop.LoopSettings.imu_noise`` (``rovlib live --imu IMU.yaml``).
+given one ``ImuNoise``, ``rovlib.live.loop_settings.LoopSettings.imu_noise`` (``rovlib live --imu IMU.yaml``).
 That is the unit's datasheet, or the user's own Allan-variance calibration of it, never the
 simulator's sensor model (``rovlib.sim.sensors.InertialUnit``, the world): a method given the
 world's exact noise is flattered, and a real vehicle has no world model to read it from. So in the

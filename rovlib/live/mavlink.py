@@ -54,7 +54,7 @@ What the connection does:
   connection that never commands, sending the loop's velocity and distance to ArduSub's EKF as a
   DVL does instead (docs/ardusub.md).
 
-The loop's normalised demands (``rovlib.live.loop.Decision``; docs/design.md, § Frames, signs of the
+The loop's normalised demands (``rovlib.live.piloting.Decision``; docs/design.md, § Frames, signs of the
 controllers) map onto MANUAL_CONTROL (``manual_control``), each demand clipped to [−1, 1] and a
 non-finite one taken as 0, so NaN is never sent (the fields are integers):
 

@@ -145,7 +145,7 @@ def sensor_messages(decision, *, distance_range_m=OPERATING_RANGE_M,
                     variance_scale: float = VARIANCE_SCALE,
                     distance_variance_scale: float = DISTANCE_VARIANCE_SCALE,
                     sensor_id: int = 0) -> SensorMessages:
-    """The VISION_POSITION_DELTA and DISTANCE_SENSOR of one ``rovlib.live.loop.Decision`` (the module
+    """The VISION_POSITION_DELTA and DISTANCE_SENSOR of one ``rovlib.live.piloting.Decision`` (the module
     docstring), without sending them."""
     m = _mavlink()
     delta, why_not = None, ""

@@ -99,7 +99,7 @@ class Frame:
 def build_camera(rig: Rig | None = Rig(), seed: int = 0,
                  seabed: Seabed | None = None) -> StereoCamera:
     """The simulated stereo camera over the pool floor (EUVP texture) for ``rig`` (None: the
-    default ``Rig()``, as ``rovlib.live.loop.LoopSettings.rig`` leaves it), with its condition applied
+    default ``Rig()``, as ``rovlib.live.loop_settings.LoopSettings.rig`` leaves it), with its condition applied
     (``rovlib.sim.conditions``): the floor (unless ``seabed`` is given), the optics, the
     calibration reported to the method (``StereoCamera.reported_calibration``; the images are
     rendered with the true one), the exposure time and the trigger skew."""

@@ -28,7 +28,7 @@ BOTTOM_CLEARANCE_M = 0.05  # the simulated frame's skids: cameras no closer to t
 class SimulatedVehicle:
     """The simulated vehicle (``VehicleInterface``): Fossen dynamics, tether, compass, IMU and
     pressure sensor, and the true state for the log. ``settings`` is the loop's
-    (``rovlib.live.loop.LoopSettings``: its vehicle, seed and method); ``sensor_faults`` maps a sensor
+    (``rovlib.live.loop_settings.LoopSettings``: its vehicle, seed and method); ``sensor_faults`` maps a sensor
     name ("compass", "depth", "imu") to loop times (s) at which it reads NaN (fault injection)."""
 
     # the missions' headings as they are (``rovlib.live.loop.fly``): this world's north is theirs, and

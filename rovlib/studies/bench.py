@@ -1,6 +1,6 @@
 """``rovlib bench``: the whole loop's time per stage, ``paper`` and ``fast`` side by side.
 
-The loop timed is ``rovlib.live.loop.Pilot.step`` — vision + Kalman filters + the three fuzzy
+The loop timed is ``rovlib.live.piloting.Pilot.step`` — vision + Kalman filters + the three fuzzy
 controllers + mixing — on rendered 768×576 stereo pairs of a simulated flight. Rendering
 happens before any timing. Two configurations run side by side in one run, each frame processed
 by each configuration in turn (alternating which goes first), each with its own previous frame
@@ -24,17 +24,17 @@ import platform
 import numpy as np
 
 from rovlib.core import config
-from rovlib.live import loop, sources
+from rovlib.live import loop_settings, piloting, sources
 from rovlib.vision import motion, pipeline
 from rovlib.core.errors import RovlibError
-from rovlib.control import missions
+from rovlib.control import missions, vehicles
 from rovlib.sim import recording
 from rovlib.sim.vehicle import PARAMETER_SETS
 from rovlib.core.timing import summary_ms
 
 CONFIGS = {
-    "paper": loop.LoopSettings(pipeline=pipeline.PAPER, fuzzy="skfuzzy"),
-    "fast": loop.LoopSettings(pipeline=pipeline.FAST, fuzzy="lookup"),
+    "paper": loop_settings.LoopSettings(pipeline=pipeline.PAPER, fuzzy="skfuzzy"),
+    "fast": loop_settings.LoopSettings(pipeline=pipeline.FAST, fuzzy="lookup"),
 }
 PAPER_TABLE6_MS = 176.0
 MIN_FRAMES = 5
@@ -55,7 +55,7 @@ def run(frames: int = 100, scenario: str = "survey", configs: dict | None = None
         raise RovlibError(f"frames must be at least {MIN_FRAMES}, got {frames!r}")
     configs = configs or CONFIGS
     camera, flown = flight(int(frames), scenario)
-    pilots = {name: loop.Pilot(s, camera.calibration, PARAMETER_SETS[s.vehicle].thrusters)
+    pilots = {name: piloting.Pilot(s, camera.calibration, PARAMETER_SETS[s.vehicle].thrusters)
               for name, s in configs.items()}
     decisions = {name: [] for name in configs}
     names = list(configs)
@@ -68,7 +68,7 @@ def run(frames: int = 100, scenario: str = "survey", configs: dict | None = None
         left, right = frame.images
         stereo = sources.StereoFrame(index=k, t=frame.t, left=left, right=right,
                                      left_stamp=frame.t, right_stamp=frame.t)
-        readings = loop.Readings(frame.t, heading_rad=float(frame.eta[5]),
+        readings = vehicles.Readings(frame.t, heading_rad=float(frame.eta[5]),
                                  roll_rad=float(frame.eta[3]), pitch_rad=float(frame.eta[4]),
                                  depth_m=float(frame.eta[2]))
         for name in (names if k % 2 == 0 else names[::-1]):

@@ -2,7 +2,7 @@
 
 A flight's result (its measured values, ``rovlib.studies.campaigns.FLIGHT_COLUMNS``, and for seed 0 its
 log) is stored under the SHA-256 of its *description*: the flight (scenario, speed, column, seed,
-duration), the fully resolved ``rovlib.live.loop.LoopSettings`` it flies with (the column's method and
+duration), the fully resolved ``rovlib.live.loop_settings.LoopSettings`` it flies with (the column's method and
 pipeline configuration, the seed, the controller preset and its gains, the condition, the loop's
 rate, ... every field), the code version (``code_version``, a hash of the
 package's sources) and, for a column flown by an external peer, the peer's own version. So a result
@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings
 from rovlib.core.errors import RovlibError
 
 FORMAT = 1  # of an entry; part of every description, so a new format misses the old entries
@@ -273,7 +273,7 @@ def remember(description: dict, compute: Callable[[], object], peer: bool = Fals
 
 
 def run(scenario, duration: float | None = None,
-        settings: loop.LoopSettings = loop.LoopSettings()) -> loop.Log:
+        settings: loop_settings.LoopSettings = loop_settings.LoopSettings()) -> loop.Log:
     """``rovlib.live.loop.run(scenario, duration, settings)``, flown once per scenario recipe
     (``Scenario.recipe``), duration, every field of ``settings`` and code (``versions``; with the
     peer's for a peer method), and read back afterwards. A scenario without a recipe (made by
@@ -284,7 +284,7 @@ def run(scenario, duration: float | None = None,
     settings = settings.check()
     key = {"run": {"scenario": recipe, "duration_s": None if duration is None else float(duration),
                    "settings": asdict(settings)},
-           **versions(peer=settings.method in loop.PEER_METHODS)}
+           **versions(peer=settings.method in loop_settings.PEER_METHODS)}
     arrays = _matching(key, RUNS)
     log = None if arrays is None else log_from(arrays)
     if log is None:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from rovlib.live import loop
+from rovlib.live import loop, loop_settings, piloting, scoring
 from rovlib.studies import cache, engine
 from rovlib.core import tables as tables_module
 from rovlib.core.errors import RovlibError, require_positive
@@ -54,13 +54,13 @@ FLIGHT_COLUMNS = ("scenario", "speed_m_s", "column", "seed", "duration_s", "code
 OPTIONAL_FLIGHT_COLUMNS = ("peer_cpu_ms_mean", "loop_cpu_ms_mean")
 
 
-def flight_settings(flight: Flight, settings: loop.LoopSettings) -> loop.LoopSettings:
+def flight_settings(flight: Flight, settings: loop_settings.LoopSettings) -> loop_settings.LoopSettings:
     """The settings ``flight`` flies with in a campaign of ``settings``: its column's method and
     pipeline configuration, its seed."""
     return dataclasses.replace(column_settings(flight.column, settings), seed=flight.seed)
 
 
-def flight_description(flight: Flight, settings: loop.LoopSettings, code: str,
+def flight_description(flight: Flight, settings: loop_settings.LoopSettings, code: str,
                        environment: dict | None = None) -> dict:
     """Everything that determines ``flight`` in a campaign of ``settings`` flown by code version
     ``code``: the flight, every field of the settings it flies with (``flight_settings``), the
@@ -79,12 +79,12 @@ def flight_description(flight: Flight, settings: loop.LoopSettings, code: str,
     return description
 
 
-def _fly(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log]:
+def _fly(flight: Flight, settings: loop_settings.LoopSettings) -> tuple[Flight, loop.Log]:
     s = missions.scenario(flight.scenario, flight.speed)
     return flight, loop.run(s, flight.duration, flight_settings(flight, settings))
 
 
-def _task(flight: Flight, settings: loop.LoopSettings) -> tuple[Flight, loop.Log, dict]:
+def _task(flight: Flight, settings: loop_settings.LoopSettings) -> tuple[Flight, loop.Log, dict]:
     """One flight as an engine runs it (``rovlib.studies.engine``), with the code version and the
     libraries of the process that flew it: a worker of a cluster may run other code."""
     flight, log = _fly(flight, settings)
@@ -100,7 +100,7 @@ def _identity(flight: Flight, code: str) -> dict:
 
 def _flight_row(flight: Flight, log: loop.Log, code: str) -> dict:
     peer_cpu = np.asarray(log["ms_peer_cpu"][1:], float)
-    return {**_identity(flight, code), **{f"iae_{q}": loop.iae(log, q) for q in UNITS},
+    return {**_identity(flight, code), **{f"iae_{q}": scoring.iae(log, q) for q in UNITS},
             "loop_ms_mean": float(np.mean(log["loop_ms"][1:])),
             "loop_ms_median": float(np.median(log["loop_ms"][1:])),
             "loop_ms_p99": float(np.percentile(log["loop_ms"][1:], 99)), "loops": len(log),
@@ -250,7 +250,7 @@ def _load_log(log_dir: Path, flight: Flight, code: str, key: str) -> loop.Log | 
 
 
 def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
-             duration: float | None = None, settings: loop.LoopSettings = loop.LoopSettings(),
+             duration: float | None = None, settings: loop_settings.LoopSettings = loop_settings.LoopSettings(),
              n_jobs: int = 1, flights_path=None, logs: dict | None = None,
              progress: bool = False, scheduler: str | None = None
              ) -> tuple[list[dict], list[dict]]:
@@ -297,7 +297,7 @@ def campaign(tables=tuple(TABLES), columns=("stereo-fast",), seeds: int = 1,
     if any(COLUMNS[f.column].config in PEER_FRONT_ENDS for f in todo):
         # once, here: a missing peer is one line naming make peers before any flight, and the
         # parallel flights do not race to build the vocabulary
-        resolved = loop.with_peer_vocabulary(dataclasses.replace(settings,
+        resolved = piloting.with_peer_vocabulary(dataclasses.replace(settings,
                                                                  method="orbslam3-stereo"))
         settings = dataclasses.replace(settings, vocabulary=resolved.vocabulary)
     shared = {}  # one flight for the rows that share it (``missions.SAME_FLIGHT``)
@@ -378,7 +378,7 @@ def _keep(description: dict, row: dict, log: loop.Log | None) -> None:
 
 
 def run_table(table: int, seeds: int = 1, method: str = "stereo", duration: float | None = None,
-              settings: loop.LoopSettings = loop.LoopSettings(), n_jobs: int = 1,
+              settings: loop_settings.LoopSettings = loop_settings.LoopSettings(), n_jobs: int = 1,
               logs: dict | None = None, scheduler: str | None = None) -> list[dict]:
     """The rows of paper table ``table`` (2-5) for column ``method``: mean and spread of our IAE
     over ``seeds`` seeded runs, beside the paper's (``campaign``: the result cache, ``n_jobs``,

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from rovlib.live import loop
+from rovlib.live import loop_settings
 from rovlib.vision import pipeline
 from rovlib.core.errors import RovlibError
 
@@ -19,7 +19,7 @@ from rovlib.core.errors import RovlibError
 class Column:
     """One column of the comparison: a measurement method on a named front end.
 
-    ``method`` is a ``rovlib.live.loop.VISION_METHODS`` name, ``config`` one of ``CONFIGS`` (the
+    ``method`` is a ``rovlib.live.loop_settings.VISION_METHODS`` name, ``config`` one of ``CONFIGS`` (the
     pipeline configuration its front end runs), ``paper`` the paper's column it reruns."""
 
     name: str
@@ -76,8 +76,8 @@ def column(name: str) -> Column:
     return COLUMNS[name]
 
 
-def column_settings(name: str, settings: loop.LoopSettings = loop.LoopSettings()
-                    ) -> loop.LoopSettings:
+def column_settings(name: str, settings: loop_settings.LoopSettings = loop_settings.LoopSettings()
+                    ) -> loop_settings.LoopSettings:
     """``settings`` with the method and the pipeline configuration of column ``name``."""
     c = column(name)
     return dataclasses.replace(settings, method=c.method,

@@ -20,7 +20,7 @@ import numpy as np
 
 from rovlib.control import mixing as control, fuzzy
 from rovlib.core import config
-from rovlib.live import loop
+from rovlib.live import loop_settings, scoring
 from rovlib.studies import cache
 from rovlib.core.errors import RovlibError
 from rovlib.sim import vehicle as simulated_hull
@@ -53,11 +53,11 @@ def step_response(controller: str, factors=None, duration: float = 40.0, seed: i
                   period_s: float = config.LOOP_PERIOD_S):
     """(log, IAE) of a step of ``controller`` with scaling ``factors`` (ke, kd, ku) or the paper's;
     ``preset="rovlib"`` flies rovlib's controllers (``rovlib.control.preset``) with ``gains``."""
-    settings = loop.LoopSettings(measurement="truth", seed=seed, controller=preset,
+    settings = loop_settings.LoopSettings(measurement="truth", seed=seed, controller=preset,
                                  gains=dict(gains or {}), period_s=period_s,
                                  factors={} if factors is None else {controller: tuple(factors)})
     log = cache.run(step_scenario(controller, duration), duration, settings)  # flown once
-    return log, loop.iae(log, controller)
+    return log, scoring.iae(log, controller)
 
 
 def sweep(controller: str, grid, duration: float = 40.0, n_jobs: int = 1) -> list[float]:
@@ -95,7 +95,7 @@ def top_rates(params=simulated_hull.VIDEORAY_PRO3) -> dict:
 def least_iae(scenario: Scenario, quantity: str, rates: dict | None = None,
               duration: float | None = None, dt: float = 0.01) -> float:
     """The least IAE of ``quantity`` any controller could fly on ``scenario`` (the same units as
-    ``rovlib.live.loop.iae``): from the first setpoint, each step of size Δ chased at the top rate v
+    ``rovlib.live.scoring.iae``): from the first setpoint, each step of size Δ chased at the top rate v
     (``top_rates``) from the instant it is asked, so its error falls as |Δ| − v t; a step held for
     L s contributes |Δ|²/(2v), or |Δ| L − v L²/2 when L is too short to arrive. A real vehicle
     must also accelerate and brake, so this floor cannot be reached, only approached."""
