@@ -30,7 +30,8 @@ import time
 import cv2
 import numpy as np
 
-from rovlib.sim.camera import POOL, Mount, StereoCamera, simulated_calibration
+from rovlib.sim.optics import POOL
+from rovlib.sim.camera import Mount, StereoCamera, simulated_calibration
 from rovlib.sim.scene import Box, Rock, Seabed
 
 DEPTH = 3.0

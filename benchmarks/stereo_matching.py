@@ -32,7 +32,8 @@ from rovlib.vision import stereo
 from rovlib.core.data import data_path
 from rovlib.vision.features import Method
 from rovlib.core.images import read_gray
-from rovlib.sim.camera import POOL, TURBID, Mount, StereoCamera, simulated_calibration
+from rovlib.sim.optics import POOL, TURBID
+from rovlib.sim.camera import Mount, StereoCamera, simulated_calibration
 from rovlib.sim.scene import Seabed, euvp_texture
 from rovlib.core.timing import round_robin
 

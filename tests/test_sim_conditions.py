@@ -20,7 +20,8 @@ from rovlib.core.errors import RovlibError
 from rovlib.control import missions
 from rovlib.sim import conditions, recording
 from rovlib.sim.autopilot import Autopilot
-from rovlib.sim.camera import CLEAR_WATER, POOL, StereoCamera
+from rovlib.sim.optics import CLEAR_WATER, POOL
+from rovlib.sim.camera import StereoCamera
 from rovlib.sim.scene import Box, Seabed, uniform_texture
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
 from rovlib.live.sources import SimulatedSource

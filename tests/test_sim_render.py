@@ -18,8 +18,8 @@ from rovlib.calibration import formats as calibration_io
 from rovlib.core.errors import RovlibError
 from rovlib.calibration.geometry import mount_rotation
 from rovlib.calibration.rig import Mount
-from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lamp, Optics, StereoCamera, camera_twist,
-                               simulated_calibration)
+from rovlib.sim.optics import CLEAR_WATER, POOL, TURBID, Lamp, Optics
+from rovlib.sim.camera import StereoCamera, camera_twist, simulated_calibration
 from rovlib.sim.scene import Box, Marker, Rock, Seabed, euvp_texture, uniform_texture
 
 DEPTH = 3.0  # pool floor, metres below the surface
@@ -403,7 +403,7 @@ def test_coarse_ray_hits_match_a_brute_force_ray_march(calibration, scene):
     here: depth within 1 um (median 0.1 um) on all but 0.1 % of the rays; those few (8 of
     20736 over the rocks and boxes, as before the Illinois steps stopped early) are rays whose
     12 mm search step skips a sliver of an obstacle's edge and see the ground behind it."""
-    from rovlib.sim.camera import _intersect_coarse
+    from rovlib.sim.raycast import _intersect_coarse
 
     c = calibration
     if scene == "rocks and boxes":

@@ -23,7 +23,8 @@ from rovlib.core.errors import RovlibError
 from rovlib.vision.features import Method
 from rovlib.core.images import read_gray
 from rovlib.calibration.rig import Mount
-from rovlib.sim.camera import CLEAR_WATER, POOL, StereoCamera, simulated_calibration
+from rovlib.sim.optics import CLEAR_WATER, POOL
+from rovlib.sim.camera import StereoCamera, simulated_calibration
 from rovlib.sim.scene import Rock, Seabed, euvp_texture
 
 DEPTH = 2.0  # pool floor, metres below the surface

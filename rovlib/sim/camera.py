@@ -86,6 +86,9 @@ J. S. Jaffe, "Computer modeling and the design of optimal underwater imaging sys
 Eng. 15(2), 1990; B. L. McGlamery, "A computer model for underwater camera systems", Proc. SPIE 208,
 1980; D. Akkaynak & T. Treibitz, "A revised underwater image formation model", CVPR 2018;
 F. Chaumette & S. Hutchinson, "Visual servo control I", IEEE RAM 13(4), 2006 (camera twist).
+
+The optics and their presets are ``rovlib.sim.optics``; the rays and where they meet the bottom,
+``rovlib.sim.raycast``.
 """
 
 from __future__ import annotations
@@ -99,100 +102,19 @@ import numpy as np
 
 from rovlib.core import config
 from rovlib.calibration.rectification import StereoCalibration, require_pinhole
-from rovlib.core.errors import (RovlibError, as_finite, finite_vector, require_non_negative,
+from rovlib.core.errors import (RovlibError, finite_vector, require_non_negative,
                            require_positive)
 from rovlib.core.kinematics import advance, rotation_matrix, skew
 from rovlib.calibration.rig import Lasers, Mount
-from rovlib.sim.chessboard import cached_pixel_rays
 from rovlib.sim.scene import TEXTURE_MARGIN, Seabed
+from rovlib.sim.optics import POOL, Optics
+from rovlib.sim.raycast import (BLOCK, MAX_RANGE_M, _MIN_DZ, _border_strips, _coarse_points,
+                                 _fill_nan, _intersect_coarse, _intersect_exact, _Lens,
+                                 _obstacle_crops, _plane, _refine_crops, _up_normal,
+                                 _up_normal_fast)
 
-BLOCK = 8              # pixels per side of the coarse grid (radiometry, first ray-bottom hits)
-MAX_RANGE_M = 50.0     # rays meeting the bottom farther than this see open water
-MARCH_STEPS = 16       # linear-search steps through the bottom's slab (relief, obstacles), at most
-MARCH_STEP_M = 0.012   # ... each about this deep (at least 6 steps)
-BISECT_STEPS = 8       # regula-falsi steps after the linear search, at most
-CONVERGED_M = 1e-7     # ... a ray stops once its estimate moves less than this
-REFINE_STEPS = 2       # full-resolution fixed-point steps
 MAX_TEXELS_PER_PIXEL = 1.5  # beyond this, sample a coarser level of the texture pyramid
 MAX_BLUR_SAMPLES = 64  # motion blur: sub-exposure samples per image, at most (about 1 per pixel)
-_MIN_DZ = 1e-6
-
-
-@dataclass(frozen=True)
-class Lamp:
-    """A lamp on the vehicle: position and beam axis in the body frame, power P (irradiance 1 m
-    down the axis, fraction of full scale), beam cos^m fall-off."""
-
-    position_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
-    direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    power: float = 0.1
-    beam_exponent: float = 2.0
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "position_m",
-                           tuple(finite_vector("lamp position_m", self.position_m, 3)))
-        direction = finite_vector("lamp direction", self.direction, 3)
-        norm = float(np.linalg.norm(direction))
-        if norm < 1e-9:
-            raise RovlibError("lamp direction must not be the zero vector")
-        object.__setattr__(self, "direction", tuple(direction / norm))
-        require_non_negative("lamp power", self.power)
-        require_non_negative("lamp beam_exponent", self.beam_exponent)
-
-
-@dataclass(frozen=True)
-class Optics:
-    """Water, light and sensor of the image-formation model (module docstring)."""
-
-    attenuation_per_m: float = 0.0       # c, beam attenuation coefficient, 1/m
-    backscatter: float = 0.0             # B_inf, veiling light at infinite range, fraction of full scale
-    ambient: float = 1.0                 # irradiance of the bottom from above (daylight), any lamps add
-    lamps: tuple = ()
-    blur_px: float = 0.0                 # defocus and optics, Gaussian sigma in pixels
-    forward_scatter_px_per_m: float = 0.0  # extra blur sigma per metre of (mean) range
-    noise_dn: float = 0.0                # sensor noise standard deviation, 8-bit digital numbers
-    gain: float = 1.0                    # fixed exposure gain (used unless auto_exposure)
-    auto_exposure: bool = False
-    target_level: float = 0.45           # auto exposure: left-image mean, fraction of full scale
-    name: str = "custom"
-    vignetting: float = 0.0              # n of the cos^n(off-axis angle) fall-off (4: natural)
-
-    def __post_init__(self) -> None:
-        require_non_negative("attenuation_per_m", self.attenuation_per_m)
-        if not 0 <= as_finite("backscatter", self.backscatter) < 1:
-            raise RovlibError(f"backscatter must be within [0, 1), got {self.backscatter!r}")
-        require_non_negative("ambient", self.ambient)
-        lamps = tuple(self.lamps)
-        for lamp in lamps:
-            if not isinstance(lamp, Lamp):
-                raise RovlibError(f"lamps must be Lamp objects, got {lamp!r}")
-        object.__setattr__(self, "lamps", lamps)
-        if self.ambient == 0 and not any(lamp.power > 0 for lamp in lamps):
-            raise RovlibError("optics has no light: give ambient > 0 or a lamp with power > 0")
-        require_non_negative("blur_px", self.blur_px)
-        require_non_negative("forward_scatter_px_per_m", self.forward_scatter_px_per_m)
-        require_non_negative("noise_dn", self.noise_dn)
-        require_positive("gain", self.gain)
-        if not 0 < as_finite("target_level", self.target_level) < 1:
-            raise RovlibError(f"target_level must be within (0, 1), got {self.target_level!r}")
-        require_non_negative("vignetting", self.vignetting)
-
-
-#: Geometry tests: the image is the albedo (x 255), nothing else.
-CLEAR_WATER = Optics(name="clear water")
-
-_ROV_LAMPS = (Lamp((0.12, -0.12, 0.0), (0.0, 0.0, 1.0), power=0.1, beam_exponent=2.0),
-              Lamp((0.12, 0.12, 0.0), (0.0, 0.0, 1.0), power=0.1, beam_exponent=2.0))
-
-#: A swimming pool (the paper's trials): clear water, daylight plus the vehicle's two lamps.
-POOL = Optics(attenuation_per_m=0.3, backscatter=0.2, ambient=0.3, lamps=_ROV_LAMPS,
-              blur_px=0.6, forward_scatter_px_per_m=0.5, noise_dn=2.0, auto_exposure=True,
-              name="pool")
-
-#: Coastal, turbid water: strong attenuation and veil, little daylight, more blur and noise.
-TURBID = Optics(attenuation_per_m=1.6, backscatter=0.45, ambient=0.05, lamps=_ROV_LAMPS,
-                blur_px=0.9, forward_scatter_px_per_m=2.0, noise_dn=3.0, auto_exposure=True,
-                name="turbid")
 
 
 @dataclass(frozen=True)
@@ -285,40 +207,6 @@ def simulated_calibration(baseline: float = config.STEREO_BASELINE_M,
     return StereoCalibration((width, height), K1, D1, K2, D2, R, T, E, F, R1, R2, P1, P2, Q, 0.0)
 
 
-class _Lens:
-    """One camera's cached rays: normalised (x, y) at every pixel centre and on the coarse grid."""
-
-    def __init__(self, K: np.ndarray, D: np.ndarray, size: tuple[int, int]):
-        width, height = size
-        rays = cached_pixel_rays(K, D, size, supersample=1)  # shared with chessboard renders
-        self.size = size
-        self.K, self.D = K, D
-        self._grid = None
-        self.x = np.ascontiguousarray(rays[:, 0].reshape(height, width), np.float32)
-        self.y = np.ascontiguousarray(rays[:, 1].reshape(height, width), np.float32)
-        self.xy = np.ascontiguousarray(np.dstack([self.x, self.y]))
-        coarse = (max(1, round(width / BLOCK)), max(1, round(height / BLOCK)))
-        # Block means of the rays are the rays through block centres to O(distortion curvature).
-        self.coarse_xy = np.stack([cv2.resize(self.x, coarse, interpolation=cv2.INTER_AREA),
-                                   cv2.resize(self.y, coarse, interpolation=cv2.INTER_AREA)],
-                                  axis=0).astype(np.float64)
-        self.coarse_norm = np.sqrt(self.coarse_xy[0] ** 2 + self.coarse_xy[1] ** 2 + 1)
-        border = np.zeros((height, width), bool)
-        border[[0, -1], :] = True
-        border[:, [0, -1]] = True
-        self.border = np.stack([self.x[border], self.y[border]], axis=1).astype(np.float64)
-
-    @property
-    def grid(self) -> np.ndarray:
-        """Pixel coordinates (u, v) of every pixel centre, H x W x 2 float32 (motion blur)."""
-        if self._grid is None:
-            width, height = self.size
-            u, v = np.meshgrid(np.arange(width, dtype=np.float32),
-                               np.arange(height, dtype=np.float32))
-            self._grid = np.ascontiguousarray(np.dstack([u, v]))
-        return self._grid
-
-
 @dataclass
 class _View:
     """What one camera saw: linear image (before blur, gain and noise), depth, mean range."""
@@ -326,11 +214,6 @@ class _View:
     linear: np.ndarray
     depth: np.ndarray | None
     mean_range: float
-
-
-def _plane(lens: _Lens, row: np.ndarray) -> np.ndarray:
-    """row . (x, y, 1) at every pixel, float32, in one pass."""
-    return cv2.addWeighted(lens.x, float(row[0]), lens.y, float(row[1]), float(row[2]))
 
 
 class StereoCamera:
@@ -784,196 +667,6 @@ class StereoCamera:
         return signal, veil, mean_range
 
 
-# --- intersection helpers --------------------------------------------------------------------
-
-def _intersect_coarse(seabed: Seabed, origin: np.ndarray, direction: np.ndarray,
-                      fast: bool = True) -> np.ndarray:
-    """t of the first hit of rays origin + t direction (3 x ...) with the bottom; inf for none.
-
-    Linear search through the slab [shallowest, deepest], then regula falsi (Illinois rule).
-    ``fast`` looks the relief up with cv2.remap in float32 (the renderer's grid), else float64;
-    it also sends the rays that can meet no obstacle over a relief gentle enough
-    (``_smooth_hits``) to fixed-point steps instead: along such a ray the bottom is met once.
-    """
-    shape = direction.shape[1:]
-    direction = direction.reshape(3, -1)
-    dz = direction[2]
-    ok = dz > _MIN_DZ
-    safe_dz = np.where(ok, dz, 1.0)
-    top = np.maximum((seabed.shallowest - origin[2]) / safe_dz, 0.0)
-    bottom = (seabed.deepest - origin[2]) / safe_dz
-    result = np.full(dz.shape, np.inf)
-    rays = np.arange(dz.size)  # the rays still to intersect
-    if fast:
-        # Which rays can meet which obstacle within the slab, found once: a ray's segment from
-        # `top` to `bottom` lies in the box its end points span, and an obstacle is 0 outside its
-        # bounds, so the max over the obstacles a ray's box overlaps is ``raised``'s.
-        reach = []
-        any_reach = np.zeros(dz.shape, bool)
-        if seabed.obstacles and dz.size:
-            ends = [origin[i] + direction[i] * t for i in (0, 1) for t in (top, bottom)]
-            x_lo, x_hi = np.minimum(ends[0], ends[1]), np.maximum(ends[0], ends[1])
-            y_lo, y_hi = np.minimum(ends[2], ends[3]), np.maximum(ends[2], ends[3])
-            for obstacle in seabed.obstacles_near(x_lo.min(), x_hi.max(), y_lo.min(),
-                                                  y_hi.max()):
-                x0, x1, y0, y1 = obstacle.bounds()
-                meets = (x_lo <= x1) & (x_hi >= x0) & (y_lo <= y1) & (y_hi >= y0)
-                if meets.any():
-                    reach.append((obstacle, meets))
-                    any_reach |= meets
-
-        def depth(north, east, index):
-            relief = _relief_flat(seabed, north, east, origin)
-            result = seabed.depth + relief
-            if reach:
-                x, y = origin[0] + north, origin[1] + east
-                raised = np.zeros(x.shape, np.result_type(x, np.float32))
-                for obstacle, meets in reach:
-                    sel = np.flatnonzero(meets[index])
-                    if sel.size:
-                        raised[sel] = np.maximum(raised[sel],
-                                                 obstacle.height_at(x[sel], y[sel]))
-                result = result - raised
-            return result
-
-        smooth = ok & ~any_reach
-        if smooth.any():
-            hits = _smooth_hits(seabed, origin, direction[:, smooth])
-            if hits is not None:
-                result[smooth] = hits
-                rays = np.flatnonzero(~smooth)
-    else:
-        def depth(north, east, index):
-            return seabed.depth_at(origin[0] + north, origin[1] + east)
-    if rays.size:
-        result[rays] = _march(origin, direction[:, rays], ok[rays], top[rays], bottom[rays],
-                              seabed, lambda n, e, i: depth(n, e, rays[i]))
-    return result.reshape(shape)
-
-
-def _relief_flat(seabed: Seabed, north: np.ndarray, east: np.ndarray, origin) -> np.ndarray:
-    """``seabed.relief_fast`` at 1-D float64 offsets (remap wants 2-D maps under 32767 a side)."""
-    n = north.size
-    width = max(1, min(n, 16384))
-    rows = -(-n // width)
-    north32 = np.zeros(rows * width, np.float32)
-    east32 = np.zeros(rows * width, np.float32)
-    north32[:n], east32[:n] = north, east
-    return seabed.relief_fast(north32.reshape(rows, width), east32.reshape(rows, width),
-                              origin[:2]).ravel()[:n]
-
-
-def _smooth_hits(seabed: Seabed, origin, direction) -> np.ndarray | None:
-    """Hits of rays that meet no obstacle, by fixed-point steps t <- (D(p + t d) - p_z) / d_z
-    from the base plane; None if the relief is too steep for them to contract fast.
-
-    Along a ray z(t) - D(t) grows at a rate of at least d_z - s |d_xy| (s the relief's largest
-    slope), so with s |d_xy| / d_z = k < 1 the bottom is met exactly once and the steps contract
-    by k; k <= 0.5 and enough steps for the relief's amplitude to shrink below 1e-7 m.
-    """
-    dz = direction[2]
-    k = seabed.relief_slope * float(np.max(np.hypot(direction[0], direction[1]) / dz))
-    if k > 0.5:
-        return None
-    t = (seabed.depth - origin[2]) / dz
-    if seabed._relief is None:
-        return t
-    steps = int(min(30, max(2, math.ceil(math.log(1e-7 / max(seabed.relief_amplitude, 1e-12))
-                                         / math.log(max(k, 1e-3))))))
-    for _ in range(steps):
-        relief = _relief_flat(seabed, t * direction[0], t * direction[1], origin)
-        t = (seabed.depth + relief - origin[2]) / dz
-    return t
-
-
-def _march(origin, direction, ok, top, bottom, seabed: Seabed, depth) -> np.ndarray:
-    """``_intersect_coarse``'s robust search for 3 x N rays: linear search, then Illinois."""
-    dz = direction[2]
-
-    def below(t, index):  # z(t) - D(x(t), y(t)): positive once the ray is under the bottom
-        return origin[2] + t * dz[index] - depth(t * direction[0, index],
-                                                  t * direction[1, index], index)
-
-    # The linear search, every step at once: the first step at or below the bottom brackets the
-    # hit with the step before it (step 0 already below: the hit is at `top`).
-    steps = int(min(MARCH_STEPS, max(6, math.ceil((seabed.deepest - seabed.shallowest)
-                                                   / MARCH_STEP_M))))
-    k = np.arange(steps + 1).reshape(-1, 1)
-    t_k = top + (bottom - top) * k / steps
-    all_rays = np.tile(np.arange(dz.size), steps + 1)
-    g_k = below(t_k.ravel(), all_rays).reshape(t_k.shape)
-    under = g_k >= 0
-    found = under.any(axis=0)
-    first = np.argmax(under, axis=0)[None]
-    before = np.maximum(first - 1, 0)
-    lo = np.where(found, np.take_along_axis(t_k, before, 0)[0], np.nan)
-    hi = np.where(found, np.take_along_axis(t_k, first, 0)[0], np.nan)
-    g_lo = np.where(found, np.take_along_axis(g_k, before, 0)[0], 0.0)
-    g_hi = np.where(found, np.take_along_axis(g_k, first, 0)[0], 0.0)
-    result = np.full(dz.shape, np.inf)
-    bracket = found & ok & (hi > lo)
-    result[found & ok & ~(hi > lo)] = lo[found & ok & ~(hi > lo)]
-    if bracket.any():
-        index = np.flatnonzero(bracket)
-        a, b = lo[index], hi[index]
-        ga, gb = g_lo[index], g_hi[index]
-        side = np.zeros(a.shape)
-        estimate = _secant(a, b, ga, gb)
-        result[index] = estimate
-        # The Illinois rule converges superlinearly, so a step that moves the estimate less than
-        # CONVERGED_M leaves it that close to the root: such rays stop (most do after 3 or 4
-        # steps, walls take up to BISECT_STEPS), and the loop ends once none is left.
-        for _ in range(BISECT_STEPS):
-            m = np.clip(estimate, a, b)
-            gm = below(m, index)
-            left = gm < 0  # still above: the hit is in [m, b]
-            # Illinois: halve the weight of an end point that stays twice in a row.
-            ga = np.where(left, gm, np.where(side < 0, ga * 0.5, ga))
-            a = np.where(left, m, a)
-            gb = np.where(~left, gm, np.where(side > 0, gb * 0.5, gb))
-            b = np.where(~left, m, b)
-            side = np.where(left, 1.0, -1.0)
-            moved = estimate
-            estimate = _secant(a, b, ga, gb)
-            result[index] = estimate
-            going = np.abs(estimate - moved) > CONVERGED_M
-            if not going.any():
-                break
-            if not going.all():
-                index, a, b, ga, gb, side, estimate = (
-                    v[going] for v in (index, a, b, ga, gb, side, estimate))
-    return result
-
-
-def _secant(a, b, ga, gb):
-    """Where the chord through (a, ga) and (b, gb) crosses zero (b where it is flat)."""
-    return b - gb * (b - a) / np.where(gb - ga != 0, gb - ga, 1.0)
-
-
-def _intersect_exact(seabed: Seabed, origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """Like ``_intersect_coarse`` (3 x N directions), polished by fixed-point steps; inf if none."""
-    origin = np.asarray(origin, float)
-    dz = direction[2]
-    if seabed.is_flat:
-        with np.errstate(divide="ignore"):
-            t = np.where(dz > _MIN_DZ, (seabed.depth - origin[2]) / np.where(dz > _MIN_DZ, dz, 1),
-                         np.inf)
-    else:
-        t = _intersect_coarse(seabed, origin, direction, fast=False)
-        good = np.isfinite(t)
-        for _ in range(5):
-            p = origin.reshape(3, 1) + direction * np.where(good, t, 0.0)
-            refined = (seabed.depth_at(p[0], p[1]) - origin[2]) / np.where(good, dz, 1.0)
-            t = np.where(good, refined, t)
-    t = np.where(t > MAX_RANGE_M, np.inf, t)
-    return t
-
-
-def _coarse_points(origin, direction, t):
-    hit = np.isfinite(t)
-    return (origin[0] + direction[0] * t)[hit], (origin[1] + direction[1] * t)[hit], hit
-
-
 def _texture_offset(position: float, local: np.ndarray, texel_m: float, period: int,
                     padded_size: int) -> float:
     """Texel coordinate of ``position`` modulo the period, shifted by one period if that keeps
@@ -985,133 +678,6 @@ def _texture_offset(position: float, local: np.ndarray, texel_m: float, period: 
         if low < 0 and high + period < padded_size - 1:
             offset += period
     return offset
-
-
-def _obstacle_crops(seabed: Seabed, hits, shape):
-    """Per obstacle in view: the full-resolution pixel rectangle where it can be seen: around
-    the coarse hits on its support (height > 0, a disc or a rectangle at any yaw; within its
-    axis-aligned bounds, up to four times tighter), one block of margin around them."""
-    x, y, hit = hits
-    rows_idx, cols_idx = np.nonzero(hit)
-    height, width = shape
-    crops = []
-    if not x.size:
-        return crops
-    for obstacle in seabed.obstacles_near(x.min(), x.max(), y.min(), y.max()):
-        x0, x1, y0, y1 = obstacle.bounds()
-        inside = np.flatnonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
-        inside = inside[obstacle.height_at(x[inside], y[inside]) > 0]
-        if not inside.size:
-            continue
-        r, c = rows_idx[inside], cols_idx[inside]
-        # One coarse block of margin on each side, scaled to full resolution.
-        scale_r, scale_c = height / hit.shape[0], width / hit.shape[1]
-        top = max(0, int((r.min() - 1) * scale_r))
-        bottom = min(height, int(math.ceil((r.max() + 2) * scale_r)))
-        left = max(0, int((c.min() - 1) * scale_c))
-        right = min(width, int(math.ceil((c.max() + 2) * scale_c)))
-        crops.append((obstacle, slice(top, bottom), slice(left, right)))
-    return crops
-
-
-def _border_strips(shape, coarse_shape) -> list:
-    """(None, rows, cols) of the image's border strips outside the outermost coarse samples."""
-    height, width = shape
-    margin_r = int(math.ceil(height / coarse_shape[0] / 2))
-    margin_c = int(math.ceil(width / coarse_shape[1] / 2))
-    return [(None, slice(0, margin_r), slice(0, width)),
-            (None, slice(height - margin_r, height), slice(0, width)),
-            (None, slice(margin_r, height - margin_r), slice(0, margin_c)),
-            (None, slice(margin_r, height - margin_r), slice(width - margin_c, width))]
-
-
-def _refine_crops(seabed: Seabed, origin, t, lens: _Lens, R_wc, crops) -> list:
-    """``REFINE_STEPS`` fixed-point steps t <- (D(p + t d) - p_z) / d_z of the full-resolution t
-    (in place) inside each obstacle's crop, with every obstacle whose crop overlaps it, d the
-    pixels' rays R_wc (x, y, 1). Returns (rows, cols, d_x, d_y) of each crop."""
-    # The base plane's height below the centre, in float64 before the float32 arithmetic.
-    below = np.float32(seabed.depth - origin[2])
-    x0, y0 = np.float32(origin[0]), np.float32(origin[1])
-    done = []
-    for _, rows, cols in crops:
-        near = [o for o, r, c in crops if o is not None and r.start < rows.stop
-                and rows.start < r.stop and c.start < cols.stop and cols.start < c.stop]
-        x, y = lens.x[rows, cols], lens.y[rows, cols]
-        dxc, dyc, dzc = (cv2.addWeighted(x, float(R_wc[i, 0]), y, float(R_wc[i, 1]),
-                                         float(R_wc[i, 2])) for i in range(3))
-        tc = t[rows, cols]
-        for _ in range(REFINE_STEPS):
-            # In place where the arrays are ours: crops reach 10^5 pixels.
-            north, east = tc * dxc, tc * dyc
-            bottom = seabed.relief_fast(north, east, origin[:2])  # relief - raised + below
-            if near:
-                north += x0
-                east += y0
-                raised = near[0].height_at(north, east)
-                for obstacle in near[1:]:
-                    np.maximum(raised, obstacle.height_at(north, east), out=raised)
-                bottom -= raised
-            bottom += below
-            tc = np.divide(bottom, dzc, out=bottom)
-        t[rows, cols] = tc
-        done.append((rows, cols, dxc, dyc))
-    return done
-
-
-def _up_normal(seabed: Seabed, points: np.ndarray) -> np.ndarray:
-    """Unit normals of the bottom pointing up (towards -z), at 3 x ... points."""
-    if seabed.is_flat:
-        normal = np.zeros_like(points)
-        normal[2] = -1.0
-        return normal
-    step = 2e-3
-    x, y = points[0], points[1]
-    gx = (seabed.depth_at(x + step, y) - seabed.depth_at(x - step, y)) / (2 * step)
-    gy = (seabed.depth_at(x, y + step) - seabed.depth_at(x, y - step)) / (2 * step)
-    norm = np.sqrt(gx**2 + gy**2 + 1)
-    return np.stack([gx / norm, gy / norm, -1 / norm])
-
-
-def _up_normal_fast(seabed: Seabed, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """``_up_normal`` at 3 x H x W points with the renderer's float32 relief look-up (relative
-    to ``origin``) and only the obstacles near them: the radiometry's coarse grid."""
-    if seabed.is_flat:
-        return _up_normal(seabed, points)
-    step = 2e-3
-    x, y = points[0], points[1]
-    north, east = x - origin[0], y - origin[1]
-    near = []  # each obstacle with the points within a step of its bounds: it is 0 elsewhere
-    for obstacle in seabed.obstacles_near(x.min() - step, x.max() + step, y.min() - step,
-                                          y.max() + step):
-        x0, x1, y0, y1 = obstacle.bounds()
-        inside = np.nonzero((x >= x0 - step) & (x <= x1 + step)
-                            & (y >= y0 - step) & (y <= y1 + step))
-        if inside[0].size:
-            near.append((obstacle, inside, x[inside], y[inside]))
-
-    def depth(dn: float, de: float) -> np.ndarray:
-        relief = seabed.relief_fast((north + dn).astype(np.float32),
-                                    (east + de).astype(np.float32), origin[:2])
-        result = relief.astype(np.float64)
-        for obstacle, inside, xs, ys in near:
-            result[inside] = np.minimum(result[inside],
-                                        relief[inside] - obstacle.height_at(xs + dn, ys + de))
-        return result
-
-    gx = (depth(step, 0.0) - depth(-step, 0.0)) / (2 * step)
-    gy = (depth(0.0, step) - depth(0.0, -step)) / (2 * step)
-    norm = np.sqrt(gx**2 + gy**2 + 1)
-    return np.stack([gx / norm, gy / norm, -1 / norm])
-
-
-def _fill_nan(values: np.ndarray) -> np.ndarray:
-    """Replace NaNs (rays that miss) by the largest finite t, so interpolation stays finite."""
-    out = values.copy()
-    mask = ~np.isfinite(out)
-    if not mask.any():
-        return out
-    out[mask] = np.nanmax(out)  # far: those pixels are masked as open water later anyway
-    return out
 
 
 # --- validation and small helpers ------------------------------------------------------------

@@ -61,7 +61,7 @@ from rovlib.calibration.rectification import StereoCalibration, calibrate_files,
 from rovlib.core.errors import RovlibError
 from rovlib.core.kinematics import skew
 from rovlib.sim import chessboard
-from rovlib.sim.camera import TURBID, Lamp, Optics
+from rovlib.sim.optics import TURBID, Lamp, Optics
 from rovlib.sim.scene import obstacle_field, sand_texture, tiled_texture
 
 #: the night-dive lamps: 12 cm forward of the body origin, 10 cm to each side, aimed 10° inward,

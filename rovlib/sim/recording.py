@@ -50,8 +50,8 @@ from rovlib.control.missions import Scenario
 # kept importable from here
 from rovlib.recordings.sequences import csv_numbers as _numbers, read_truth  # noqa: F401 (kept importable)
 from rovlib.sim.autopilot import Autopilot
-from rovlib.sim.camera import (CLEAR_WATER, POOL, TURBID, Lasers, Mount, StereoCamera,
-                               simulated_calibration)
+from rovlib.sim.optics import CLEAR_WATER, POOL, TURBID
+from rovlib.sim.camera import Lasers, Mount, StereoCamera, simulated_calibration
 from rovlib.sim.disturbances import TetherDrag
 from rovlib.sim.scene import Seabed, euvp_texture
 from rovlib.sim.sensors import InertialUnit
