@@ -28,7 +28,7 @@ cancels the first-order error of linearising over a finite interval (Malis, "Imp
 based control using efficient second-order minimization techniques", ICRA 2004).
 
 Frames (eqs. 17–20, Fossen 2011): the camera sits on the body with rotation R_bc = mount_rotation(α)
-(rovlib.calibration.geometry) and lever arm r_bc; the body twist follows from v_b = R_bc v_c − ω_b × r_bc,
+(rovlib.geometry) and lever arm r_bc; the body twist follows from v_b = R_bc v_c − ω_b × r_bc,
 ω_b = R_bc ω_c; the inertial rates from η̇₁ = J₁(Θ) v_b (eq. 18, R_zyx) and η̇₂ = J₂(Θ) ω_b
 (eq. 20, with T(3,3) = cφ/cθ, not the paper's cθ/cφ) using compass heading and IMU roll, pitch.
 """

@@ -2,9 +2,9 @@
 
 For each stereo pair: undistort and rectify (§2.3.1–2.3.2) → enhance (§2.2, histogram
 equalisation by default) → ORB in the left image → for each feature, block matching along the same
-row of the right image (§2.3.3, ``rovlib.vision.stereo``) → triangulation Z = b f / d (eq. 6) → descriptor
+row of the right image (§2.3.3, ``rovlib.stereo``) → triangulation Z = b f / d (eq. 6) → descriptor
 matching to the previous left frame → the camera's six velocities from the stacked interaction
-matrices, robustly (eqs. 13–16, ``rovlib.vision.motion``) → the distance from the bottom.
+matrices, robustly (eqs. 13–16, ``rovlib.motion``) → the distance from the bottom.
 
 Velocities are solved in the rectified left frame (where the stereo depths live) and rotated into
 the real left camera's frame, R1ᵀ (R1 rotates camera to rectified coordinates), so that they follow
@@ -16,9 +16,9 @@ are exact, on relief they are those of the local mean plane.
 Two front ends, chosen by ``PipelineConfig.tracker``:
 
 - ``descriptor`` (``PAPER``, ``DESCRIPTOR``): the chain above, ORB re-detected in every frame. The
-  stereo VO baseline (``rovlib.methods.stereo_vo``) needs it: it matches descriptors to keyframes.
+  stereo VO baseline (``rovlib.baselines.stereo_vo``) needs it: it matches descriptors to keyframes.
 - ``klt`` (``TRACKING``, which is ``FAST``): the points are followed instead of re-found
-  (``rovlib.vision.tracking``): pyramidal Lucas–Kanade (Lucas & Kanade 1981; Bouguet 2000) carries the
+  (``rovlib.tracking``): pyramidal Lucas–Kanade (Lucas & Kanade 1981; Bouguet 2000) carries the
   last frame's points into the new left image from where the last twist predicts them (eq. 13),
   with a forward–backward check, and each point into the right image from its last disparity,
   checked against the rectified epipolar line (§2.3.3) give or take one row offset common to all
@@ -102,7 +102,7 @@ class PipelineConfig:
     robust: bool = True
     ratio: float = 0.8
     # Front end: "descriptor" re-detects ORB in every frame and matches descriptors (the paper's);
-    # "klt" tracks the points by Lucas-Kanade in time and from left to right (rovlib.vision.tracking).
+    # "klt" tracks the points by Lucas-Kanade in time and from left to right (rovlib.tracking).
     tracker: str = "descriptor"
     klt_window: int = 11  # LK window, px of the half-resolution image (22 px at full resolution)
     klt_levels: int = 2  # LK pyramid levels above the half-resolution image
@@ -127,7 +127,7 @@ class PipelineConfig:
     # on the rotation (``motion.solve_velocity``'s rotation_prior; 0: the gyro is not used)
     gyro_std: float = 0.0
     # klt: the part of gyro_std that is white noise over one interval (rad/s); if > 0 the rest,
-    # the gyro's bias, is learned against vision (``rovlib.vision.gyro.GyroBias``) and taken off
+    # the gyro's bias, is learned against vision (``rovlib.gyro.GyroBias``) and taken off
     gyro_noise_std: float = 0.0
     # klt: without a twist to predict from, guess the points' motion by the images' shift as a
     # whole (``_shift_guess``) instead of no motion
@@ -210,7 +210,7 @@ class Estimate:
     altitude_m: float
     distance_valid: bool
     timings_ms: dict = field(default_factory=dict)
-    # What a sensor for an autopilot needs beyond the numbers above (``rovlib.live.mavlink_sensor``):
+    # What a sensor for an autopilot needs beyond the numbers above (``rovlib.mavlink_sensor``):
     # the twist's least-squares covariance (6 x 6, (m/s, rad/s)^2, the left camera's own frame;
     # ``motion.twist_covariance`` rotated by R1ᵀ) where the method has one and the twist is valid,
     # and the bottom's plane (``BottomPlane``, the left camera's frame) where the distance is valid
@@ -281,7 +281,7 @@ def bottom_distance(points: np.ndarray) -> tuple[float, float, bool]:
     """(distance along the optical axis, altitude, valid) of the bottom seen as ``points``
     (N x 3, finite, in the camera's own frame): where the axis meets a plane fitted robustly to
     them (module docstring); the altitude is the plane's distance along its normal. ORB-SLAM3's
-    client scores its tracked map points with the same fit (``rovlib.methods.orbslam3``)."""
+    client scores its tracked map points with the same fit (``rovlib.orbslam3``)."""
     plane = bottom_plane(points)
     return (plane.distance, plane.altitude, True) if plane is not None else (0.0, 0.0, False)
 
@@ -523,7 +523,7 @@ class VisionPipeline:
         plane = self._bottom
         return (plane.distance, plane.altitude, True) if plane is not None else (0.0, 0.0, False)
 
-    # --- the klt front end (rovlib.vision.tracking) --------------------------------------------------
+    # --- the klt front end (rovlib.tracking) --------------------------------------------------
 
     def _check_size(self, left: np.ndarray, right: np.ndarray) -> None:
         size = tuple(self.calibration.image_size)
@@ -533,7 +533,7 @@ class VisionPipeline:
                                   f"calibration is for {size[0]}x{size[1]}")
 
     def _process_klt(self, left, right, timings, lap) -> Estimate:
-        """One loop of the tracking front end (``rovlib.vision.tracking``); same stages and contract.
+        """One loop of the tracking front end (``rovlib.tracking``); same stages and contract.
 
         Stages: ``enhance``, ``rectify`` the images at half resolution, ``track``
         the last points into this left image, ``detect`` new ones where they thinned out,

@@ -1,4 +1,4 @@
-"""Feature tracking for the vision pipeline's ``klt`` front end (``rovlib.vision.pipeline``).
+"""Feature tracking for the vision pipeline's ``klt`` front end (``rovlib.pipeline``).
 
 The paper (§2.4, Fig. 1) re-detects ORB features in every left image, matches them to the previous
 frame by descriptor and finds each one's stereo counterpart by template matching along the
@@ -46,7 +46,7 @@ LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
 # cv2's default 1e-4: a nearly flat patch is moved by noise, not by the scene.
 MIN_EIGEN = 1e-3
 #: the least correlation coefficient of an LK match's patches (``patch_ncc``): the template
-#: search's ccoeff limit (``rovlib.vision.stereo.MAX_COST``: cost 0.2), for LK's matches too
+#: search's ccoeff limit (``rovlib.stereo.MAX_COST``: cost 0.2), for LK's matches too
 MIN_NCC = 0.8
 MIN_PATCH_STD = 1.5  # DN, half-resolution patches (2 x 2 means halve the ~2 DN sensor noise)
 FAST_THRESHOLD = 20  # DN, the first FAST threshold; then adapted within FAST_LIMITS
@@ -290,7 +290,7 @@ class HalfRectifier:
     """Undistort-and-rectify maps from a raw image reduced by 2 (``reduce``) to the rectified
     image at half resolution: rectified half pixel (u, v) is full rectified pixel (2u + 0.5,
     2v + 0.5) (``to_full``), so points tracked in it are in rectified coordinates already. The
-    maps follow the rig's lens model (``rovlib.calibration.rectification.undistort_rectify_map``)."""
+    maps follow the rig's lens model (``rovlib.calibration.undistort_rectify_map``)."""
 
     def __init__(self, calibration):
         c = calibration
