@@ -4,7 +4,7 @@
         [--rate 5] [--jobs 2] [--only step-heading,...] [--out flights.jsonl]
 
 Every flight of Tables 2-5 (one constant flight per speed: the constant rows share it,
-``rovlib.missions.SAME_FLIGHT``) and the three steps of notebook 05 (90° heading, 0 -> 0.2
+``rovlib.control.missions.SAME_FLIGHT``) and the three steps of notebook 05 (90° heading, 0 -> 0.2
 m/s, 0.4 -> 0.25 m, 40 s) are flown at full length under both presets with the same seed, stereo
 vision in the loop by default (``--measurement truth``: perfect surge and distance). One JSON line
 per flight goes to ``--out`` as it lands (a rerun skips what the file has). The report, per row:
@@ -24,8 +24,9 @@ from pathlib import Path
 import numpy as np
 from joblib import Parallel, delayed
 
-from rovlib import experiments, loop, tuning
-from rovlib import missions
+from rovlib.live import loop, loop_settings, scoring
+from rovlib.studies import experiments, tuning
+from rovlib.control import missions
 
 QUANTITY = {"variable-heading": "heading", "constant-heading": "heading",
             "variable-surge": "surge", "constant-surge": "surge",
@@ -44,8 +45,8 @@ def flights() -> list[tuple[str, float]]:
 def metrics(log) -> dict:
     t = np.asarray(log["t"], float)
     late = t > SETTLE_S
-    out = {q: loop.iae(log, q) for q in tuning.STEPS}
-    out.update({f"overshoot_{q}": loop.step_overshoot(log, q) for q in tuning.STEPS})
+    out = {q: scoring.iae(log, q) for q in tuning.STEPS}
+    out.update({f"overshoot_{q}": scoring.step_overshoot(log, q) for q in tuning.STEPS})
     out.update({f"tv_{c}": float(np.abs(np.diff(log[f"{c}_command"])).sum()) for c in COMMANDS})
     heading = (np.asarray(log["heading_setpoint_deg"]) - np.asarray(log["heading_deg"]) + 180) \
         % 360 - 180
@@ -61,7 +62,7 @@ def metrics(log) -> dict:
 
 
 def fly(name: str, speed: float, preset: str, seed: int, measurement: str, rate: float) -> dict:
-    settings = loop.LoopSettings(measurement=measurement, controller=preset, seed=seed,
+    settings = loop_settings.LoopSettings(measurement=measurement, controller=preset, seed=seed,
                                  period_s=1.0 / rate)
     flight = tuning.step_scenario(name[5:], 40.0) if name.startswith("step-") else \
         missions.scenario(name, speed)

@@ -1,4 +1,4 @@
-"""rovlib as ArduSub's velocity and distance sensor (``rovlib.mavlink_sensor``, ``--sensor-only``)
+"""rovlib as ArduSub's velocity and distance sensor (``rovlib.live.mavlink_sensor``, ``--sensor-only``)
 against the ArduSub-like endpoint on the loopback interface (``rovlib.sim.ardusub``): what the
 stub received is the truth for the messages, the rendered flight's ``truth.csv`` for their
 values, and the expected fields are written out here by hand from the MAVLink definitions and
@@ -11,14 +11,17 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rovlib import loop, missions, pipeline, runlog, sources
+from rovlib.control import missions
+from rovlib.live import loop_settings, piloting, sources
+from rovlib.recordings import runlog
+from rovlib.vision import pipeline
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib.geometry import mount_rotation
-from rovlib.kinematics import rotation_matrix
-from rovlib.mavlink_sensor import MavlinkSensor, confidence, sensor_messages
+from rovlib.core.errors import RovlibError
+from rovlib.calibration.geometry import mount_rotation
+from rovlib.core.kinematics import rotation_matrix
+from rovlib.live.mavlink_sensor import MavlinkSensor, confidence, sensor_messages
 from rovlib.sim import recording
-from rovlib.vehicles import DryRunVehicle, Readings
+from rovlib.control.vehicles import DryRunVehicle, Readings
 from test_mavlink import FAST_HEARTBEAT, link, wait_for  # noqa: F401 (the fixture)
 
 SENSOR_KINDS = {"HEARTBEAT", "VISION_POSITION_DELTA", "DISTANCE_SENSOR"}
@@ -55,7 +58,7 @@ def decision(**fields):
                 surge_filtered=math.nan, distance_raw=math.nan, distance_filtered=math.nan,
                 vision_valid=True, distance_valid=True, safe=False, status="ok", n_features=0,
                 n_tracked=0, timings_ms={})
-    return loop.Decision(**{**base, **fields})
+    return piloting.Decision(**{**base, **fields})
 
 
 def test_the_fields_by_hand():
@@ -154,8 +157,8 @@ def test_the_body_velocity_and_its_covariance_cover_the_true_error():
     camera = recording.build_camera(recording.Rig(tilt_rad=tilt))
     frames = recording.fly_window(missions.scenario("survey", 0.15), 29.6, 18, camera=camera)
     truth = recording.truth_rows(frames)
-    settings = loop.LoopSettings(rig=recording.Rig(tilt_rad=tilt))
-    pilot = loop.Pilot(settings, camera.calibration, DryRunVehicle().layout)
+    settings = loop_settings.LoopSettings(rig=recording.Rig(tilt_rad=tilt))
+    pilot = piloting.Pilot(settings, camera.calibration, DryRunVehicle().layout)
     c, s = math.cos(tilt), math.sin(tilt)
     # body axes of the camera's (x right, y down the image, z optical axis) at a forward tilt:
     # camera x = body y; camera z = down tilted forward; camera y = the rest (right-handed)

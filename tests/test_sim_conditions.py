@@ -11,17 +11,20 @@ import cv2
 import numpy as np
 import pytest
 
-from rovlib import calibration_io, kinematics, loop
-from rovlib.calibration import rotation_angle_deg
+from rovlib.calibration import formats as calibration_io
+from rovlib.core import kinematics
+from rovlib.live import loop, loop_settings, piloting
+from rovlib.calibration.rectification import rotation_angle_deg
 from rovlib.cli import main
-from rovlib.errors import RovlibError
-from rovlib import missions
+from rovlib.core.errors import RovlibError
+from rovlib.control import missions
 from rovlib.sim import conditions, recording
 from rovlib.sim.autopilot import Autopilot
-from rovlib.sim.camera import CLEAR_WATER, POOL, StereoCamera
+from rovlib.sim.optics import CLEAR_WATER, POOL
+from rovlib.sim.camera import StereoCamera
 from rovlib.sim.scene import Box, Seabed, uniform_texture
 from rovlib.sim.vehicle import PARAMETER_SETS, Vehicle
-from rovlib.sources import SimulatedSource
+from rovlib.live.sources import SimulatedSource
 
 ETA = np.array([0.3, -0.2, 1.6, 0.01, -0.02, 0.2])   # left camera ~0.4 m above the pool floor
 NU = np.array([0.25, 0.02, 0.0, 0.0, 0.0, 0.6])       # surge and a brisk turn
@@ -292,15 +295,15 @@ def test_relief_has_obstacles_under_the_camera(pool):
 
 def test_closed_loop_flies_a_condition_with_its_calibration_and_skew(monkeypatch):
     given, frames = [], []
-    method = loop.vision_method
+    method = piloting.vision_method
 
     def spy(settings, calibration, mount):
         given.append(calibration)
         return method(settings, calibration, mount)
 
-    monkeypatch.setattr(loop, "vision_method", spy)
+    monkeypatch.setattr(piloting, "vision_method", spy)
     rig = recording.Rig(condition="wrong-baseline+skew-10ms")
-    log = loop.run(missions.envelope(0.3, 0.2), duration=0.4, settings=loop.LoopSettings(rig=rig),
+    log = loop.run(missions.envelope(0.3, 0.2), duration=0.4, settings=loop_settings.LoopSettings(rig=rig),
                    on_loop=lambda row, frame, pilot: frames.append(frame))
     assert frames[-1].skew_s == pytest.approx(0.01) and len(log) == 3
     true = recording.build_camera(recording.Rig(), 0).calibration

@@ -3,11 +3,13 @@
 import numpy as np
 import pytest
 
-from rovlib import calibration_io, experiments, loop
-from rovlib.baselines.stereo_vo import StereoOdometry
-from rovlib.calibration import pair_files
-from rovlib.images import read_gray
-from rovlib import missions
+from rovlib.calibration import formats as calibration_io
+from rovlib.live import loop, loop_settings
+from rovlib.studies import campaigns
+from rovlib.methods.stereo_vo import StereoOdometry
+from rovlib.calibration.rectification import pair_files
+from rovlib.core.images import read_gray
+from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.camera import simulated_calibration
 
@@ -50,8 +52,8 @@ def test_blank_frames_restart_the_keyframe_without_nan():
 
 @pytest.mark.slow
 def test_experiments_accept_the_stereo_vo_method():
-    rows = experiments.run_table(4, duration=2.0, method="stereo-vo")
+    rows = campaigns.run_table(4, duration=2.0, method="stereo-vo")
     assert [r["method"] for r in rows] == ["stereo-vo"] * 4
     assert all(np.isfinite(r["iae"]) and r["loop_ms_mean"] > 0 for r in rows)
     with pytest.raises(Exception, match="unknown method"):
-        loop.run(missions.scenario("combined"), 1.0, loop.LoopSettings(method="mono"))
+        loop.run(missions.scenario("combined"), 1.0, loop_settings.LoopSettings(method="mono"))
