@@ -216,7 +216,7 @@ def test_the_command_line_with_generated_values(tmp_path_factory, data):
     (folder / "taken.csv").write_text("")
     live = ["live", "--scenario", data.draw(st.sampled_from(["survey", "nowhere"]) | TOKENS),
             "--log", str(folder / "taken.csv")]
-    for option in data.draw(st.lists(st.sampled_from(["--set", "--nan-sensor", "--period",
+    for option in data.draw(st.lists(st.sampled_from(["--set", "--nan-sensor", "--rate",
                                                        "--drop", "--condition"]), max_size=2)):
         live += [option, data.draw(TOKENS)]
     code, err = run_cli(live)

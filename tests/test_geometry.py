@@ -140,7 +140,7 @@ def test_depth_uncertainty_is_the_one_pixel_disparity_error():
 
 
 def test_design_rig_binds_at_the_smallest_distance():
-    options = design_rig(CAMERA, (0.2, 0.6), speed=0.5, rate=5, tilts_deg=(0, 30, 80))
+    options = design_rig(CAMERA, (0.2, 0.6), speed=0.5, rate_hz=5, tilts_deg=(0, 30, 80))
     assert [o.tilt_deg for o in options] == [0.0, 30.0]  # 80 deg sees the horizon
     untilted = options[0]
     assert untilted.max_baseline_m == pytest.approx(0.25 * 0.2 * 768 / CAMERA.f_px, rel=1e-5)

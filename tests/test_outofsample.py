@@ -20,7 +20,7 @@ def test_a_flight_flies_what_its_cell_says():
     heading = np.unwrap([np.arctan2(R[1, 1], R[0, 1]) for R, _ in lefts])  # camera y = -body x
     assert np.abs(np.diff(heading) / np.diff(times)).max() > np.radians(25)  # turning
     # the right camera 10 ms late: where the left one is 10 ms later
-    later = outofsample.trajectory(spec, seed=3, frames=61, rate=100.0)[1]
+    later = outofsample.trajectory(spec, seed=3, frames=61, rate_hz=100.0)[1]
     np.testing.assert_allclose(late[0][1], later[1][1], atol=1e-9)
 
 

@@ -18,7 +18,7 @@ from rovlib.live.sources import (CameraSource, FaultySource, RecordingSource, Si
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec") / "run"
-    recording.simulate(missions.scenario("combined"), out, duration=2.0, rate=5.0,
+    recording.simulate(missions.scenario("combined"), out, duration=2.0, rate_hz=5.0,
                        progress=False)
     return out
 

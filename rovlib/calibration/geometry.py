@@ -164,12 +164,12 @@ def stereo_overlap(camera: Camera, distance: float, baseline: float, tilt_rad: f
     return overlap(camera, distance, baseline, "across", tilt_rad, measure)
 
 
-def frame_overlap(camera: Camera, distance: float, speed: float, rate: float,
+def frame_overlap(camera: Camera, distance: float, speed: float, rate_hz: float,
                   tilt_rad: float = 0.0, measure: Measure = "ground") -> float:
     """Fig. 6 / 8: share of a left frame whose bottom the next left frame sees too."""
     speed = require_non_negative("speed", speed)
-    rate = require_positive("frame rate", rate)
-    return overlap(camera, distance, speed / rate, "along", tilt_rad, measure)
+    rate_hz = require_positive("frame rate", rate_hz)
+    return overlap(camera, distance, speed / rate_hz, "along", tilt_rad, measure)
 
 
 def critical_ratio(camera: Camera, direction: Direction, tilt_rad: float = 0.0,
@@ -229,14 +229,14 @@ class RigOption:
     depth_error_m: float           # eq. (7) at the largest distance with the largest baseline
 
 
-def design_rig(camera: Camera, distance_range: tuple[float, float], speed: float, rate: float,
+def design_rig(camera: Camera, distance_range: tuple[float, float], speed: float, rate_hz: float,
                tilts_deg=(0, 10, 20, 30, 40, 50, 60),
                required: float = config.REQUIRED_OVERLAP,
                measure: Measure = "ground") -> list[RigOption]:
     """Baselines, tilts and frame rates that keep ``required`` overlap in both senses.
 
     For each tilt that does not bring the horizon into view: the largest baseline, the lowest frame
-    rate for ``speed``, and the frame overlap at ``rate``. Overlap rises with distance, so the
+    rate for ``speed``, and the frame overlap at ``rate_hz``. Overlap rises with distance, so the
     smallest distance of the range is the binding one; the largest sets the depth error.
     """
     near, far = (require_positive("smallest distance", distance_range[0]),
@@ -244,7 +244,7 @@ def design_rig(camera: Camera, distance_range: tuple[float, float], speed: float
     if near > far:
         raise RovlibError(f"distance range {near}:{far} is reversed; give it as smallest:largest")
     speed = require_positive("speed", speed)
-    rate = require_positive("frame rate", rate)
+    rate_hz = require_positive("frame rate", rate_hz)
     options = []
     for tilt_deg in tilts_deg:
         tilt = math.radians(tilt_deg)
@@ -256,7 +256,7 @@ def design_rig(camera: Camera, distance_range: tuple[float, float], speed: float
             tilt_deg=float(tilt_deg),
             max_baseline_m=baseline,
             min_rate_hz=speed / shift_per_frame,
-            frame_overlap_at_rate=frame_overlap(camera, near, speed, rate, tilt, measure),
+            frame_overlap_at_rate=frame_overlap(camera, near, speed, rate_hz, tilt, measure),
             depth_error_m=depth_uncertainty(far, baseline, camera),
         ))
     if not options:

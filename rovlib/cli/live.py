@@ -7,7 +7,7 @@ import sys
 
 from rovlib.cli.arguments import _check_first_pair, _check_tum, _seed
 from rovlib.core import config
-from rovlib.core.errors import RovlibError
+from rovlib.core.errors import RovlibError, require_positive
 
 
 def add_parser(commands) -> None:
@@ -24,8 +24,8 @@ def add_parser(commands) -> None:
     live.add_argument("--duration", type=float, metavar="S", help="seconds (default: the "
                       "scenario's own length)")
     live.add_argument("--log", required=True, metavar="CSV", help="run log to write (.csv)")
-    live.add_argument("--period", type=float, default=config.LOOP_PERIOD_S,
-                      help="loop period, s (default %(default)s)")
+    live.add_argument("--rate", type=float, default=config.FRAME_RATE_HZ,
+                      help="loop and frame rate, Hz (default %(default)s)")
     live.add_argument("--config", choices=("fast", "fast-gyro", "paper"), default="fast",
                       help="fast: rovlib's pipeline and the fuzzy lookup surface; fast-gyro: the "
                            "same with the rotation from the vehicle's gyro (its inertial "
@@ -118,8 +118,9 @@ def _run_live(args: argparse.Namespace) -> int:
     scenario = missions.scenario(args.scenario, args.speed)
     log_path = runlog.check_log_path(args.log)
     _check_tum(args.tum)
+    period_s = 1.0 / require_positive("--rate", args.rate)
     settings = loop_settings.LoopSettings(
-        period_s=args.period, method=args.method, seed=args.seed,
+        period_s=period_s, method=args.method, seed=args.seed,
         pipeline={"fast": pipeline.FAST, "fast-gyro": pipeline.FAST_GYRO,
                   "paper": pipeline.PAPER}[args.config],
         fuzzy="skfuzzy" if args.config == "paper" else "lookup",
@@ -127,7 +128,7 @@ def _run_live(args: argparse.Namespace) -> int:
         controller=args.controller, vehicle=args.sim_vehicle, model=_model(args),
         imu_noise=imu_noise.load(args.imu) if args.imu else imu_noise.DATASHEET)
     faults = {k: getattr(args, k) for k in ("drop", "black", "stuck") if getattr(args, k)}
-    sensor_faults = _sensor_faults(args.nan_sensor, args.period)
+    sensor_faults = _sensor_faults(args.nan_sensor, period_s)
     changes = missions.with_changes(scenario, args.set)
     if args.arm and not args.vehicle:
         raise RovlibError("--arm needs a --vehicle to arm")

@@ -34,7 +34,7 @@ EXTRA = ("dt", "surge_m_s", "distance_valid", "altitude_m", "n_features", "n_ste
          "reason", "loop_ms")
 
 
-def run(pairs: Iterable, calibration: StereoCalibration, rate: float = config.FRAME_RATE_HZ,
+def run(pairs: Iterable, calibration: StereoCalibration, rate_hz: float = config.FRAME_RATE_HZ,
         settings: PipelineConfig = FAST, tilt_rad: float = 0.0, progress: bool = False,
         on_skip: Callable[[str], None] | None = None, total: int | None = None,
         gyro: np.ndarray | None = None, stamps_ns=None) -> list[dict]:
@@ -42,19 +42,19 @@ def run(pairs: Iterable, calibration: StereoCalibration, rate: float = config.FR
 
     ``stamps_ns``: each pair's time in integer nanoseconds (any origin, increasing; a bag's
     header stamps, a dataset's frame times), for a recording whose intervals are not all
-    1 / ``rate``: the pipeline's velocity solve, its tests in m/s and rad/s and its prediction,
+    1 / ``rate_hz``: the pipeline's velocity solve, its tests in m/s and rad/s and its prediction,
     and the filters then take each interval's own dt. Differences of integers, so an evenly
-    stamped recording gives every dt, t and twist bit for bit as ``rate`` does.
+    stamped recording gives every dt, t and twist bit for bit as ``rate_hz`` does.
 
     An unreadable file is reported through ``on_skip`` and its frame counts as one without an
     estimate (the filters predict across it). ``gyro``: the left camera's mean rate over each
     interval (``interval_gyro``), for a configuration that takes one (``pipeline.FAST_GYRO``).
     """
-    rate = require_positive("rate", rate)
-    times, steps = _clock(stamps_ns, rate)
-    pipeline = VisionPipeline(calibration, settings, rate)
-    surge_filter = filters.PaperFilter(filters.SURGE, 1.0 / rate)
-    distance_filter = filters.PaperFilter(filters.DISTANCE, 1.0 / rate)
+    rate_hz = require_positive("rate_hz", rate_hz)
+    times, steps = _clock(stamps_ns, rate_hz)
+    pipeline = VisionPipeline(calibration, settings, rate_hz)
+    surge_filter = filters.PaperFilter(filters.SURGE, 1.0 / rate_hz)
+    distance_filter = filters.PaperFilter(filters.DISTANCE, 1.0 / rate_hz)
     note = on_skip or (lambda message: None)
     rows, previous = [], None
     for k, (left, right) in enumerate(tqdm(pairs, total=total, desc="odometry",
@@ -77,7 +77,7 @@ def run(pairs: Iterable, calibration: StereoCalibration, rate: float = config.FR
             if steps is not None:
                 surge_filter.retime(steps[k - 1])
                 distance_filter.retime(steps[k - 1])
-            t, dt = ((k - 1) / rate, 1.0 / rate) if steps is None else \
+            t, dt = ((k - 1) / rate_hz, 1.0 / rate_hz) if steps is None else \
                 (times[k - 1], steps[k - 1])
             rows.append(_row(t, dt, previous, estimate, tilt_rad, surge_filter,
                              distance_filter))
@@ -85,17 +85,17 @@ def run(pairs: Iterable, calibration: StereoCalibration, rate: float = config.FR
     return rows
 
 
-def interval_gyro(imu: np.ndarray, frames: int, rate: float, tilt_rad: float = 0.0) -> np.ndarray:
+def interval_gyro(imu: np.ndarray, frames: int, rate_hz: float, tilt_rad: float = 0.0) -> np.ndarray:
     """The left camera's mean angular rate over each interval k -> k+1 (frames - 1 rows, rad/s, in
     its own axes) from gyro samples ``imu`` (rows t, gx, gy, gz in body axes on the frames' clock,
-    t = k / rate: imu.csv, ``rovlib.sim.recording.IMU_COLUMNS``): the mean of the samples within
+    t = k / rate_hz: imu.csv, ``rovlib.sim.recording.IMU_COLUMNS``): the mean of the samples within
     the interval, turned through the mount (ω_c = R_bcᵀ ω_b, eq. 17); NaN (vision alone) where
     an interval has none."""
     imu = np.asarray(imu, float)
     if imu.ndim != 2 or imu.shape[1] < 4 or not np.isfinite(imu[:, :4]).all():
         raise RovlibError("gyro samples must be finite rows (t, gx, gy, gz, ...)")
     R_bc = mount_rotation(tilt_rad)
-    edges = np.arange(frames) / require_positive("rate", rate)
+    edges = np.arange(frames) / require_positive("rate_hz", rate_hz)
     which = np.searchsorted(edges, imu[:, 0], side="right") - 1
     out = np.full((max(frames - 1, 0), 3), np.nan)
     for k in range(frames - 1):
@@ -105,9 +105,9 @@ def interval_gyro(imu: np.ndarray, frames: int, rate: float, tilt_rad: float = 0
     return out
 
 
-def _clock(stamps_ns, rate):
+def _clock(stamps_ns, rate_hz):
     """(t from the first frame, dt of each interval), in s, from integer nanosecond stamps; or
-    (None, None) without stamps (t = k / rate)."""
+    (None, None) without stamps (t = k / rate_hz)."""
     if stamps_ns is None:
         return None, None
     stamps = np.asarray(stamps_ns)

@@ -31,14 +31,14 @@ from rovlib.core.errors import RovlibError
 from rovlib.core.kinematics import left_jacobian
 
 
-def odometry_poses(rows, rate: float | None) -> list[tuple[float, np.ndarray, np.ndarray]]:
+def odometry_poses(rows, rate_hz: float | None) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """(t, R, p) of the left camera at every frame: the first at t = 0, then one per row; each
-    interval 1 / ``rate`` long, or, with ``rate`` None, its row's own ``t`` and ``dt`` (a
+    interval 1 / ``rate_hz`` long, or, with ``rate_hz`` None, its row's own ``t`` and ``dt`` (a
     recording with stamps, ``rovlib.estimation.odometry.run``)."""
     R, p = np.eye(3), np.zeros(3)
-    poses = [(float(rows[0]["t"]) if rate is None and rows else 0.0, R, p)]
+    poses = [(float(rows[0]["t"]) if rate_hz is None and rows else 0.0, R, p)]
     for k, row in enumerate(rows):
-        dt = 1.0 / rate if rate is not None else float(row["dt"])
+        dt = 1.0 / rate_hz if rate_hz is not None else float(row["dt"])
         v = np.array([row["u"], row["v"], row["w"]], float)
         omega = np.array([row["p"], row["q"], row["r"]], float)
         if not (row["valid"] and np.all(np.isfinite(v)) and np.all(np.isfinite(omega))):
@@ -46,7 +46,7 @@ def odometry_poses(rows, rate: float | None) -> list[tuple[float, np.ndarray, np
         theta = omega * dt
         p = p + R @ (left_jacobian(theta) @ v) * dt
         R = R @ Rotation.from_rotvec(theta).as_matrix()
-        poses.append(((k + 1) * dt if rate is not None else float(row["t"]) + dt, R, p))
+        poses.append(((k + 1) * dt if rate_hz is not None else float(row["t"]) + dt, R, p))
     return poses
 
 

@@ -147,17 +147,17 @@ def start_pose(camera: StereoCamera, scenario: Scenario) -> np.ndarray:
     return eta
 
 
-def fly(scenario: Scenario, duration: float | None = None, rate: float = config.FRAME_RATE_HZ,
+def fly(scenario: Scenario, duration: float | None = None, rate_hz: float = config.FRAME_RATE_HZ,
         rig: Rig = Rig(), seed: int = 0, render: bool = True, params: str = "videoray",
         camera: StereoCamera | None = None, inertial: InertialUnit | None = None
         ) -> Iterator[Frame]:
-    """Frames of the vehicle flying ``scenario`` under the reference autopilot, one per 1/rate s.
+    """Frames of the vehicle flying ``scenario`` under the reference autopilot, one per 1/rate_hz s.
 
     With ``render`` the stereo pair of each frame comes along (``Frame.images``). ``inertial``,
     if given, is sampled at every physics step (``drain`` it for the samples since a frame).
     """
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
-    rate = require_positive("rate", rate)
+    rate_hz = require_positive("rate_hz", rate_hz)
     if params not in PARAMETER_SETS:
         raise RovlibError(f"unknown vehicle {params!r}; known: {', '.join(PARAMETER_SETS)}")
     camera = camera or build_camera(rig, seed)
@@ -165,9 +165,9 @@ def fly(scenario: Scenario, duration: float | None = None, rate: float = config.
     vehicle = Vehicle(PARAMETER_SETS[params], dt=PHYSICS_DT_S, eta0=eta0,
                       tether=TetherDrag(anchor_ned=(0.0, 0.0, 0.0), seed=seed))
     autopilot = Autopilot()
-    period = 1.0 / rate
+    period = 1.0 / rate_hz
     substeps = max(1, round(period / PHYSICS_DT_S))
-    frames = int(math.floor(duration * rate + 1e-9)) + 1
+    frames = int(math.floor(duration * rate_hz + 1e-9)) + 1
     previous_distance = None
     for k in range(frames):
         t = k * period
@@ -230,12 +230,12 @@ def check_output_folder(out: str | os.PathLike) -> Path:
 
 
 def simulate(scenario: Scenario, out: str | os.PathLike, duration: float | None = None,
-             rate: float = config.FRAME_RATE_HZ, rig: Rig = Rig(), seed: int = 0,
+             rate_hz: float = config.FRAME_RATE_HZ, rig: Rig = Rig(), seed: int = 0,
              progress: bool = True) -> Path:
     """Fly ``scenario`` and write the recording folder ``out`` (see the module docstring)."""
     out = check_output_folder(out)
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
-    rate = require_positive("rate", rate)
+    rate_hz = require_positive("rate_hz", rate_hz)
     camera = build_camera(rig, seed)  # before the folder: a bad condition leaves nothing behind
     temporary = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
@@ -243,9 +243,9 @@ def simulate(scenario: Scenario, out: str | os.PathLike, duration: float | None 
         (temporary / "right").mkdir()
         camera.reported_calibration.save(temporary / "calib.yaml")  # a condition's, if any
         frames, samples = [], []
-        total = int(math.floor(duration * rate + 1e-9)) + 1
+        total = int(math.floor(duration * rate_hz + 1e-9)) + 1
         unit = InertialUnit(seed=seed + 3)  # as the loop's vehicle seeds it
-        for k, frame in enumerate(tqdm(fly(scenario, duration, rate, rig, seed, camera=camera,
+        for k, frame in enumerate(tqdm(fly(scenario, duration, rate_hz, rig, seed, camera=camera,
                                            inertial=unit),
                                        total=total, desc=scenario.name, disable=not progress)):
             samples += unit.drain()

@@ -128,14 +128,14 @@ class Flight(NamedTuple):
 
 
 def trajectory(spec: FlightSpec, seed: int, frames: int = FRAMES,
-               rate: float = config.FRAME_RATE_HZ):
+               rate_hz: float = config.FRAME_RATE_HZ):
     """(times, left poses, right poses) of a flight (module docstring); a pose is (R, p) with R
     turning the camera's axes into NED and p its centre. The right camera's pose is the left's
     ``skew_ms`` later through the calibration's extrinsics (``PhotoRig.right_pose``)."""
     rng = np.random.default_rng(seed)
     start = rng.uniform(0.0, 30.0)
     phase = rng.uniform(0.0, 2 * np.pi, 8)
-    duration = (frames - 1) / rate
+    duration = (frames - 1) / rate_hz
     fine = np.arange(0.0, duration + 0.1, 1e-3)
     heading0 = rng.uniform(0.0, 2 * np.pi)
     origin = rng.uniform(0.0, 3.0, 2)
@@ -173,7 +173,7 @@ def trajectory(spec: FlightSpec, seed: int, frames: int = FRAMES,
                       DEPTH_M - altitude(t)]) + R_wb @ LEVER_M
         return R_wb @ mount, p
 
-    times = np.arange(frames) / rate
+    times = np.arange(frames) / rate_hz
     return times, [left(t) for t in times], [left(t + spec.skew_ms * 1e-3) for t in times]
 
 
