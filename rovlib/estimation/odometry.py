@@ -50,7 +50,7 @@ def run(pairs: Iterable, calibration: StereoCalibration, rate_hz: float = config
     estimate (the filters predict across it). ``gyro``: the left camera's mean rate over each
     interval (``interval_gyro``), for a configuration that takes one (``pipeline.FAST_GYRO``).
     """
-    rate_hz = require_positive("rate_hz", rate_hz)
+    rate_hz = require_positive("frame rate", rate_hz)
     times, steps = _clock(stamps_ns, rate_hz)
     pipeline = VisionPipeline(calibration, settings, rate_hz)
     surge_filter = filters.PaperFilter(filters.SURGE, 1.0 / rate_hz)
@@ -95,7 +95,7 @@ def interval_gyro(imu: np.ndarray, frames: int, rate_hz: float, tilt_rad: float 
     if imu.ndim != 2 or imu.shape[1] < 4 or not np.isfinite(imu[:, :4]).all():
         raise RovlibError("gyro samples must be finite rows (t, gx, gy, gz, ...)")
     R_bc = mount_rotation(tilt_rad)
-    edges = np.arange(frames) / require_positive("rate_hz", rate_hz)
+    edges = np.arange(frames) / require_positive("frame rate", rate_hz)
     which = np.searchsorted(edges, imu[:, 0], side="right") - 1
     out = np.full((max(frames - 1, 0), 3), np.nan)
     for k in range(frames - 1):

@@ -157,7 +157,7 @@ def fly(scenario: Scenario, duration: float | None = None, rate_hz: float = conf
     if given, is sampled at every physics step (``drain`` it for the samples since a frame).
     """
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
-    rate_hz = require_positive("rate_hz", rate_hz)
+    rate_hz = require_positive("frame rate", rate_hz)
     if params not in PARAMETER_SETS:
         raise RovlibError(f"unknown vehicle {params!r}; known: {', '.join(PARAMETER_SETS)}")
     camera = camera or build_camera(rig, seed)
@@ -235,7 +235,7 @@ def simulate(scenario: Scenario, out: str | os.PathLike, duration: float | None 
     """Fly ``scenario`` and write the recording folder ``out`` (see the module docstring)."""
     out = check_output_folder(out)
     duration = scenario.duration_s if duration is None else require_positive("duration", duration)
-    rate_hz = require_positive("rate_hz", rate_hz)
+    rate_hz = require_positive("frame rate", rate_hz)
     camera = build_camera(rig, seed)  # before the folder: a bad condition leaves nothing behind
     temporary = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
