@@ -142,6 +142,7 @@ def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypa
     log = loop.run(missions.scenario("constant-surge", 0.2), 2.0, realtime=True)
     # each loop takes > 2 periods: the next tick is gone by then and is skipped, never queued
     assert log.summary["missed_ticks"] >= 4 and len(log) <= 6
+    assert log.summary["missed_ticks"] + len(log) == 11  # every tick of 2 s at 0.2 s, once
 
 
 @pytest.mark.slow

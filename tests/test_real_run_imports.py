@@ -12,6 +12,7 @@ the subprocess end in the test.
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -71,7 +72,11 @@ def test_a_real_vehicle_run_loads_no_simulator_module(folder, tmp_path):
                                    "--log", str(log)])
     assert report["code"] == 0, result.stderr[-2000:]
     assert report["sim"] == [], f"a real-vehicle run loaded {report['sim']}"
-    assert len(runlog.read_log(log)) == 6  # it did run: every loop of 1 s at 0.2 s
+    # it did run: each of the 6 ticks of 1 s at 0.2 s was flown or, on a machine too loaded to keep
+    # the wall clock, counted as missed (a real-time loop skips a late tick, never queues it)
+    loops = len(runlog.read_log(log))
+    missed = re.search(r"missed ticks (\d+)", result.stdout)
+    assert loops >= 1 and missed and loops + int(missed.group(1)) == 6, result.stdout[-2000:]
     # and the dry run on the recording alone (no vehicle: nothing reads a compass), the rovlib
     # preset flying on the user's model file
     dry = tmp_path / "dry.csv"

@@ -193,7 +193,7 @@ def fly(source, vehicle: VehicleInterface, setpoints: Callable[[float], Setpoint
             if realtime:
                 late = time.monotonic() - start - t
                 if late > period:  # never queue up: skip the ticks that are already gone
-                    missed_ticks += int(late // period)
+                    missed_ticks += 1  # this tick; the next is judged on its own turn
                     continue
                 time.sleep(max(0.0, -late))
             wall = time.monotonic() - start
