@@ -4,10 +4,11 @@ A flight's result (its measured values, ``rovlib.studies.campaigns.FLIGHT_COLUMN
 log) is stored under the SHA-256 of its *description*: the flight (scenario, speed, column, seed,
 duration), the fully resolved ``rovlib.live.loop_settings.LoopSettings`` it flies with (the column's method and
 pipeline configuration, the seed, the controller preset and its gains, the condition, the loop's
-rate, ... every field), the code version (``code_version``, a hash of the
-package's sources) and, for a column flown by an external peer, the peer's own version. So a result
-is served again only to a flight that would fly exactly as it did, by the same code; a changed
-parameter or a changed line of the package misses, and is flown anew (docs/design.md, § Campaigns).
+rate, ... every field), the code version (``code_version``, a hash of the package's parsed code,
+its comments and docstrings aside) and, for a column flown by an external peer, the peer's own
+version. So a result is served again only to a flight that would fly exactly as it did, by the same
+code; a changed parameter or a changed line of code misses, and is flown anew (docs/design.md,
+§ Campaigns).
 
 Where it lives: ``ROVLIB_CACHE`` if set (a folder; ``off`` or ``0`` turns the cache off), else
 ``build/cache/`` of the source checkout rovlib runs from, else ``~/.cache/rovlib`` (or
@@ -28,6 +29,7 @@ a cell side by side in that one run; ``ROVLIB_CACHE=off`` measures everything an
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import math
@@ -199,24 +201,94 @@ def entries(root: Path | None = None, kinds=KINDS) -> list[Path]:
     return [] if root is None else sorted(p for kind in kinds for p in (root / kind).glob("*.npz"))
 
 
-def code_version() -> str:
-    """A hash of every source file of the package: a cached flight is reused only when the code
-    that flew it is the code that runs now."""
-    root = Path(__file__).parents[1]  # the package, every stage
-    return _files_hash(root, sorted(root.rglob("*.py")))
+def code_version(package: Path | None = None) -> str:
+    """The version of the package's code (or of the package folder ``package``): 16 hex digits
+    of a SHA-256 over every module of the package, each as its path and the hash of its parsed
+    code (``sources_hash``, ``code_digest``). A cached flight
+    is reused, and a published result is fresh (``rovlib.studies.results_check``), only when the
+    code that made it is the code that runs now.
+
+    Parsed code, not bytes: a comment, a docstring, a blank line or a reformatted expression is
+    no change of what runs, so it keeps every cached flight and every published row fresh; any
+    change of a name, a constant, an operator, a statement or an import is a change.
+
+    The module's path (relative to the package, ``/``-separated) is part of the hash. Imports
+    are code and hashed anyway, so a moved module usually changes its importers too; but not
+    always: a module's relative imports (``from . import x``) mean other modules after a move
+    with the same text, and two modules whose contents are swapped would otherwise hash alike.
+    A move with nothing else changed then flies again what the cache holds, the safe side of
+    a key that must never serve a result of other code (docs/design.md, § Campaigns).
+
+    What it cannot see: the hash is of the syntax tree of this Python's ``ast`` (rovlib pins
+    3.11; another version's grammar dumps its trees otherwise, so the same source there is
+    another version), and a program that prints its own ``__doc__`` (the ``--help`` of
+    ``python -m rovlib.studies.figures_check``) shows the docstring it has; no number rests on
+    one."""
+    root = Path(__file__).parents[1] if package is None else Path(package)  # every stage
+    return sources_hash(root, sorted(root.rglob("*.py")))
 
 
 def peer_version() -> str:
     """A hash of the ORB-SLAM3 peer's own sources and pins (``peers/orbslam3/``: its server, its
     vocabulary builder, its ``requirements.lock``), which ``code_version`` does not cover: part
-    of a peer column's cache key. Empty where the checkout has no peer folder."""
+    of a peer column's cache key. Its ``.py`` files count by their parsed code, as the
+    package's do; its lock by its bytes (every pinned version is part of it). Empty where the
+    checkout has no peer folder."""
     from rovlib.methods import orbslam3
 
     folder = orbslam3.PEER_DIR
     if not folder.is_dir():
         return ""
-    return _files_hash(folder, sorted(p for p in folder.rglob("*")
-                                      if p.is_file() and p.suffix in (".py", ".lock")))
+    return sources_hash(folder, sorted(p for p in folder.rglob("*")
+                                       if p.is_file() and p.suffix in (".py", ".lock")))
+
+
+def sources_hash(root: Path, paths) -> str:
+    """16 hex digits of a SHA-256 over ``paths`` in the order given: each file's path relative
+    to ``root`` (``/``-separated) and the SHA-256 of its content, a ``.py`` file's parsed code
+    (``code_digest``), any other file's bytes."""
+    digest = hashlib.sha256()
+    for path in paths:
+        source = Path(path).read_bytes()
+        digest.update(Path(path).relative_to(root).as_posix().encode() + b"\0")
+        digest.update(code_digest(source) if Path(path).suffix == ".py"
+                      else hashlib.sha256(source).digest())
+    return digest.hexdigest()[:16]
+
+
+_CODE_DIGESTS: dict[bytes, bytes] = {}  # SHA-256 of a source's bytes -> its code_digest
+
+
+def code_digest(source: bytes) -> bytes:
+    """The SHA-256 of the code in the Python ``source``: its syntax tree (``ast.parse``) without
+    the docstrings of the module, its classes and functions, written out by ``ast.dump``
+    without line and column numbers. So comments, docstrings, blank lines and layout do not
+    change it, and any change of what runs does. A source that does not parse counts by its
+    bytes (it still changes the version whenever it is edited). Remembered per content for the
+    process: parsing the whole package takes most of a second, and every cached run asks."""
+    key = hashlib.sha256(source).digest()
+    if key not in _CODE_DIGESTS:
+        try:
+            tree = ast.parse(source)
+        except (SyntaxError, ValueError):  # ValueError: a null byte in the source
+            text = b"unparsed\0" + source
+        else:
+            text = ast.dump(_without_docstrings(tree), annotate_fields=True,
+                            include_attributes=False).encode()
+        _CODE_DIGESTS[key] = hashlib.sha256(text).digest()
+    return _CODE_DIGESTS[key]
+
+
+def _without_docstrings(tree: ast.AST) -> ast.AST:
+    """``tree`` with the docstring taken out of every module, class and function: a string
+    constant as the first statement of its body, the rule of ``ast.get_docstring``."""
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) \
+                and node.body and isinstance(node.body[0], ast.Expr) \
+                and isinstance(node.body[0].value, ast.Constant) \
+                and isinstance(node.body[0].value.value, str):
+            node.body = node.body[1:]
+    return tree
 
 
 # the libraries a flight's numbers rest on (rendering, vision, filters, the fuzzy surface)
@@ -236,14 +308,6 @@ def environment_version() -> dict:
             return ""
 
     return {"python": platform.python_version(), **{n: version(n) for n in NUMERIC_LIBRARIES}}
-
-
-def _files_hash(root: Path, paths) -> str:
-    digest = hashlib.sha256()
-    for path in paths:
-        digest.update(str(path.relative_to(root)).encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
 
 
 def versions(peer: bool = False) -> dict:
