@@ -10,6 +10,8 @@
 #   make test-fast   ruff and the quick tests only (not slow, notebook, peer or browser): < 2 min
 #                    the same set-up without the peer's environment or the browser (docs/testing.md)
 #   make check-figures  after make reproduce: do the redrawn figures/ equal the committed ones?
+#   make check-results  which file under results/ was made by other code (stale) or says not
+#                    (unstamped); status 1 if any: not part of make test (docs/reproducing.md)
 #   make lab         JupyterLab on the same environment
 #   make peers       .venv-peers: the ORB-SLAM3 peer's own environment (GPL-3.0, peers/orbslam3/)
 #                    make test and make reproduce build it too, and go on without it if it cannot be
@@ -33,8 +35,8 @@ PEERS_VENV  := .venv-peers
 PEERS_LOCK  := peers/orbslam3/requirements.lock
 PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test test-fast help reproduce executed-notebooks campaign check-figures lab mutation lock clean \
-        peers browser FORCE
+.PHONY: test test-fast help reproduce executed-notebooks campaign check-figures check-results lab \
+        mutation lock clean peers browser FORCE
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -161,6 +163,11 @@ campaign: $(STAMP) $(PEERS_STAMP)
 # Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/studies/figures_check.py).
 check-figures: $(STAMP)
 	$(BIN)/python -m rovlib.studies.figures_check --redrawn-since build/reproduce.started
+
+# Every result file's code stamp against code_version() (rovlib/studies/results_check.py). Apart
+# from make test: a result stays stale until its campaign is flown again, which takes hours.
+check-results: $(STAMP)
+	$(BIN)/python -m rovlib.studies.results_check
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=notebooks

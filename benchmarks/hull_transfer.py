@@ -19,7 +19,8 @@ Controllers, the same seed each:
 * ``rovlib, simulator's parameters``: the oracle (``sim.vehicle.plant_model``), for reference only
   — what a controller is never given.
 
-One JSON line per flight goes to ``--out`` as it lands; a rerun skips what is there.
+One JSON line per flight goes to ``--out`` as it lands, with the code version that flew it
+(``code``: ``make check-results`` compares it with the code's now); a rerun skips what is there.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from joblib import Parallel, delayed
 from rovlib.control import missions, vehicle_model
 from rovlib.live import loop, loop_settings
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
+from rovlib.studies import cache
 
 SETTLE_S = 10.0
 DURATION_S = 60.0
@@ -133,9 +135,11 @@ def main(argv=None) -> int:
     have = {(r["hull"], r["controller"], r["seed"]) for r in done}
     todo = [(h, c, s) for h in hulls for c in wanted for s in seeds if (h, c, s) not in have]
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    code = cache.code_version()  # the workers run this checkout's code too
     with args.out.open("a") as out:
         for record in Parallel(n_jobs=args.jobs, return_as="generator")(
                 delayed(fly)(h, c, s, args.models) for h, c, s in todo):
+            record = {**record, "code": code}
             out.write(json.dumps(record) + "\n")
             out.flush()
             done.append(record)

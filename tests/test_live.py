@@ -21,6 +21,7 @@ from rovlib.core.errors import RovlibError
 from rovlib.control import missions
 from rovlib.control.vehicles import DryRunVehicle, Readings
 from rovlib.sim import recording
+from rovlib.studies import cache
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
 
@@ -230,6 +231,7 @@ def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
         assert r["surge_error_m_s"]["median"] < surge_limit, r["surge_error_m_s"]
         assert r["distance_error_m"]["median"] < 2e-5, r["distance_error_m"]
     assert result["ratio_median"] > 0
+    assert result["code"] == cache.code_version()  # the stamp make check-results reads
     assert main(["bench", "--frames", "2"]) == 2
 
 

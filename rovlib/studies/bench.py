@@ -12,8 +12,9 @@ and filters, so a burst of load from another process on this shared machine hits
 
 Reported per configuration: ``loop_ms`` and every stage (median, p95, p99, max in ms), the share
 of valid estimates, and the errors of the raw (unfiltered) surge and distance measurements
-against the simulator's ground truth on the same frames. The paper's Table 6 measured 176 ms per
-loop for its stereo method on an i7-6700HQ laptop.
+against the simulator's ground truth on the same frames; and ``code``, the code version that
+ran (``rovlib.studies.cache.code_version``: ``make check-results`` compares it with the code's
+now). The paper's Table 6 measured 176 ms per loop for its stereo method on an i7-6700HQ laptop.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from rovlib.core.errors import RovlibError
 from rovlib.control import missions, vehicles
 from rovlib.sim import recording
 from rovlib.sim.vehicle import PARAMETER_SETS
+from rovlib.studies import cache
 from rovlib.core.timing import summary_ms
 
 CONFIGS = {
@@ -80,7 +82,7 @@ def run(frames: int = 100, scenario: str = "survey", configs: dict | None = None
     result = {"frames": len(flown), "scenario": scenario, "image_size": list(camera.image_size),
               "machine": f"{platform.processor() or platform.machine()}, "
                          f"{platform.python_implementation()} {platform.python_version()}",
-              "paper_table6_ms": PAPER_TABLE6_MS}
+              "paper_table6_ms": PAPER_TABLE6_MS, "code": cache.code_version()}
     for name, found in decisions.items():
         timed = found[1:]  # the first loop has no previous frame and pages code in
         stages = sorted({s for d in timed for s in d.timings_ms} - {"loop", "total"},
