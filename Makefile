@@ -2,7 +2,8 @@
 # make help prints; the lines below it say more.
 #   make reproduce   every notebook at full size, figures/ regenerated, two notebooks at a time
 #                    (creates .venv if needed and installs the pinned environment); notebook 07 flies
-#                    seed 0 of its campaign (SEEDS=5 for all five seeds: several hours)
+#                    seed 0 of its campaign (SEEDS=5 for all five seeds: several hours); a kernel
+#                    that stops answering or a cell that stops moving fails it within minutes
 #   make campaign    notebook 07 alone with its five paired seeds (several hours on two cores)
 #                    the flights land in build/campaign/flights.csv and the result cache
 #   make test        ruff, then pytest over tests/ and nbval over notebooks/: what CI runs
@@ -112,9 +113,14 @@ help:
 	@awk '/^[^#]/ { exit } /^#   make / { name = $$3; sub(/^#   make [^ ]+ +/, ""); \
 	  printf "make %-15s %s\n", name, $$0 }' $(firstword $(MAKEFILE_LIST))
 
-# A notebook run at full size into build/executed/ (a cell may take hours: notebook 07's campaign).
-EXECUTE := $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
-           --ExecutePreprocessor.timeout=36000 --log-level=WARN
+# A notebook run at full size into build/executed/ (a cell may take hours: notebook 07's campaign),
+# watched cell by cell (rovlib/studies/notebook_runner.py): a kernel idle without a cell's reply,
+# or not taking the cell up, for REPLY_LIMIT s is run again once in a new kernel, then fails; a
+# cell with no output and no CPU (in the kernel or its workers) for STALL_LIMIT s fails the run.
+REPLY_LIMIT ?= 120
+STALL_LIMIT ?= 600
+EXECUTE := $(BIN)/python -m rovlib.studies.notebook_runner --output-dir build/executed \
+           --reply-limit $(REPLY_LIMIT) --stall-limit $(STALL_LIMIT) --cell-timeout 36000
 
 # Notebook 07's seeds under make reproduce: seed 0 (its figures are seed 0's; its tables then have
 # no intervals). Five seeds are several hours of closed-loop flights on two cores: make campaign.
