@@ -70,8 +70,10 @@ class NoProgress(Stuck):
     """A cell that printed nothing and used no CPU for the stall limit."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class Limits:
+    """The watchdog's limits and its pace, in seconds (the module's docstring)."""
+
     reply_s: float = REPLY_LIMIT_S
     stall_s: float = STALL_LIMIT_S
     cell_timeout_s: int = CELL_TIMEOUT_S
