@@ -22,9 +22,11 @@ dependencies:
   - joblib=1.6.0
   - tqdm=4.70.1
   - jupyterlab=4.6.7
-  - ipykernel=7.4.0
+  - ipykernel=6.29.5
   - ipywidgets=8.1.9
   - nbconvert=7.18.0
+  - nbclient=0.11.0
+  - psutil=7.2.2
   - pytest=9.2.0
   - pytest-xdist=3.8.0
   - hypothesis=6.177.1
