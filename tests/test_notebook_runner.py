@@ -143,9 +143,14 @@ def test_computing_or_printing_past_the_stall_limit_is_progress(tmp_path):
              "'import time\\nt = time.time()\\nwhile time.time() - t < 6: pass'], check=True)")
     prints = "import time, sys\nfor i in range(12):\n    print(i, file=sys.stderr)\n    time.sleep(0.5)"
     path = notebook(tmp_path, computes, child, prints)
-    status, said, _ = run(path, retries=0)
+    status, said, _ = run(path, Limits(reply_s=3.0, stall_s=3.0, cell_timeout_s=90, poll_s=0.5,
+                                       heartbeat_s=2.5), retries=0)
     assert status == 0, said
-    assert said == [said[-1]] and "every cell ran" in said[-1]
+    assert "every cell ran" in said[-1]
+    beats = said[:-1]  # the heartbeat: a line on each cell every 2.5 s while it runs
+    assert beats and all(" running for " in line and "CPU-min in the kernel and its workers"
+                         in line for line in beats), beats
+    assert {line.split(" (")[0] for line in beats} == {"cell 1", "cell 2", "cell 3"}
 
 
 def test_a_cell_that_raises_fails_the_run_naming_the_error(tmp_path):

@@ -72,7 +72,8 @@ class NoProgress(Stuck):
 
 @dataclass(frozen=True)
 class Limits:
-    """The watchdog's limits and its pace, in seconds (the module's docstring)."""
+    """The watchdog's limits and its pace in seconds, ``cpu_share`` of one core (the module's
+    docstring)."""
 
     reply_s: float = REPLY_LIMIT_S
     stall_s: float = STALL_LIMIT_S
@@ -132,9 +133,9 @@ class WatchedClient(NotebookClient):
             cell, cell_index, execution_count, store_history))
         guard = asyncio.ensure_future(self._guard(cell, cell_index))
         await asyncio.wait({run, guard}, return_when=asyncio.FIRST_COMPLETED)
-        if run.done():
+        if run.done():  # the cell ended (a verdict in the same instant is moot)
             guard.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
+            with contextlib.suppress(asyncio.CancelledError, Stuck):
                 await guard
             return run.result()  # a cell's error is raised here, as nbclient raises it
         run.cancel()  # the watchdog has spoken: stop waiting for the reply
