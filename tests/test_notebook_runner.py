@@ -168,3 +168,30 @@ def test_the_command_names_a_missing_notebook_in_one_line(tmp_path):
     assert done.returncode == 2
     assert done.stderr == f"notebook_runner: error: {tmp_path / 'none.ipynb'}: no such notebook " \
                           f"(.ipynb)\n"
+
+
+def test_a_terminated_run_ends_its_kernel(tmp_path):
+    """SIGTERM to the runner (make stopped, a user's kill): the kernel, in a session of its own,
+    and the worker it started are ended too."""
+    worker = "import subprocess, sys\nchild = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(600)'])\nopen('worker.pid', 'w').write(str(child.pid))"
+    path = notebook(tmp_path, WRITE_PID, worker, "import time\ntime.sleep(600)")
+    runner = subprocess.Popen([sys.executable, "-m", "rovlib.studies.notebook_runner", str(path),
+                               "--output-dir", str(tmp_path / "out"), "--poll", "0.5"],
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        began = time.monotonic()
+        while not (tmp_path / "worker.pid").exists() and time.monotonic() - began < BOUND_S:
+            time.sleep(0.2)
+        time.sleep(1.5)  # the watchdog has looked at the kernel's processes by now
+        runner.send_signal(signal.SIGTERM)
+        err = runner.communicate(timeout=BOUND_S)[1]
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+    assert runner.returncode == 128 + signal.SIGTERM
+    assert err.splitlines()[-1] == f"notebook_runner: {path}: terminated"
+    pids = [kernel_pid(tmp_path), int((tmp_path / "worker.pid").read_text())]
+    deadline = time.monotonic() + 10
+    while not all(map(ended, pids)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert all(map(ended, pids))

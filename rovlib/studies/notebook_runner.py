@@ -38,6 +38,7 @@ import argparse
 import asyncio
 import contextlib
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -102,9 +103,11 @@ class WatchedClient(NotebookClient):
     """nbclient's ``NotebookClient`` whose every code cell runs beside a watchdog
     (``KernelSilent``, ``NoProgress``; the module's docstring)."""
 
-    def __init__(self, nb, limits: Limits = Limits(), say=None, **kwargs):
+    def __init__(self, nb, limits: Limits = Limits(), say=None, exit_on_signal: bool = False,
+                 **kwargs):
         super().__init__(nb, timeout=int(limits.cell_timeout_s), **kwargs)
         self.limits = limits
+        self.exit_on_signal = exit_on_signal  # the command's: Ctrl-C, SIGTERM end all (_stopped)
         self.say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self.watch: _Watch | None = None
         self.alive_task: asyncio.Task | None = None
@@ -128,6 +131,10 @@ class WatchedClient(NotebookClient):
         if cell.cell_type != "code" or not cell.source.strip():
             return await super().async_execute_cell(cell, cell_index, execution_count,
                                                     store_history)
+        if self.exit_on_signal:  # over nbclient's own handlers, set when its kernel started
+            loop = asyncio.get_running_loop()
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(signum, _stopped, signum, None)
         self.watch = _Watch(started=time.monotonic())
         run = asyncio.ensure_future(super().async_execute_cell(
             cell, cell_index, execution_count, store_history))
@@ -217,6 +224,9 @@ class WatchedClient(NotebookClient):
 
 
 
+_RUNNING: dict = {}  # the client running now and its notebook, for _stopped
+
+
 def _end(processes: dict) -> None:
     """End every process of ``processes`` still running (the kernel's, after its shutdown)."""
     alive = [p for p in processes.values() if p.is_running() and p.pid != os.getpid()]
@@ -234,12 +244,14 @@ def execute(path: Path, limits: Limits = Limits(), say=None, **client_options):
     ``KernelSilent``, ``NoProgress`` or what nbclient raises (a cell's error, a dead kernel)."""
     notebook = nbformat.read(path, as_version=4)
     client = WatchedClient(notebook, limits=limits, say=say,
-                             resources={"metadata": {"path": str(Path(path).parent)}},
-                             **client_options)
+                           resources={"metadata": {"path": str(Path(path).parent)}},
+                           **client_options)
+    _RUNNING.update(client=client, path=path)
     try:
         client.execute()
     finally:
         _end(client.seen)
+        _RUNNING.pop("client", None)
     return notebook
 
 
@@ -336,7 +348,25 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 < limits.cpu_share < 1 or args.retries < 0:
         parser.exit(2, f"{PROG}: error: --cpu-share must be between 0 and 1 and --retries at "
                        f"least 0\n")
-    return run(args.notebook, args.output_dir, limits, args.retries)
+    for signum in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C or a kill ends the kernel too
+        signal.signal(signum, _stopped)
+    return run(args.notebook, args.output_dir, limits, args.retries, exit_on_signal=True)
+
+
+def _stopped(signum, frame):
+    """Ctrl-C or SIGTERM: the kernel runs in a session of its own, so the signal does not reach
+    it or its workers. End them here, say so in one line and exit with the shell's status for
+    the signal (130, 143); nothing is written. At once: nbclient's own handlers would interrupt
+    the cell, report it as the cell's KeyboardInterrupt and leave its shutdown half done."""
+    client = _RUNNING.get("client")
+    if client is not None:
+        kernel = client._kernel_process()
+        if kernel is not None:
+            client._tree_cpu(kernel)  # every process under the kernel now, into client.seen
+        _end(client.seen)
+    word = "interrupted" if signum == signal.SIGINT else "terminated"
+    print(f"{PROG}: {_RUNNING.get('path', '')}: {word}", file=sys.stderr, flush=True)
+    os._exit(128 + signum)
 
 
 if __name__ == "__main__":
