@@ -2,7 +2,8 @@
 # make help prints; the lines below it say more.
 #   make reproduce   every notebook at full size, figures/ regenerated, two notebooks at a time
 #                    (creates .venv if needed and installs the pinned environment); notebook 07 flies
-#                    seed 0 of its campaign (SEEDS=5 for all five seeds: several hours)
+#                    seed 0 of its campaign (SEEDS=5 for all five seeds: several hours); a kernel
+#                    that stops answering or a cell that stops moving fails it within minutes
 #   make campaign    notebook 07 alone with its five paired seeds (several hours on two cores)
 #                    the flights land in build/campaign/flights.csv and the result cache
 #   make test        ruff, then pytest over tests/ and nbval over notebooks/: what CI runs
@@ -10,6 +11,8 @@
 #   make test-fast   ruff and the quick tests only (not slow, notebook, peer or browser): < 2 min
 #                    the same set-up without the peer's environment or the browser (docs/testing.md)
 #   make check-figures  after make reproduce: do the redrawn figures/ equal the committed ones?
+#   make check-results  which file under results/ was made by other code (stale) or says not
+#                    (unstamped); status 1 if any: not part of make test (docs/reproducing.md)
 #   make lab         JupyterLab on the same environment
 #   make peers       .venv-peers: the ORB-SLAM3 peer's own environment (GPL-3.0, peers/orbslam3/)
 #                    make test and make reproduce build it too, and go on without it if it cannot be
@@ -33,8 +36,8 @@ PEERS_VENV  := .venv-peers
 PEERS_LOCK  := peers/orbslam3/requirements.lock
 PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test test-fast help reproduce executed-notebooks campaign check-figures lab mutation lock clean \
-        peers browser FORCE
+.PHONY: test test-fast help reproduce executed-notebooks campaign check-figures check-results lab \
+        mutation lock clean peers browser FORCE
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else "rovlib pins its environment for Python 3.11, but $(PYTHON) is %d.%d: run make PYTHON=python3.11 ..." % v)'
@@ -110,9 +113,14 @@ help:
 	@awk '/^[^#]/ { exit } /^#   make / { name = $$3; sub(/^#   make [^ ]+ +/, ""); \
 	  printf "make %-15s %s\n", name, $$0 }' $(firstword $(MAKEFILE_LIST))
 
-# A notebook run at full size into build/executed/ (a cell may take hours: notebook 07's campaign).
-EXECUTE := $(BIN)/jupyter nbconvert --to notebook --execute --output-dir build/executed \
-           --ExecutePreprocessor.timeout=36000 --log-level=WARN
+# A notebook run at full size into build/executed/ (a cell may take hours: notebook 07's campaign),
+# watched cell by cell (rovlib/studies/notebook_runner.py): a kernel idle without a cell's reply,
+# or not taking the cell up, for REPLY_LIMIT s is run again once in a new kernel, then fails; a
+# cell with no output and no CPU (in the kernel or its workers) for STALL_LIMIT s fails the run.
+REPLY_LIMIT ?= 120
+STALL_LIMIT ?= 600
+EXECUTE := $(BIN)/python -m rovlib.studies.notebook_runner --output-dir build/executed \
+           --reply-limit $(REPLY_LIMIT) --stall-limit $(STALL_LIMIT) --cell-timeout 36000
 
 # Notebook 07's seeds under make reproduce: seed 0 (its figures are seed 0's; its tables then have
 # no intervals). Five seeds are several hours of closed-loop flights on two cores: make campaign.
@@ -161,6 +169,11 @@ campaign: $(STAMP) $(PEERS_STAMP)
 # Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/studies/figures_check.py).
 check-figures: $(STAMP)
 	$(BIN)/python -m rovlib.studies.figures_check --redrawn-since build/reproduce.started
+
+# Every result file's code stamp against code_version() (rovlib/studies/results_check.py). Apart
+# from make test: a result stays stale until its campaign is flown again, which takes hours.
+check-results: $(STAMP)
+	$(BIN)/python -m rovlib.studies.results_check
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=notebooks
