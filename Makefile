@@ -91,19 +91,20 @@ RUFF := $(BIN)/ruff check rovlib tests benchmarks results docs mutation peers
 # The tests see reduced notebooks, no tqdm bars, and draw their figures into build/test-figures/.
 TEST_ENV := ROVLIB_QUICK=1 TQDM_DISABLE=1 ROVLIB_FIGURES=$(CURDIR)/build/test-figures
 
-# On both cores (pytest-xdist), a test file to a worker: a notebook's cells share one kernel, and a
+# On both cores (pytest-xdist), a test file to a worker, the longest files first (tests/conftest.py,
+# LONGEST_FIRST; --no-loadscope-reorder keeps its order): a notebook's cells share one kernel, and a
 # file's tests share its fixtures (865 tests: pytest 15 min 12 s in one process, 7 min 21 s in two).
 test: $(STAMP) $(PEERS_STAMP) browser
 	$(RUFF)
 	$(TEST_ENV) $(BIN)/python -m pytest tests/ notebooks/ --nbval-lax --nbval-current-env \
-	  -p no:cacheprovider -n 2 --dist loadfile --durations=15
+	  -p no:cacheprovider -n 2 --dist loadfile --no-loadscope-reorder --durations=15
 
 # The tests that need none of what make test sets up beyond .venv, and are quick: the markers are
 # set by tests/conftest.py and notebooks/conftest.py, slow is written on the tests (docs/testing.md).
 FAST := not slow and not notebook and not peer and not browser
 test-fast: $(STAMP)
 	$(RUFF)
-	$(TEST_ENV) $(BIN)/python -m pytest tests/ -m "$(FAST)" -p no:cacheprovider -n 2 --dist loadfile
+	$(TEST_ENV) $(BIN)/python -m pytest tests/ -m "$(FAST)" -p no:cacheprovider -n 2 --dist loadfile --no-loadscope-reorder
 
 # The header's "#   make NAME   what" lines, one a target (not the default goal: that stays first).
 help:

@@ -5,11 +5,40 @@ never write to the checkout's build/cache.
 The markers of pyproject.toml that say what a test needs are set here, so that no test file has
 to remember them: ``browser`` on tests/test_notebook_sliders_browser.py, ``peer`` on every test
 that its module's ``needs_peer`` skips without .venv-peers. ``slow`` is written on the tests
-themselves; notebooks/conftest.py sets ``notebook``."""
+themselves; notebooks/conftest.py sets ``notebook``.
+
+The files whose tests take longest are put first (``LONGEST_FIRST``), so that the Makefile's
+``-n 2 --dist loadfile --no-loadscope-reorder`` hands them out first and the short files fill in
+behind them: neither worker then idles at the end while the other finishes a long file it drew
+last (xdist's own order, most tests first, puts a file of one or two long tests last)."""
 
 import pytest
 
 BROWSER_FILE = "test_notebook_sliders_browser.py"
+
+#: The files over about 25 s of work under ``make test``, longest first, the rest of the suite after
+#: them in its own order. Written by hand from a run's per-test durations (docs/testing.md,
+#: "Durations"), as ``slow`` is; tests/test_suite_order.py checks that each one exists.
+LONGEST_FIRST = (
+    "notebooks/05_controller_tuning.ipynb",
+    "tests/test_orbslam3.py",
+    "tests/test_identification.py",
+    "tests/test_comparison_methods.py",
+    "tests/test_calibration.py",
+    "notebooks/01_enhancement_and_detectors.ipynb",
+    "tests/test_engine.py",
+    "notebooks/07_comparison_methods.ipynb",
+    "tests/test_cache.py",
+    "tests/test_outofsample.py",
+    "notebooks/00_simulator.ipynb",
+    "notebooks/04_velocity_estimation.ipynb",
+    "tests/test_cli_pipe.py",
+    "tests/test_cli.py",
+    "tests/test_pipeline.py",
+    "tests/test_live.py",
+    "tests/test_notebook_sliders_browser.py",
+    "notebooks/02_stereo_calibration.ipynb",
+)
 
 
 def needs_the_peer(item) -> bool:
@@ -19,6 +48,13 @@ def needs_the_peer(item) -> bool:
                                           for mark in item.iter_markers("skipif"))
 
 
+def longest_first(items) -> None:
+    """``items`` sorted in place: those of ``LONGEST_FIRST``'s files first, in its order; within a
+    file, and for every other file, the order of collection (a notebook's cells run in order)."""
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
+
+
 @pytest.hookimpl(tryfirst=True)  # before -m deselects by them
 def pytest_collection_modifyitems(items):
     for item in items:
@@ -26,6 +62,7 @@ def pytest_collection_modifyitems(items):
             item.add_marker(pytest.mark.browser)
         if needs_the_peer(item):
             item.add_marker(pytest.mark.peer)
+    longest_first(items)
 
 
 @pytest.fixture(autouse=True)
