@@ -59,7 +59,9 @@ def test_the_model_predicts_another_flight_of_the_plant(known_fit, tmp_path):
 def bluerov2_flight(tmp_path_factory):
     """The identification mission flown by the BlueROV2 hull with perfect surge and distance
     (``measurement="truth"``: the compass and the depth sensor are still the simulator's noisy
-    ones), its run log written as ``rovlib live`` writes it."""
+    ones), its run log written as ``rovlib live`` writes it. The flight notebook 05 flies and
+    identifies at full size with stereo vision; its reduced run (make test) flies only the
+    mission's surge part and leaves the whole flight's fit to this module."""
     path = tmp_path_factory.mktemp("bluerov2") / "identification.csv"
     loop.run(missions.scenario("identification"), log_path=path,
              settings=loop_settings.LoopSettings(vehicle="bluerov2", measurement="truth",
@@ -71,6 +73,9 @@ def bluerov2_flight(tmp_path_factory):
 def test_a_simulated_bluerov2_flight_gives_its_hull(bluerov2_flight):
     result = identification.identify([bluerov2_flight], "bluerov2")
     truth = plant_model(PARAMETER_SETS["bluerov2"])
+    # notebook 05's bounds at any size (inertia and quadratic within 15 %, the drag at the rates
+    # flown within 10 %, the heave's bias within 0.3 N), asked here of every axis: its reduced run
+    # fits surge alone. Measured: inertia within 1.6 %, quadratic 10.9 % (heave), drag 6.4 %.
     for axis in identification.AXES:
         fitted, true = result.model.axis(axis), truth.axis(axis)
         assert fitted.inertia == pytest.approx(true.inertia, rel=0.15), axis
@@ -78,8 +83,8 @@ def test_a_simulated_bluerov2_flight_gives_its_hull(bluerov2_flight):
         # larger: only the drag at the rates flown is asked of it
         rate = result.fits[axis].top_speed
         drag, true_drag = (m.linear * rate + m.quadratic * rate ** 2 for m in (fitted, true))
-        assert drag == pytest.approx(true_drag, rel=0.15), axis
-        assert fitted.quadratic == pytest.approx(true.quadratic, rel=0.20), axis
+        assert drag == pytest.approx(true_drag, rel=0.10), axis
+        assert fitted.quadratic == pytest.approx(true.quadratic, rel=0.15), axis
         if axis != "yaw":
             assert fitted.linear == pytest.approx(true.linear, rel=0.20), axis
         assert (fitted.forward, fitted.reverse) == (true.forward, true.reverse)  # datasheet
