@@ -162,7 +162,9 @@ def test_identify_writes_a_model_the_controller_can_load(known_log, tmp_path, ca
 
 @pytest.mark.slow
 def test_a_killed_runs_torn_last_row_is_left_out_and_said(tmp_path, capsys):
-    log = identification_logs.write(tmp_path / "killed.csv", seconds=200.0, truncate=True)
+    # 120 s (200 before), as long a log as tests/test_cli_pipe.py identifies: the torn row is what
+    # is tested here, not the fit
+    log = identification_logs.write(tmp_path / "killed.csv", seconds=120.0, truncate=True)
     out = tmp_path / "m.yaml"
     assert main(["identify", "--log", str(log), "--out", str(out)]) == 0
     assert "its last row was torn" in capsys.readouterr().out and out.is_file()
