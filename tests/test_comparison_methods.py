@@ -1,6 +1,8 @@
 """The paper's four methods in the same closed loop, the IMU + mono glue, and the side-by-side
 tables (Tables 2-6)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -11,21 +13,50 @@ from rovlib.cli import main
 from rovlib.control import missions
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
-# |distance_raw - truth| (median, p90) in mm per method, over the whole 36 s run and over the 4 s
-# after the step: ~2.5 x the measured ones (printed by the test; measured in the comments). IMU +
-# mono's error is as large as the step itself: its scale filter is still converging (see
-# test_imu_mono_scale_converges_on_a_moving_camera); here it is checked for its size only.
+# |distance_raw - truth| (median, p90) in mm per method, over the whole run and over the 4 s after
+# the step: ~2.5 x the measured ones (printed by the test; measured in the comments, over the 36 s
+# of the scenario's own first step). IMU + mono's error is as large as the step itself: its scale
+# filter is still converging (see test_imu_mono_scale_converges_on_a_moving_camera); here it is
+# checked for its size only.
 DISTANCE_TOLERANCE_MM = {
     "stereo": {"run": (0.02, 0.045), "step": (0.015, 0.03)},  # 0.007/0.017, 0.006/0.011
     "laser": {"run": (2, 4), "step": (2, 4)},  # 0.73/1.6, 0.70/1.6
     "stereo-vo": {"run": (0.015, 0.04), "step": (0.015, 0.035)},  # 0.006/0.015, 0.006/0.013
 }
+# Table 4's variable-distance scenario at 0.1 m/s holds 0.4 m for its first 30 s, then steps to
+# 0.2 m. The flights here start 20 s into it, the step 10 s after take-off, and end 6 s after the
+# step: 16 s a method instead of 36, the step and the 4 s after it the same (every vision method
+# is valid from its second frame, the surge settled within a few seconds). Measured both ways, run
+# and step medians / p90s (mm): stereo 0.0043/0.011 and 0.0051/0.0080 against 0.0039/0.0087 and
+# 0.0049/0.0087 over the full 36 s; laser 0.60/1.5 and 0.56/1.1 against 0.73/1.6 and 0.70/1.6.
+STEP_S, FLIGHT_S = 10.0, 16.0
+
+
+def distance_step(speed: float = 0.1) -> missions.Scenario:
+    """Table 4's variable-distance scenario from ``STEP_S`` before its first step, ``FLIGHT_S`` long."""
+    s = missions.scenario("variable-distance", speed)
+    shift = missions.STEP_S - STEP_S
+
+    def profile(t):
+        wanted = s.setpoints(t + shift)
+        return math.degrees(wanted.heading_rad), wanted.surge_m_s, wanted.distance_m
+    return missions.Scenario(f"{s.name} from {shift:g} s", s.table, s.controlled, speed, FLIGHT_S,
+                             f"{s.description}, from {shift:g} s", profile)
 
 
 @pytest.fixture(scope="module")
 def distance_runs():
-    s = missions.scenario("variable-distance", 0.1)
-    return {m: loop.run(s, 36.0, loop_settings.LoopSettings(method=m)) for m in loop_settings.VISION_METHODS}
+    s = distance_step()
+    return {m: loop.run(s, FLIGHT_S, loop_settings.LoopSettings(method=m))
+            for m in loop_settings.VISION_METHODS}
+
+
+def test_the_shortened_flight_is_the_scenarios_first_step():
+    s, full = distance_step(), missions.scenario("variable-distance", 0.1)
+    shift = missions.STEP_S - STEP_S
+    for t in np.arange(0.0, FLIGHT_S + 1e-9, 0.2):
+        assert s.setpoints(t) == full.setpoints(t + shift)
+    assert s.setpoints(STEP_S - 0.2).distance_m == 0.4 and s.setpoints(STEP_S).distance_m == 0.2
 
 
 @pytest.mark.slow
@@ -37,11 +68,11 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
     valid = log["distance_valid"] == 1
     assert valid[1:].mean() > 0.85
     # against the renderer's true optical-axis distance (independent of every method), over the
-    # whole run and over the 4 s after the 0.4 -> 0.2 m step at 30 s, where the distance is
-    # moving: a method that held 0.4 m would be ~0.1 m off there
+    # whole run and over the 4 s after the 0.4 -> 0.2 m step, where the distance is moving: a
+    # method that held 0.4 m would be ~0.1 m off there
     true = log["distance_m"]
     error = np.abs(log["distance_raw_m"] - true)
-    moving = valid & (log["t"] >= 30) & (log["t"] <= 34)
+    moving = valid & (log["t"] >= STEP_S) & (log["t"] <= STEP_S + 4)
     assert np.ptp(true[moving]) > 0.1
     for span, kept in (("run", valid), ("step", moving)):
         e = error[kept] * 1e3
@@ -49,8 +80,8 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
               f"{np.percentile(e, 90):.3f} mm over {kept.sum()} frames")
         median, p90 = DISTANCE_TOLERANCE_MM[method][span]
         assert np.median(e) <= median and np.percentile(e, 90) <= p90, (method, span)
-    # the 0.4 -> 0.2 m step at 30 s is followed by all (the distance controller closes on vision)
-    late = log["t"] > 33
+    # the 0.4 -> 0.2 m step is followed by all (the distance controller closes on vision)
+    late = log["t"] > STEP_S + 3
     assert log["distance_m"][late].max() < 0.37
 
 
@@ -65,8 +96,8 @@ def test_imu_mono_reports_no_distance_before_its_scale_converges(distance_runs):
     holding = np.array([s.startswith("holding depth") for s in log["status"]])
     assert holding.mean() > 0.5
     assert np.all(np.isnan(log["distance_raw_m"][log["distance_valid"] == 0]))
-    # not following the 0.2 m step at 30 s: with no distance it cannot
-    assert log["distance_m"][log["t"] > 33].min() > 0.3
+    # not following the 0.2 m step: with no distance it cannot
+    assert log["distance_m"][log["t"] > STEP_S + 3].min() > 0.3
 
 
 @pytest.mark.slow
