@@ -140,7 +140,7 @@ def _kmedians(descriptors: np.ndarray, k: int, rng: np.random.Generator):
         if labels is not None and np.array_equal(new, labels):
             break
         labels = new
-        keep = [c for c in range(len(centres)) if np.any(labels == c)]
+        keep = np.flatnonzero(np.bincount(labels, minlength=len(centres)))
         if len(keep) < len(centres):
             labels = None  # a centre lost its members: relabel against the surviving ones
         centres = np.stack([majority(bits[new == c]) for c in keep])
@@ -192,11 +192,10 @@ def _children(vocabulary: Vocabulary) -> np.ndarray:
     """n_nodes x k table of child ids in id order, -1 where there is none."""
     n = len(vocabulary.parent)
     table = np.full((n, vocabulary.k), -1, np.int64)
-    fill = np.zeros(n, np.int64)
-    for child in range(1, n):
-        p = vocabulary.parent[child]
-        table[p, fill[p]] = child
-        fill[p] += 1
+    children = np.argsort(vocabulary.parent[1:], kind="stable") + 1  # by parent, then by id
+    parents = vocabulary.parent[children]
+    slot = np.arange(len(children)) - np.searchsorted(parents, parents)  # rank among siblings
+    table[parents, slot] = children
     return table
 
 
