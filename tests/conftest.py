@@ -16,27 +16,28 @@ import pytest
 
 BROWSER_FILE = "test_notebook_sliders_browser.py"
 
-#: The files over about 25 s of work under ``make test``, longest first, the rest of the suite after
+#: The files over about 20 s of work under ``make test``, longest first, the rest of the suite after
 #: them in its own order. Written by hand from a run's per-test durations (docs/testing.md,
-#: "Durations"), as ``slow`` is; tests/test_suite_order.py checks that each one exists.
+#: "Markers, make test-fast, durations and ruff"), as ``slow`` is; tests/test_suite_order.py checks
+#: that each one exists.
 LONGEST_FIRST = (
+    "tests/test_orbslam3.py",  # its first test builds the peer's vocabulary in a fresh clone
     "notebooks/05_controller_tuning.ipynb",
-    "tests/test_orbslam3.py",
     "tests/test_identification.py",
     "tests/test_comparison_methods.py",
-    "tests/test_calibration.py",
     "notebooks/01_enhancement_and_detectors.ipynb",
-    "tests/test_engine.py",
     "notebooks/07_comparison_methods.ipynb",
     "tests/test_cache.py",
     "tests/test_outofsample.py",
-    "notebooks/00_simulator.ipynb",
-    "notebooks/04_velocity_estimation.ipynb",
+    "tests/test_engine.py",
     "tests/test_cli_pipe.py",
     "tests/test_cli.py",
     "tests/test_pipeline.py",
-    "tests/test_live.py",
+    "tests/test_calibration.py",
+    "notebooks/00_simulator.ipynb",
+    "notebooks/04_velocity_estimation.ipynb",
     "tests/test_notebook_sliders_browser.py",
+    "tests/test_live.py",
     "notebooks/02_stereo_calibration.ipynb",
 )
 

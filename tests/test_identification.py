@@ -145,9 +145,12 @@ def test_the_identification_mission_is_safe_and_excites_every_axis():
 # ---------------------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_identify_writes_a_model_the_controller_can_load(known_log, tmp_path, capsys):
+def test_identify_writes_a_model_the_controller_can_load(tmp_path_factory, tmp_path, capsys):
+    # a 120 s log, not known_log's 240 s (known_fit fits that one): the surge inertia comes out
+    # 0.24 % off (-0.01 % at 240 s), the command's fit 2.3 s of CPU instead of 8.7
+    log = identification_logs.write(tmp_path_factory.mktemp("short") / "short.csv", seconds=120.0)
     out = tmp_path / "mine.yaml"
-    assert main(["identify", "--log", str(known_log), "--out", str(out), "--name", "mine"]) == 0
+    assert main(["identify", "--log", str(log), "--out", str(out), "--name", "mine"]) == 0
     printed = capsys.readouterr().out
     assert "thrust unknown" in printed and f"wrote {out}" in printed
     for axis in identification.AXES:
