@@ -173,7 +173,10 @@ class Pilot:
         if previous is None:
             return ""
         for side, image, before in zip(("left", "right"), images, previous):
+            # the first row first: a live image's noise already differs there, and the whole
+            # frame's comparison cost ~0.1 ms a side of the loop (docs/benchmarks.md)
             repeats = image is before or (image.shape == before.shape and
+                                          np.array_equal(image[:1], before[:1]) and
                                           np.array_equal(image, before))
             if repeats and image.size and image.min() != image.max():  # blank: vision says so
                 return f"{side} camera stuck (image repeats)"

@@ -42,6 +42,7 @@ import numpy as np
 from rovlib.core.errors import RovlibError, require_positive
 from rovlib.calibration.geometry import mount_rotation
 from rovlib.core.kinematics import attitude_transform, rotation_matrix, skew
+from rovlib.core.small_arrays import median
 
 MIN_POINTS = 3  # eq. (16): three points give the six equations for six velocities
 MAX_CONDITION = 1e4  # of the column-scaled stacked matrix: above it the points are nearly collinear
@@ -52,11 +53,13 @@ TUKEY_C = 4.685  # 95 % efficiency at the Gaussian (Huber 1981)
 def interaction_matrix(x: np.ndarray, y: np.ndarray, Z: np.ndarray) -> np.ndarray:
     """Stacked point interaction matrices (2N x 6), rows (ẋ₁, ẏ₁, ẋ₂, ẏ₂, ...), eq. (13) corrected."""
     x, y, Z = (np.asarray(a, float).ravel() for a in (x, y, Z))
-    L = np.empty((2 * x.size, 6))
+    L = np.empty((x.size, 2, 6))  # point, (ẋ, ẏ), twist: filled column by column
     inv = 1.0 / Z
-    L[0::2] = np.column_stack([-inv, np.zeros_like(x), x * inv, x * y, -(1 + x * x), y])
-    L[1::2] = np.column_stack([np.zeros_like(x), -inv, y * inv, 1 + y * y, -x * y, -x])
-    return L
+    L[:, 0, 0], L[:, 0, 1], L[:, 0, 2] = -inv, 0.0, x * inv
+    L[:, 0, 3], L[:, 0, 4], L[:, 0, 5] = x * y, -(1 + x * x), y
+    L[:, 1, 0], L[:, 1, 1], L[:, 1, 2] = 0.0, -inv, y * inv
+    L[:, 1, 3], L[:, 1, 4], L[:, 1, 5] = 1 + y * y, -x * y, -x
+    return L.reshape(-1, 6)
 
 
 @dataclass(frozen=True)
@@ -271,7 +274,7 @@ def _lstsq(L, sdot, prior=None, scale=None):
         return np.linalg.lstsq(L, sdot, rcond=None)[0]
     if scale is None:  # the flow's noise from the residuals of the solve with ω at the prior
         twist = _translation_given(L, sdot, prior[0])
-        scale = max(1.4826 * float(np.median(np.abs(L @ twist - sdot))), 1e-9)
+        scale = max(1.4826 * float(median(np.abs(L @ twist - sdot))), 1e-9)
     weight = scale / prior[1]
     rows = np.zeros((3, 6))
     rows[:, 3:] = np.eye(3) * weight
@@ -318,8 +321,9 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         best_inliers = np.ones(n, bool)  # no minimal set agreed: start from all points
     twist = _lstsq(L[np.repeat(best_inliers, 2)], sdot[np.repeat(best_inliers, 2)], prior)
     for _ in range(10):  # IRLS, Tukey biweight on each point's residual norm
-        error = np.linalg.norm((L @ twist - sdot).reshape(n, 2), axis=1)
-        scale = max(1.4826 * np.median(error[best_inliers]), threshold / 3)
+        residual = (L @ twist - sdot).reshape(n, 2)
+        error = np.linalg.norm(residual, axis=1)
+        scale = max(1.4826 * median(error[best_inliers]), threshold / 3)
         u = error / (TUKEY_C * scale)
         weights = np.where(u < 1, (1 - u ** 2) ** 2, 0.0)
         if np.count_nonzero(weights) < MIN_POINTS:
@@ -327,15 +331,23 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         w = np.sqrt(np.repeat(weights, 2))
         # the prior's weight against the flow: the flow's own noise per coordinate over the
         # consensus (not the Tukey scale, which has a floor)
-        noise = max(1.4826 * float(np.median(np.abs((L @ twist - sdot).reshape(n, 2)[
-            best_inliers]))), 1e-9)
+        noise = None if prior is None else \
+            max(1.4826 * float(median(np.abs(residual[best_inliers]))), 1e-9)
         updated = _lstsq(L * w[:, None], sdot * w, prior, noise)
-        converged = np.allclose(updated, twist, rtol=1e-9, atol=1e-12)
+        converged = _converged(updated, twist)
         twist = updated
         if converged:
             break
     error = np.linalg.norm((L @ twist - sdot).reshape(n, 2), axis=1)
     return twist, error < threshold
+
+
+def _converged(updated: np.ndarray, twist: np.ndarray) -> bool:
+    """IRLS's stopping test, ``np.allclose(updated, twist, rtol=1e-9, atol=1e-12)``: written out
+    for a finite ``twist`` (allclose's generic path cost about as much as the step's solve)."""
+    if not np.isfinite(twist).all():
+        return bool(np.allclose(updated, twist, rtol=1e-9, atol=1e-12))
+    return bool((np.abs(updated - twist) <= 1e-12 + 1e-9 * np.abs(twist)).all())
 
 
 # --- frames (eqs. 17–20) ---------------------------------------------------------------------

@@ -52,6 +52,7 @@ from rovlib.vision import enhance, features, gyro as gyro_bias, motion, stereo, 
 from rovlib.calibration.rectification import StereoCalibration
 from rovlib.core.errors import RovlibError, require_positive
 from rovlib.core.images import check_image
+from rovlib.core.small_arrays import median
 
 STAGES = ("rectify", "enhance", "detect", "stereo", "triangulate", "track", "solve")
 MIN_PLANE_POINTS = 10
@@ -299,8 +300,8 @@ def bottom_plane(points: np.ndarray) -> BottomPlane | None:
         return None
     # Start from the points near the median depth: a wrong disparity puts a point far off
     # the bottom and would tilt a first least-squares plane through all of them.
-    z = points[:, 2]
-    keep = np.abs(z - np.median(z)) <= 3 * 1.4826 * np.median(np.abs(z - np.median(z))) + 1e-3
+    deviation = np.abs(points[:, 2] - median(points[:, 2]))
+    keep = deviation <= 3 * 1.4826 * median(deviation) + 1e-3
     if keep.sum() < MIN_PLANE_POINTS:
         return None
     for _ in range(3):  # fit, drop points far off the plane (3 MAD), refit
@@ -310,7 +311,7 @@ def bottom_plane(points: np.ndarray) -> BottomPlane | None:
         if normal[2] < 0:
             normal = -normal
         offset = (points - centre) @ normal
-        spread = 1.4826 * np.median(np.abs(offset[keep])) + 1e-4
+        spread = 1.4826 * median(np.abs(offset[keep])) + 1e-4
         keep = np.abs(offset) < 3 * spread
         if keep.sum() < MIN_PLANE_POINTS:
             return None
@@ -808,7 +809,7 @@ class VisionPipeline:
         if guess is None and s.shift_guess:
             guess = shifted = self._shift_guess(state.small, small_left, points)
         window, levels = s.klt_window, s.klt_levels
-        if guess is not None and np.median(np.abs(guess - points).max(axis=1)) > FAST_MOTION_PX:
+        if guess is not None and median(np.abs(guess - points).max(axis=1)) > FAST_MOTION_PX:
             # fast image motion (close to the bottom): the patch changes more between frames
             # (scale, blur), and a larger window and one more level hold on to it
             window, levels = s.klt_fast_window or window + 4, levels + 1
@@ -984,7 +985,7 @@ class VisionPipeline:
             return 0.0
         if len(dy) < MIN_PLANE_POINTS:
             return None
-        offset = float(np.median(dy))
+        offset = float(median(dy))
         return offset if abs(offset) <= self.settings.max_row_offset_px else None
 
     def _image_row_offset(self, left_rect, right_rect) -> float | None:
@@ -1006,8 +1007,8 @@ class VisionPipeline:
         residuals <= ``PLANE_FLAT_PX`` or ``PLANE_FLAT_SHARE`` of the disparity): a flat bottom,
         whose plane can stand in for stereo."""
         residual = np.column_stack([rect, np.ones(len(rect))]) @ plane - disparity
-        limit = max(PLANE_FLAT_PX, PLANE_FLAT_SHARE * float(np.median(disparity)))
-        return 1.4826 * float(np.median(np.abs(residual))) <= limit
+        limit = max(PLANE_FLAT_PX, PLANE_FLAT_SHARE * float(median(disparity)))
+        return 1.4826 * float(median(np.abs(residual))) <= limit
 
     def _plane(self, rect: np.ndarray, disparity: np.ndarray):
         """(a, b, c) with disparity ≈ a x + b y + c (rectified px): exact for a flat bottom, where
@@ -1019,7 +1020,7 @@ class VisionPipeline:
         for _ in range(2):  # fit, drop the far-off points (3 MAD), refit
             coefficients = np.linalg.lstsq(A[keep], disparity[keep], rcond=None)[0]
             residual = np.abs(A @ coefficients - disparity)
-            keep = residual <= 3 * 1.4826 * np.median(residual[keep]) + 0.5
+            keep = residual <= 3 * 1.4826 * median(residual[keep]) + 0.5
             if keep.sum() < MIN_PLANE_POINTS:
                 return None
         return coefficients if np.isfinite(coefficients).all() else None
