@@ -150,6 +150,27 @@ def test_degenerate_input_is_flagged_never_nan():
         motion.solve_velocity(s, s, np.ones(4), 0.2)
 
 
+def test_ransac_sets_are_the_smallest_keys_in_order_and_solvable_is_conds_answer():
+    """The RANSAC's shortcuts give NumPy's own answers: each set is the row's smallest keys in
+    ascending order (argsort's first ones), and ``_solvable`` is ``np.linalg.cond(A) < 1e8`` on
+    well-posed, nearly degenerate (two columns alike to 1e-3..1e-16), zero and singular systems."""
+    rng = np.random.default_rng(11)
+    for n in (4, 9, 150, 300):
+        keys = rng.random((64, n))
+        for size in (2, 3):
+            assert np.array_equal(motion._smallest(keys, size),
+                                  np.argsort(keys, axis=1, kind="stable")[:, :size])
+    for trial in range(200):
+        size = 3 if trial % 4 == 0 else 6
+        A = rng.normal(size=(64, size, size)) * rng.uniform(0.01, 100, (64, 1, size))
+        alike = rng.integers(0, 64, 12)
+        A[alike, :, -1] = A[alike, :, -2] * (1 + 10.0 ** -rng.uniform(3, 16, (12, 1)))
+        if trial % 25 == 0:
+            A[0] = 0.0  # singular: np.linalg.inv refuses the stack
+            A[1, 1] = A[1, 0]
+        assert np.array_equal(motion._solvable(A), np.linalg.cond(A) < 1e8), trial
+
+
 @pytest.mark.parametrize("tilt_deg", [0.0, 30.0])
 def test_body_twist_defaults_to_a_camera_at_the_body_origin(tilt_deg):
     mount = Mount(tilt_rad=np.radians(tilt_deg), left_position_m=(0.0, 0.0, 0.0))

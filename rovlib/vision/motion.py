@@ -162,16 +162,20 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
     if twist is None or inliers.sum() < MIN_POINTS:
         return _padded(VelocityEstimate.invalid(n, "no consensus among the tracked points",
                                                 condition), good)
-    rows = np.repeat(inliers, 2)
-    residual = L[rows] @ twist - sdot[rows]
+    if inliers.all():  # most frames: every point agrees, the inliers' rows are all of L
+        L_in, sdot_in = L, sdot
+    else:
+        rows = np.repeat(inliers, 2)
+        L_in, sdot_in = L[rows], sdot[rows]
+    residual = L_in @ twist - sdot_in
     if not np.all(np.isfinite(twist)):
         return _padded(VelocityEstimate.invalid(n, "non-finite solution", condition), good)
-    condition_inliers = _condition(L[rows])
+    condition_inliers = condition if L_in is L else _condition(L_in)
     if condition_inliers > MAX_CONDITION:
         return _padded(VelocityEstimate.invalid(n, f"inliers ill-conditioned (condition "
                                                    f"{condition_inliers:.3g})", condition), good)
-    alone = (None, None) if prior is None else rotation_alone(L[rows], sdot[rows], residual)
-    covariance = twist_covariance(L[rows], residual, None if prior is None else prior[1])
+    alone = (None, None) if prior is None else rotation_alone(L_in, sdot_in, residual)
+    covariance = twist_covariance(L_in, residual, None if prior is None else prior[1])
     estimate = VelocityEstimate(twist, True, n, int(inliers.sum()),
                                 float(np.sqrt(np.mean(residual ** 2))), condition_inliers, "ok",
                                 inliers, _trace_std(covariance), *alone,
@@ -297,7 +301,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
     fixed = prior is not None  # the consensus on the translation alone, ω at the prior
     size = 2 if fixed else 3
     if vectorised:  # distinct indices per set: the smallest of n uniform keys
-        samples = np.argpartition(rng.random((RANSAC_ITERATIONS, n)), size - 1, axis=1)[:, :size] \
+        samples = _smallest(rng.random((RANSAC_ITERATIONS, n)), size) \
             if n > size else np.tile(np.arange(n), (RANSAC_ITERATIONS, 1))
     else:
         samples = np.array([rng.choice(n, size, replace=False) for _ in range(RANSAC_ITERATIONS)])
@@ -308,7 +312,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         A = A[..., :3]
         b = np.einsum("kij,ki->kj", A, b)
         A = np.einsum("kij,kil->kjl", A, A)
-    solvable = np.linalg.cond(A) < 1e8  # a degenerate set (collinear points) says nothing
+    solvable = _solvable(A)  # a degenerate set (collinear points) says nothing
     if solvable.any():
         twists = np.linalg.solve(A[solvable], b[solvable][..., None])[..., 0]
         if fixed:
@@ -340,6 +344,44 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
             break
     error = np.linalg.norm((L @ twist - sdot).reshape(n, 2), axis=1)
     return twist, error < threshold
+
+
+def _smallest(keys: np.ndarray, size: int) -> np.ndarray:
+    """Each row's ``size`` smallest keys' indices, in ascending order of key: the RANSAC sets.
+    ``np.argpartition(keys, size - 1, axis=1)[:, :size]`` gives the same indices in the same
+    order on this NumPy (x86-simd-sort sorts each whole row), for 6.6x the instructions of these
+    ``size`` passes of argmin (1.42M against 0.22M for 64 rows of 150)."""
+    keys = keys.copy()
+    rows = np.arange(len(keys))
+    chosen = np.empty((len(keys), size), np.intp)
+    for j in range(size):
+        chosen[:, j] = keys.argmin(axis=1)
+        keys[rows, chosen[:, j]] = np.inf
+    return chosen
+
+
+def _solvable(A: np.ndarray) -> np.ndarray:
+    """Which of the stacked square systems ``A`` have ``np.linalg.cond(A) < 1e8``, the same answer
+    without an SVD for each where a cheaper bound settles it: 64 SVDs of 6 x 6 took 2.41M
+    instructions, the inverses and the bound 1.06M. With X the computed inverse and
+    r = ||I - A X||_F < 1/2, A⁻¹ = X (A X)⁻¹ and ||(A X)⁻¹||_2 <= 1 / (1 - r) (the Neumann series,
+    Golub & Van Loan, *Matrix Computations*, 4th ed., Lemma 2.3.3), so cond_2(A) <=
+    ||A||_F ||X||_F / (1 - r): a bound under 1e7 leaves a tenfold margin to 1e8 that neither's
+    rounding comes near. It settled 99.9 % of the sets of the bench's flight; those it leaves
+    open, or all of them when one is exactly singular, get the SVD."""
+    size = A.shape[-1]
+    try:
+        X = np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        return np.linalg.cond(A) < 1e8
+    r = np.sqrt(((A @ X - np.eye(size)) ** 2).sum(axis=(1, 2)))
+    with np.errstate(over="ignore", invalid="ignore"):  # a nearly singular set: an inf bound
+        bound = np.sqrt((A * A).sum(axis=(1, 2)) * (X * X).sum(axis=(1, 2))) / (1 - r)
+    solvable = (r < 0.5) & (bound < 1e7)
+    open_ = ~solvable
+    if open_.any():
+        solvable[open_] = np.linalg.cond(A[open_]) < 1e8
+    return solvable
 
 
 def _converged(updated: np.ndarray, twist: np.ndarray) -> bool:
