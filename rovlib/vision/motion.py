@@ -42,7 +42,7 @@ import numpy as np
 from rovlib.core.errors import RovlibError, require_positive
 from rovlib.calibration.geometry import mount_rotation
 from rovlib.core.kinematics import attitude_transform, rotation_matrix, skew
-from rovlib.core.small_arrays import median
+from rovlib.core.small_arrays import median, norm2
 
 MIN_POINTS = 3  # eq. (16): three points give the six equations for six velocities
 MAX_CONDITION = 1e4  # of the column-scaled stacked matrix: above it the points are nearly collinear
@@ -317,7 +317,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         twists = np.linalg.solve(A[solvable], b[solvable][..., None])[..., 0]
         if fixed:
             twists = np.column_stack([twists, np.tile(prior[0], (len(twists), 1))])
-        errors = np.linalg.norm((L @ twists.T).T.reshape(-1, n, 2) - per_point[1], axis=2)
+        errors = norm2((L @ twists.T).T.reshape(-1, n, 2) - per_point[1])
         counts = (errors < threshold).sum(axis=1)
         best = int(np.argmax(counts))
         best_inliers, best_count = errors[best] < threshold, counts[best]
@@ -326,7 +326,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
     twist = _lstsq(L[np.repeat(best_inliers, 2)], sdot[np.repeat(best_inliers, 2)], prior)
     for _ in range(10):  # IRLS, Tukey biweight on each point's residual norm
         residual = (L @ twist - sdot).reshape(n, 2)
-        error = np.linalg.norm(residual, axis=1)
+        error = norm2(residual)
         scale = max(1.4826 * median(error[best_inliers]), threshold / 3)
         u = error / (TUKEY_C * scale)
         weights = np.where(u < 1, (1 - u ** 2) ** 2, 0.0)
@@ -342,7 +342,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         twist = updated
         if converged:
             break
-    error = np.linalg.norm((L @ twist - sdot).reshape(n, 2), axis=1)
+    error = norm2((L @ twist - sdot).reshape(n, 2))
     return twist, error < threshold
 
 

@@ -52,7 +52,7 @@ from rovlib.vision import enhance, features, gyro as gyro_bias, motion, stereo, 
 from rovlib.calibration.rectification import StereoCalibration
 from rovlib.core.errors import RovlibError, require_positive
 from rovlib.core.images import check_image
-from rovlib.core.small_arrays import median
+from rovlib.core.small_arrays import median, norm2
 
 STAGES = ("rectify", "enhance", "detect", "stereo", "triangulate", "track", "solve")
 MIN_PLANE_POINTS = 10
@@ -820,8 +820,8 @@ class VisionPipeline:
             # pyramid levels of a soft bottom outweighs the texture: a point far from where the
             # twist put it is not the point (half-resolution px: the prediction misses a change
             # of motion by less than half of the motion, plus a few px)
-            moved = np.linalg.norm(guess - points, axis=1)
-            ok &= np.linalg.norm(half - guess, axis=1) <= PREDICTION_SLACK_PX + 0.5 * moved
+            moved = norm2(guess - points)
+            ok &= norm2(half - guess) <= PREDICTION_SLACK_PX + 0.5 * moved
         if ok.sum() >= enough:
             return half, ok, ""
         tried = [(int(ok.sum()), half, ok)]

@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 
 from rovlib.calibration.rectification import undistort_rectify_map
+from rovlib.core.small_arrays import norm2
 
 LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
 # LK's minimum-eigenvalue threshold (of the window's gradient matrix per pixel), stricter than
@@ -219,7 +220,7 @@ def track_fb(first, second, points, guess, window, levels, fb_px):
     # Back from where it landed, starting at where it began: a correct track needs no search
     # on the way back, only refinement, so one pyramid level above the image is enough.
     back, ok_back = lk(second, first, forward[ok], points[ok], window, 1)
-    good = ok_back & (np.linalg.norm(back - points[ok], axis=1) <= fb_px)
+    good = ok_back & (norm2(back - points[ok]) <= fb_px)
     ok[np.flatnonzero(ok)[~good]] = False
     return forward, ok
 
