@@ -257,7 +257,9 @@ def _condition(L: np.ndarray) -> float:
     norms = np.linalg.norm(L, axis=0)
     if np.any(norms == 0):
         return np.inf
-    return float(np.linalg.cond(L / norms))
+    # np.linalg.cond's own s_max / s_min, without its wrapper (a quarter of its instructions)
+    s = np.linalg.svd(L / norms, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else np.inf
 
 
 def _prior(rotation_prior):
@@ -403,7 +405,10 @@ def body_twist(camera_twist, tilt_rad: float = 0.0, lever_arm_m=(0.0, 0.0, 0.0))
     twist = np.asarray(camera_twist, float)
     R_bc = mount_rotation(tilt_rad)
     omega_b = R_bc @ twist[3:]
-    v_b = R_bc @ twist[:3] - np.cross(omega_b, np.asarray(lever_arm_m, float))
+    (a0, a1, a2), (b0, b1, b2) = omega_b.tolist(), np.asarray(lever_arm_m, float).tolist()
+    # ω_b × r_bc written out, np.cross's own products and differences (its generic path is
+    # most of this function's time, and it runs in every loop: rovlib.live.piloting)
+    v_b = R_bc @ twist[:3] - np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
     return np.concatenate([v_b, omega_b])
 
 

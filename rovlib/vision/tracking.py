@@ -36,6 +36,8 @@ fewer points, coarser pixels); ``benchmarks/pipeline.py`` measures both.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -142,12 +144,9 @@ def row_search(left: np.ndarray, right: np.ndarray, points: np.ndarray, guess: n
     n = len(points)
     if n == 0:
         return np.zeros(0), np.zeros(0, bool)
-    half = (window - 1) / 2.0
-    offsets = np.arange(window, dtype=np.float32) - np.float32(half)
-    shifts = np.arange(-radius, radius + 1, dtype=np.float32)
     points = np.asarray(points, np.float32)
     guess = np.asarray(guess, np.float32)
-    ox, oy = np.meshgrid(offsets, offsets)
+    ox, oy, sx, sy, shifts = _search_offsets(window, radius)
     # one row of coordinates per point: cv2.remap is ~25 % faster on wide rows than on
     # window-wide ones, and samples each position alike whatever the layout
     map_x = (points[:, 0, None, None] + ox).reshape(n, -1)
@@ -155,8 +154,6 @@ def row_search(left: np.ndarray, right: np.ndarray, points: np.ndarray, guess: n
     patch = _sample(left, map_x, map_y, None if maps is None else maps[0])
     patch = patch.reshape(n, window, window).astype(np.float32)
     # the right strip: the template's columns at every shift, on the offset row
-    wide = np.arange(-radius, window + radius, dtype=np.float32) - np.float32(half)
-    sx, sy = np.meshgrid(wide, offsets)
     strip_x = (points[:, 0, None, None] - guess[:, None, None] + sx).reshape(n, -1)
     strip_y = (points[:, 1, None, None] + np.float32(row_offset) + sy).reshape(n, -1)
     strip = _sample(right, strip_x, strip_y, None if maps is None else maps[1])
@@ -193,6 +190,21 @@ def row_search(left: np.ndarray, right: np.ndarray, points: np.ndarray, guess: n
         away = np.abs(np.arange(2 * radius + 1)[None, :] - best[:, None]) >= 2
         ok &= c0 - np.where(peak & away, score, -np.inf).max(axis=1) >= distinct
     return disparity.astype(np.float64), ok
+
+
+@functools.lru_cache(maxsize=8)
+def _search_offsets(window: int, radius: int):
+    """``row_search``'s sample offsets about a point (px, float32), made once per size and
+    read-only: the patch's (ox, oy), ``window`` x ``window``; the strip's (sx, sy), ``window`` x
+    (``window`` + 2 ``radius``), the template's columns at every shift; and the shifts."""
+    half = (window - 1) / 2.0
+    offsets = np.arange(window, dtype=np.float32) - np.float32(half)
+    wide = np.arange(-radius, window + radius, dtype=np.float32) - np.float32(half)
+    grids = (*np.meshgrid(offsets, offsets), *np.meshgrid(wide, offsets),
+             np.arange(-radius, radius + 1, dtype=np.float32))
+    for grid in grids:
+        grid.setflags(write=False)
+    return grids
 
 
 def float_maps(maps) -> tuple[np.ndarray, np.ndarray]:
@@ -257,8 +269,13 @@ def detect(image: np.ndarray, occupied: np.ndarray, cell: float, wanted: int,
         np.int64)
     if len(occupied):
         held = np.floor(np.asarray(occupied, float) / cell).astype(np.int64)
-        taken = np.unique(held[:, 1] * columns + held[:, 0])
-        free = ~np.isin(cells, taken)
+        held = held[:, 1] * columns + held[:, 0]
+        # the held cells as a lookup table over the corners' cell ids (np.isin sorts both lists,
+        # 16x the instructions); a held id beyond those ids matches none of them
+        size = int(cells.max()) + 1 if len(cells) else 0
+        taken = np.zeros(size, bool)
+        taken[held[(held >= 0) & (held < size)]] = True
+        free = ~taken[cells]
         points, response, cells = points[free], response[free], cells[free]
     order = np.argsort(-response, kind="stable")
     _, first = np.unique(cells[order], return_index=True)
