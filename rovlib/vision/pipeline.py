@@ -305,9 +305,9 @@ def bottom_plane(points: np.ndarray) -> BottomPlane | None:
     if keep.sum() < MIN_PLANE_POINTS:
         return None
     for _ in range(3):  # fit, drop points far off the plane (3 MAD), refit
-        fitted = keep
-        centre = points[keep].mean(axis=0)
-        normal = np.linalg.svd(points[keep] - centre, full_matrices=False)[2][2]
+        fitted, kept = keep, points[keep]
+        centre = kept.mean(axis=0)
+        normal = np.linalg.svd(kept - centre, full_matrices=False)[2][2]
         if normal[2] < 0:
             normal = -normal
         offset = (points - centre) @ normal
