@@ -42,6 +42,7 @@ import numpy as np
 from rovlib.core.errors import RovlibError, require_positive
 from rovlib.calibration.geometry import mount_rotation
 from rovlib.core.kinematics import attitude_transform, rotation_matrix, skew
+from rovlib.core.small_arrays import median, norm2
 
 MIN_POINTS = 3  # eq. (16): three points give the six equations for six velocities
 MAX_CONDITION = 1e4  # of the column-scaled stacked matrix: above it the points are nearly collinear
@@ -52,11 +53,13 @@ TUKEY_C = 4.685  # 95 % efficiency at the Gaussian (Huber 1981)
 def interaction_matrix(x: np.ndarray, y: np.ndarray, Z: np.ndarray) -> np.ndarray:
     """Stacked point interaction matrices (2N x 6), rows (ẋ₁, ẏ₁, ẋ₂, ẏ₂, ...), eq. (13) corrected."""
     x, y, Z = (np.asarray(a, float).ravel() for a in (x, y, Z))
-    L = np.empty((2 * x.size, 6))
+    L = np.empty((x.size, 2, 6))  # point, (ẋ, ẏ), twist: filled column by column
     inv = 1.0 / Z
-    L[0::2] = np.column_stack([-inv, np.zeros_like(x), x * inv, x * y, -(1 + x * x), y])
-    L[1::2] = np.column_stack([np.zeros_like(x), -inv, y * inv, 1 + y * y, -x * y, -x])
-    return L
+    L[:, 0, 0], L[:, 0, 1], L[:, 0, 2] = -inv, 0.0, x * inv
+    L[:, 0, 3], L[:, 0, 4], L[:, 0, 5] = x * y, -(1 + x * x), y
+    L[:, 1, 0], L[:, 1, 1], L[:, 1, 2] = 0.0, -inv, y * inv
+    L[:, 1, 3], L[:, 1, 4], L[:, 1, 5] = 1 + y * y, -x * y, -x
+    return L.reshape(-1, 6)
 
 
 @dataclass(frozen=True)
@@ -159,16 +162,20 @@ def solve_velocity(s_first: np.ndarray, s_second: np.ndarray, Z_first: np.ndarra
     if twist is None or inliers.sum() < MIN_POINTS:
         return _padded(VelocityEstimate.invalid(n, "no consensus among the tracked points",
                                                 condition), good)
-    rows = np.repeat(inliers, 2)
-    residual = L[rows] @ twist - sdot[rows]
+    if inliers.all():  # most frames: every point agrees, the inliers' rows are all of L
+        L_in, sdot_in = L, sdot
+    else:
+        rows = np.repeat(inliers, 2)
+        L_in, sdot_in = L[rows], sdot[rows]
+    residual = L_in @ twist - sdot_in
     if not np.all(np.isfinite(twist)):
         return _padded(VelocityEstimate.invalid(n, "non-finite solution", condition), good)
-    condition_inliers = _condition(L[rows])
+    condition_inliers = condition if L_in is L else _condition(L_in)
     if condition_inliers > MAX_CONDITION:
         return _padded(VelocityEstimate.invalid(n, f"inliers ill-conditioned (condition "
                                                    f"{condition_inliers:.3g})", condition), good)
-    alone = (None, None) if prior is None else rotation_alone(L[rows], sdot[rows], residual)
-    covariance = twist_covariance(L[rows], residual, None if prior is None else prior[1])
+    alone = (None, None) if prior is None else rotation_alone(L_in, sdot_in, residual)
+    covariance = twist_covariance(L_in, residual, None if prior is None else prior[1])
     estimate = VelocityEstimate(twist, True, n, int(inliers.sum()),
                                 float(np.sqrt(np.mean(residual ** 2))), condition_inliers, "ok",
                                 inliers, _trace_std(covariance), *alone,
@@ -250,7 +257,9 @@ def _condition(L: np.ndarray) -> float:
     norms = np.linalg.norm(L, axis=0)
     if np.any(norms == 0):
         return np.inf
-    return float(np.linalg.cond(L / norms))
+    # np.linalg.cond's own s_max / s_min, without its wrapper (a quarter of its instructions)
+    s = np.linalg.svd(L / norms, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else np.inf
 
 
 def _prior(rotation_prior):
@@ -271,7 +280,7 @@ def _lstsq(L, sdot, prior=None, scale=None):
         return np.linalg.lstsq(L, sdot, rcond=None)[0]
     if scale is None:  # the flow's noise from the residuals of the solve with ω at the prior
         twist = _translation_given(L, sdot, prior[0])
-        scale = max(1.4826 * float(np.median(np.abs(L @ twist - sdot))), 1e-9)
+        scale = max(1.4826 * float(median(np.abs(L @ twist - sdot))), 1e-9)
     weight = scale / prior[1]
     rows = np.zeros((3, 6))
     rows[:, 3:] = np.eye(3) * weight
@@ -294,7 +303,7 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
     fixed = prior is not None  # the consensus on the translation alone, ω at the prior
     size = 2 if fixed else 3
     if vectorised:  # distinct indices per set: the smallest of n uniform keys
-        samples = np.argpartition(rng.random((RANSAC_ITERATIONS, n)), size - 1, axis=1)[:, :size] \
+        samples = _smallest(rng.random((RANSAC_ITERATIONS, n)), size) \
             if n > size else np.tile(np.arange(n), (RANSAC_ITERATIONS, 1))
     else:
         samples = np.array([rng.choice(n, size, replace=False) for _ in range(RANSAC_ITERATIONS)])
@@ -305,12 +314,12 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         A = A[..., :3]
         b = np.einsum("kij,ki->kj", A, b)
         A = np.einsum("kij,kil->kjl", A, A)
-    solvable = np.linalg.cond(A) < 1e8  # a degenerate set (collinear points) says nothing
+    solvable = _solvable(A)  # a degenerate set (collinear points) says nothing
     if solvable.any():
         twists = np.linalg.solve(A[solvable], b[solvable][..., None])[..., 0]
         if fixed:
             twists = np.column_stack([twists, np.tile(prior[0], (len(twists), 1))])
-        errors = np.linalg.norm((L @ twists.T).T.reshape(-1, n, 2) - per_point[1], axis=2)
+        errors = norm2((L @ twists.T).T.reshape(-1, n, 2) - per_point[1])
         counts = (errors < threshold).sum(axis=1)
         best = int(np.argmax(counts))
         best_inliers, best_count = errors[best] < threshold, counts[best]
@@ -318,8 +327,9 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         best_inliers = np.ones(n, bool)  # no minimal set agreed: start from all points
     twist = _lstsq(L[np.repeat(best_inliers, 2)], sdot[np.repeat(best_inliers, 2)], prior)
     for _ in range(10):  # IRLS, Tukey biweight on each point's residual norm
-        error = np.linalg.norm((L @ twist - sdot).reshape(n, 2), axis=1)
-        scale = max(1.4826 * np.median(error[best_inliers]), threshold / 3)
+        residual = (L @ twist - sdot).reshape(n, 2)
+        error = norm2(residual)
+        scale = max(1.4826 * median(error[best_inliers]), threshold / 3)
         u = error / (TUKEY_C * scale)
         weights = np.where(u < 1, (1 - u ** 2) ** 2, 0.0)
         if np.count_nonzero(weights) < MIN_POINTS:
@@ -327,15 +337,61 @@ def _robust_solve(L, sdot, threshold, rng, vectorised=False, prior=None):
         w = np.sqrt(np.repeat(weights, 2))
         # the prior's weight against the flow: the flow's own noise per coordinate over the
         # consensus (not the Tukey scale, which has a floor)
-        noise = max(1.4826 * float(np.median(np.abs((L @ twist - sdot).reshape(n, 2)[
-            best_inliers]))), 1e-9)
+        noise = None if prior is None else \
+            max(1.4826 * float(median(np.abs(residual[best_inliers]))), 1e-9)
         updated = _lstsq(L * w[:, None], sdot * w, prior, noise)
-        converged = np.allclose(updated, twist, rtol=1e-9, atol=1e-12)
+        converged = _converged(updated, twist)
         twist = updated
         if converged:
             break
-    error = np.linalg.norm((L @ twist - sdot).reshape(n, 2), axis=1)
+    error = norm2((L @ twist - sdot).reshape(n, 2))
     return twist, error < threshold
+
+
+def _smallest(keys: np.ndarray, size: int) -> np.ndarray:
+    """Each row's ``size`` smallest keys' indices, in ascending order of key: the RANSAC sets.
+    ``np.argpartition(keys, size - 1, axis=1)[:, :size]`` gives the same indices in the same
+    order on this NumPy (x86-simd-sort sorts each whole row), for 6.6x the instructions of these
+    ``size`` passes of argmin (1.42M against 0.22M for 64 rows of 150)."""
+    keys = keys.copy()
+    rows = np.arange(len(keys))
+    chosen = np.empty((len(keys), size), np.intp)
+    for j in range(size):
+        chosen[:, j] = keys.argmin(axis=1)
+        keys[rows, chosen[:, j]] = np.inf
+    return chosen
+
+
+def _solvable(A: np.ndarray) -> np.ndarray:
+    """Which of the stacked square systems ``A`` have ``np.linalg.cond(A) < 1e8``, the same answer
+    without an SVD for each where a cheaper bound settles it: 64 SVDs of 6 x 6 took 2.41M
+    instructions, the inverses and the bound 1.06M. With X the computed inverse and
+    r = ||I - A X||_F < 1/2, A⁻¹ = X (A X)⁻¹ and ||(A X)⁻¹||_2 <= 1 / (1 - r) (the Neumann series,
+    Golub & Van Loan, *Matrix Computations*, 4th ed., Lemma 2.3.3), so cond_2(A) <=
+    ||A||_F ||X||_F / (1 - r): a bound under 1e7 leaves a tenfold margin to 1e8 that neither's
+    rounding comes near. It settled 99.9 % of the sets of the bench's flight; those it leaves
+    open, or all of them when one is exactly singular, get the SVD."""
+    size = A.shape[-1]
+    try:
+        X = np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        return np.linalg.cond(A) < 1e8
+    r = np.sqrt(((A @ X - np.eye(size)) ** 2).sum(axis=(1, 2)))
+    with np.errstate(over="ignore", invalid="ignore"):  # a nearly singular set: an inf bound
+        bound = np.sqrt((A * A).sum(axis=(1, 2)) * (X * X).sum(axis=(1, 2))) / (1 - r)
+    solvable = (r < 0.5) & (bound < 1e7)
+    open_ = ~solvable
+    if open_.any():
+        solvable[open_] = np.linalg.cond(A[open_]) < 1e8
+    return solvable
+
+
+def _converged(updated: np.ndarray, twist: np.ndarray) -> bool:
+    """IRLS's stopping test, ``np.allclose(updated, twist, rtol=1e-9, atol=1e-12)``: written out
+    for a finite ``twist`` (allclose's generic path cost about as much as the step's solve)."""
+    if not np.isfinite(twist).all():
+        return bool(np.allclose(updated, twist, rtol=1e-9, atol=1e-12))
+    return bool((np.abs(updated - twist) <= 1e-12 + 1e-9 * np.abs(twist)).all())
 
 
 # --- frames (eqs. 17–20) ---------------------------------------------------------------------
@@ -349,7 +405,10 @@ def body_twist(camera_twist, tilt_rad: float = 0.0, lever_arm_m=(0.0, 0.0, 0.0))
     twist = np.asarray(camera_twist, float)
     R_bc = mount_rotation(tilt_rad)
     omega_b = R_bc @ twist[3:]
-    v_b = R_bc @ twist[:3] - np.cross(omega_b, np.asarray(lever_arm_m, float))
+    (a0, a1, a2), (b0, b1, b2) = omega_b.tolist(), np.asarray(lever_arm_m, float).tolist()
+    # ω_b × r_bc written out, np.cross's own products and differences (its generic path is
+    # most of this function's time, and it runs in every loop: rovlib.live.piloting)
+    v_b = R_bc @ twist[:3] - np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
     return np.concatenate([v_b, omega_b])
 
 
