@@ -136,11 +136,15 @@ def texture(shape=(288, 384), seed=4):
 def test_detect_keeps_the_strongest_fast_corner_of_each_free_cell(camera):
     image = recording.fly_window(missions.scenario("survey", 0.15), 0.0, 1, camera=camera)[0].images[0]
     cell, wanted, border = 24.0, 120, 8
-    occupied = np.array([[100.0, 100.0], [300.5, 250.0]])
-    points, _ = tracking.detect(image, occupied, cell, wanted, threshold=20, border=border)
     # the same selection written out: cv2's FAST, one best corner per cell by a dict, held cells out
     keypoints = cv2.FastFeatureDetector_create(20, True).detect(image)
     height, width = image.shape
+    # held: a point in the cells of the two strongest corners, which would otherwise be kept
+    strongest = sorted((k for k in keypoints if border <= min(k.pt) and k.pt[0] < width - border
+                        and k.pt[1] < height - border), key=lambda k: -k.response)[:2]
+    occupied = np.array([[(int(k.pt[0] // cell) + 0.5) * cell, (int(k.pt[1] // cell) + 0.5) * cell]
+                         for k in strongest])
+    points, _ = tracking.detect(image, occupied, cell, wanted, threshold=20, border=border)
     best = {}
     for k in keypoints:
         x, y = k.pt
@@ -151,11 +155,22 @@ def test_detect_keeps_the_strongest_fast_corner_of_each_free_cell(camera):
             best[key] = (k.response, (x, y))
     for x, y in occupied:
         best.pop((int(y // cell), int(x // cell)), None)
-    expected = [xy for _, xy in sorted(best.values(), key=lambda v: -v[0])][:wanted]
     assert len(points) == min(wanted, len(best)) > 60
-    assert {tuple(np.round(p, 2)) for p in points} == {tuple(np.round(p, 2)) for p in expected}
-    cells = {(int(y // cell), int(x // cell)) for x, y in points}
-    assert len(cells) == len(points)  # one a cell
+    cells = [(int(y // cell), int(x // cell)) for x, y in points]
+    assert len(set(cells)) == len(points)  # one a cell
+    assert not {(int(y // cell), int(x // cell)) for x, y in occupied} & set(cells)  # held: none
+    # each the best of its cell, and the cells the strongest: FAST's scores are whole numbers, so
+    # cells whose best ties at the cut may be taken either way, and which is not the test's
+    # concern (the responses kept are)
+    for key, (x, y) in zip(cells, points):
+        assert (x, y) == pytest.approx(best[key][1], abs=1e-3) or \
+            response_at(keypoints, x, y) == best[key][0]
+    kept = sorted((best[key][0] for key in cells), reverse=True)
+    assert kept == sorted((r for r, _ in best.values()), reverse=True)[:wanted]
+
+
+def response_at(keypoints, x, y) -> float:
+    return next(k.response for k in keypoints if abs(k.pt[0] - x) < 1e-3 and abs(k.pt[1] - y) < 1e-3)
 
 
 def test_detect_threshold_follows_the_corner_count():
