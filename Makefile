@@ -4,8 +4,9 @@
 #                    (creates .venv if needed and installs the pinned environment); notebook 07 flies
 #                    seed 0 of its campaign (SEEDS=5 for all five seeds: several hours); a kernel
 #                    that stops answering or a cell that stops moving fails it within minutes
-#   make campaign    notebook 07 alone with its five paired seeds (several hours on two cores)
-#                    the flights land in build/campaign/flights.csv and the result cache
+#   make campaign    the campaign: rovlib's six columns x 5 seeds, each ORB-SLAM3 column x 3
+#                    (results/campaign.py: many hours on two cores, resumable; CAMPAIGN_ARGS passes
+#                    options on), published into results/, then notebook 07 at five seeds
 #   make test        ruff, then pytest over tests/ and nbval over notebooks/: what CI runs
 #                    the same set-up, the notebooks reduced (ROVLIB_QUICK); prints the 15 slowest tests
 #   make test-fast   ruff and the quick tests only (not slow, notebook, peer or browser): < 2 min
@@ -162,10 +163,13 @@ build/executed/%.ipynb: notebooks/%.ipynb FORCE
 
 FORCE:
 
+# The campaign is flown by results/campaign.py (resumable: the same command flies only what is
+# missing), not inside a notebook cell; notebook 07 then shows it from the result cache.
 campaign: $(STAMP) $(PEERS_STAMP)
 	@mkdir -p build/executed
+	$(BIN)/python results/campaign.py $(CAMPAIGN_ARGS)
 	ROVLIB_SEEDS=5 $(EXECUTE) notebooks/07_comparison_methods.ipynb
-	@echo "five seeds flown: build/executed/07_comparison_methods.ipynb; flights in build/campaign/flights.csv"
+	@echo "campaign flown and published (results/campaign.json); notebook 07 at five seeds: build/executed/07_comparison_methods.ipynb"
 
 # Pixel-wise against git HEAD; figures whose content is a timing are exempt (rovlib/studies/figures_check.py).
 check-figures: $(STAMP)

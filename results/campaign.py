@@ -1,0 +1,155 @@
+"""Fly the campaign behind results/README.md and results/orbslam3.md, then publish both pages.
+
+    python results/campaign.py [--seeds 5] [--peer-seeds 3] [--jobs 2] [--peer-jobs 1]
+                               [--folder build/campaign] [--only STEP[,STEP...]] [--no-publish]
+                               [--duration S]
+
+``make campaign`` runs it. Its steps, each one ``rovlib experiment --table all`` in a process of its
+own, each with its own flights file in ``--folder``:
+
+* ``rovlib``: the six rovlib columns, seeds 0 to ``--seeds`` − 1 (``flights.csv``);
+* ``orbslam3-stereo``: the real ORB-SLAM3 stereo, seeds 0 to ``--peer-seeds`` − 1
+  (``flights_orbslam3.csv``);
+* ``orbslam3-mono``: the two real monocular set-ups, the same seeds (``flights_orbslam3_mono.csv``).
+
+Every step resumes: a flights file keeps each finished flight keyed by the code version (and the
+result cache keeps it too), so the same command on the same code flies only what is missing, and a
+campaign killed at any moment loses at most the flights in the air. The wall and CPU time of every
+invocation of every step (this process's children: the flights, their workers and the peer
+processes) are added up in ``FOLDER/times.json``, so a campaign flown over several sessions reports
+its whole cost. When every step is complete the flights files are copied into ``results/``,
+``results/publish.py`` and ``results/peers.py`` rewrite the two pages from them, and
+``results/campaign.json`` records the code version, the seeds and the times.
+
+A peer step needs the peer's environment (``make peers``); without it, that step fails with
+``rovlib experiment``'s one line and the campaign stops there (the flights flown stay).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+# step: (columns, flights file, seeds option, jobs option)
+STEPS = {
+    "rovlib": ("all", "flights.csv", "seeds", "jobs"),
+    "orbslam3-stereo": ("orbslam3-stereo", "flights_orbslam3.csv", "peer_seeds", "peer_jobs"),
+    "orbslam3-mono": ("orbslam3-mono-laser,orbslam3-mono-imu", "flights_orbslam3_mono.csv",
+                      "peer_seeds", "peer_jobs"),
+}
+
+
+def children_cpu_s() -> float:
+    """CPU seconds (user + system) of every child process that has ended and been waited for."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def write_json(path: Path, data: dict) -> None:
+    """``data`` as JSON at ``path`` through a temporary file: a killed run leaves the old one."""
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".tmp", delete=False) as f:
+        json.dump(data, f, indent=1)
+        f.write("\n")
+    os.replace(f.name, path)
+
+
+def run_step(name: str, args, folder: Path, times_path: Path) -> int:
+    """One step as ``rovlib experiment``; its wall and CPU time added to ``times_path``."""
+    columns, flights, seeds, jobs = STEPS[name]
+    command = [sys.executable, "-m", "rovlib", "experiment", "--table", "all",
+               "--method", columns, "--seeds", str(getattr(args, seeds)),
+               "--jobs", str(getattr(args, jobs)),
+               "--out", str(folder / Path(flights).with_name(Path(flights).stem + "_tables.csv")),
+               "--flights", str(folder / flights)]
+    if args.duration is not None:  # a short campaign (its tests); the default flies each in full
+        command += ["--duration", str(args.duration)]
+    print(f"{time.strftime('%H:%M:%S')} {name}: {' '.join(command[1:])}", flush=True)
+    wall, cpu = time.monotonic(), children_cpu_s()
+    code = subprocess.call(command, cwd=ROOT)
+    wall, cpu = time.monotonic() - wall, children_cpu_s() - cpu
+    times = json.loads(times_path.read_text()) if times_path.exists() else {}
+    spent = times.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0, "invocations": 0})
+    spent["wall_s"] += wall
+    spent["cpu_s"] += cpu
+    spent["invocations"] += 1
+    write_json(times_path, times)
+    print(f"{time.strftime('%H:%M:%S')} {name}: exit {code}, {wall / 60:.1f} min wall, "
+          f"{cpu / 60:.1f} CPU-min this run", flush=True)
+    return code
+
+
+def publish(args, folder: Path, times_path: Path) -> None:
+    """The flights into results/, both pages rewritten from them, results/campaign.json."""
+    sys.path.insert(0, str(ROOT))
+    from rovlib.studies import cache
+
+    for _, flights, _, _ in STEPS.values():
+        shutil.copyfile(folder / flights, HERE / flights)
+    logs = folder / "flights_orbslam3_mono_logs"
+    subprocess.check_call([sys.executable, str(HERE / "publish.py"), str(HERE / "flights.csv")],
+                          cwd=ROOT)
+    peers = [sys.executable, str(HERE / "peers.py")]
+    if logs.is_dir():
+        peers += ["--summaries-from", str(logs)]
+    subprocess.check_call(peers, cwd=ROOT)
+    times = json.loads(times_path.read_text())
+    write_json(HERE / "campaign.json", {
+        "code": cache.code_version(), "seeds": args.seeds, "peer_seeds": args.peer_seeds,
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+                   f"{platform.python_implementation()} {platform.python_version()}",
+        "times": times,
+        "total_wall_s": sum(t["wall_s"] for t in times.values()),
+        "total_cpu_s": sum(t["cpu_s"] for t in times.values())})
+    print(f"wrote results/: {', '.join(f for _, f, _, _ in STEPS.values())}, README.md's and "
+          f"orbslam3.md's campaign sections, campaign.json")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=5, help="rovlib's columns (default 5)")
+    parser.add_argument("--peer-seeds", type=int, default=3,
+                        help="each ORB-SLAM3 column (default 3: it is not deterministic)")
+    parser.add_argument("--jobs", type=int, default=2, help="parallel flights of rovlib's columns")
+    parser.add_argument("--peer-jobs", type=int, default=1,
+                        help="parallel flights of a peer column (each is its own peer process)")
+    parser.add_argument("--folder", default=str(ROOT / "build" / "campaign"))
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="seconds per flight (default: each scenario's own length)")
+    parser.add_argument("--only", help=f"comma-separated steps of {', '.join(STEPS)}")
+    parser.add_argument("--no-publish", action="store_true",
+                        help="fly only; leave results/ as it is")
+    args = parser.parse_args(argv)
+    steps = list(STEPS) if not args.only else args.only.split(",")
+    unknown = [s for s in steps if s not in STEPS]
+    if unknown or min(args.seeds, args.peer_seeds, args.jobs, args.peer_jobs) < 1:
+        parser.error(f"unknown step {', '.join(unknown)}; known: {', '.join(STEPS)}" if unknown
+                     else "--seeds, --peer-seeds, --jobs and --peer-jobs must be at least 1")
+    folder = Path(args.folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    times_path = folder / "times.json"
+    for name in steps:
+        code = run_step(name, args, folder, times_path)
+        if code:
+            print(f"campaign stopped at {name} (exit {code}); the same command resumes it",
+                  file=sys.stderr)
+            return code
+    if args.no_publish or steps != list(STEPS):
+        print("not published: that needs every step (no --only, no --no-publish)")
+        return 0
+    publish(args, folder, times_path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
