@@ -27,8 +27,27 @@ def test_stated_names_every_wrong_claim_and_enforces_only_when_asked(capsys):
         notebook.stated(claims)
     notebook.stated(claims, enforce=False)  # a reduced run: printed, not raised
     out = capsys.readouterr().out
-    assert out.count("DIFFERS") == 6 and "not checked" in out
-    assert [line.split()[0] for line in out.splitlines() if line.endswith("DIFFERS")] == ["gain", "count", "name"] * 2
+    assert out.count("DIFFERS") == 6 and out.count("DIFFERS, not checked") == 3 and out.count("ok, not checked") == 1
+    assert [line.split()[0] for line in out.splitlines() if "DIFFERS" in line] == ["gain", "count", "name"] * 2
+
+
+def test_claims_that_hold_at_any_size_are_checked_in_a_reduced_run(capsys):
+    claims = {"from results": (0.88, 0.88, 0.005), "calibration": (0.2, 0.1, 0.03), "full only": (7, (0, 1))}
+    with pytest.raises(AssertionError, match="the text states numbers this run does not give: calibration$"):
+        notebook.stated(claims, enforce=False, any_size={"from results", "calibration"})
+    notebook.stated(claims, enforce=False, any_size=["from results"])  # only the full-size claims differ: no raise
+    out = capsys.readouterr().out
+    checked = [line.split()[0] for line in out.splitlines() if line.endswith((" ok", " DIFFERS"))]
+    assert checked == ["from", "calibration", "from"]  # the any-size claims, each time
+    assert out.count("not checked") == 5  # "full only" in both calls, "calibration" in the second, two footnotes
+    with pytest.raises(AssertionError, match="full only"):
+        notebook.stated(claims, enforce=True, any_size=["from results"])  # full size: every claim
+
+
+def test_any_size_must_name_claims(capsys):
+    with pytest.raises(RovlibError, match="any_size names no claim: calibartion"):
+        notebook.stated({"calibration": (0.1, 0.1, 0.03)}, enforce=False, any_size=["calibartion"])
+    assert capsys.readouterr().out == ""  # refused before any line is printed
 
 
 def test_seeds_follow_the_environment_and_refuse_nonsense(monkeypatch):

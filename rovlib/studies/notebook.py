@@ -51,16 +51,22 @@ def setup(seed: int = 0) -> Session:
     return Session(full=not quick_mode(), rng=np.random.default_rng(seed))
 
 
-def stated(claims: dict, enforce: bool = True) -> None:
+def stated(claims: dict, enforce: bool = True, any_size=()) -> None:
     """Each number a notebook's prose states beside the one measured in this run; with ``enforce``
     (``session.full``) any that disagree raise one AssertionError naming them all.
 
     ``claims`` maps a description to ``(measured, stated, tolerance)`` (within ``tolerance`` of
     ``stated``), ``(measured, (low, high))`` (inside the closed range) or ``(measured, stated)``
-    (equal). Prints one line per claim, marking those that disagree (returns nothing, so that a
-    notebook cell ending with it shows only the table).
+    (equal). ``any_size`` names the claims that a reduced run measures on the same inputs as the
+    full run (a calibration on the committed images, a number read from ``results/``): those are
+    checked whatever ``enforce`` says; a name that is not a claim is a RovlibError. Prints one
+    line per claim, marking those that disagree and those this run does not check (returns
+    nothing, so that a notebook cell ending with it shows only the table).
     """
-    wrong = []
+    always = set(any_size)
+    if always - set(claims):
+        raise RovlibError(f"any_size names no claim: {', '.join(sorted(map(str, always - set(claims))))}")
+    wrong, unchecked = [], 0
     print(f"{'stated in the text':58s} {'stated':>14s} {'measured':>12s}")
     for claim, spec in claims.items():
         measured, expected, *tolerance = spec
@@ -71,13 +77,15 @@ def stated(claims: dict, enforce: bool = True) -> None:
             ok, shown = expected[0] <= measured <= expected[1], f"{_fmt(expected[0])} to {_fmt(expected[1])}"
         else:
             ok, shown = measured == expected, _fmt(expected)
-        ok = bool(ok)
-        if not ok:
+        ok, checked = bool(ok), enforce or claim in always
+        if not ok and checked:
             wrong.append(claim)
-        print(f"{claim:58s} {shown:>14s} {_fmt(measured):>12s}  {'ok' if ok else 'DIFFERS'}")
-    if not enforce:
-        print("(a reduced run: the stated numbers are those of the full run and are not checked)")
-    elif wrong:
+        unchecked += not checked
+        print(f"{claim:58s} {shown:>14s} {_fmt(measured):>12s}  {'ok' if ok else 'DIFFERS'}"
+              + ("" if checked else ", not checked"))
+    if unchecked:
+        print("(a reduced run: the numbers marked 'not checked' are stated for the full run)")
+    if wrong:
         raise AssertionError("the text states numbers this run does not give: " + "; ".join(wrong))
 
 
