@@ -37,7 +37,7 @@ def test_the_study_is_the_issue_grid_and_keeps_the_published_names():
         "relief 0.45 m 0.2 m/s yaw"]
     for condition in conditions.NAMES[2:]:
         assert [n for n in names if n.split()[0] == condition] == [f"{condition} 0.45 m 0.2 m/s"]
-    published = json.loads((TOP / "results" / "envelope.json").read_text())
+    published = envelope.published()
     assert set(published) <= set(names)  # the 0.2 m/s study of before is a part, names unchanged
     assert all(envelope.parse_name(s.name) == s for s in specs)
 

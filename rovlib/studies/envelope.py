@@ -367,6 +367,16 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def published() -> dict:
+    """The full-size study as committed (``results/envelope.json``, written by ``--json``): what
+    notebook 08's text quotes, checked against it at any size."""
+    path = TOP / "results" / "envelope.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise RovlibError(f"{path}: no published envelope study ({error})") from None
+
+
 PEER = "orbslam3 stereo"
 TRACKS = 50.0  # % of valid intervals above which a method is said to track a cell
 COMPARED = ("surge_med", "surge_p90", "yaw_med")
