@@ -55,17 +55,30 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
 
 
 @pytest.mark.slow
-def test_imu_mono_reports_no_distance_before_its_scale_converges(distance_runs):
-    # at constant speed the IMU method's D is not observable (rovlib.methods.inertial): it
-    # must say so rather than report its prior, and the loop holds depth meanwhile
+def test_imu_mono_is_valid_only_when_right_and_keeps_moving_while_it_converges(distance_runs):
+    # the IMU method's velocity is valid only once its scale is known well enough for it
+    # (rovlib.methods.imu_mono); at 0.1 m/s, where the tolerance is 20 mm/s, mostly. Scored
+    # against the simulator's truth over the interval the velocity spans (the mean of the true
+    # surge at its two ends): at most 5 % of the valid ones off by more than max(20 mm/s, 10 %)
     log = distance_runs["imu"]
     assert log.summary["non_finite_commands"] == 0
-    assert log["vision_valid"][1:].mean() > 0.85  # the velocity, scaled by the filter's D
+    valid = log["vision_valid"] == 1
+    assert valid[1:].mean() > 0.8  # measured 0.94
+    truth = log["surge_m_s"]
+    mean_truth = np.r_[truth[0], 0.5 * (truth[1:] + truth[:-1])]
+    error = np.abs(log["surge_raw_m_s"] - mean_truth)
+    wrong = error > np.maximum(0.020, 0.10 * np.abs(mean_truth))
+    assert wrong[valid].sum() <= 0.05 * valid.sum()  # measured 0 of 170
+    # while its scale converges the loop swings the surge (piloting.Excitation), never stopping
+    # the vehicle in the safe state, which would keep the scale from ever converging
+    assert log["safe"].sum() == 0
+    assert any(s.startswith("exciting the scale") for s in log["status"])
+    # at constant speed the distance is not observable (rovlib.methods.inertial): it says so
+    # rather than report its prior, and the loop holds depth meanwhile, not following the 0.2 m
+    # step at 30 s: with no distance it cannot
     assert log["distance_valid"].mean() < 0.2
-    holding = np.array([s.startswith("holding depth") for s in log["status"]])
-    assert holding.mean() > 0.5
+    assert np.mean(["holding depth" in s for s in log["status"]]) > 0.5
     assert np.all(np.isnan(log["distance_raw_m"][log["distance_valid"] == 0]))
-    # not following the 0.2 m step at 30 s: with no distance it cannot
     assert log["distance_m"][log["t"] > 33].min() > 0.3
 
 
@@ -201,3 +214,4 @@ def test_side_by_side_says_which_differences_exceed_the_spread(tmp_path, capsys)
     out = capsys.readouterr().out
     assert out.count("±") >= 6 and "Against stereo-fast" in out
     assert sum(out.count(mark) for mark in "↑↓≈") >= 3 + 1  # a verdict a row, and the legend's
+

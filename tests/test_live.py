@@ -346,3 +346,83 @@ def test_with_no_vision_the_safe_state_holds_the_depth_of_the_start(monkeypatch)
     assert safe[t > 0.6].all()
     assert np.all(log["heave_command"][safe & (t < 1.0 - 1e-9)] == pytest.approx(0.0, abs=1e-9))
     assert np.all(log["heave_command"][safe & (t > 1.0)] < 0)  # too deep: rise back to 3.0 m
+
+
+class ConvergingMethod:
+    """A stand-in monocular method whose features track in every frame but whose velocity is
+    valid only from ``valid_from_s`` on; before, it says it is ``converging`` (its scale is
+    short: ``rovlib.methods.imu_mono``) when ``converging`` is set, else it is simply lost."""
+
+    def __init__(self, valid_from_s: float, converging: bool = True):
+        self.valid_from_s, self.says_converging = valid_from_s, converging
+        self.converging, self.dt, self.t = False, 0.2, 0.0
+
+    def process(self, left, right):
+        from rovlib.vision.pipeline import Estimate
+
+        valid = self.t >= self.valid_from_s - 1e-9
+        self.converging = self.says_converging and not valid
+        self.t += 0.2
+        twist = np.array([0.0, -0.2, 0.0, 0.0, 0.0, 0.0]) if valid else np.zeros(6)
+        return Estimate(twist, valid, "ok" if valid else "scale converging", 100, 0, 100, 100,
+                        0.4, 0.4, valid, {})
+
+
+class Frames:
+    """A source of synchronised frames stamped with the vehicle's clock."""
+
+    finished, status = False, ""
+
+    def __init__(self, vehicle):
+        self.vehicle = vehicle
+
+    def read(self):
+        image = np.zeros((4, 4), np.uint8)
+        return _Frame(image, image, self.vehicle.t)
+
+
+@dataclasses.dataclass
+class _Frame:
+    left: np.ndarray
+    right: np.ndarray
+    t: float
+    synchronised: bool = True
+
+
+def _fly_converging(monkeypatch, method, seconds, excitation=None):
+    monkeypatch.setattr(piloting, "vision_method", lambda *args, **kwargs: method)
+    if excitation is not None:
+        monkeypatch.setattr(piloting, "EXCITATION", excitation)
+    vehicle = ArmedVehicle(heading_deg=0.0, depth_m=3.0)
+    return loop.fly(Frames(vehicle), vehicle, missions.scenario("constant-surge").setpoints,
+                    seconds, loop_settings.LoopSettings(vision_timeout_s=1.0), object())
+
+
+def test_a_converging_method_is_flown_on_swinging_surge_not_stopped(monkeypatch):
+    # the safe state would stop the vehicle, and a scale seen only while the camera accelerates
+    # would never converge; instead the loop swings the surge command (Excitation)
+    log = _fly_converging(monkeypatch, ConvergingMethod(valid_from_s=8.0), 10.0)
+    t, safe, status = log["t"], log["safe"] == 1, log["status"]
+    converging = t < 8.0 - 1e-9
+    assert not safe.any()
+    assert all(s.startswith("exciting the scale") for s in status[converging])
+    command = log["surge_command"][converging]
+    swing = piloting.EXCITATION.swing_command
+    # the cruise command before any valid velocity is 0: the swing alone, both ways; its 2 s
+    # period sampled every 0.2 s peaks at sin(0.4 pi) of the swing
+    peak = swing * math.sin(0.4 * math.pi)
+    assert command.max() == pytest.approx(peak) and command.min() == pytest.approx(-peak)
+    assert np.all(np.isfinite(log["surge_command"]))
+    assert all(s == "ok" or s.startswith("holding") for s in status[~converging])
+    # a method that is merely lost (no ``converging``) still goes safe after the timeout
+    lost = _fly_converging(monkeypatch, ConvergingMethod(8.0, converging=False), 4.0)
+    late = lost["t"] > 1.0 + 1e-9
+    assert (lost["safe"][late] == 1).all() and np.all(lost["surge_command"][late] == 0)
+
+
+def test_an_excitation_that_does_not_converge_ends_in_the_safe_state(monkeypatch):
+    short = piloting.Excitation(max_s=2.0)
+    log = _fly_converging(monkeypatch, ConvergingMethod(valid_from_s=math.inf), 5.0, short)
+    t, safe = log["t"], log["safe"] == 1
+    assert not safe[t <= 2.0 + 1e-9].any()
+    assert safe[t > 2.0 + 1e-9].all() and np.all(log["surge_command"][t > 2.0 + 1e-9] == 0)

@@ -31,6 +31,43 @@ from rovlib.live.loop_settings import LoopSettings, PEER_METHODS, VISION_METHODS
 INTEGRAL_LIMIT = 0.5  # the integral term's share of the surge command, at most
 
 
+@dataclass(frozen=True)
+class Excitation:
+    """What the loop flies while the vision method says it is *converging*: it tracked the
+    features, but the scale of its velocity is not yet known well enough for the velocity to be
+    valid (``converging`` True: ``rovlib.methods.imu_mono``, a monocular camera scaled by an IMU).
+
+    Not the safe state. The safe state stops the surge; but that method sees its scale only while
+    the camera accelerates (``rovlib.methods.inertial``), so with the vehicle stopped the scale
+    would converge only on the braking and the restarts, one at a time. Flown so (the safe state
+    in place of this behaviour; 60 s of constant surge at 0.2 m/s, seeds 0–2), the velocity was
+    valid in 12 % of the loops and the vehicle in the safe state in 21 %; with it, in 43 % and
+    0 %, none of them off by more than the tolerance. Instead: the surge command is the
+    cruise command (the mean of the commands given while the velocity had been valid for
+    ``cruise_time_constant_s`` or longer, exponentially over that time; 0 before any: a valid
+    velocity comes first at low speed, where the controller is still pushing, and a mean over
+    such moments would drive the vehicle ever faster) plus a swing of ``swing_command``
+    (thruster units) with period ``swing_period_s``, accelerating and braking the vehicle about
+    its recent speed; heading on the compass, and the distance on vision if it is valid, else
+    the depth held on the pressure sensor, as the safe state's ``hold-depth`` does. For at most
+    ``max_s`` at a time: then the safe state, as for any invalid velocity."""
+
+    swing_command: float = 0.2  # about ±0.25 m/s² on the simulated VideoRay (p90 measured)
+    # short, so that the speed swings little for the accelerations: the acceleration is set by
+    # the swing's thrust, the speed's excursion by the thrust times the period
+    swing_period_s: float = 2.0
+    cruise_time_constant_s: float = 2.0
+    max_s: float = 30.0
+
+    def command(self, elapsed_s: float, cruise: float) -> float:
+        """The surge command ``elapsed_s`` into an excitation about ``cruise``, within ±1."""
+        swing = self.swing_command * math.sin(2 * math.pi * elapsed_s / self.swing_period_s)
+        return float(np.clip(cruise + swing, -1.0, 1.0))
+
+
+EXCITATION = Excitation()
+
+
 def _nan(*shape):
     return lambda: np.full(shape, math.nan)
 
@@ -99,6 +136,11 @@ class Pilot:
         self.distance_filter = filters.PaperFilter(filters.DISTANCE, settings.period_s)
         self.pd = controllers(settings)
         self._last_valid_t = None  # of a valid velocity
+        self.excitation = EXCITATION
+        self._cruise = 0.0  # the mean surge command on a valid velocity (``Excitation``)
+        self._converging_since = None  # of the method's present ``converging`` spell
+        self._last_converging_t = None
+        self._valid_since = None  # of the present run of valid velocities
         self._last_distance_t = None  # of a valid velocity and distance
         self._hold_depth = math.nan
         self._last_depth = math.nan
@@ -230,6 +272,20 @@ class Pilot:
         else:
             valid = distance_ok = False
             surge_raw = distance_raw = math.nan
+        # the method tracked but its scale is short (``Excitation``): a spell that a valid
+        # velocity ends, flown through brief dropouts (the vision timeout), for at most max_s
+        if valid:
+            self._converging_since = None
+            self._valid_since = t if self._valid_since is None else self._valid_since
+        else:
+            self._valid_since = None
+            if estimate is not None and getattr(self.vision, "converging", False):
+                self._last_converging_t = t
+                if self._converging_since is None:
+                    self._converging_since = t
+        exciting = self._converging_since is not None and not valid and \
+            t - self._last_converging_t <= settings.vision_timeout_s + 1e-9 and \
+            t - self._converging_since <= self.excitation.max_s + 1e-9
         surge = self.surge_filter.step(None if not valid else surge_raw)
         distance = self.distance_filter.step(None if not distance_ok else distance_raw)
         filters_done = time.perf_counter()
@@ -246,7 +302,8 @@ class Pilot:
         since = t - (self._last_valid_t if self._last_valid_t is not None else 0.0)
         since_distance = t - (self._last_distance_t if self._last_distance_t is not None else 0.0)
         can_hold_depth = settings.safe_mode == "hold-depth" and math.isfinite(self._hold_depth)
-        safe = since > timeout or (since_distance > timeout and not can_hold_depth)
+        safe = (since > timeout and not exciting) or \
+            (since_distance > timeout and not can_hold_depth)
         heading_deg = math.degrees(readings.heading_rad)
         rov = self.rovlib
         if rov is None:
@@ -276,6 +333,11 @@ class Pilot:
                 surge_cmd = self._surge_integral(setpoints.surge_m_s, measured, surge_cmd)
             else:
                 surge_cmd = rov.surge_command(setpoints.surge_m_s, measured)
+            if exciting:
+                surge_cmd = self.excitation.command(t - self._converging_since, self._cruise)
+            elif valid and t - self._valid_since >= self.excitation.cruise_time_constant_s - 1e-9:
+                self._cruise += (surge_cmd - self._cruise) * min(
+                    1.0, settings.period_s / self.excitation.cruise_time_constant_s)
             if since_distance > timeout:
                 # a velocity but no distance for the timeout (e.g. the IMU method's scale not yet
                 # converged): go on surging and hold the depth on the pressure sensor
@@ -294,6 +356,8 @@ class Pilot:
                 else:
                     heave = -rov.up_command(setpoints.distance_m, known)
                 status = "ok" if valid and distance_ok else f"holding: {frame_status}"
+            if exciting:
+                status = f"exciting the scale for {t - self._converging_since:.1f} s: {status}"
         if rov is None:
             commands = control.normalised_mix(self.layout, surge_cmd, yaw, heave)
         else:
