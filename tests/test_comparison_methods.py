@@ -3,10 +3,13 @@ tables (Tables 2-6)."""
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from rovlib.live import loop, loop_settings, piloting
 from rovlib.studies import cache, campaigns, comparison_columns, experiments
 from rovlib.methods.imu_mono import ImuMonoOdometry
+from rovlib.methods.mono import MonoOdometry
+from rovlib.vision import pipeline
 from rovlib.cli import main
 from rovlib.control import missions
 
@@ -215,3 +218,43 @@ def test_side_by_side_says_which_differences_exceed_the_spread(tmp_path, capsys)
     assert out.count("±") >= 6 and "Against stereo-fast" in out
     assert sum(out.count(mark) for mark in "↑↓≈") >= 3 + 1  # a verdict a row, and the legend's
 
+
+class _UnitScale(MonoOdometry):
+    """The monocular front end with D = 1: its twist is v_unit, the IMU filter's measurement."""
+
+    def _scale(self, gray, unit_twist, valid):
+        return 1.0, True, "ok"
+
+    def _interval_scale(self, distance_m, ok):
+        return 1.0
+
+
+@pytest.mark.slow
+def test_the_imu_filters_visual_noise_covers_the_mono_front_end():
+    # the noise the scale filter assumes on v_unit (rovlib.methods.inertial.VISUAL_NOISE) against
+    # the front end's error on rendered frames: the rendered truth's mean twist over the
+    # interval over the rendered distance. Covered (mean NIS within the chi-square upper bound of
+    # 3 dof) without being many times too large (the filter would then waste its accelerations)
+    from rovlib.methods.inertial import ScaleFilter
+    from rovlib.sim import recording
+
+    camera = recording.build_camera(recording.Rig(), 3)
+    frames = list(recording.fly(missions.scenario("constant-surge", 0.2), 12.0, camera=camera,
+                                seed=3))
+    front = _UnitScale(camera.calibration, pipeline.DESCRIPTOR, 5.0)
+    model = ScaleFilter()
+    nis, along = [], []
+    for k, frame in enumerate(frames):
+        estimate = front.process(*frame.images)
+        if k < 5 or not estimate.valid:  # from rest and past the start (the ramp up)
+            continue
+        truth = recording.interval_twist(frames[k - 1], frame)[:3] / frame.distance_m
+        error = estimate.twist[:3] - truth
+        nis.append(float(error @ np.linalg.solve(model.visual_noise(truth), error)))
+        along.append(float(error @ truth) / float(truth @ truth))
+    nis = np.array(nis)
+    print(f"{nis.size} intervals: mean NIS {nis.mean():.2f} (3 if exact), along-track error "
+          f"{np.std(along):.1%} of |v_unit|")
+    assert nis.size >= 40
+    assert nis.mean() <= stats.chi2.ppf(0.975, 3 * nis.size) / nis.size
+    assert nis.mean() > 1.0
