@@ -1,12 +1,14 @@
 """The paper's four methods in the same closed loop, the IMU + mono glue, and the side-by-side
 tables (Tables 2-6)."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats
 
 from rovlib.live import loop, loop_settings, piloting
-from rovlib.studies import cache, campaigns, comparison_columns, experiments
+from rovlib.studies import cache, campaigns, comparison_columns, experiments, verdicts
 from rovlib.methods.imu_mono import ImuMonoOdometry
 from rovlib.methods.mono import MonoOdometry
 from rovlib.vision import pipeline
@@ -14,21 +16,50 @@ from rovlib.cli import main
 from rovlib.control import missions
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
-# |distance_raw - truth| (median, p90) in mm per method, over the whole 36 s run and over the 4 s
-# after the step: ~2.5 x the measured ones (printed by the test; measured in the comments). IMU +
-# mono's error is as large as the step itself: its scale filter is still converging (see
-# test_imu_mono_scale_converges_on_a_moving_camera); here it is checked for its size only.
+# |distance_raw - truth| (median, p90) in mm per method, over the whole run and over the 4 s after
+# the step: ~2.5 x the measured ones (printed by the test; measured in the comments, over the 36 s
+# of the scenario's own first step). IMU + mono's error is as large as the step itself: its scale
+# filter is still converging (see test_imu_mono_scale_converges_on_a_moving_camera); here it is
+# checked for its size only.
 DISTANCE_TOLERANCE_MM = {
     "stereo": {"run": (0.02, 0.045), "step": (0.015, 0.03)},  # 0.007/0.017, 0.006/0.011
     "laser": {"run": (2, 4), "step": (2, 4)},  # 0.73/1.6, 0.70/1.6
     "stereo-vo": {"run": (0.015, 0.04), "step": (0.015, 0.035)},  # 0.006/0.015, 0.006/0.013
 }
+# Table 4's variable-distance scenario at 0.1 m/s holds 0.4 m for its first 30 s, then steps to
+# 0.2 m. The flights here start 20 s into it, the step 10 s after take-off, and end 6 s after the
+# step: 16 s a method instead of 36, the step and the 4 s after it the same (every vision method
+# is valid from its second frame, the surge settled within a few seconds). Measured both ways, run
+# and step medians / p90s (mm): stereo 0.0043/0.011 and 0.0051/0.0080 against 0.0039/0.0087 and
+# 0.0049/0.0087 over the full 36 s; laser 0.60/1.5 and 0.56/1.1 against 0.73/1.6 and 0.70/1.6.
+STEP_S, FLIGHT_S = 10.0, 16.0
+
+
+def distance_step(speed: float = 0.1) -> missions.Scenario:
+    """Table 4's variable-distance scenario from ``STEP_S`` before its first step, ``FLIGHT_S`` long."""
+    s = missions.scenario("variable-distance", speed)
+    shift = missions.STEP_S - STEP_S
+
+    def profile(t):
+        wanted = s.setpoints(t + shift)
+        return math.degrees(wanted.heading_rad), wanted.surge_m_s, wanted.distance_m
+    return missions.Scenario(f"{s.name} from {shift:g} s", s.table, s.controlled, speed, FLIGHT_S,
+                             f"{s.description}, from {shift:g} s", profile)
 
 
 @pytest.fixture(scope="module")
 def distance_runs():
-    s = missions.scenario("variable-distance", 0.1)
-    return {m: loop.run(s, 36.0, loop_settings.LoopSettings(method=m)) for m in loop_settings.VISION_METHODS}
+    s = distance_step()
+    return {m: loop.run(s, FLIGHT_S, loop_settings.LoopSettings(method=m))
+            for m in loop_settings.VISION_METHODS}
+
+
+def test_the_shortened_flight_is_the_scenarios_first_step():
+    s, full = distance_step(), missions.scenario("variable-distance", 0.1)
+    shift = missions.STEP_S - STEP_S
+    for t in np.arange(0.0, FLIGHT_S + 1e-9, 0.2):
+        assert s.setpoints(t) == full.setpoints(t + shift)
+    assert s.setpoints(STEP_S - 0.2).distance_m == 0.4 and s.setpoints(STEP_S).distance_m == 0.2
 
 
 @pytest.mark.slow
@@ -40,11 +71,11 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
     valid = log["distance_valid"] == 1
     assert valid[1:].mean() > 0.85
     # against the renderer's true optical-axis distance (independent of every method), over the
-    # whole run and over the 4 s after the 0.4 -> 0.2 m step at 30 s, where the distance is
-    # moving: a method that held 0.4 m would be ~0.1 m off there
+    # whole run and over the 4 s after the 0.4 -> 0.2 m step, where the distance is moving: a
+    # method that held 0.4 m would be ~0.1 m off there
     true = log["distance_m"]
     error = np.abs(log["distance_raw_m"] - true)
-    moving = valid & (log["t"] >= 30) & (log["t"] <= 34)
+    moving = valid & (log["t"] >= STEP_S) & (log["t"] <= STEP_S + 4)
     assert np.ptp(true[moving]) > 0.1
     for span, kept in (("run", valid), ("step", moving)):
         e = error[kept] * 1e3
@@ -52,8 +83,8 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
               f"{np.percentile(e, 90):.3f} mm over {kept.sum()} frames")
         median, p90 = DISTANCE_TOLERANCE_MM[method][span]
         assert np.median(e) <= median and np.percentile(e, 90) <= p90, (method, span)
-    # the 0.4 -> 0.2 m step at 30 s is followed by all (the distance controller closes on vision)
-    late = log["t"] > 33
+    # the 0.4 -> 0.2 m step is followed by all (the distance controller closes on vision)
+    late = log["t"] > STEP_S + 3
     assert log["distance_m"][late].max() < 0.37
 
 
@@ -78,11 +109,11 @@ def test_imu_mono_is_valid_only_when_right_and_keeps_moving_while_it_converges(d
     assert any(s.startswith("exciting the scale") for s in log["status"])
     # at constant speed the distance is not observable (rovlib.methods.inertial): it says so
     # rather than report its prior, and the loop holds depth meanwhile, not following the 0.2 m
-    # step at 30 s: with no distance it cannot
+    # step: with no distance it cannot
     assert log["distance_valid"].mean() < 0.2
     assert np.mean(["holding depth" in s for s in log["status"]]) > 0.5
     assert np.all(np.isnan(log["distance_raw_m"][log["distance_valid"] == 0]))
-    assert log["distance_m"][log["t"] > 33].min() > 0.3
+    assert log["distance_m"][log["t"] > STEP_S + 3].min() > 0.3
 
 
 @pytest.mark.slow
@@ -173,50 +204,40 @@ def test_a_killed_campaign_resumes_from_its_flights_file(tmp_path):
     assert campaigns._read_flights(path, cache.code_version()) == {}
 
 
-def test_paired_difference_and_interval():
+def test_a_cells_interval_is_of_its_seeds_and_the_comparison_is_paired():
     flights = [{"column": c, "scenario": "constant-surge", "speed_m_s": 0.1, "seed": s,
                 "iae_surge": v, "loop_ms_mean": 10.0, "bottom_contacts": 0}
                for c, values in (("stereo-fast", (1.0, 2.0, 3.0)), ("laser", (1.5, 2.4, 3.6)))
                for s, v in enumerate(values)]
-    d = experiments.paired_difference(flights, "laser", "stereo-fast", 3, "u = 0.1 m/s, constant course")
-    # differences 0.5, 0.4, 0.6: mean 0.5, sd 0.1, t(0.975, 2) = 4.303
-    assert d["difference"] == pytest.approx(0.5)
-    assert d["ci95"] == pytest.approx(4.302653 * 0.1 / np.sqrt(3), rel=1e-5)
-    assert d["significant"]
-    # unpaired, the seeds' spread (sd 1) would swamp the same 0.5
+    # unpaired, the seeds' spread (sd 1, t(0.975, 2) = 4.303) would swamp laser's 20 % more
     rows = experiments.aggregate(flights, (3,), ["stereo-fast", "laser"])
     a = next(r for r in rows if r["method"] == "stereo-fast" and r["condition"].endswith("constant course")
              and r["speed_m_s"] == 0.1)
     assert a["ci95"] == pytest.approx(4.302653 * 1.0 / np.sqrt(3), rel=1e-5)
+    # paired on log IAE (laser / stereo-fast = 1.5, 1.2, 1.2): with two degrees of freedom
+    # Student's t has the closed form P(|T| > t) = 1 - t / sqrt(2 + t^2): 0.0747
+    d = np.log([1.5, 1.2, 1.2])
+    t = d.mean() / (d.std(ddof=1) / np.sqrt(3))
+    (c,) = verdicts.table_family(flights, "surge", "stereo-fast")
+    assert c["ratio"] == pytest.approx((1.5 * 1.2 * 1.2) ** (1 / 3))
+    assert c["p"] == pytest.approx(1 - t / np.sqrt(2 + t * t)) and c["verdict"] == "not shown"
 
 
 @pytest.mark.slow
-def test_side_by_side_says_which_differences_exceed_the_spread(tmp_path, capsys):
-    # Table 3 at 0.1 m/s: laser above stereo-fast by 0.5 ± 0.1 in every seed (beyond the
-    # spread), imu below by 0.1 on one seed and above by 0.1 on two (within it)
-    flights = [{"column": c, "scenario": s, "speed_m_s": 0.1, "seed": k, "iae_surge": v + shift,
-                "loop_ms_mean": 10.0, "bottom_contacts": 0}
-               for s in ("variable-surge", "constant-surge")
-               for c, offsets in (("stereo-fast", (0.0, 0.0, 0.0)), ("laser", (0.5, 0.4, 0.6)),
-                                  ("imu", (-0.1, 0.1, 0.1)))
-               for k, (v, shift) in enumerate(zip((1.0, 2.0, 3.0), offsets))]
-    rows = experiments.aggregate(flights, (3,), ["stereo-fast", "laser", "imu"])
-    text = experiments.side_by_side(rows, flights)
-    line = next(row for row in text.splitlines() if "u = 0.1 m/s, constant course" in row)
-    fast, laser, imu = line.split(" | ")[3:6]
-    assert "±" in fast and not fast.rstrip(" |").endswith(("↑", "↓", "≈"))  # the reference
-    assert laser.endswith("↑") and imu.rstrip(" |").endswith("≈")
-    assert "Against stereo-fast, seed by seed" in text
-    # one seed: the mean alone, no interval and no verdict
-    one = [f for f in flights if f["seed"] == 0]
-    text = experiments.side_by_side(experiments.aggregate(one, (3,)), one)
-    assert "±" not in text and "↑" not in text and "Against" not in text
-    # from the command: --seeds 2 prints the intervals and the verdicts
+def test_the_command_prints_a_table_per_iae_and_what_the_tests_show(tmp_path, capsys):
+    # from the command: --seeds 2 prints the intervals, the marks and one sentence per column
+    # and IAE; the CSV has a row per flight and column
+    out = tmp_path / "t5.csv"
     assert main(["experiment", "--table", "5", "--method", "stereo-fast,stereo-descriptor",
-                 "--seeds", "2", "--duration", "1", "--out", str(tmp_path / "t5.csv")]) == 0
-    out = capsys.readouterr().out
-    assert out.count("±") >= 6 and "Against stereo-fast" in out
-    assert sum(out.count(mark) for mark in "↑↓≈") >= 3 + 1  # a verdict a row, and the legend's
+                 "--seeds", "2", "--duration", "1", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.count("±") >= 6 and text.count("Against stereo-fast") == 3
+    assert sum(text.count(mark) for mark in "↑↓·") >= 3  # the one flight, once in each IAE's table
+    for q in experiments.QUANTITIES:
+        assert f"stereo-descriptor has a lower {q} IAE than stereo-fast in " in text
+    lines = out.read_text().splitlines()
+    assert lines[0].split(",") == list(experiments.TABLE_COLUMNS)
+    assert len(lines) == 1 + 2  # Table 5 is one flight: a row for each column
 
 
 class _UnitScale(MonoOdometry):

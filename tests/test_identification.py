@@ -59,7 +59,9 @@ def test_the_model_predicts_another_flight_of_the_plant(known_fit, tmp_path):
 def bluerov2_flight(tmp_path_factory):
     """The identification mission flown by the BlueROV2 hull with perfect surge and distance
     (``measurement="truth"``: the compass and the depth sensor are still the simulator's noisy
-    ones), its run log written as ``rovlib live`` writes it."""
+    ones), its run log written as ``rovlib live`` writes it. The flight notebook 05 flies and
+    identifies at full size with stereo vision; its reduced run (make test) flies only the
+    mission's surge part and leaves the whole flight's fit to this module."""
     path = tmp_path_factory.mktemp("bluerov2") / "identification.csv"
     loop.run(missions.scenario("identification"), log_path=path,
              settings=loop_settings.LoopSettings(vehicle="bluerov2", measurement="truth",
@@ -71,6 +73,9 @@ def bluerov2_flight(tmp_path_factory):
 def test_a_simulated_bluerov2_flight_gives_its_hull(bluerov2_flight):
     result = identification.identify([bluerov2_flight], "bluerov2")
     truth = plant_model(PARAMETER_SETS["bluerov2"])
+    # notebook 05's bounds at any size (inertia and quadratic within 15 %, the drag at the rates
+    # flown within 10 %, the heave's bias within 0.3 N), asked here of every axis: its reduced run
+    # fits surge alone. Measured: inertia within 1.6 %, quadratic 10.9 % (heave), drag 6.4 %.
     for axis in identification.AXES:
         fitted, true = result.model.axis(axis), truth.axis(axis)
         assert fitted.inertia == pytest.approx(true.inertia, rel=0.15), axis
@@ -78,8 +83,8 @@ def test_a_simulated_bluerov2_flight_gives_its_hull(bluerov2_flight):
         # larger: only the drag at the rates flown is asked of it
         rate = result.fits[axis].top_speed
         drag, true_drag = (m.linear * rate + m.quadratic * rate ** 2 for m in (fitted, true))
-        assert drag == pytest.approx(true_drag, rel=0.15), axis
-        assert fitted.quadratic == pytest.approx(true.quadratic, rel=0.20), axis
+        assert drag == pytest.approx(true_drag, rel=0.10), axis
+        assert fitted.quadratic == pytest.approx(true.quadratic, rel=0.15), axis
         if axis != "yaw":
             assert fitted.linear == pytest.approx(true.linear, rel=0.20), axis
         assert (fitted.forward, fitted.reverse) == (true.forward, true.reverse)  # datasheet
@@ -140,9 +145,12 @@ def test_the_identification_mission_is_safe_and_excites_every_axis():
 # ---------------------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_identify_writes_a_model_the_controller_can_load(known_log, tmp_path, capsys):
+def test_identify_writes_a_model_the_controller_can_load(tmp_path_factory, tmp_path, capsys):
+    # a 120 s log, not known_log's 240 s (known_fit fits that one): the surge inertia comes out
+    # 0.24 % off (-0.01 % at 240 s), the command's fit 2.3 s of CPU instead of 8.7
+    log = identification_logs.write(tmp_path_factory.mktemp("short") / "short.csv", seconds=120.0)
     out = tmp_path / "mine.yaml"
-    assert main(["identify", "--log", str(known_log), "--out", str(out), "--name", "mine"]) == 0
+    assert main(["identify", "--log", str(log), "--out", str(out), "--name", "mine"]) == 0
     printed = capsys.readouterr().out
     assert "thrust unknown" in printed and f"wrote {out}" in printed
     for axis in identification.AXES:
@@ -157,7 +165,9 @@ def test_identify_writes_a_model_the_controller_can_load(known_log, tmp_path, ca
 
 @pytest.mark.slow
 def test_a_killed_runs_torn_last_row_is_left_out_and_said(tmp_path, capsys):
-    log = identification_logs.write(tmp_path / "killed.csv", seconds=200.0, truncate=True)
+    # 120 s (200 before), as long a log as tests/test_cli_pipe.py identifies: the torn row is what
+    # is tested here, not the fit
+    log = identification_logs.write(tmp_path / "killed.csv", seconds=120.0, truncate=True)
     out = tmp_path / "m.yaml"
     assert main(["identify", "--log", str(log), "--out", str(out)]) == 0
     assert "its last row was torn" in capsys.readouterr().out and out.is_file()

@@ -21,6 +21,7 @@ from rovlib.core.errors import RovlibError
 from rovlib.control import missions
 from rovlib.control.vehicles import DryRunVehicle, Readings
 from rovlib.sim import recording
+from rovlib.studies import cache
 
 COMMANDS = ("yaw_command", "surge_command", "heave_command")
 
@@ -142,6 +143,7 @@ def test_deadline_monitor_counts_overruns_and_realtime_skips_late_ticks(monkeypa
     log = loop.run(missions.scenario("constant-surge", 0.2), 2.0, realtime=True)
     # each loop takes > 2 periods: the next tick is gone by then and is skipped, never queued
     assert log.summary["missed_ticks"] >= 4 and len(log) <= 6
+    assert log.summary["missed_ticks"] + len(log) == 11  # every tick of 2 s at 0.2 s, once
 
 
 @pytest.mark.slow
@@ -230,6 +232,7 @@ def test_bench_json_schema_and_accuracy_against_truth(tmp_path, capsys):
         assert r["surge_error_m_s"]["median"] < surge_limit, r["surge_error_m_s"]
         assert r["distance_error_m"]["median"] < 2e-5, r["distance_error_m"]
     assert result["ratio_median"] > 0
+    assert result["code"] == cache.code_version()  # the stamp make check-results reads
     assert main(["bench", "--frames", "2"]) == 2
 
 
