@@ -97,16 +97,19 @@ def test_imu_mono_is_valid_only_when_right_and_keeps_moving_while_it_converges(d
     log = distance_runs["imu"]
     assert log.summary["non_finite_commands"] == 0
     valid = log["vision_valid"] == 1
-    assert valid[1:].mean() > 0.8  # measured 0.94
+    assert valid[1:].mean() > 0.8  # measured 0.88 over the 16 s flight
     truth = log["surge_m_s"]
     mean_truth = np.r_[truth[0], 0.5 * (truth[1:] + truth[:-1])]
     error = np.abs(log["surge_raw_m_s"] - mean_truth)
     wrong = error > np.maximum(0.020, 0.10 * np.abs(mean_truth))
-    assert wrong[valid].sum() <= 0.05 * valid.sum()  # measured 0 of 170
+    exciting = np.array([s.startswith("exciting the scale") for s in log["status"]])
+    print(f"imu: velocity valid in {valid[1:].mean():.2f} of the loops, {wrong[valid].sum()} of "
+          f"the {valid.sum()} valid ones off; exciting in {exciting.mean():.2f}")
+    assert wrong[valid].sum() <= 0.05 * valid.sum()  # measured 0 of 70
     # while its scale converges the loop swings the surge (piloting.Excitation), never stopping
     # the vehicle in the safe state, which would keep the scale from ever converging
     assert log["safe"].sum() == 0
-    assert any(s.startswith("exciting the scale") for s in log["status"])
+    assert exciting.any()  # measured in 0.12 of the loops
     # at constant speed the distance is not observable (rovlib.methods.inertial): it says so
     # rather than report its prior, and the loop holds depth meanwhile, not following the 0.2 m
     # step: with no distance it cannot
