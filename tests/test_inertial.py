@@ -485,6 +485,8 @@ def test_without_the_gate_noise_drives_the_distance_up(consistency):
     gated, ungated = consistency["told, constant"], consistency["told, ungated"]
     anees, _, high = _anees(ungated)
     end = ungated["t"][ungated["t"] >= 2.0] >= MC_DURATION_S - 5.0
+    print(f"ungated: ANEES of ln D {anees[end].mean():.1f} over the last 5 s (upper bound "
+          f"{high:.2f}), ln D {ungated['l_err'][:, -1].mean():+.3f} on average at {MC_DURATION_S:g} s")
     assert anees[end].mean() > 2 * high
     assert ungated["l_err"][:, -1].mean() > 0.05  # D more than 5 % high, on average
     assert abs(gated["l_err"][:, -1].mean()) < 2 * gated["l_std"][:, -1].mean() / math.sqrt(
@@ -503,7 +505,7 @@ def test_told_the_datasheet_the_filter_is_conservative_and_its_valid_twists_righ
     tolerance = np.maximum(0.020, 0.10 * run["speed"])
     valid = (run["twist_bound"] <= tolerance)[:, late]
     wrong = (run["twist_err"] > tolerance)[:, late]
-    print(f"datasheet, swinging: valid {valid.mean():.0%}, wrong of valid "
-          f"{wrong[valid].mean():.1%}; sigma_D/D median {np.median(run['l_std'][:, late]):.3f}")
+    print(f"datasheet, swinging: ANEES of ln D {anees.mean():.2f}; valid {valid.mean():.0%}, wrong "
+          f"of valid {wrong[valid].mean():.1%}; sigma_D/D median {np.median(run['l_std'][:, late]):.3f}")
     assert valid.mean() > 0.4
     assert wrong[valid].sum() <= 0.05 * valid.sum()

@@ -39,10 +39,11 @@ class Excitation:
 
     Not the safe state. The safe state stops the surge; but that method sees its scale only while
     the camera accelerates (``rovlib.methods.inertial``), so with the vehicle stopped the scale
-    would converge only on the braking and the restarts, one at a time. Flown so (the safe state
-    in place of this behaviour; 60 s of constant surge at 0.2 m/s, seeds 0–2), the velocity was
-    valid in 12 % of the loops and the vehicle in the safe state in 21 %; with it, in 43 % and
-    0 %, none of them off by more than the tolerance. Instead: the surge command is the
+    would converge only on the braking and the restarts, one at a time. Flown so
+    (``benchmarks/imu_validity.py``: the safe state in place of this behaviour; 60 s of constant
+    surge at 0.2 m/s, seeds 0–2, 900 loops), the velocity was valid in 14.6 % of the loops and
+    the vehicle in the safe state in 19.7 %; with it, in 43.2 % and 0 %, 0.5 % of the valid
+    velocities off by more than the tolerance (3.1 % without). Instead: the surge command is the
     cruise command (the mean of the commands given while the velocity had been valid for
     ``cruise_time_constant_s`` or longer, exponentially over that time; 0 before any: a valid
     velocity comes first at low speed, where the controller is still pushing, and a mean over
@@ -52,7 +53,9 @@ class Excitation:
     the depth held on the pressure sensor, as the safe state's ``hold-depth`` does. For at most
     ``max_s`` at a time: then the safe state, as for any invalid velocity."""
 
-    swing_command: float = 0.2  # about ±0.25 m/s² on the simulated VideoRay (p90 measured)
+    # thruster units: |du/dt| 0.24 m/s² (p90) on the simulated VideoRay while exciting (the
+    # first 30 s of benchmarks/imu_validity.py's flights)
+    swing_command: float = 0.2
     # short, so that the speed swings little for the accelerations: the acceleration is set by
     # the swing's thrust, the speed's excursion by the thrust times the period
     swing_period_s: float = 2.0

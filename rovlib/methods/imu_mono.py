@@ -26,7 +26,8 @@ but wrong" the project scores every method by (docs/design.md, § Out of sample:
 σ² = tr of ``ScaleFilter.scaled_velocity_covariance``, the scale's share (|D v_unit| σ_D / D)
 and the front end's. With a consistent filter (rovlib.methods.inertial: Monte Carlo NEES) at
 most about 5 % of the valid velocities are then wrong. At rest any scale gives a good velocity,
-and it is valid; at 0.2 m/s and 0.4 m it needs σ_D / D below about 3.5 %. Before that the twist
+and it is valid; at 0.2 m/s and 0.4 m it needs σ_D / D below about 3.3 % (the front end's own
+assumed σ, 7.5 mm/s there, takes most of the 10 mm/s allowed). Before that the twist
 is not valid and ``converging`` is True (the features were tracked; only the scale is short):
 the loop then keeps the vehicle moving and swinging its speed (``rovlib.live.piloting.
 Excitation``), because a camera that stops — the safe state's surge 0 — would never let the
@@ -34,9 +35,11 @@ scale converge. A guard of the filter (D clamped, a step refused) is a fault, no
 so is a twist the filter refused as an outlier (its NIS above ``ScaleFilter.innovation_gate``)
 and one whose front end alone is too noisy for the tolerance (|v/D| beyond about 1 /s, where it
 fails: ``rovlib.methods.inertial.VISUAL_NOISE``): the twist is then invalid and ``converging``
-False. Flown in the simulator's closed loop (60 s constant surge at 0.2 m/s, seeds 0–2): the
-velocity valid in 43 % of the loops, none of them off by more than the tolerance against the
-truth over their interval; when the velocity was valid whatever the scale, 99.7 %, and 26 % off.
+False. Flown in the simulator's closed loop (``benchmarks/imu_validity.py``: 60 s of constant
+surge at 0.2 m/s, seeds 0–2, 900 loops; 95 % Wilson intervals): the velocity valid in 43.2 %
+[40.0, 46.5] of the loops, 0.5 % [0.1, 1.9] of those (2 of 389) off the truth over their interval
+by more than the tolerance; valid whatever the scale (the validity before this one), 100 % valid
+and 19.7 % [17.2, 22.4] off.
 """
 
 from __future__ import annotations

@@ -53,30 +53,29 @@ the Jacobian ∂u̇/∂ℓ = −ρ a, evaluated at the *measured* a. That is the
 monocular scale estimation: the noise ε of the accelerometer's velocity change A = ∫a dt over a
 frame interval is in the regressor −ρA and in the next innovation (−ρε) alike, so every interval
 moves ℓ by about ρ² P_ℓℓ ε²/S > 0 on average, and at constant speed, where A is all noise, D only
-drifts upwards while P_ℓℓ shrinks. Measured by Monte Carlo (tests/test_inertial.py, 16 flights
-told the simulated unit's noise): with that coupling always on, the average NEES of ℓ reached 27
-after 30 s of constant surge, D 18 % high on average; the earlier filter, on (v, D) with v/D as a
-non-linear measurement, reached 36 (D 47 % off, median, while it claimed 6.5 %) on closed-loop
-constant-surge trajectories. The cure is the one the earlier hover gate applied to motion: only a
+drifts upwards while P_ℓℓ shrinks. Measured by Monte Carlo (tests/test_inertial.py, 10 flights
+told the simulated unit's noise): with that coupling always on, the average NEES of ℓ is 11.7
+over the last 5 s of 20 s of constant surge (its 95 % upper bound 2.05), ℓ 0.21 high on average
+at the end. The cure is the one the earlier hover gate applied to motion: only a
 measured velocity change above its own noise informs the scale. Per frame interval and axis, A_i
 enters the coupling only when |A_i| > ``min_accel_snr`` σ_A, σ_A the filter's own model of that
 noise (the accelerometer and the AHRS below, over the interval); below it the interval changes u
 but not what the filter knows of ℓ. The drift that remains where the gate passes is at most
 ε²/A² of a kept interval: 1/16 at the gate with the noise model exact, less with the datasheet
-model (larger than the simulated unit's); with the noise model exact and the gate at 3σ instead
-of 4σ, the NEES of ℓ still grew to 3.3 in 60 s. The coupling of an interval, G = I − ρ A e_u e_ℓᵀ,
+model (larger than the simulated unit's). The coupling of an interval, G = I − ρ A e_u e_ℓᵀ,
 is applied to P once the interval closes (to first order what the per-sample Jacobian does).
 
-Consistency, against the truth (Monte Carlo over seeded flights, 95 % chi-square bounds; the
-tests): told the simulated unit's own noise, the average NEES of ℓ is 1.0–1.2 and within its
-bounds at 99 % of the frames, at constant speed, swinging the speed and turning while heaving.
-Told the datasheet noise (the default; the AHRS's 1° is twice the simulated 0.5°), 0.5 at
-constant speed and 0.7 swinging the speed, and in the rendered closed loop 0.2–0.6: σ_D covers
-the error with room to spare, and this margin is what the datasheet's AHRS costs. At constant
-speed σ_D / D stays at 10–16 %: the scale is not observable there. Swinging the speed (the
-loop's ``Excitation``, ``rovlib.live.piloting``) brings it to about 4 % in 10 s (the NIS of the
-update is under its 3 dof, 1–2.3: the mean velocity over an interval varies less than its end,
-which the update takes as its variance).
+Consistency, against the truth (tests/test_inertial.py: Monte Carlo over 10 seeded flights of
+20 s, 95 % chi-square bounds [0.32, 2.05]): told the simulated unit's own noise, the average NEES
+of ℓ is 1.03 at constant speed, 1.19 swinging the speed and 1.35 turning while heaving, within
+its bounds at 99, 99 and 100 % of the frames. Told the datasheet noise (the default; the AHRS's
+1° is twice the simulated 0.5°), 0.62 swinging the speed: σ_D covers the error with room to
+spare, and this margin is what the datasheet's AHRS costs. At constant speed the scale is hardly
+observable (told the unit's noise, σ_D / D 6.9 % median; 2.7 % swinging). Swinging the speed
+(the loop's ``Excitation``, ``rovlib.live.piloting``) with the datasheet model brings it to
+3.9 % (median from 10 s on). Told the unit's noise, the NIS of the update is under its 3 dof,
+2.3–2.4: the mean velocity over an interval varies less than its end, which the update takes as
+its variance.
 
 Assumptions and approximations: the bottom is flat and horizontal (the distance's random walk,
 ``distance_walk``, is the allowance for one that is not quite); the frame is taken at the time of
