@@ -5,10 +5,13 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from rovlib.live import loop, loop_settings, piloting
 from rovlib.studies import cache, campaigns, comparison_columns, experiments, verdicts
 from rovlib.methods.imu_mono import ImuMonoOdometry
+from rovlib.methods.mono import MonoOdometry
+from rovlib.vision import pipeline
 from rovlib.cli import main
 from rovlib.control import missions
 
@@ -86,17 +89,33 @@ def test_every_method_measures_and_controls_in_the_same_loop(distance_runs, meth
 
 
 @pytest.mark.slow
-def test_imu_mono_reports_no_distance_before_its_scale_converges(distance_runs):
-    # at constant speed the IMU method's D is not observable (rovlib.methods.inertial): it
-    # must say so rather than report its prior, and the loop holds depth meanwhile
+def test_imu_mono_is_valid_only_when_right_and_keeps_moving_while_it_converges(distance_runs):
+    # the IMU method's velocity is valid only once its scale is known well enough for it
+    # (rovlib.methods.imu_mono); at 0.1 m/s, where the tolerance is 20 mm/s, mostly. Scored
+    # against the simulator's truth over the interval the velocity spans (the mean of the true
+    # surge at its two ends): at most 5 % of the valid ones off by more than max(20 mm/s, 10 %)
     log = distance_runs["imu"]
     assert log.summary["non_finite_commands"] == 0
-    assert log["vision_valid"][1:].mean() > 0.85  # the velocity, scaled by the filter's D
+    valid = log["vision_valid"] == 1
+    assert valid[1:].mean() > 0.8  # measured 0.88 over the 16 s flight
+    truth = log["surge_m_s"]
+    mean_truth = np.r_[truth[0], 0.5 * (truth[1:] + truth[:-1])]
+    error = np.abs(log["surge_raw_m_s"] - mean_truth)
+    wrong = error > np.maximum(0.020, 0.10 * np.abs(mean_truth))
+    exciting = np.array([s.startswith("exciting the scale") for s in log["status"]])
+    print(f"imu: velocity valid in {valid[1:].mean():.2f} of the loops, {wrong[valid].sum()} of "
+          f"the {valid.sum()} valid ones off; exciting in {exciting.mean():.2f}")
+    assert wrong[valid].sum() <= 0.05 * valid.sum()  # measured 0 of 70
+    # while its scale converges the loop swings the surge (piloting.Excitation), never stopping
+    # the vehicle in the safe state, which would keep the scale from ever converging
+    assert log["safe"].sum() == 0
+    assert exciting.any()  # measured in 0.12 of the loops
+    # at constant speed the distance is not observable (rovlib.methods.inertial): it says so
+    # rather than report its prior, and the loop holds depth meanwhile, not following the 0.2 m
+    # step: with no distance it cannot
     assert log["distance_valid"].mean() < 0.2
-    holding = np.array([s.startswith("holding depth") for s in log["status"]])
-    assert holding.mean() > 0.5
+    assert np.mean(["holding depth" in s for s in log["status"]]) > 0.5
     assert np.all(np.isnan(log["distance_raw_m"][log["distance_valid"] == 0]))
-    # not following the 0.2 m step: with no distance it cannot
     assert log["distance_m"][log["t"] > STEP_S + 3].min() > 0.3
 
 
@@ -222,3 +241,44 @@ def test_the_command_prints_a_table_per_iae_and_what_the_tests_show(tmp_path, ca
     lines = out.read_text().splitlines()
     assert lines[0].split(",") == list(experiments.TABLE_COLUMNS)
     assert len(lines) == 1 + 2  # Table 5 is one flight: a row for each column
+
+
+class _UnitScale(MonoOdometry):
+    """The monocular front end with D = 1: its twist is v_unit, the IMU filter's measurement."""
+
+    def _scale(self, gray, unit_twist, valid):
+        return 1.0, True, "ok"
+
+    def _interval_scale(self, distance_m, ok):
+        return 1.0
+
+
+@pytest.mark.slow
+def test_the_imu_filters_visual_noise_covers_the_mono_front_end():
+    # the noise the scale filter assumes on v_unit (rovlib.methods.inertial.VISUAL_NOISE) against
+    # the front end's error on rendered frames: the rendered truth's mean twist over the
+    # interval over the rendered distance. Covered (mean NIS within the chi-square upper bound of
+    # 3 dof) without being many times too large (the filter would then waste its accelerations)
+    from rovlib.methods.inertial import ScaleFilter
+    from rovlib.sim import recording
+
+    camera = recording.build_camera(recording.Rig(), 3)
+    frames = list(recording.fly(missions.scenario("constant-surge", 0.2), 12.0, camera=camera,
+                                seed=3))
+    front = _UnitScale(camera.calibration, pipeline.DESCRIPTOR, 5.0)
+    model = ScaleFilter()
+    nis, along = [], []
+    for k, frame in enumerate(frames):
+        estimate = front.process(*frame.images)
+        if k < 5 or not estimate.valid:  # from rest and past the start (the ramp up)
+            continue
+        truth = recording.interval_twist(frames[k - 1], frame)[:3] / frame.distance_m
+        error = estimate.twist[:3] - truth
+        nis.append(float(error @ np.linalg.solve(model.visual_noise(truth), error)))
+        along.append(float(error @ truth) / float(truth @ truth))
+    nis = np.array(nis)
+    print(f"{nis.size} intervals: mean NIS {nis.mean():.2f} (3 if exact), along-track error "
+          f"{np.std(along):.1%} of |v_unit|")
+    assert nis.size >= 40
+    assert nis.mean() <= stats.chi2.ppf(0.975, 3 * nis.size) / nis.size
+    assert nis.mean() > 1.0
