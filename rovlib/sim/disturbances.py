@@ -120,6 +120,7 @@ class TetherDrag:
         self._rng = _rng(seed)
         self._x = np.zeros(2)
         self._r = np.array(params.attach_point)
+        self._r_t = tuple(float(v) for v in self._r)
 
     def length(self, eta) -> float:
         """Paid-out tether length L (m): distance from the deployment point plus slack."""
@@ -146,6 +147,27 @@ class TetherDrag:
                          r[1] * f_body[2] - r[2] * f_body[1],
                          r[2] * f_body[0] - r[0] * f_body[2],
                          r[0] * f_body[1] - r[1] * f_body[0]])
+
+    def _tau_terms(self, eta, v_ned: np.ndarray, R: np.ndarray) -> list:
+        """:meth:`tau` as a list, for the vehicle's integrator (``rovlib.sim.vehicle``): the same
+        operations in the same order, given the NED velocity through the water ``v_ned`` (an
+        array, R ν₁ minus the current) the integrator has already formed. The two norms are
+        ``np.linalg.norm``'s own sqrt(x·x) and the products with R stay NumPy's, so the numbers
+        are tau's to the last bit (docs/design.md, § Simulator speed)."""
+        p = self.params
+        offset = np.array((eta[0], eta[1], eta[2])) - self.anchor
+        L = math.sqrt(offset.dot(offset)) + p.slack
+        speed = math.sqrt(v_ned.dot(v_ned))
+        lin, quad_speed, gain = p.linear_per_m, p.quadratic_per_m * speed, -L
+        v0, v1, v2 = v_ned.tolist()
+        pull = L * p.random_std_per_m
+        x0, x1 = self._x.tolist()
+        force = np.array((gain * (lin * v0 + quad_speed * v0) + pull * x0,
+                          gain * (lin * v1 + quad_speed * v1) + pull * x1,
+                          gain * (lin * v2 + quad_speed * v2)))
+        f0, f1, f2 = R.T.dot(force).tolist()
+        r0, r1, r2 = self._r_t
+        return [f0, f1, f2, r1 * f2 - r2 * f1, r2 * f0 - r0 * f2, r0 * f1 - r1 * f0]
 
     def advance(self, dt: float) -> None:
         """Move the random pull on by dt seconds."""

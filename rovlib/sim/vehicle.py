@@ -73,7 +73,7 @@ import numpy as np
 
 from rovlib.control.allocation import BLUEROV2_HEAVY_THRUSTERS, VIDEORAY_PRO3_THRUSTERS, ThrusterLayout
 from rovlib.core.errors import RovlibError, as_finite, finite_array, require_positive
-from rovlib.core.kinematics import attitude_transform, rotation_matrix, skew
+from rovlib.core.kinematics import COS_THETA_MIN, attitude_transform, rotation_matrix, skew
 from rovlib.sim.disturbances import TetherDrag, WaterCurrent
 from rovlib.sim.thrusters import PropellerLag
 
@@ -98,6 +98,19 @@ def coriolis_from_mass(M: np.ndarray, nu: np.ndarray, linear_scale: float = 1.0)
     C[3:, :3] = Sa
     C[3:, 3:] = -skew(b)
     return C
+
+
+def _one_term_rows(block: np.ndarray):
+    """((column, coefficient) per row) of a matrix whose rows hold one non-zero at most (column
+    -1 for a zero row), else None. For such a row any BLAS kernel returns the one product
+    exactly, with +0 for a zero (``Vehicle._inner_loop_constants``)."""
+    rows = []
+    for row in block:
+        columns = np.flatnonzero(row)
+        if columns.size > 1:
+            return None
+        rows.append((int(columns[0]), float(row[columns[0]])) if columns.size else (-1, 0.0))
+    return tuple(rows)
 
 
 def _cross(a, b) -> np.ndarray:
@@ -386,7 +399,44 @@ class Vehicle:
         if tether is not None and not isinstance(tether, TetherDrag):
             raise RovlibError(f"tether must be TetherDrag or None, got {type(tether).__name__}")
         self.tether = tether
+        self._inner_loop_constants()
         self.reset(eta0, nu0, t0=t0)
+
+    def _inner_loop_constants(self) -> None:
+        """The numbers ``step``'s inner loop reads, taken once from the model's own.
+
+        The derivative there does the model terms' floating-point operations in their order, on
+        Python floats where NumPy's per-call cost exceeds the arithmetic (docs/design.md, §
+        Simulator speed). Every matrix-vector product with more than one non-zero term per row
+        stays the NumPy product it was, on the same blocks: the BLAS kernel behind it fuses
+        multiply-adds, so a written-out sum would differ in the last bit. The two products
+        written out are exact whatever the kernel: M_RB's upper-left block is m I and M_A is
+        diagonal (``VehicleParams`` builds them so), so each row holds one product, and the zero
+        terms only turn a -0 into +0 (``+ 0.0`` below does the same).
+        """
+        M_RB, M_A = self._M_RB, self._M_A
+        self._rb_m = tuple(float(M_RB[i, i]) for i in range(3))
+        self._rb_12, self._rb_21, self._rb_22 = M_RB[:3, 3:], M_RB[3:, :3], M_RB[3:, 3:]
+        # the other blocks of M_RB written out too where each row has one term at most (CG on
+        # a body axis, principal inertia: both parameter sets), else left to NumPy
+        rows = [_one_term_rows(block) for block in (self._rb_12, self._rb_21, self._rb_22)]
+        self._rb_rows = None if None in rows else tuple(rows)
+        self._a_diag = tuple(float(M_A[i, i]) for i in range(6))
+        W, B = self._W, self._B
+        xg, yg, zg = self._rg
+        xb, yb, zb = self._rb
+        # restoring()'s coefficients, as its expressions group them
+        self._g_coeff = (W - B, -(W - B), -(yg * W - yb * B), zg * W - zb * B,
+                         xg * W - xb * B, -(xg * W - xb * B), yg * W - yb * B)
+        self._d_lin_t = tuple(float(v) for v in self._d_lin)
+        self._d_quad_t = tuple(float(v) for v in self._d_quad)
+        layout = self.layout
+        self._n_max_t = tuple(float(v) for v in layout.n_max)
+        self._k_fwd = tuple(float(s.k_forward) for s in layout.thrusters)
+        self._k_rev = tuple(float(s.k_reverse) for s in layout.thrusters)
+        self._lagged_t = tuple(bool(v) for v in self._lag.lagged)
+        self._T_safe_t = tuple(float(v) for v in self._lag.T_safe)
+        self._any_lagless = not all(self._lagged_t)
 
     # -- state ------------------------------------------------------------------------------
     def reset(self, eta0=None, nu0=None, n0=None, *, t0: float = 0.0) -> None:
@@ -506,40 +556,134 @@ class Vehicle:
         vc = None if self.current is None else self.current.velocity()
         tether = self.tether
         if kind == "tau":
-            tau_in, commands = u, None
+            tau_in, target = u.tolist(), None
         else:
-            tau_in, commands = None, layout.check_commands(u)
-            lagless = layout.time_constants <= 0.0
-            if lagless.any():
-                self._n[lagless] = (commands * layout.n_max)[lagless]
-
-        def derivative(eta, nu, n):
-            tau = tau_in if commands is None else layout._tau(n)
-            R = rotation_matrix(eta[3], eta[4], eta[5])  # once for the tether and the dynamics
-            if tether is not None:
-                tau = tau + tether.tau(eta, nu, R, vc)
-            eta_dot, nu_dot = self._dynamics(eta, nu, tau, vc, None, R)
-            n_dot = np.zeros_like(n) if commands is None else self._lag.n_dot(n, commands)
-            return eta_dot, nu_dot, n_dot
-
-        eta, nu, n = self._eta, self._nu, self._n
-        k1 = derivative(eta, nu, n)
-        k2 = derivative(eta + 0.5 * dt * k1[0], nu + 0.5 * dt * k1[1], n + 0.5 * dt * k1[2])
-        k3 = derivative(eta + 0.5 * dt * k2[0], nu + 0.5 * dt * k2[1], n + 0.5 * dt * k2[2])
-        k4 = derivative(eta + dt * k3[0], nu + dt * k3[1], n + dt * k3[2])
-        new = [x + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-               for x, a, b, c, d in zip((eta, nu, n), k1, k2, k3, k4)]
-        if not all(np.all(np.isfinite(x)) for x in new):
+            if u.shape == (layout.count,):  # check_commands: u is finite already, clip it
+                commands = [min(max(x, -1.0), 1.0) for x in u.tolist()]
+            else:
+                commands = layout.check_commands(u).tolist()  # raises on the wrong length
+            if self._any_lagless:
+                lagless = layout.time_constants <= 0.0
+                self._n[lagless] = (np.array(commands) * layout.n_max)[lagless]
+            # the lag's n_cmd = u n_max (PropellerLag.n_dot), the same for the four stages
+            target = [c * m for c, m in zip(commands, self._n_max_t)]
+            tau_in = None
+        derivative = self._derivative
+        matrices = (np.empty((3, 3)), np.empty((3, 3)))
+        h = 0.5 * dt
+        eta, nu, n = self._eta.tolist(), self._nu.tolist(), self._n.tolist()
+        e1, v1, n1 = derivative(eta, nu, n, tau_in, target, vc, matrices)
+        e2, v2, n2 = derivative([x + h * k for x, k in zip(eta, e1)],
+                                [x + h * k for x, k in zip(nu, v1)],
+                                [x + h * k for x, k in zip(n, n1)], tau_in, target, vc, matrices)
+        e3, v3, n3 = derivative([x + h * k for x, k in zip(eta, e2)],
+                                [x + h * k for x, k in zip(nu, v2)],
+                                [x + h * k for x, k in zip(n, n2)], tau_in, target, vc, matrices)
+        e4, v4, n4 = derivative([x + dt * k for x, k in zip(eta, e3)],
+                                [x + dt * k for x, k in zip(nu, v3)],
+                                [x + dt * k for x, k in zip(n, n3)], tau_in, target, vc, matrices)
+        sixth = dt / 6.0
+        new = [[x + sixth * (((a + 2.0 * b) + 2.0 * c) + d) for x, a, b, c, d in zip(*parts)]
+               for parts in ((eta, e1, e2, e3, e4), (nu, v1, v2, v3, v4), (n, n1, n2, n3, n4))]
+        isfinite = math.isfinite
+        if not all(isfinite(x) for part in new for x in part):
             raise RovlibError(f"simulation diverged at t = {self.t:.3f} s; reduce dt "
                               f"(now {dt!r} s)")
-        self._eta, self._nu = new[0], new[1]
-        self._n = np.clip(new[2], -layout.n_max, layout.n_max)
+        self._eta, self._nu = np.array(new[0]), np.array(new[1])
+        # np.clip(n, -n_max, n_max) is min(max(n, -n_max), n_max) element by element
+        self._n = np.array([min(max(x, -m), m) for x, m in zip(new[2], self._n_max_t)])
         if self.current is not None:
             self.current.advance(dt)
         if tether is not None:
             tether.advance(dt)
         self.t += dt
         return self.eta, self.nu
+
+    def _derivative(self, eta: list, nu: list, n: list, tau_in, target, vc, matrices):
+        """(η̇, ν̇, ṅ) of ``step``'s RK4 as lists: ``_dynamics`` with the thrust, the tether and
+        the lag, operation for operation (see ``_inner_loop_constants``). ``tau_in`` is τ (a
+        list) or None for the thrusters' own; ``target`` the lag's n_cmd (a list) or None."""
+        cos, sin = math.cos, math.sin
+        phi, theta, psi = eta[3], eta[4], eta[5]
+        cf, sf = cos(phi), sin(phi)
+        ct, st = cos(theta), sin(theta)
+        cp, sp = cos(psi), sin(psi)
+        # rotation_matrix(φ, θ, ψ) and attitude_transform(φ, θ), as written there
+        R, T = matrices  # step's two 3 x 3 arrays, filled here (a nested np.array costs more)
+        R.reshape(9)[:] = (cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st,
+                           sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf,
+                           -st, ct * sf, ct * cf)
+        u, v, w, p, q, r = nu
+        state = np.array(nu)
+        linear, angular = state[:3], state[3:]  # as _dynamics's nu[:3], nu[3:]
+        velocity_ned = R.dot(linear)
+        if target is None:
+            tau = tau_in
+            n_dot = [0.0] * len(n)
+        else:
+            # allocation._thrust: n clipped to ±n_max, F = k n |n| (k forward or reverse)
+            thrust = []
+            for x, m, kf, kr in zip(n, self._n_max_t, self._k_fwd, self._k_rev):
+                x = min(max(x, -m), m)
+                thrust.append((kf if x >= 0.0 else kr) * x * abs(x))
+            tau = self.layout.allocation_matrix.dot(np.array(thrust)).tolist()
+            # PropellerLag.n_dot
+            n_dot = [(c - x) / T if lagged else 0.0
+                     for c, x, T, lagged in zip(target, n, self._T_safe_t, self._lagged_t)]
+        tether = self.tether
+        if tether is not None:
+            pull = tether._tau_terms(eta, velocity_ned if vc is None else velocity_ned - vc, R)
+            tau = [a + b for a, b in zip(tau, pull)]
+        ct_check = cos(theta)
+        if abs(ct_check) < COS_THETA_MIN:
+            attitude_transform(phi, theta)  # raises the singular-pitch RovlibError
+        tt = math.tan(theta)
+        T.reshape(9)[:] = (1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct_check, cf / ct_check)
+        eta_dot = velocity_ned.tolist() + T.dot(angular).tolist()
+        # restoring(η)
+        c0, c1, c2, c3, c4, c5, c6 = self._g_coeff
+        g = (c0 * st, c1 * ct * sf, c1 * ct * cf, c2 * ct * cf + c3 * ct * sf,
+             c3 * st + c4 * ct * cf, c5 * ct * sf - c6 * st)
+        # _coriolis_force(M_RB, ν): a = M11 ν1 + M12 ν2, b = M21 ν1 + M22 ν2
+        m0, m1, m2 = self._rb_m
+        if self._rb_rows is None:
+            a12 = self._rb_12.dot(angular).tolist()
+            b1, b2 = self._rb_21.dot(linear).tolist(), self._rb_22.dot(angular).tolist()
+        else:
+            rows12, rows21, rows22 = self._rb_rows
+            a12 = [0.0 if j < 0 else c * nu[3 + j] + 0.0 for j, c in rows12]
+            b1 = [0.0 if j < 0 else c * nu[j] + 0.0 for j, c in rows21]
+            b2 = [0.0 if j < 0 else c * nu[3 + j] + 0.0 for j, c in rows22]
+        a0, a1, a2 = (m0 * u + 0.0) + a12[0], (m1 * v + 0.0) + a12[1], (m2 * w + 0.0) + a12[2]
+        b0, b1, b2 = b1[0] + b2[0], b1[1] + b2[1], b1[2] + b2[2]
+        coriolis = (-(a1 * r - a2 * q), -(a2 * p - a0 * r), -(a0 * q - a1 * p),
+                    -(a1 * w - a2 * v) - (b1 * r - b2 * q),
+                    -(a2 * u - a0 * w) - (b2 * p - b0 * r),
+                    -(a0 * v - a1 * u) - (b0 * q - b1 * p))
+        forcing = [(x - y) - z for x, y, z in zip(tau, g, coriolis)]
+        d = self._a_diag
+        if vc is None:
+            ur, vr, wr = u, v, w
+        else:
+            c = R.T.dot(vc).tolist()  # ν_c,1 = Rᵀ v_c^n
+            ur, vr, wr = u - c[0], v - c[1], w - c[2]
+            # + M_A ν̇_c, ν̇_c,1 = -ω × ν_c,1 (a constant current): M_A is diagonal
+            rate = (-(q * c[2] - r * c[1]), -(r * c[0] - p * c[2]), -(p * c[1] - q * c[0]))
+            forcing = [forcing[0] + (d[0] * rate[0] + 0.0), forcing[1] + (d[1] * rate[1] + 0.0),
+                       forcing[2] + (d[2] * rate[2] + 0.0), forcing[3] + (d[3] * 0.0 + 0.0),
+                       forcing[4] + (d[4] * 0.0 + 0.0), forcing[5] + (d[5] * 0.0 + 0.0)]
+        # _coriolis_force(M_A, ν_r, munk) - D(ν_r) ν_r; ν_r,2 = ν_2
+        a0, a1, a2 = d[0] * ur + 0.0, d[1] * vr + 0.0, d[2] * wr + 0.0
+        b0, b1, b2 = d[3] * p + 0.0, d[4] * q + 0.0, d[5] * r + 0.0
+        s = -self._munk
+        added = (s * (a1 * r - a2 * q), s * (a2 * p - a0 * r), s * (a0 * q - a1 * p),
+                 s * (a1 * wr - a2 * vr) - (b1 * r - b2 * q),
+                 s * (a2 * ur - a0 * wr) - (b2 * p - b0 * r),
+                 s * (a0 * vr - a1 * ur) - (b0 * q - b1 * p))
+        relative = (ur, vr, wr, p, q, r)
+        forcing = [(f - c) - (dl + dq * abs(x)) * x for f, c, dl, dq, x in
+                   zip(forcing, added, self._d_lin_t, self._d_quad_t, relative)]
+        return eta_dot, self.M_inv.dot(np.array(forcing)).tolist(), n_dot
 
     def run(self, u, duration: float, dt: float | None = None,
             kind: str | None = None) -> Trajectory:
