@@ -291,6 +291,13 @@ class StereoCamera:
         R_nb = rotation_matrix(*eta[3:])
         return tuple((R_nb @ R_bc, eta[:3] + R_nb @ r_bc) for R_bc, r_bc in self._body_poses)
 
+    def optical_centres(self, eta) -> tuple[np.ndarray, np.ndarray]:
+        """(p_wl, p_wr): the optical centres of ``poses`` alone, without the rotations (the loop's
+        bottom check, every physics step). ``R @ r`` as ``R.dot(r)``: the same BLAS product."""
+        eta = finite_vector("eta", eta, 6)
+        R_nb = rotation_matrix(*eta[3:])
+        return tuple(eta[:3] + R_nb.dot(r_bc) for _, r_bc in self._body_poses)
+
     def twist(self, nu) -> CameraTwist:
         """The left camera's twist (``camera_twist`` with this rig's mount)."""
         return camera_twist(nu, self.mount)

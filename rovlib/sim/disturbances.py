@@ -148,10 +148,10 @@ class TetherDrag:
                          r[2] * f_body[0] - r[0] * f_body[2],
                          r[0] * f_body[1] - r[1] * f_body[0]])
 
-    def _tau_terms(self, eta, v_ned: np.ndarray, R: np.ndarray) -> list:
+    def _tau_terms(self, eta, v_ned: np.ndarray, R_T: np.ndarray) -> list:
         """:meth:`tau` as a list, for the vehicle's integrator (``rovlib.sim.vehicle``): the same
         operations in the same order, given the NED velocity through the water ``v_ned`` (an
-        array, R ν₁ minus the current) the integrator has already formed. The two norms are
+        array, R ν₁ minus the current) the integrator has already formed, and Rᵀ. The two norms are
         ``np.linalg.norm``'s own sqrt(x·x) and the products with R stay NumPy's, so the numbers
         are tau's to the last bit (docs/design.md, § Simulator speed)."""
         p = self.params
@@ -165,7 +165,7 @@ class TetherDrag:
         force = np.array((gain * (lin * v0 + quad_speed * v0) + pull * x0,
                           gain * (lin * v1 + quad_speed * v1) + pull * x1,
                           gain * (lin * v2 + quad_speed * v2)))
-        f0, f1, f2 = R.T.dot(force).tolist()
+        f0, f1, f2 = R_T.dot(force).tolist()
         r0, r1, r2 = self._r_t
         return [f0, f1, f2, r1 * f2 - r2 * f1, r2 * f0 - r0 * f2, r0 * f1 - r1 * f0]
 

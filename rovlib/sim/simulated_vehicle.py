@@ -115,8 +115,12 @@ class SimulatedVehicle:
         inelastic touch). A method that misjudges the distance bumps the bottom — counted in the
         summary — rather than ending the run."""
         eta = self.vehicle.eta
-        gaps = [float(self.camera.seabed.depth_at(p[0], p[1])) - p[2]
-                for _, p in self.camera.poses(eta)]
+        seabed = self.camera.seabed
+        if seabed.is_flat:  # depth_at is the depth everywhere: the same gaps, without its calls
+            depth = float(seabed.depth)
+            gaps = [depth - p[2] for p in self.camera.optical_centres(eta)]
+        else:
+            gaps = [float(seabed.depth_at(p[0], p[1])) - p[2] for _, p in self.camera.poses(eta)]
         lift = BOTTOM_CLEARANCE_M - min(gaps)
         if lift <= 0:
             return False

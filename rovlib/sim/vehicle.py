@@ -559,7 +559,7 @@ class Vehicle:
             tau_in, target = u.tolist(), None
         else:
             if u.shape == (layout.count,):  # check_commands: u is finite already, clip it
-                commands = [min(max(x, -1.0), 1.0) for x in u.tolist()]
+                commands = [-1.0 if x < -1.0 else 1.0 if x > 1.0 else x for x in u.tolist()]
             else:
                 commands = layout.check_commands(u).tolist()  # raises on the wrong length
             if self._any_lagless:
@@ -569,7 +569,8 @@ class Vehicle:
             target = [c * m for c, m in zip(commands, self._n_max_t)]
             tau_in = None
         derivative = self._derivative
-        matrices = (np.empty((3, 3)), np.empty((3, 3)))
+        R, T = np.empty((3, 3)), np.empty((3, 3))  # filled by each stage (cheaper than np.array)
+        matrices = (R, R.reshape(9), R.T, T, T.reshape(9))
         h = 0.5 * dt
         eta, nu, n = self._eta.tolist(), self._nu.tolist(), self._n.tolist()
         e1, v1, n1 = derivative(eta, nu, n, tau_in, target, vc, matrices)
@@ -590,8 +591,9 @@ class Vehicle:
             raise RovlibError(f"simulation diverged at t = {self.t:.3f} s; reduce dt "
                               f"(now {dt!r} s)")
         self._eta, self._nu = np.array(new[0]), np.array(new[1])
-        # np.clip(n, -n_max, n_max) is min(max(n, -n_max), n_max) element by element
-        self._n = np.array([min(max(x, -m), m) for x, m in zip(new[2], self._n_max_t)])
+        # np.clip(n, -n_max, n_max): max(n, -n_max), then min(., n_max), element by element
+        self._n = np.array([-m if x < -m else m if x > m else x
+                            for x, m in zip(new[2], self._n_max_t)])
         if self.current is not None:
             self.current.advance(dt)
         if tether is not None:
@@ -609,8 +611,8 @@ class Vehicle:
         ct, st = cos(theta), sin(theta)
         cp, sp = cos(psi), sin(psi)
         # rotation_matrix(φ, θ, ψ) and attitude_transform(φ, θ), as written there
-        R, T = matrices  # step's two 3 x 3 arrays, filled here (a nested np.array costs more)
-        R.reshape(9)[:] = (cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st,
+        R, R_flat, R_T, T, T_flat = matrices  # step's 3 x 3 arrays and views of them
+        R_flat[:] = (cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st,
                            sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf,
                            -st, ct * sf, ct * cf)
         u, v, w, p, q, r = nu
@@ -624,21 +626,21 @@ class Vehicle:
             # allocation._thrust: n clipped to ±n_max, F = k n |n| (k forward or reverse)
             thrust = []
             for x, m, kf, kr in zip(n, self._n_max_t, self._k_fwd, self._k_rev):
-                x = min(max(x, -m), m)
+                x = -m if x < -m else m if x > m else x  # np.clip's max(x, -m), then min
                 thrust.append((kf if x >= 0.0 else kr) * x * abs(x))
             tau = self.layout.allocation_matrix.dot(np.array(thrust)).tolist()
             # PropellerLag.n_dot
-            n_dot = [(c - x) / T if lagged else 0.0
-                     for c, x, T, lagged in zip(target, n, self._T_safe_t, self._lagged_t)]
+            n_dot = [(c - x) / lag if lagged else 0.0
+                     for c, x, lag, lagged in zip(target, n, self._T_safe_t, self._lagged_t)]
         tether = self.tether
         if tether is not None:
-            pull = tether._tau_terms(eta, velocity_ned if vc is None else velocity_ned - vc, R)
+            pull = tether._tau_terms(eta, velocity_ned if vc is None else velocity_ned - vc, R_T)
             tau = [a + b for a, b in zip(tau, pull)]
         ct_check = cos(theta)
         if abs(ct_check) < COS_THETA_MIN:
             attitude_transform(phi, theta)  # raises the singular-pitch RovlibError
         tt = math.tan(theta)
-        T.reshape(9)[:] = (1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct_check, cf / ct_check)
+        T_flat[:] = (1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct_check, cf / ct_check)
         eta_dot = velocity_ned.tolist() + T.dot(angular).tolist()
         # restoring(η)
         c0, c1, c2, c3, c4, c5, c6 = self._g_coeff
@@ -665,7 +667,7 @@ class Vehicle:
         if vc is None:
             ur, vr, wr = u, v, w
         else:
-            c = R.T.dot(vc).tolist()  # ν_c,1 = Rᵀ v_c^n
+            c = R_T.dot(vc).tolist()  # ν_c,1 = Rᵀ v_c^n
             ur, vr, wr = u - c[0], v - c[1], w - c[2]
             # + M_A ν̇_c, ν̇_c,1 = -ω × ν_c,1 (a constant current): M_A is diagonal
             rate = (-(q * c[2] - r * c[1]), -(r * c[0] - p * c[2]), -(p * c[1] - q * c[0]))
