@@ -298,6 +298,26 @@ def test_camera_twist_is_the_derivative_of_the_camera_pose():
     assert np.allclose(plain.v, [2.0, -1.0, 3.0])
 
 
+def test_optical_centres_are_the_poses_centres_a_baseline_apart(calibration, floor):
+    from rovlib.core.kinematics import rotation_matrix
+
+    mount = Mount(tilt_rad=0.3, left_position_m=(0.25, -0.06, 0.12))
+    camera = StereoCamera(calibration, floor, mount)
+    baseline = float(np.linalg.norm(calibration.T))
+    for eta in ([1.0, 2.0, 1.5, 0.1, -0.05, 0.7], [0.0, 0.0, 0.5, 0.0, 0.0, 0.0],
+                [-3.0, 1.0, 2.5, -0.3, 0.4, -2.0]):
+        eta = np.array(eta)
+        left, right = camera.optical_centres(eta)
+        # where the mount puts the left camera, and the calibration's baseline to the right one
+        assert np.allclose(left, eta[:3] + rotation_matrix(*eta[3:]) @ mount.position, atol=1e-12)
+        assert np.linalg.norm(right - left) == pytest.approx(baseline, abs=1e-12)
+        # the bottom check in the loop reads these instead of poses(): the very same numbers
+        (_, p_left), (_, p_right) = camera.poses(eta)
+        assert left.tobytes() == p_left.tobytes() and right.tobytes() == p_right.tobytes()
+    with pytest.raises(RovlibError, match="eta"):
+        camera.optical_centres([0.0, 0.0, np.nan, 0.0, 0.0, 0.0])
+
+
 def test_depth_map_and_distance_over_a_flat_floor(calibration, floor):
     c = calibration
     for tilt_deg in (0.0, 10.0, 25.0):

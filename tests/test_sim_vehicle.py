@@ -233,6 +233,10 @@ def test_bad_inputs_are_refused_by_name():
         vehicle.step([0, 0, float("nan"), 0, 0, 0])
     with pytest.raises(RovlibError, match="step input u"):
         vehicle.step([0, float("nan"), 0])
+    with pytest.raises(RovlibError, match="tau must have 6 values"):
+        vehicle.step(np.zeros(7), kind="tau")
+    with pytest.raises(RovlibError, match="thruster commands"):
+        vehicle.step(np.zeros(5), kind="commands")
     with pytest.raises(RovlibError, match="eta0"):
         Vehicle(eta0=[0, 0, float("nan"), 0, 0, 0])
     with pytest.raises(RovlibError, match="tau"):

@@ -556,6 +556,8 @@ class Vehicle:
         vc = None if self.current is None else self.current.velocity()
         tether = self.tether
         if kind == "tau":
+            if u.shape != (6,):  # given kind='tau' explicitly
+                raise RovlibError(f"tau must have 6 values, got shape {u.shape}")
             tau_in, target = u.tolist(), None
         else:
             if u.shape == (layout.count,):  # check_commands: u is finite already, clip it
