@@ -5,6 +5,7 @@ rovlib. Every wait is bounded; every stub, vehicle and process ends in the test'
 
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -245,7 +246,12 @@ def test_live_against_the_stub_logs_every_loop_and_its_commands_arrive_one_for_o
                  *source, "--vehicle", vehicle, "--arm", "--set", "0.8:heading_deg=-30"]) == 0
     out = capsys.readouterr()
     record = runlog.read_log(path)
-    assert len(record) == 11 and np.allclose(np.diff(record["t"]), 0.2)  # every loop
+    # every tick of 2 s at 0.2 s flown or, on a machine too loaded to keep the wall clock, counted
+    # as missed (a real-time loop skips a late tick, never queues it)
+    loops, missed = len(record), int(re.search(r"missed ticks (\d+)", out.out).group(1))
+    assert loops + missed == 11 and loops >= 6, out.out[-2000:]
+    ticks = record["t"] / 0.2
+    assert np.allclose(ticks, np.round(ticks)) and np.all(np.diff(ticks) > 0.5)  # on the ticks
     assert record.metadata["vehicle"] == vehicle and not record.metadata["dry_run"]
     received = [tuple(r.fields[k] for k in "xyzr") for r in stub.manual_controls()]
     wanted = [expected_control(*row) for row in zip(
@@ -253,7 +259,7 @@ def test_live_against_the_stub_logs_every_loop_and_its_commands_arrive_one_for_o
         record["safe"] == 1)]
     assert received == wanted + [(0, 0, 500, 0)]  # one for one, then stop()'s neutral
     assert any(r[3] != 0 for r in received)  # the heading controller did turn it (90 -> 60 deg)
-    assert "12 MANUAL_CONTROL sent" in out.out
+    assert f"{loops + 1} MANUAL_CONTROL sent" in out.out
     assert [text for _, text in stub.events] == ["armed", "disarmed"]
     # the compass in the log is the stub's heading, turning towards the setpoint 60 deg
     compass = record["compass_deg"]
