@@ -313,6 +313,42 @@ def test_the_stereo_search_narrows_to_the_last_bottom(windows, camera):
     assert hi - lo < 0.5 * (configured[1] - configured[0]), ((lo, hi), configured)
 
 
+def test_a_narrowed_range_a_few_px_wide_falls_back_to_the_configured_one(camera):
+    # d = b f / Z (written out): a bottom 1.8 m away is at ~48 px, below the configured 0.15-1.2 m
+    # range (63-637 px); its +-30 % in depth overlaps that range by a sliver of a few px at the
+    # near end, too narrow to hold a bottom's matches, so the configured range is searched
+    from types import SimpleNamespace
+    p = pipeline.VisionPipeline(camera.calibration, pipeline.DESCRIPTOR)
+    configured = p.disparity_range
+    bf = p.f * p.baseline
+    assert bf / 1.8 < configured[0] < bf * 1.3 / 1.8 + 4 and configured[0] >= 2
+    p._previous = SimpleNamespace(depth=np.full(100, 1.8))
+    assert p._search_range() == configured
+    assert p._near_last(np.full(100, bf / 1.8)) == configured  # the row search's, from guesses
+    # a bottom inside the range (0.5 m, 173 px) narrows it about its disparity
+    p._previous = SimpleNamespace(depth=np.full(100, 0.5))
+    for lo, hi in (p._search_range(), p._near_last(np.full(100, bf / 0.5))):
+        assert configured[0] <= lo < bf / 0.5 < hi <= configured[1]
+        assert hi - lo < 0.6 * bf / 0.5  # 1.3 - 1 / 1.3 = 0.53 of d, and 2 x 2 px of padding
+
+
+def test_lk_stereo_matches_beyond_the_configured_range_are_not_taken(camera):
+    # LK starts each stereo match at the guess clipped into the configured range and may converge
+    # outside it; such a match is rejected. The bottom is 0.45 m away, d = b f / Z = 192 px (written
+    # out); after a first frame with the whole range, the range is cut to end 6 px short of that
+    flight = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 2, camera=camera)
+    p = pipeline.VisionPipeline(camera.calibration,
+                                dataclasses.replace(pipeline.FAST, distance_range_m=(0.15, 1.2)))
+    p.process(*flight[0].images)
+    true_disparity = p.f * p.baseline / flight[1].distance_m
+    assert np.isfinite(p._klt.disparity).sum() > 50  # the guesses the LK search starts from
+    hi = int(true_disparity) - 6
+    p.disparity_range = (p.disparity_range[0], hi)
+    p.process(*flight[1].images)
+    found = p._klt.disparity[np.isfinite(p._klt.disparity)]
+    assert np.all((found >= p.disparity_range[0]) & (found <= hi)), (found.max(), hi)
+
+
 def test_lk_patch_correlation_is_the_correlation_coefficient_of_cv2():
     from rovlib.vision import tracking
     rng = np.random.default_rng(3)
