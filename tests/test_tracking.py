@@ -183,6 +183,25 @@ def test_detect_threshold_follows_the_corner_count():
     assert tracking.detect(image, np.empty((0, 2)), 24.0, found // 10, threshold=20)[1] == 20
 
 
+def test_a_fresh_pipeline_detects_its_first_corners_at_20_dn(camera, monkeypatch):
+    # FAST's first threshold is 20 DN, then it follows the corner count: a point 21 DN above its
+    # ring (cv2's test is strict: brighter by more than the threshold) is taken on the first
+    # frame, which a start at 21 DN would leave for later. The spy keeps what the pipeline asks.
+    image = recording.fly_window(missions.scenario("survey", 0.15), 0.0, 1, camera=camera)[0]
+    asked, detect = [], tracking.detect
+
+    def spy(small, occupied, cell, wanted, threshold, **kw):
+        asked.append(threshold)
+        return detect(small, occupied, cell, wanted, threshold, **kw)
+    monkeypatch.setattr(tracking, "detect", spy)
+    pipeline.VisionPipeline(camera.calibration, pipeline.FAST).process(*image.images)
+    assert asked[0] == 20
+    dot = np.full((40, 40), 100, np.uint8)
+    dot[20, 20] = 121
+    assert detect(dot, np.empty((0, 2)), 8.0, 10, 20)[0].tolist() == [[20.0, 20.0]]
+    assert len(detect(dot, np.empty((0, 2)), 8.0, 10, 21)[0]) == 0
+
+
 def test_lk_drops_points_that_land_within_half_a_window_of_the_border():
     first = texture()
     second = np.roll(first, 6, axis=0)  # the scene moves 6 px down
