@@ -2,6 +2,7 @@
 truth: the simulator's own dynamics (``rovlib.sim.vehicle.Vehicle``), the hand-tuned defaults,
 and closed-loop flights on a hull the controller was not tuned on."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -68,6 +69,19 @@ def test_derived_gains_on_the_videoray_are_its_hand_tuned_defaults():
     assert blue.heading_scaling[0] < defaults.heading_scaling[0] / 5
     assert rovlib_control.derived_gains(plant_model(BLUEROV2), 0.2, {"surge_ki": 0.3}) \
         .surge_ki == 0.3
+
+
+def test_derived_heading_ramp_is_nine_tenths_of_the_top_yaw_rate_at_most_50_deg_s():
+    # the vision follows about 10 deg between frames at 5 Hz: 50 deg/s, whatever the hull can do
+    # (the BlueROV2 Heavy turns at ~250 deg/s); below that 0.9 of the hull's top rate, the steady
+    # yaw rate where full forward thrust meets the damping: forward = linear r + quadratic r^2
+    assert rovlib_control.derived_gains(plant_model(BLUEROV2), 0.2).heading_ramp_deg_s == 50.0
+    yaw = plant_model(VIDEORAY_PRO3).yaw
+    slow = dataclasses.replace(yaw, forward=0.8 * yaw.forward, reverse=0.8 * yaw.reverse)
+    model = dataclasses.replace(plant_model(VIDEORAY_PRO3), yaw=slow)
+    top = math.radians(rovlib_control.derived_gains(model, 0.2).heading_ramp_deg_s / 0.9)
+    assert top < math.radians(50.0 / 0.9)
+    assert slow.linear * top + slow.quadratic * top ** 2 == pytest.approx(slow.forward, rel=1e-9)
 
 
 def _fly(hull, model, seconds=30.0):
