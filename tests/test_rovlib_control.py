@@ -147,6 +147,35 @@ def test_distance_reference_ramps_and_brakes_without_integrating():
         assert ctl2.distance.integral == 0.0
 
 
+def test_surge_ramp_integrates_only_once_the_reference_has_arrived():
+    # a 0 -> 0.2 m/s step at 0.05 m/s² with the vehicle held at rest: the reference moves
+    # 0.05 x 0.2 = 0.01 m/s a loop, so it arrives after 20 loops; meanwhile nothing is integrated
+    # (the ramp is chased, not wound up), then the held 0.2 m/s error is, by the rectangle rule
+    ctl = rovlib_control.RovlibController(0.2, {"surge_ramp_m_s2": 0.05})
+    ctl.surge_command(0.0, 0.0)
+    references = []
+    for _ in range(20):
+        ctl.surge_command(0.2, 0.0)
+        references.append(ctl._surge_reference)
+        assert ctl.surge.integral == 0.0
+    assert references == pytest.approx(0.01 * np.arange(1, 21))
+    for k in range(1, 4):
+        ctl.surge_command(0.2, 0.0)
+        assert ctl.surge.integral == pytest.approx(0.2 * 0.2 * k)
+
+
+def test_a_missing_yaw_demand_turns_no_thruster_differentially():
+    # no yaw demand (None, NaN, inf) is no yaw: the VideoRay's port and starboard thrusters (the
+    # first two, at -l and +l on the same forward axis) then push alike, so no torque about z
+    from rovlib.control.allocation import VIDEORAY_PRO3_THRUSTERS as layout
+    assert [t.name for t in layout.thrusters[:2]] == ["port", "starboard"]
+    for yaw in (None, math.nan, math.inf):
+        port, starboard, _ = rovlib_control.mix(layout, 0.3, yaw, 0.1)
+        assert port == starboard and port > 0
+    port, starboard, _ = rovlib_control.mix(layout, 0.3, 0.2, 0.1)  # and a real one does turn
+    assert port != starboard
+
+
 def test_the_least_iae_of_a_step_is_the_triangle_a_rate_limited_chase_leaves():
     from rovlib.control.missions import Scenario
 
