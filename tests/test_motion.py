@@ -125,6 +125,41 @@ def test_speed_std_is_the_spread_of_the_solved_speed_under_image_noise(floor_poi
     assert motion.solve_velocity(s1, s2, points[:, 2], 0.2, after[:, 2]).speed_std < 0.05 * spread
 
 
+@pytest.mark.slow
+def test_a_condition_of_exactly_the_limit_is_not_above_it():
+    # MAX_CONDITION (1e4) refuses points whose column-scaled condition is above it. Points near a
+    # line, pulled off it by t, cross 1e4 as t grows; bisecting on t finds, for some draws, a t
+    # where numpy's own cond of the column-scaled eq. (13) matrix is 1e4 to the last bit.
+    def draw(seed):
+        rng = np.random.default_rng(seed)
+        base, Z = rng.uniform(-0.3, 0.3, (12, 2)), rng.uniform(0.8, 1.2, 12)
+
+        def points(t):
+            s = np.column_stack([base[:, 0], 0.5 * base[:, 0] + t * base[:, 1]])
+            return s, 1.0 + t * (Z - 1.0)
+        return points
+
+    def condition(points, t):
+        s, Z = points(t)
+        L = motion.interaction_matrix(s[:, 0], s[:, 1], Z)
+        return np.linalg.cond(L / np.linalg.norm(L, axis=0))
+
+    for seed in range(2000):  # here the 458th draw (seed 457)
+        points, lo, hi = draw(seed), 1e-6, 1.0
+        while (mid := 0.5 * (lo + hi)) not in (lo, hi) and (c := condition(points, mid)) != 1e4:
+            lo, hi = (mid, hi) if c > 1e4 else (lo, mid)
+        if mid not in (lo, hi):
+            break
+    else:
+        pytest.skip("no draw has a condition of exactly 1e4 on this platform's LAPACK")
+    s, Z = points(mid)
+    at = motion.solve_velocity(s, s + 0.001, Z, 0.2, jacobian="current", robust=False)
+    assert at.condition == 1e4 and at.valid, at.reason
+    s, Z = points(lo)  # just above the limit
+    above = motion.solve_velocity(s, s + 0.001, Z, 0.2, jacobian="current", robust=False)
+    assert above.condition > 1e4 and above.reason.startswith("ill-conditioned points")
+
+
 def test_degenerate_input_is_flagged_never_nan():
     s = np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2], [0.3, 0.3]])  # collinear
     estimate = motion.solve_velocity(s, s + 0.01, np.full(4, 0.4), 0.2, np.full(4, 0.4))
