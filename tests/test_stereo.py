@@ -613,3 +613,19 @@ def test_benchmark_reports_every_method(tmp_path):
             assert f"{method} {search}" in result["time_ms"]
             assert result["rendered"][f"{method} {search}"]["within_0.5px"] >= 0.95
         assert result["middlebury_half"]["methods"][method]["within_1px"] > 0.8
+
+
+def test_a_per_point_range_of_two_disparities_is_border_three_are_searched():
+    # ``border`` (module docstring): fewer than 3 disparities to search leave no best with two
+    # neighbours for the parabola. Per-point ranges are not held to the 2 px span a single
+    # range is; the right image is the left one moved 20 px left (true disparity 20)
+    rng = np.random.default_rng(4)
+    noise = rng.uniform(0, 255, (120, 200)).astype(np.float32)
+    left = cv2.normalize(cv2.GaussianBlur(noise, (0, 0), 2.0), None, 0, 255,
+                         cv2.NORM_MINMAX).astype(np.uint8)
+    right = np.roll(left, -20, axis=1)
+    points = np.array([[100.0, 60.0], [120.0, 50.0], [140.0, 70.0]])
+    two = stereo.match(left, right, points, disparity_range=np.tile([20.0, 21.0], (3, 1)))
+    assert two.reason_names == ["border"] * 3 and np.isnan(two.disparity).all()
+    three = stereo.match(left, right, points, disparity_range=np.tile([19.0, 21.0], (3, 1)))
+    assert three.valid.all() and np.abs(three.disparity - 20.0).max() < 0.2
