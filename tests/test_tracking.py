@@ -202,6 +202,23 @@ def test_a_fresh_pipeline_detects_its_first_corners_at_20_dn(camera, monkeypatch
     assert len(detect(dot, np.empty((0, 2)), 8.0, 10, 21)[0]) == 0
 
 
+def test_lk_patch_correlation_is_the_correlation_coefficient_of_cv2():
+    rng = np.random.default_rng(3)
+    first = cv2.GaussianBlur(rng.integers(0, 256, (80, 90), dtype=np.uint8), (5, 5), 1.5)
+    second = rng.integers(0, 256, (80, 90), dtype=np.uint8)
+    a = np.array([[20.0, 30.0], [50.0, 40.0], [60.0, 25.0]], np.float32)
+    b = np.array([[25.0, 33.0], [44.0, 51.0], [30.0, 30.0]], np.float32)
+    found = tracking.patch_ncc(first, second, a, b, 15)
+    for (xa, ya), (xb, yb), score in zip(a.astype(int), b.astype(int), found):
+        reference = cv2.matchTemplate(second[yb - 7:yb + 8, xb - 7:xb + 8].astype(np.float32),
+                                      first[ya - 7:ya + 8, xa - 7:xa + 8].astype(np.float32),
+                                      cv2.TM_CCOEFF_NORMED)[0, 0]
+        assert score == pytest.approx(reference, abs=1e-4)
+    assert tracking.patch_ncc(first, first, a, a, 15) == pytest.approx(1.0, abs=1e-5)
+    flat = np.full_like(first, 120)
+    assert (tracking.patch_ncc(flat, first, a, a, 15) == 0).all()  # no contrast: no match
+
+
 def test_lk_drops_points_that_land_within_half_a_window_of_the_border():
     first = texture()
     second = np.roll(first, 6, axis=0)  # the scene moves 6 px down
