@@ -502,6 +502,18 @@ def test_odometry_with_the_gyro_of_imu_csv(tmp_path, capsys):
     assert "--imu is for --config fast-gyro" in capsys.readouterr().err
 
 
+def test_the_gyro_noise_over_a_frame_interval_is_the_simulated_units():
+    # fast-gyro's prior on the rotation: the noise of a 0.2 s mean of the gyro. Measured on the
+    # simulated MEMS unit (100 Hz, at rest, no bias or walk): the std of 600 interval means
+    from rovlib.sim.sensors import InertialUnit
+    unit = InertialUnit(rate_hz=100.0, gyro_bias_std=0.0, gyro_bias_walk=0.0, seed=4)
+    rest = np.zeros(6)
+    rates = np.array([unit.read(k * unit.period, rest, rest, rest).angular_rate
+                      for k in range(600 * 20)])
+    means = rates.reshape(600, 20, 3).mean(axis=1)
+    assert means.std() == pytest.approx(pipeline.GYRO_NOISE_STD_RAD_S, rel=0.1)
+
+
 def test_interval_gyro_is_the_mean_body_rate_turned_into_the_camera():
     # 100 Hz samples of a body rate (0.1, -0.2, 0.3) rad/s; the camera tilted 30° forward
     t = np.arange(0, 1.0, 0.01)
