@@ -446,6 +446,21 @@ def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
 
 
 @pytest.mark.slow
+def test_the_plane_fills_depth_within_a_configured_range_too(camera):
+    # 0.2 m over the flat pool floor the right camera sees under half of the left image; the
+    # points it does not see take their depth from the disparity plane, which lies at b f / Z =
+    # 431 px (written out), inside the configured 0.15-1.2 m (63-637 px): all of them are filled
+    flight = recording.fly_window(missions.envelope(0.2, 0.2), 5.0, 3, camera=camera)
+    p = pipeline.VisionPipeline(camera.calibration,
+                                dataclasses.replace(pipeline.FAST, distance_range_m=(0.15, 1.2)))
+    for frame in flight:
+        estimate = p.process(*frame.images)
+    assert p.disparity_range[0] < p.f * p.baseline / flight[-1].distance_m < p.disparity_range[1]
+    assert estimate.valid and estimate.n_stereo < 0.5 * estimate.n_features
+    assert len(p._previous.depth) == estimate.n_features  # every point has a depth
+
+
+@pytest.mark.slow
 def test_fast_calls_a_speed_it_cannot_pin_down_invalid_not_wrong():
     # At 0.2 m over rocks at 0.3 m/s the right camera sees a strip of the left image and few
     # points agree; without the test of the twist's own standard error (motion.speed_std) some
