@@ -529,6 +529,31 @@ def test_the_gyro_noise_over_a_frame_interval_is_the_simulated_units():
     assert means.std() == pytest.approx(pipeline.GYRO_NOISE_STD_RAD_S, rel=0.1)
 
 
+@pytest.mark.slow
+def test_the_image_shift_rescue_scales_by_depth_and_its_spread_follows(camera):
+    # fast-gyro's rescue (``_shift_twist``) over the pool floor 0.45 m away at 0.2 m/s, the gyro
+    # reading 0 (the true rates are ~0.01 rad/s): v = -shift Z / (f dt) against the rendered
+    # truth, and its standard error the shift's carried the same way, SHIFT_STD_PX Z / (f dt)
+    # at half resolution (f / 2)
+    flight = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 4, camera=camera)
+    truth = recording.truth_rows(flight)
+    vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST_GYRO)
+    last, checked = None, 0
+    for k, frame in enumerate(flight):
+        before = vision._klt
+        estimate = vision.process(*frame.images, gyro=np.zeros(3) if k else None)
+        if last is not None and before.twist is not None:
+            depth = 0.5 * (last.distance_m + estimate.distance_m)
+            twist, covariance = vision._shift_twist(before, vision._klt.small, depth)
+            error = vision.R1.T @ twist[:3] - [truth[k - 1][c] for c in "uvw"]
+            assert np.abs(error).max() < 0.005, error  # of 0.2 m/s
+            expected = pipeline.SHIFT_STD_PX * depth / (vision.f / 2 * vision.dt)
+            assert np.sqrt(np.diag(covariance)[:2]) == pytest.approx([expected] * 2, rel=1e-9)
+            checked += 1
+        last = estimate
+    assert checked == 2
+
+
 def test_interval_gyro_is_the_mean_body_rate_turned_into_the_camera():
     # 100 Hz samples of a body rate (0.1, -0.2, 0.3) rad/s; the camera tilted 30° forward
     t = np.arange(0, 1.0, 0.01)
