@@ -414,6 +414,20 @@ def test_fast_follows_a_right_camera_that_fires_late():
     assert not all(e.valid and s < 5 for e, s in zip(estimates[1:], surge))
 
 
+@pytest.mark.slow
+def test_the_row_search_under_a_late_right_camera_keeps_the_distance():
+    # the right frame 10 ms late at 0.2 m/s, 1 m up: the bottom is ~1.6 rows lower in it, and
+    # the first frame's row search moves the right image back onto the left one's rows only. At
+    # b f / Z = 86 px (written out) one px of disparity is 1.2 % of the distance; the pool floor's
+    # is measured to 0.08 %
+    camera = recording.build_camera(recording.Rig(condition="skew-10ms"))
+    frame = recording.fly_window(missions.envelope(1.0, 0.2), 5.0, 1, camera=camera)[0]
+    vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    estimate = vision.process(*frame.images)
+    assert abs(vision._klt.row_offset) > 1.0  # the warp is used
+    assert estimate.distance_m == pytest.approx(frame.distance_m, rel=0.003)
+
+
 def test_phase_correlation_finds_a_known_row_shift(camera):
     frame = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 1, camera=camera)[0]
     vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
