@@ -313,22 +313,40 @@ def test_the_stereo_search_narrows_to_the_last_bottom(windows, camera):
     assert hi - lo < 0.5 * (configured[1] - configured[0]), ((lo, hi), configured)
 
 
-def test_lk_patch_correlation_is_the_correlation_coefficient_of_cv2():
-    from rovlib.vision import tracking
-    rng = np.random.default_rng(3)
-    first = cv2.GaussianBlur(rng.integers(0, 256, (80, 90), dtype=np.uint8), (5, 5), 1.5)
-    second = rng.integers(0, 256, (80, 90), dtype=np.uint8)
-    a = np.array([[20.0, 30.0], [50.0, 40.0], [60.0, 25.0]], np.float32)
-    b = np.array([[25.0, 33.0], [44.0, 51.0], [30.0, 30.0]], np.float32)
-    found = tracking.patch_ncc(first, second, a, b, 15)
-    for (xa, ya), (xb, yb), score in zip(a.astype(int), b.astype(int), found):
-        reference = cv2.matchTemplate(second[yb - 7:yb + 8, xb - 7:xb + 8].astype(np.float32),
-                                      first[ya - 7:ya + 8, xa - 7:xa + 8].astype(np.float32),
-                                      cv2.TM_CCOEFF_NORMED)[0, 0]
-        assert score == pytest.approx(reference, abs=1e-4)
-    assert tracking.patch_ncc(first, first, a, a, 15) == pytest.approx(1.0, abs=1e-5)
-    flat = np.full_like(first, 120)
-    assert (tracking.patch_ncc(flat, first, a, a, 15) == 0).all()  # no contrast: no match
+def test_a_narrowed_range_a_few_px_wide_falls_back_to_the_configured_one(camera):
+    # d = b f / Z (written out): a bottom 1.8 m away is at ~48 px, below the configured 0.15-1.2 m
+    # range (63-637 px); its +-30 % in depth overlaps that range by a sliver of a few px at the
+    # near end, too narrow to hold a bottom's matches, so the configured range is searched
+    from types import SimpleNamespace
+    p = pipeline.VisionPipeline(camera.calibration, pipeline.DESCRIPTOR)
+    configured = p.disparity_range
+    bf = p.f * p.baseline
+    assert bf / 1.8 < configured[0] < bf * 1.3 / 1.8 + 4 and configured[0] >= 2
+    p._previous = SimpleNamespace(depth=np.full(100, 1.8))
+    assert p._search_range() == configured
+    assert p._near_last(np.full(100, bf / 1.8)) == configured  # the row search's, from guesses
+    # a bottom inside the range (0.5 m, 173 px) narrows it about its disparity
+    p._previous = SimpleNamespace(depth=np.full(100, 0.5))
+    for lo, hi in (p._search_range(), p._near_last(np.full(100, bf / 0.5))):
+        assert configured[0] <= lo < bf / 0.5 < hi <= configured[1]
+        assert hi - lo < 0.6 * bf / 0.5  # 1.3 - 1 / 1.3 = 0.53 of d, and 2 x 2 px of padding
+
+
+def test_lk_stereo_matches_beyond_the_configured_range_are_not_taken(camera):
+    # LK starts each stereo match at the guess clipped into the configured range and may converge
+    # outside it; such a match is rejected. The bottom is 0.45 m away, d = b f / Z = 192 px (written
+    # out); after a first frame with the whole range, the range is cut to end 6 px short of that
+    flight = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 2, camera=camera)
+    p = pipeline.VisionPipeline(camera.calibration,
+                                dataclasses.replace(pipeline.FAST, distance_range_m=(0.15, 1.2)))
+    p.process(*flight[0].images)
+    true_disparity = p.f * p.baseline / flight[1].distance_m
+    assert np.isfinite(p._klt.disparity).sum() > 50  # the guesses the LK search starts from
+    hi = int(true_disparity) - 6
+    p.disparity_range = (p.disparity_range[0], hi)
+    p.process(*flight[1].images)
+    found = p._klt.disparity[np.isfinite(p._klt.disparity)]
+    assert np.all((found >= p.disparity_range[0]) & (found <= hi)), (found.max(), hi)
 
 
 @pytest.mark.slow
@@ -396,6 +414,20 @@ def test_fast_follows_a_right_camera_that_fires_late():
     assert not all(e.valid and s < 5 for e, s in zip(estimates[1:], surge))
 
 
+@pytest.mark.slow
+def test_the_row_search_under_a_late_right_camera_keeps_the_distance():
+    # the right frame 10 ms late at 0.2 m/s, 1 m up: the bottom is ~1.6 rows lower in it, and
+    # the first frame's row search moves the right image back onto the left one's rows only. At
+    # b f / Z = 86 px (written out) one px of disparity is 1.2 % of the distance; the pool floor's
+    # is measured to 0.08 %
+    camera = recording.build_camera(recording.Rig(condition="skew-10ms"))
+    frame = recording.fly_window(missions.envelope(1.0, 0.2), 5.0, 1, camera=camera)[0]
+    vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
+    estimate = vision.process(*frame.images)
+    assert abs(vision._klt.row_offset) > 1.0  # the warp is used
+    assert estimate.distance_m == pytest.approx(frame.distance_m, rel=0.003)
+
+
 def test_phase_correlation_finds_a_known_row_shift(camera):
     frame = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 1, camera=camera)[0]
     vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST)
@@ -425,6 +457,22 @@ def test_fast_takes_depth_from_the_plane_only_over_a_flat_bottom():
     flat = rect @ plane[:2] + plane[2] + rng.normal(0, 0.05, 60)  # the pool floor: ~0.05 px
     assert pipeline.VisionPipeline._flat(plane, rect, flat)
     assert not pipeline.VisionPipeline._flat(plane, rect, flat + rng.normal(0, 0.7, 60))
+
+
+@pytest.mark.slow
+def test_the_plane_fills_depth_within_a_configured_range_too():
+    # 0.2 m over the flat pool floor the right camera sees under half of the left image; the
+    # points it does not see take their depth from the disparity plane, which lies at b f / Z =
+    # 431 px (written out), inside the configured 0.15-1.2 m (63-637 px): all of them are filled
+    camera = recording.build_camera()
+    flight = recording.fly_window(missions.envelope(0.2, 0.2), 5.0, 3, camera=camera)
+    p = pipeline.VisionPipeline(camera.calibration,
+                                dataclasses.replace(pipeline.FAST, distance_range_m=(0.15, 1.2)))
+    for frame in flight:
+        estimate = p.process(*frame.images)
+    assert p.disparity_range[0] < p.f * p.baseline / flight[-1].distance_m < p.disparity_range[1]
+    assert estimate.valid and estimate.n_stereo < 0.5 * estimate.n_features
+    assert len(p._previous.depth) == estimate.n_features  # every point has a depth
 
 
 @pytest.mark.slow
@@ -482,6 +530,44 @@ def test_odometry_with_the_gyro_of_imu_csv(tmp_path, capsys):
         assert message in capsys.readouterr().err
     assert main(common + ["--out", str(tmp_path / "x.csv"), "--imu", str(folder / "imu.csv")]) == 2
     assert "--imu is for --config fast-gyro" in capsys.readouterr().err
+
+
+def test_the_gyro_noise_over_a_frame_interval_is_the_simulated_units():
+    # fast-gyro's prior on the rotation: the noise of a 0.2 s mean of the gyro. Measured on the
+    # simulated MEMS unit (100 Hz, at rest, no bias or walk): the std of 600 interval means
+    from rovlib.sim.sensors import InertialUnit
+    unit = InertialUnit(rate_hz=100.0, gyro_bias_std=0.0, gyro_bias_walk=0.0, seed=4)
+    rest = np.zeros(6)
+    rates = np.array([unit.read(k * unit.period, rest, rest, rest).angular_rate
+                      for k in range(600 * 20)])
+    means = rates.reshape(600, 20, 3).mean(axis=1)
+    assert means.std() == pytest.approx(pipeline.GYRO_NOISE_STD_RAD_S, rel=0.1)
+
+
+@pytest.mark.slow
+def test_the_image_shift_rescue_scales_by_depth_and_its_spread_follows():
+    # fast-gyro's rescue (``_shift_twist``) over the pool floor 0.45 m away at 0.2 m/s, the gyro
+    # reading 0 (the true rates are ~0.01 rad/s): v = -shift Z / (f dt) against the rendered
+    # truth (1-5 mm/s off, measured), and its standard error the shift's carried the same way,
+    # SHIFT_STD_PX Z / (f dt) at half resolution (f / 2)
+    camera = recording.build_camera()
+    flight = recording.fly_window(missions.envelope(0.45, 0.2), 5.0, 4, camera=camera)
+    truth = recording.truth_rows(flight)
+    vision = pipeline.VisionPipeline(camera.calibration, pipeline.FAST_GYRO)
+    last, checked = None, 0
+    for k, frame in enumerate(flight):
+        before = vision._klt
+        estimate = vision.process(*frame.images, gyro=np.zeros(3) if k else None)
+        if last is not None and before.twist is not None:
+            depth = 0.5 * (last.distance_m + estimate.distance_m)
+            twist, covariance = vision._shift_twist(before, vision._klt.small, depth)
+            error = vision.R1.T @ twist[:3] - [truth[k - 1][c] for c in "uvw"]
+            assert np.abs(error).max() < 0.01, error  # of 0.2 m/s
+            expected = pipeline.SHIFT_STD_PX * depth / (vision.f / 2 * vision.dt)
+            assert np.sqrt(np.diag(covariance)[:2]) == pytest.approx([expected] * 2, rel=1e-9)
+            checked += 1
+        last = estimate
+    assert checked == 2
 
 
 def test_interval_gyro_is_the_mean_body_rate_turned_into_the_camera():
