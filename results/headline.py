@@ -163,8 +163,11 @@ def closed_loop_markdown(folder: Path) -> str:
 
 def markdown(folder: Path = HERE) -> str:
     """The README's block as the results files give it now."""
-    test = json.loads((folder / "outofsample_test.json").read_text())
-    bench = json.loads((folder / "bench_peer_survey.json").read_text())
+    from rovlib.studies import stamps
+
+    # each file's cells without its code stamp (rovlib.studies.stamps)
+    test = stamps.unstamp(json.loads((folder / "outofsample_test.json").read_text()))
+    bench = stamps.unstamp(json.loads((folder / "bench_peer_survey.json").read_text()))
     return "\n\n".join([outofsample_markdown(test), loop_markdown(bench),
                         closed_loop_markdown(folder)])
 

@@ -6,7 +6,8 @@ result cache (``cache``), the operating envelope (``envelope``), the
 out-of-sample study (``outofsample``), the feature detector comparison (``feature_comparison``,
 §2.1–2.2), controller tuning in simulation (``tuning``), the loop's benchmark (``bench``), the
 notebooks' first cell (``notebook``), the notebooks' watched runs (``notebook_runner``) and the
-checks of the committed figures and results (``figures_check``, ``results_check``).
+checks of the committed figures and results (``figures_check``, ``results_check``, and the
+stamps the results' producers write for it, ``stamps``).
 
 May import: anything of rovlib but cli.
 """

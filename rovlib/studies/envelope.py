@@ -4,7 +4,11 @@ rendered frames.
 
     python -m rovlib.studies.envelope [--frames N] [--conditions pool,relief] [--distances 0.2,0.45]
                               [--speeds 0.1,0.2,0.3] [--yaw] [--no-peer] [--json out.json]
-                              [--figure out.png]
+                              [--figure out.png] [--markdown out.md]
+
+``--json`` writes ``{"code": VERSION, cell name: {method: metrics}, ...}`` and ``--markdown``
+names the same code version (``rovlib.studies.stamps``: what ``make check-results`` reads);
+``published`` and ``--previous`` read the cells without it.
 
 A cell (``Spec``) is a simulated condition (``rovlib.sim.conditions``: ``pool``, ``relief``,
 ``turbid`` ...) flown at one distance and forward speed, as the ``envelope`` scenario (heading 0°)
@@ -59,7 +63,7 @@ import numpy as np
 
 from rovlib.core import config
 from rovlib.methods import orbslam3
-from rovlib.studies import cache
+from rovlib.studies import cache, stamps
 from rovlib.vision import pipeline
 from rovlib.core.errors import RovlibError
 from rovlib.sim import conditions as sim_conditions
@@ -372,7 +376,7 @@ def published() -> dict:
     notebook 08's text quotes, checked against it at any size."""
     path = TOP / "results" / "envelope.json"
     try:
-        return json.loads(path.read_text())
+        return stamps.unstamp(json.loads(path.read_text()))
     except (OSError, ValueError) as error:
         raise RovlibError(f"{path}: no published envelope study ({error})") from None
 
@@ -429,11 +433,13 @@ def before_after(previous: dict, result: dict, method: str = "fast") -> str:
     return "\n".join(lines)
 
 
-def page(result: dict, previous: dict | None = None, note: str = "") -> str:
+def page(result: dict, previous: dict | None = None, note: str = "",
+         code: str | None = None) -> str:
     """The study as a Markdown page (``results/envelope.md``): how it was measured, every cell and
     method (``table``), ``fast`` against ORB-SLAM3 stereo where it tracks (``against``) and,
     given ``previous``, ``fast`` before and after (``before_after``). Every number comes from
-    ``result``; ``note`` says when, on what and with which code."""
+    ``result``; ``note`` says when and on what; the page names the code version ``code`` that
+    measured it (by default this code's: ``stamps.markdown``)."""
     parts = [f"# The operating envelope: `fast`, `paper` and ORB-SLAM3 stereo on the "
              f"same frames\n\nEach cell rendered once ({START_S:g} s into the `envelope` "
              f"scenario at the cell's distance and speed; fast-yaw cells from {YAW_START_S:g} s of "
@@ -443,7 +449,7 @@ def page(result: dict, previous: dict | None = None, note: str = "") -> str:
              f"the distance; valid but wrong: a valid interval with a translational error above "
              f"max({WRONG_MM_S:g} mm/s, {WRONG_SHARE:.0%} of the speed); CPU: process time "
              f"per frame (all threads; ORB-SLAM3: its "
-             f"threads plus the client's). {note}".rstrip(),
+             f"threads plus the client's). {stamps.markdown(code)} {note}".rstrip(),
              "## Every cell\n\n" + table(result)]
     rows = against(result)
     if rows:
@@ -502,11 +508,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--previous", help="an earlier --json: the page shows fast before -> after")
     parser.add_argument("--note", default="", help="the page's line on when and with which code")
     args = parser.parse_args(argv)
+    code = stamps.version()  # the code that measures, before the cells (hours at full size)
     try:
         previous = None
         if args.previous:
             try:
-                previous = json.loads(Path(args.previous).read_text())
+                previous = stamps.unstamp(json.loads(Path(args.previous).read_text()))
             except (OSError, ValueError) as error:
                 raise RovlibError(f"--previous {args.previous}: not a study's JSON ({error})") \
                     from None
@@ -529,9 +536,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"rovlib.studies.envelope: {error}\n")
     print(table(result))
     if args.json:
-        _write(args.json, json.dumps(result, indent=1) + "\n")
+        _write(args.json, json.dumps(stamps.stamp(result, code), indent=1) + "\n")
     if args.markdown:
-        _write(args.markdown, page(result, previous, args.note))
+        _write(args.markdown, page(result, previous, args.note, code))
     if args.figure:
         heatmap(result).savefig(args.figure, dpi=120)
     return 0

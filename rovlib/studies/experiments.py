@@ -39,6 +39,7 @@ import numpy as np
 from scipy import stats
 
 from rovlib.control import missions
+from rovlib.studies import stamps
 from rovlib.studies.comparison_columns import COLUMNS, PEER_FRONT_ENDS, column
 
 
@@ -48,12 +49,13 @@ QUANTITIES = tuple(UNITS)
 # ``flight_table``'s CSV (``rovlib experiment --out``, results/tables.csv): one row per flight and
 # column; per quantity q of QUANTITIES the mean IAE over the seeds (``iae_q``, in UNITS[q]), its
 # standard deviation, the half-width of its 95 % interval and the paper's value (empty where the
-# paper did not score q on this flight)
+# paper did not score q on this flight); ``code``, the code version of the flights it averages
+# (``stamps.shared``: what ``make check-results`` reads)
 TABLE_COLUMNS = ("flight", "scenario", "speed_m_s", "paper_rows", "column", "front_end", "seeds",
                  *(f"{prefix}{q}{suffix}" for q in QUANTITIES
                    for prefix, suffix in (("iae_", ""), ("iae_", "_std"), ("iae_", "_ci95"),
                                           ("paper_iae_", ""))),
-                 "loop_cpu_ms_mean", "loop_ms_mean", "bottom_contacts")
+                 "loop_cpu_ms_mean", "loop_ms_mean", "bottom_contacts", "code")
 PAPER_TABLE6_MS = {"stereo": 176.0, "laser": 153.0, "stereo-vo": 191.0, "imu": 143.0}
 PAPER_NAMES = {"stereo": "stereo vision", "laser": "SLAM lasers", "stereo-vo": "SLAM stereo",
                "imu": "SLAM IMU"}
@@ -183,7 +185,8 @@ def flight_table(flights: list[dict], columns=None, tables=tuple(TABLES)) -> lis
     """One row per flight of ``tables`` and column (``TABLE_COLUMNS``): per quantity the mean IAE
     over the seeds flown, its standard deviation and the half-width of its 95 % interval
     (Student's t), and the paper's value where the paper scored it; the loop's mean CPU and wall
-    time per loop, the bottom contacts over the seeds. The flight is the unit (module docstring)."""
+    time per loop, the bottom contacts over the seeds, and the code version the flights share
+    (``stamps.shared``). The flight is the unit (module docstring)."""
     flights = unique_flights(flights)
     columns = columns or list(dict.fromkeys(f["column"] for f in flights))
     out = []
@@ -205,7 +208,8 @@ def flight_table(flights: list[dict], columns=None, tables=tuple(TABLES)) -> lis
             row.update({"loop_cpu_ms_mean": float(np.nanmean(cpu)) if np.isfinite(cpu).any()
                         else math.nan,
                         "loop_ms_mean": float(np.mean([_value(f, "loop_ms_mean") for f in runs])),
-                        "bottom_contacts": int(sum(_value(f, "bottom_contacts") for f in runs))})
+                        "bottom_contacts": int(sum(_value(f, "bottom_contacts") for f in runs)),
+                        "code": stamps.shared(f.get("code", "") for f in runs)})
             out.append(row)
     return out
 

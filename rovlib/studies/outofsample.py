@@ -4,6 +4,10 @@ a renderer they were not tuned with, scored with an interval beside every number
     python -m rovlib.studies.outofsample --split test [--cells NAME,...] [--frames 301] [--peer-runs 3]
                                  [--ablation] [--no-peer] [--json out.json] [--markdown out.md]
 
+``--json`` writes ``{"code": VERSION, cell name: {method: metrics}, ...}`` and ``--markdown``
+names the same code version (``rovlib.studies.stamps``: what ``make check-results`` reads);
+``published`` and ``--development`` read the cells without it.
+
 The envelope study (``rovlib.studies.envelope``) is where ``fast`` was developed: its cells, 26 frames
 each, one seed, rendered by ``rovlib.sim.camera`` over the EUVP mosaic. This study asks whether
 what it found holds elsewhere. Its flights are rendered by ``rovlib.sim.photo_floor`` (its own
@@ -45,7 +49,7 @@ import numpy as np
 
 from rovlib.core import config, kinematics, stats
 from rovlib.methods import orbslam3
-from rovlib.studies import envelope
+from rovlib.studies import envelope, stamps
 from rovlib.vision import pipeline
 from rovlib.core.errors import RovlibError
 from rovlib.calibration.geometry import mount_rotation
@@ -389,15 +393,17 @@ INTRO = ("Twelve cells of 300 intervals each (5 Hz), flown over mosaics of real 
          "distance by more than 2 %.")
 
 
-def page(test: dict, development: dict | None = None, note: str = "") -> str:
+def page(test: dict, development: dict | None = None, note: str = "",
+         code: str | None = None) -> str:
     """The study as Markdown (``results/outofsample.md``): the test split, the bounds, ``fast``
-    against ORB-SLAM3, the paper's ablation, and the development split beside it."""
+    against ORB-SLAM3, the paper's ablation, and the development split beside it; it names the
+    code version ``code`` that flew the test split (by default this code's: ``stamps.markdown``)."""
     parts = [f"# Out of sample: `fast`, `fast-gyro`, `paper` and ORB-SLAM3 stereo on flights "
              f"nobody tuned on\n\n{INTRO}\n\n"
              f"Splits, scoring and how often the test split was looked at: "
              f"docs/design.md § Out of sample.\n\nEvery share with its Wilson 95 % interval, every "
              f"median and 90th percentile with its bootstrap interval, [low, high]. "
-             f"{note}".rstrip()]
+             f"{stamps.markdown(code)} {note}".rstrip()]
     for split, result in (("test", test), ("development", development)):
         if not result:
             continue
@@ -473,7 +479,7 @@ def published(split: str) -> dict:
     ``--json``), for notebook 08."""
     path = envelope.TOP / "results" / f"outofsample_{split}.json"
     try:
-        return json.loads(path.read_text())
+        return stamps.unstamp(json.loads(path.read_text()))
     except (OSError, ValueError) as error:
         raise RovlibError(f"{path}: no published out-of-sample study ({error})") from None
 
@@ -492,11 +498,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--development", help="a development split's --json, shown beside")
     parser.add_argument("--note", default="", help="the page's line on when and with which code")
     args = parser.parse_args(argv)
+    code = stamps.version()  # the code that flies, before the flights (hours at full size)
     try:
         development = None
         if args.development:  # read before hours of flights, not after
             try:
-                development = json.loads(Path(args.development).read_text())
+                development = stamps.unstamp(json.loads(Path(args.development).read_text()))
             except (OSError, ValueError) as error:
                 raise RovlibError(f"--development {args.development}: not a study's JSON "
                                   f"({error})") from None
@@ -520,9 +527,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{method} within every bound" if not misses else
               f"{method} misses:\n" + "\n".join(misses))
     if args.json:
-        envelope._write(args.json, json.dumps(result, indent=1) + "\n")
+        envelope._write(args.json, json.dumps(stamps.stamp(result, code), indent=1) + "\n")
     if args.markdown:
-        envelope._write(args.markdown, page(result, development, args.note))
+        envelope._write(args.markdown, page(result, development, args.note, code))
     return 0
 
 
