@@ -20,13 +20,19 @@ Controllers, the same seed each:
   — what a controller is never given.
 
 One JSON line per flight goes to ``--out`` as it lands, with the code version that flew it
-(``code``: ``make check-results`` compares it with the code's now); a rerun skips what is there.
+(``code``: ``make check-results`` compares it with the code's now); a rerun skips what this code
+flew already, and drops the records of other code from the file (they are flown again: a table
+of two codes' flights would be neither's). ``--md`` writes the table, with the code version its
+flights share (``rovlib.studies.stamps``), between the page's ``<!-- table:begin -->`` and
+``<!-- table:end -->`` lines (a page without them is written as the table alone), so that the
+page's prose around it stays.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -36,11 +42,13 @@ from joblib import Parallel, delayed
 from rovlib.control import missions, vehicle_model
 from rovlib.live import loop, loop_settings
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
-from rovlib.studies import cache
+from rovlib.studies import stamps
 
 SETTLE_S = 10.0
 DURATION_S = 60.0
 SPEED_M_S = 0.2
+# where --md puts the table and its stamp in the page (results/hull_transfer.md)
+BEGIN, END = "<!-- table:begin -->", "<!-- table:end -->"
 CONTROLLERS = ("paper", "rovlib, no model", "rovlib, identified", "rovlib, identified x0.5",
                "rovlib, identified x1.5", "rovlib, simulator's parameters")
 
@@ -129,13 +137,18 @@ def main(argv=None) -> int:
     unknown = set(wanted) - set(CONTROLLERS)
     if unknown:
         parser.error(f"unknown controller {sorted(unknown)[0]!r}")
+    code = stamps.version()  # the workers run this checkout's code too
     done = []
     if args.out.exists():
-        done = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()]
+        kept = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()]
+        done = [r for r in kept if r.get("code") == code]
+        if len(done) < len(kept):
+            _write(args.out, "".join(json.dumps(r) + "\n" for r in done))
+            print(f"{args.out}: {len(kept) - len(done)} records of other code than {code} "
+                  f"dropped (flown again)", file=sys.stderr)
     have = {(r["hull"], r["controller"], r["seed"]) for r in done}
     todo = [(h, c, s) for h in hulls for c in wanted for s in seeds if (h, c, s) not in have]
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    code = cache.code_version()  # the workers run this checkout's code too
     with args.out.open("a") as out:
         for record in Parallel(n_jobs=args.jobs, return_as="generator")(
                 delayed(fly)(h, c, s, args.models) for h, c, s in todo):
@@ -147,8 +160,29 @@ def main(argv=None) -> int:
     table = report(done, hulls, seeds)
     print(table)
     if args.md:
-        args.md.write_text(table + "\n")
+        shown = [r for r in done if r["hull"] in hulls and r["seed"] in seeds]
+        write_page(args.md, table, stamps.shared(r.get("code", "") for r in shown))
     return 0
+
+
+def write_page(path: Path, table: str, code: str) -> None:
+    """The table and the code version of its flights into the page at ``path``: between its
+    ``BEGIN`` and ``END`` lines if it has them (the prose around stays), else as the page."""
+    body = f"{stamps.markdown(code)}\n\n{table}"
+    text = path.read_text() if path.exists() else ""
+    if text.count(BEGIN) == 1 and text.count(END) == 1:
+        head, rest = text.split(BEGIN)
+        _, tail = rest.split(END)
+        _write(path, f"{head}{BEGIN}\n{body}\n{END}{tail}")
+    else:
+        _write(path, body + "\n")
+
+
+def _write(path: Path, text: str) -> None:
+    """``text`` to ``path`` through a temporary file beside it: no torn file if stopped."""
+    temporary = path.with_name(f".{path.name}.partial")
+    temporary.write_text(text)
+    os.replace(temporary, path)
 
 
 if __name__ == "__main__":

@@ -6,8 +6,8 @@
 Each hull (``LoopSettings(vehicle="bluerov2")`` and ``"videoray"``) flies the identification
 mission (``rovlib.control.missions``, 304 s) in closed loop under the paper's controllers with stereo vision
 in the loop (the default pipeline), once per seed, and once the ``combined`` scenario (Table 5's
-flight, another profile: the validation flight). The run logs go to ``--logs`` (flown once; a
-rerun reads them back, ``--fresh`` flies them again) and are identified as a user's would be,
+flight, another profile: the validation flight). The run logs go to ``--logs`` (flown once by
+each code version; a rerun by the same code reads them back, ``--fresh`` flies them again) and are identified as a user's would be,
 from the files (``rovlib.control.identification.identify``, the thrusters' layout as the datasheet).
 
 Scored against the simulator's own hull (``rovlib.sim.vehicle.plant_model``, never an input to a
@@ -20,7 +20,8 @@ model: the floor that the noise, the tether and the couplings leave to any one-a
 The paper's factors make the BlueROV2 limit-cycle in heading and distance, so it flies with its
 output factors reduced, as a pilot would on a new vehicle (``missions.IDENTIFICATION_FACTORS``);
 the VideoRay, the paper's kind of vehicle, with the paper's. Writes ``--out``.md and ``--out``.json
-(each through a temporary file).
+(each through a temporary file), both naming the code version that flew and fitted
+(``rovlib.studies.stamps``: what ``make check-results`` reads).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from rovlib.live import loop, loop_settings
 from rovlib.recordings.runlog import read_log
 from rovlib.sim.disturbances import TetherParams
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
+from rovlib.studies import stamps
 from rovlib.control.vehicle_model import AXES
 
 HULLS = ("bluerov2", "videoray")
@@ -57,9 +59,10 @@ def settings(hull: str, seed: int) -> loop_settings.LoopSettings:
     return loop_settings.LoopSettings(vehicle=hull, seed=seed, factors=FACTORS[hull])
 
 
-def log_path(folder: Path, hull: str, scenario: str, seed: int) -> Path:
-    """Where a flight's run log goes: named by what was flown and a digest of the settings and
-    the setpoints, so that a log of other settings or another mission is never read back."""
+def log_path(folder: Path, hull: str, scenario: str, seed: int, code: str = "") -> Path:
+    """Where a flight's run log goes: named by what was flown and a digest of the settings, the
+    setpoints and the code version (``code``), so that a log of other settings, another mission
+    or other code is never read back (the page and the JSON are stamped with this code)."""
     import dataclasses
     import hashlib
 
@@ -67,13 +70,15 @@ def log_path(folder: Path, hull: str, scenario: str, seed: int) -> Path:
     flown = missions.scenario(scenario, speed)
     series = missions.setpoint_series(flown, np.arange(0.0, flown.duration_s + 1e-9, 0.2))
     digest = hashlib.sha256(json.dumps(dataclasses.asdict(settings(hull, seed)), default=str,
-                                       sort_keys=True).encode() + series.tobytes()).hexdigest()
+                                       sort_keys=True).encode() + series.tobytes()
+                            + code.encode()).hexdigest()
     return folder / f"{hull}-{scenario}-seed{seed}-{digest[:8]}.csv"
 
 
-def fly(folder: Path, hull: str, scenario: str, speed: float, seed: int) -> dict:
+def fly(folder: Path, hull: str, scenario: str, speed: float, seed: int,
+        code: str = "") -> dict:
     """One flight to its run log (through a ``.partial`` file: a killed flight leaves no log)."""
-    path = log_path(folder, hull, scenario, seed)
+    path = log_path(folder, hull, scenario, seed, code)
     partial = path.with_suffix(".partial")
     partial.unlink(missing_ok=True)
     started = time.process_time()
@@ -179,10 +184,11 @@ def _pct(value: float) -> str:
     return f"{value:+.1f} %"
 
 
-def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: str) -> str:
+def markdown(results: dict, summary: dict, dev: int, tests: list[int], command: str,
+             code: str | None = None) -> str:
     seeds = ", ".join(map(str, tests))
     lines = ["# Identifying the hull from a logged flight", "",
-             "```", command, "```", "",
+             "```", command, "```", "", stamps.markdown(code), "",
              f"Each hull flew the identification mission (`rovlib.control.missions`, "
              f"{missions.scenario('identification').duration_s:g} s: surge sweeps, heading steps "
              "and sweeps, distance steps and sweeps) in closed loop under the paper's controllers "
@@ -339,19 +345,22 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     tests = [int(s) for s in args.test_seeds.split(",")]
     seeds = [args.dev_seed] + tests
+    code = stamps.version()  # the code that flies and fits, before the flights
     args.logs.mkdir(parents=True, exist_ok=True)
     wanted = [(hull, "identification", 0.2, s) for hull in HULLS for s in seeds] + \
         [(hull, *VALIDATION) for hull in HULLS]
-    todo = [w for w in wanted if args.fresh or not log_path(args.logs, w[0], w[1], w[3]).exists()]
+    todo = [w for w in wanted
+            if args.fresh or not log_path(args.logs, w[0], w[1], w[3], code).exists()]
     print(f"{len(todo)} flights to fly", file=sys.stderr)
-    flown = Parallel(n_jobs=args.jobs)(delayed(fly)(args.logs, *w) for w in todo)
+    flown = Parallel(n_jobs=args.jobs)(delayed(fly)(args.logs, *w, code) for w in todo)
     for record in flown:
         print(f"flew {record['log']} ({record['cpu_s']:.0f} s CPU, "
               f"{record['bottom_contacts']} bottom contacts)", file=sys.stderr)
     jobs = [(hull, s) for hull in HULLS for s in seeds]
-    validation = {hull: log_path(args.logs, hull, VALIDATION[0], VALIDATION[2]) for hull in HULLS}
+    validation = {hull: log_path(args.logs, hull, VALIDATION[0], VALIDATION[2], code)
+                  for hull in HULLS}
     fits = Parallel(n_jobs=args.jobs)(
-        delayed(identify_one)(log_path(args.logs, hull, "identification", s), hull,
+        delayed(identify_one)(log_path(args.logs, hull, "identification", s, code), hull,
                               validation[hull]) for hull, s in jobs)
     floors = Parallel(n_jobs=args.jobs)(delayed(truth_floor)(hull, validation[hull])
                                         for hull in HULLS)
@@ -360,15 +369,16 @@ def main(argv=None) -> int:
     for (hull, s), fit in zip(jobs, fits):
         results[hull]["seeds"][str(s)] = fit
         results[hull]["facts"][str(s)] = flight_facts(
-            log_path(args.logs, hull, "identification", s))
+            log_path(args.logs, hull, "identification", s, code))
     summary = summarise(results, args.dev_seed, tests)
     command = "python benchmarks/identification.py " + " ".join(argv or sys.argv[1:])
-    document = {"command": command.strip(), "dev_seed": args.dev_seed, "test_seeds": tests,
-                "bar": BAR, "validation": VALIDATION, "results": results, "summary": summary}
+    document = stamps.stamp({"command": command.strip(), "dev_seed": args.dev_seed,
+                             "test_seeds": tests, "bar": BAR, "validation": VALIDATION,
+                             "results": results, "summary": summary}, code)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(args.out.with_suffix(".json"), json.dumps(document, indent=1, default=float))
     write_atomic(args.out.with_suffix(".md"), markdown(results, summary, args.dev_seed, tests,
-                                                       command.strip()))
+                                                       command.strip(), code))
     print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")
     return 0
 

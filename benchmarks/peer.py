@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rovlib.core import timing
+from rovlib.studies import stamps
 from rovlib.methods import orbslam3
 from rovlib.vision import pipeline
 from rovlib.control import missions
@@ -123,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     python, why = orbslam3.peer_python()
     if python is None:
         parser.exit(1, f"benchmarks/peer.py: {why}\n")
+    code = stamps.version()  # the code that measures, before the frames are rendered
     result = run(args.frames, args.scenario, args.start)
     first = next(iter(result.values()))
     print(f"{first['frames']} frames of {first['scenario']} from {first['start_s']:g} s; errors "
@@ -144,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ORB-SLAM3: vocabulary {peer['vocabulary']} loaded in {peer['load_s']:.1f} s, "
           f"{peer['lost_frames']} frames not tracked" +
           (f", peer failed: {peer['failure']}" if peer["failure"] else ""))
-    timing.save_json(result, args.json)
+    # "code" at the top, beside the methods: what make check-results reads (rovlib.studies.stamps)
+    timing.save_json(stamps.stamp(result, code), args.json)
     return 0
 
 

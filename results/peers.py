@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rovlib.studies import comparison_columns, experiments, verdicts
+from rovlib.studies import comparison_columns, experiments, stamps, verdicts
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from publish import replace_section  # noqa: E402  (results/publish.py, a script beside this one)
@@ -89,7 +89,8 @@ def page_markdown(folder: Path = HERE) -> str:
         codes.append(f"`{name}`: {len(part)} seed-0 flights, code "
                      f"`{part[0]['code'] if part else '–'}`")
     summaries_path = folder / "flights_orbslam3_mono_summaries.json"
-    summaries = json.loads(summaries_path.read_text()) if summaries_path.exists() else {}
+    summaries = stamps.unstamp(json.loads(summaries_path.read_text())) \
+        if summaries_path.exists() else {}
     times = experiments.loop_times(flights)
     return "\n".join([
         "Seed 0 of every column, full length; " + "; ".join(codes) + ".", "",
@@ -113,18 +114,20 @@ def page_markdown(folder: Path = HERE) -> str:
 
 def summaries_from(log_dir: Path) -> dict:
     """The run summaries of the seed-0 logs a campaign kept (``FLIGHTS_logs/``, one ``.npz`` per
-    flight, named by its key: scenario, speed, column, seed, duration, code)."""
-    out = {}
+    flight, named by its key: scenario, speed, column, seed, duration, code), stamped with the
+    code version of those flights (``stamps.shared``: the summaries are as fresh as they are)."""
+    out, codes = {}, []
     for path in sorted(log_dir.glob("*.npz")):
-        scenario, speed, column, seed, *_ = path.stem.split("_")
+        scenario, speed, column, seed, *_, code = path.stem.split("_")
         if seed == "0":
+            codes.append(code)
             with np.load(path) as data:
                 summary = json.loads(str(data["summary"]))
             keep = ("initialisation_s", "initialised", "peer_frames", "peer_lost_frames",
                     "peer_failure", "vision_valid_fraction", "safe_loops")
             out[f"{column} {scenario} {float(speed):g}"] = {k: summary[k] for k in keep
                                                              if k in summary}
-    return out
+    return stamps.stamp(out, stamps.shared(codes))
 
 
 def main(argv=None) -> int:
