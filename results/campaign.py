@@ -64,6 +64,17 @@ def write_json(path: Path, data: dict) -> None:
     os.replace(f.name, path)
 
 
+def add_time(times_path: Path, name: str, wall: float, cpu: float) -> None:
+    """One invocation of step ``name``, ``wall`` and ``cpu`` seconds, added to its totals in
+    ``times_path`` (a JSON object of step: wall_s, cpu_s, invocations)."""
+    times = json.loads(times_path.read_text()) if times_path.exists() else {}
+    spent = times.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0, "invocations": 0})
+    spent["wall_s"] += wall
+    spent["cpu_s"] += cpu
+    spent["invocations"] += 1
+    write_json(times_path, times)
+
+
 def run_step(name: str, args, folder: Path, times_path: Path) -> int:
     """One step as ``rovlib experiment``; its wall and CPU time added to ``times_path``."""
     columns, flights, seeds, jobs = STEPS[name]
@@ -78,12 +89,7 @@ def run_step(name: str, args, folder: Path, times_path: Path) -> int:
     wall, cpu = time.monotonic(), children_cpu_s()
     code = subprocess.call(command, cwd=ROOT)
     wall, cpu = time.monotonic() - wall, children_cpu_s() - cpu
-    times = json.loads(times_path.read_text()) if times_path.exists() else {}
-    spent = times.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0, "invocations": 0})
-    spent["wall_s"] += wall
-    spent["cpu_s"] += cpu
-    spent["invocations"] += 1
-    write_json(times_path, times)
+    add_time(times_path, name, wall, cpu)
     print(f"{time.strftime('%H:%M:%S')} {name}: exit {code}, {wall / 60:.1f} min wall, "
           f"{cpu / 60:.1f} CPU-min this run", flush=True)
     return code

@@ -29,7 +29,6 @@ peer's steps need ``make peers``.
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import subprocess
 import sys
@@ -40,7 +39,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-from campaign import children_cpu_s, write_json  # noqa: E402  (the script beside this one)
+from campaign import add_time, children_cpu_s  # noqa: E402  (the script beside this one)
 
 
 @dataclass(frozen=True)
@@ -118,12 +117,7 @@ def run_step(step: Step, times_path: Path) -> int:
     wall, cpu = time.monotonic(), children_cpu_s()
     status = subprocess.call(argv_of(step.command), cwd=ROOT)
     wall, cpu = time.monotonic() - wall, children_cpu_s() - cpu
-    times = json.loads(times_path.read_text()) if times_path.exists() else {}
-    spent = times.setdefault(step.name, {"wall_s": 0.0, "cpu_s": 0.0, "invocations": 0})
-    spent["wall_s"] += wall
-    spent["cpu_s"] += cpu
-    spent["invocations"] += 1
-    write_json(times_path, times)
+    add_time(times_path, step.name, wall, cpu)
     print(f"{time.strftime('%H:%M:%S')} {step.name}: exit {status}, {wall:.2f} s wall, "
           f"{cpu:.2f} s CPU", flush=True)
     return status
