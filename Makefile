@@ -14,6 +14,9 @@
 #   make check-figures  after make reproduce: do the redrawn figures/ equal the committed ones?
 #   make check-results  which file under results/ was made by other code (stale) or says not
 #                    (unstamped); status 1 if any: not part of make test (docs/reproducing.md)
+#   make republish   every file of results/ written again at this code, study by study
+#                    (results/republish.py: the campaign and every study, hours; a step already
+#                    fresh is skipped, so it resumes; REPUBLISH_ARGS passes options on)
 #   make lab         JupyterLab on the same environment
 #   make peers       .venv-peers: the ORB-SLAM3 peer's own environment (GPL-3.0, peers/orbslam3/)
 #                    make test and make reproduce build it too, and go on without it if it cannot be
@@ -37,7 +40,7 @@ PEERS_VENV  := .venv-peers
 PEERS_LOCK  := peers/orbslam3/requirements.lock
 PEERS_STAMP := $(PEERS_VENV)/.installed-stamp
 
-.PHONY: test test-fast help reproduce executed-notebooks campaign check-figures check-results lab \
+.PHONY: test test-fast help reproduce executed-notebooks campaign check-figures check-results republish lab \
         mutation lock clean peers browser FORCE
 
 $(BIN)/python:
@@ -179,6 +182,11 @@ check-figures: $(STAMP)
 # from make test: a result stays stale until its campaign is flown again, which takes hours.
 check-results: $(STAMP)
 	$(BIN)/python -m rovlib.studies.results_check
+
+# Every study's command that writes results/, in turn (results/republish.py); a step whose files
+# check-results finds fresh is skipped, so the same command resumes after a stop.
+republish: $(STAMP) $(PEERS_STAMP)
+	$(BIN)/python results/republish.py $(REPUBLISH_ARGS)
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=notebooks
