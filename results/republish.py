@@ -17,8 +17,11 @@ the same command after a stop goes on where it stopped; a step with no result fi
 invocation (this process's children) are printed and added up per step in ``--times`` (as
 ``results/campaign.py`` does for its steps). The first step that fails stops the run with its
 exit status; so does a step that ends well but leaves one of its files not fresh (exit 1): a
-resumed run would otherwise run it for ever. ``--list`` prints the steps and whether each is
-fresh, running nothing.
+resumed run would otherwise run it for ever, and one that leaves in ``results/`` a file no step
+writes (exit 1: ``make check-results`` would call it unstamped for ever). What a step's command
+writes beside its result and is no result (the plot ``rovlib experiment`` draws beside
+``--out``) is its ``byproducts``, moved out to the times file's folder. ``--list`` prints the
+steps and whether each is fresh, running nothing.
 
 What no step writes: ``identified/*.yaml`` (``rovlib identify`` on a log of
 ``benchmarks/identification.py``; YAML carries no stamp, so ``make check-results`` calls them
@@ -29,6 +32,7 @@ peer's steps need ``make peers``.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import subprocess
 import sys
@@ -41,23 +45,32 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 from campaign import add_time, children_cpu_s  # noqa: E402  (the script beside this one)
 
+# result files no step writes: YAML carries no stamp (module docstring)
+KEPT = frozenset({"identified/bluerov2.yaml", "identified/videoray.yaml"})
+
 
 @dataclass(frozen=True)
 class Step:
-    """One command as the docs give it, and the files under results/ it writes."""
+    """One command as the docs give it, the files under results/ it writes, and what else it
+    leaves there that is no result (moved to the times file's folder after it)."""
 
     name: str
     command: str
     files: tuple[str, ...]
+    byproducts: tuple[str, ...] = ()
 
 
 def _orbslam3_table(n: int) -> Step:
-    # results/orbslam3.md: each table's rows from the campaign's seed-0 flights of the peer
-    # (flights_orbslam3.csv, written by the campaign step: nothing is flown again)
+    # results/orbslam3.md's command, its rows from the campaign step's seed-0 flights of the
+    # peer. --flights is the campaign's own file (build/campaign/), not its copy in results/: the
+    # copy has no keys file beside it, so every flight would be taken again from the result
+    # cache and appended to it, with a keys file and the logs beside it in results/. The seed-0
+    # logs the campaign kept draw a plot beside --out: a byproduct, moved out of results/.
     return Step(f"orbslam3-table{n}",
                 f"python -m rovlib.cli experiment --table {n} --method orbslam3-stereo "
                 f"--seeds 1 --jobs 1 --out results/orbslam3_table{n}.csv "
-                f"--flights results/flights_orbslam3.csv", (f"orbslam3_table{n}.csv",))
+                f"--flights build/campaign/flights_orbslam3.csv", (f"orbslam3_table{n}.csv",),
+                (f"orbslam3_table{n}.png",))
 
 
 def _peer_bench(scenario: str) -> Step:
@@ -111,6 +124,15 @@ def not_fresh(step: Step, folder: Path, code: str) -> list[str]:
             if not (folder / f).is_file() or stamps_of(folder / f, f).status(code) != "fresh"]
 
 
+def strays(folder: Path) -> set[str]:
+    """The result files under ``folder`` (as results_check lists them) that no step writes: what
+    a step left there that ``make check-results`` would call unstamped for ever."""
+    from rovlib.studies.results_check import result_files
+
+    written = {f for s in STEPS for f in s.files}
+    return {p.relative_to(folder).as_posix() for p in result_files(folder)} - written - KEPT
+
+
 def run_step(step: Step, times_path: Path) -> int:
     """The step's command from the checkout; its wall and CPU time added to ``times_path``."""
     print(f"{time.strftime('%H:%M:%S')} {step.name}: {step.command}", flush=True)
@@ -154,6 +176,7 @@ def main(argv=None, folder: Path = HERE) -> int:
         print(f"code version {code}")
         return 0
     args.times.parent.mkdir(parents=True, exist_ok=True)
+    before = strays(folder)
     for step in steps:
         if step.files and not not_fresh(step, folder, code):
             print(f"{step.name}: fresh, skipped")
@@ -163,6 +186,16 @@ def main(argv=None, folder: Path = HERE) -> int:
             print(f"republish stopped at {step.name} (exit {status}); the same command resumes",
                   file=sys.stderr)
             return status
+        for name in step.byproducts:
+            if (folder / name).is_file():
+                os.replace(folder / name, args.times.parent / name)
+                print(f"{step.name}: {name} is no result, moved to {args.times.parent}")
+        new = sorted(strays(folder) - before)
+        if new:
+            print(f"republish stopped at {step.name}: it left {', '.join(new)} in {folder}, "
+                  f"which no step publishes (make check-results would call it unstamped)",
+                  file=sys.stderr)
+            return 1
         left = not_fresh(step, folder, code)
         if left:
             print(f"republish stopped at {step.name}: it ended well but {', '.join(left)} "

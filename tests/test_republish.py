@@ -32,6 +32,7 @@ def test_every_result_file_has_a_step_and_the_list_says_which_are_fresh(republis
                  for p in results_check.result_files(results_check.RESULTS)}
     # YAML carries no stamp (results_check: always unstamped): no step could make it fresh
     assert committed - set(written) <= {"identified/bluerov2.yaml", "identified/videoray.yaml"}
+    assert republish.strays(results_check.RESULTS) <= set()  # the same, as republish sees it
     assert republish.main(["--list"]) == 0
     out = capsys.readouterr().out
     for step in republish.STEPS:
@@ -44,43 +45,56 @@ def test_every_result_file_has_a_step_and_the_list_says_which_are_fresh(republis
     assert out.rstrip().endswith(f"code version {CODE}")
 
 
-def writer(folder: Path, name: str, code: str, status: int = 0) -> str:
-    """A command that writes ``name`` into ``folder`` stamped with ``code`` and exits ``status``,
-    as republish's steps spell their commands (``python ...``)."""
-    program = (f"import json, pathlib, sys; pathlib.Path({str(folder / name)!r}).write_text("
-               f"json.dumps({{'code': {code!r}}})); sys.exit({status})")
+def writer(folder: Path, name: str, code: str, status: int = 0, also: str = "") -> str:
+    """A command that writes ``name`` (and ``also``) into ``folder`` stamped with ``code`` and
+    exits ``status``, as republish's steps spell their commands (``python ...``)."""
+    names = [str(folder / n) for n in (name, also) if n]
+    program = (f"import json, pathlib, sys; [pathlib.Path(n).write_text(json.dumps("
+               f"{{'code': {code!r}}})) for n in {names!r}]; sys.exit({status})")
     return f"python -c {json.dumps(program)}"
 
 
 def test_a_run_skips_what_is_fresh_and_stops_at_the_first_failure(republish, monkeypatch,
                                                                   tmp_path, capsys):
     Step = republish.Step
-    (tmp_path / "a.json").write_text(json.dumps({"code": CODE}))  # fresh: a is skipped
-    (tmp_path / "b.json").write_text(json.dumps({"code": "0123456789abcdef"}))  # stale
-    steps = (Step("a", writer(tmp_path, "ran_a.json", CODE), ("a.json",)),
-             Step("b", writer(tmp_path, "b.json", CODE), ("b.json",)),
-             Step("c", writer(tmp_path, "elsewhere.json", CODE, status=3), ("c.json",)),
-             Step("d", writer(tmp_path, "d.json", CODE), ("d.json",)))
+    res = tmp_path / "results"  # the times file outside it, as build/ is outside results/
+    res.mkdir()
+    (res / "a.json").write_text(json.dumps({"code": CODE}))  # fresh: a is skipped
+    (res / "b.json").write_text(json.dumps({"code": "0123456789abcdef"}))  # stale
+    steps = (Step("a", writer(res, "ran_a.json", CODE), ("a.json",)),
+             Step("b", writer(res, "b.json", CODE), ("b.json",)),
+             Step("c", writer(res, "elsewhere.json", CODE, status=3), ("c.json",)),
+             Step("d", writer(res, "d.json", CODE), ("d.json",)))
     monkeypatch.setattr(republish, "STEPS", steps)
     times = tmp_path / "times" / "times.json"
-    assert republish.main(["--times", str(times)], folder=tmp_path) == 3  # c's own status
-    assert not (tmp_path / "ran_a.json").exists() and not (tmp_path / "d.json").exists()
-    assert json.loads((tmp_path / "b.json").read_text())["code"] == CODE
+    assert republish.main(["--times", str(times)], folder=res) == 3  # c's own status
+    assert not (res / "ran_a.json").exists() and not (res / "d.json").exists()
+    assert json.loads((res / "b.json").read_text())["code"] == CODE
     spent = json.loads(times.read_text())
     assert set(spent) == {"b", "c"} and all(t["invocations"] == 1 for t in spent.values())
     assert all(t["wall_s"] > 0 and t["cpu_s"] > 0 for t in spent.values())  # a Python started
     err = capsys.readouterr().err
     assert "republish stopped at c (exit 3)" in err
     # the same command again: b is fresh now and skipped, c runs again (and fails again)
-    assert republish.main(["--times", str(times)], folder=tmp_path) == 3
+    assert republish.main(["--times", str(times)], folder=res) == 3
     assert json.loads(times.read_text())["c"]["invocations"] == 2 and \
         json.loads(times.read_text())["b"]["invocations"] == 1
     # --only runs a subset, fresh or not as ever; a step that ends well but leaves its file
     # stale stops the run too (it would run again on every resume)
     monkeypatch.setattr(republish, "STEPS", steps + (
-        Step("e", writer(tmp_path, "e.json", "0123456789abcdef"), ("e.json",)),))
-    assert republish.main(["--times", str(times), "--only", "d,e"], folder=tmp_path) == 1
-    assert (tmp_path / "d.json").exists() and "e.json is not fresh" in capsys.readouterr().err
+        Step("e", writer(res, "e.json", "0123456789abcdef"), ("e.json",)),))
+    assert republish.main(["--times", str(times), "--only", "d,e"], folder=res) == 1
+    assert (res / "d.json").exists() and "e.json is not fresh" in capsys.readouterr().err
+    # what a step leaves beside its files: a declared byproduct is moved out, anything else stops
+    both = writer(res, "f.json", CODE, also="f.png")
+    monkeypatch.setattr(republish, "STEPS", (Step("f", both, ("f.json",)),))
+    assert republish.main(["--times", str(times)], folder=res) == 1
+    assert "it left f.png in" in capsys.readouterr().err
+    (res / "f.json").unlink()
+    (res / "f.png").unlink()
+    monkeypatch.setattr(republish, "STEPS", (Step("f", both, ("f.json",), ("f.png",)),))
+    assert republish.main(["--times", str(times)], folder=res) == 0
+    assert not (res / "f.png").exists() and (times.parent / "f.png").is_file()
 
 
 def test_an_unknown_step_is_one_line(republish, capsys):
