@@ -29,6 +29,7 @@ from rovlib.sim.camera import simulated_calibration
 from rovlib.sim.recording import Frame, interval_twist, read_truth, simulate
 from rovlib.control.missions import scenario
 from rovlib.sim.vocabulary_frames import SEEDS, training_images
+from rovlib.studies import cache
 
 ROOT = Path(__file__).resolve().parents[1]
 PEER_PYTHON, NO_PEER = orbslam3.peer_python()
@@ -436,6 +437,8 @@ def test_the_peer_benchmark_reports_every_method_side_by_side(tmp_path, vocabula
                     "--json", str(out)], check=True, capture_output=True, timeout=600,
                    env={**os.environ, "PYTHONPATH": str(ROOT)})
     result = json.loads(out.read_text())
+    # the code version at the top (make check-results), beside the methods
+    assert result.pop("code") == cache.code_version()
     assert set(result) == {"rovlib fast", "rovlib paper", "orbslam3 stereo"}
     for r in result.values():
         assert set(r["error_median"]) == {"u", "v", "w", "p", "q", "r", "distance"}
