@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 
 import numpy as np
 
 from rovlib.control import missions
+from rovlib.core import timing
 from rovlib.core.stats import wilson
 from rovlib.live import loop, loop_settings, piloting
 from rovlib.methods.imu_mono import ImuMonoOdometry
@@ -118,9 +118,7 @@ def main(argv=None) -> int:
         print(f"{variant}: valid {share(total['valid'], n)} of {n} loops; off "
               f"{share(total['off'], total['valid'])} of the valid; safe "
               f"{share(total['safe'], n)}; exciting {share(total['exciting'], n)}", flush=True)
-    if args.json:
-        with open(args.json, "w") as file:
-            json.dump(results, file, indent=1)
+    timing.save_json(results, args.json)
     return 0
 
 

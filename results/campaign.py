@@ -85,6 +85,12 @@ def run_step(name: str, args, folder: Path, times_path: Path) -> int:
                "--flights", str(folder / flights)]
     if args.duration is not None:  # a short campaign (its tests); the default flies each in full
         command += ["--duration", str(args.duration)]
+    return timed_call(name, command, times_path)
+
+
+def timed_call(name: str, command: list[str], times_path: Path) -> int:
+    """``command`` run from the checkout as step ``name``: its exit status; its wall and CPU time
+    (its processes' and their children's) added to ``times_path`` (``add_time``)."""
     print(f"{time.strftime('%H:%M:%S')} {name}: {' '.join(command[1:])}", flush=True)
     wall, cpu = time.monotonic(), children_cpu_s()
     code = subprocess.call(command, cwd=ROOT)

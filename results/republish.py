@@ -34,16 +34,14 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
-import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-from campaign import add_time, children_cpu_s  # noqa: E402  (the script beside this one)
+from campaign import timed_call  # noqa: E402  (the script beside this one)
 
 # result files no step writes: YAML carries no stamp (module docstring)
 KEPT = frozenset({"identified/bluerov2.yaml", "identified/videoray.yaml"})
@@ -135,14 +133,7 @@ def strays(folder: Path) -> set[str]:
 
 def run_step(step: Step, times_path: Path) -> int:
     """The step's command from the checkout; its wall and CPU time added to ``times_path``."""
-    print(f"{time.strftime('%H:%M:%S')} {step.name}: {step.command}", flush=True)
-    wall, cpu = time.monotonic(), children_cpu_s()
-    status = subprocess.call(argv_of(step.command), cwd=ROOT)
-    wall, cpu = time.monotonic() - wall, children_cpu_s() - cpu
-    add_time(times_path, step.name, wall, cpu)
-    print(f"{time.strftime('%H:%M:%S')} {step.name}: exit {status}, {wall:.2f} s wall, "
-          f"{cpu:.2f} s CPU", flush=True)
-    return status
+    return timed_call(step.name, argv_of(step.command), times_path)
 
 
 def main(argv=None, folder: Path = HERE) -> int:
