@@ -122,12 +122,14 @@ def test_rectified_points_and_maps_land_on_the_pinhole_projections(rig, scene):
     for maps, rect, raw in ((rectifier._left, "rect_left", "raw_left"),
                             (rectifier._right, "rect_right", "raw_right")):
         assert np.abs(_bilinear(*_float(maps), scene[rect]) - scene[raw]).max() < 0.03
-    # half resolution: half rectified (u, v) is full (2u + 0.5, 2v + 0.5); raw likewise
+    # half resolution: half rectified (u, v) is full (2u + 0.5, 2v + 0.5); raw likewise. Float
+    # maps (0.002 px here, the map's own bilinear interpolation; fixed point's 1/32 half px
+    # would be up to 0.03 px)
     half = HalfRectifier(rig)
     for maps, rect, raw in ((half._maps[0], "rect_left", "raw_left"),
                             (half._maps[1], "rect_right", "raw_right")):
         source = _bilinear(*_float(maps), (scene[rect] - 0.5) / 2)
-        assert np.abs(2 * source + 0.5 - scene[raw]).max() < 0.06
+        assert np.abs(2 * source + 0.5 - scene[raw]).max() < 0.01
     # and back through the lens (what the dashboard draws)
     assert np.abs(project_points(rig, scene["X"], 0) - scene["raw_left"]).max() < 1e-9
 

@@ -148,14 +148,16 @@ class StereoCalibration:
         return written
 
 
-def undistort_rectify_map(model: str, K, D, R, P, size) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` maps (CV_16SC2) from the rectified image of camera matrix P to the raw image
-    of a camera (K, D) of lens ``model``: ``cv2.initUndistortRectifyMap`` or its fisheye twin."""
+def undistort_rectify_map(model: str, K, D, R, P, size,
+                          map_type: int = cv2.CV_16SC2) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` maps (``map_type``: CV_16SC2, or CV_32FC1 for two float maps) from the
+    rectified image of camera matrix P to the raw image of a camera (K, D) of lens ``model``:
+    ``cv2.initUndistortRectifyMap`` or its fisheye twin."""
     if model == "fisheye":
         return cv2.fisheye.initUndistortRectifyMap(np.asarray(K, np.float64),
                                                    np.asarray(D, np.float64), R, P, size,
-                                                   cv2.CV_16SC2)
-    return cv2.initUndistortRectifyMap(K, D, R, P, size, cv2.CV_16SC2)
+                                                   map_type)
+    return cv2.initUndistortRectifyMap(K, D, R, P, size, map_type)
 
 
 def undistort_points(model: str, pixels, K, D, R=None, P=None) -> np.ndarray:

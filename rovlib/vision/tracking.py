@@ -310,7 +310,8 @@ class HalfRectifier:
     """Undistort-and-rectify maps from a raw image reduced by 2 (``reduce``) to the rectified
     image at half resolution: rectified half pixel (u, v) is full rectified pixel (2u + 0.5,
     2v + 0.5) (``to_full``), so points tracked in it are in rectified coordinates already. The
-    maps follow the rig's lens model (``rovlib.calibration.rectification.undistort_rectify_map``)."""
+    maps follow the rig's lens model (``rovlib.calibration.rectification.undistort_rectify_map``),
+    as float pairs (CV_32FC1)."""
 
     def __init__(self, calibration):
         c = calibration
@@ -322,7 +323,11 @@ class HalfRectifier:
         for K, D, R, P in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2)):
             K_half = shift @ half @ np.asarray(K, float)  # x_half = (x - 0.5) / 2
             P_half = shift @ half @ np.asarray(P, float)[:, :3]
-            self._maps.append(undistort_rectify_map(c.model, K_half, D, R, P_half, self.size))
+            # float maps: remap interpolates at the exact raw position (CV_16SC2 rounds it to
+            # 1/32 px) and, on this OpenCV, in 0.25 ms a 384 x 288 image, not 0.40 ms (the
+            # bench's fast loop: 8 % faster; docs/design.md § Methods)
+            self._maps.append(undistort_rectify_map(c.model, K_half, D, R, P_half, self.size,
+                                                    cv2.CV_32FC1))
 
     def rectify(self, image: np.ndarray, side: int) -> np.ndarray:
         """The half-resolution rectified image of camera ``side`` (0 left, 1 right)."""
