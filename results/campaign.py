@@ -17,7 +17,7 @@ result cache keeps it too), so the same command on the same code flies only what
 campaign killed at any moment loses at most the flights in the air. The wall and CPU time of every
 invocation of every step (this process's children: the flights, their workers and the peer
 processes) are added up in ``FOLDER/times.json``, so a campaign flown over several sessions reports
-its whole cost. When every step is complete the flights files are copied into ``results/``,
+its whole cost; an invocation killed with its session counts to its last minute (``timed_call``). When every step is complete the flights files are copied into ``results/``,
 ``results/publish.py`` and ``results/peers.py`` rewrite the two pages from them, and
 ``results/campaign.json`` records the code version, the seeds and the times.
 
@@ -38,6 +38,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import psutil
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -64,14 +66,17 @@ def write_json(path: Path, data: dict) -> None:
     os.replace(f.name, path)
 
 
-def add_time(times_path: Path, name: str, wall: float, cpu: float) -> None:
+def add_time(times_path: Path, name: str, wall: float, cpu: float, killed: bool = False) -> None:
     """One invocation of step ``name``, ``wall`` and ``cpu`` seconds, added to its totals in
-    ``times_path`` (a JSON object of step: wall_s, cpu_s, invocations)."""
+    ``times_path`` (a JSON object of step: wall_s, cpu_s, invocations, and killed: how many of
+    them a session's end stopped, timed to their last beat)."""
     times = json.loads(times_path.read_text()) if times_path.exists() else {}
     spent = times.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0, "invocations": 0})
     spent["wall_s"] += wall
     spent["cpu_s"] += cpu
     spent["invocations"] += 1
+    if killed:
+        spent["killed"] = spent.get("killed", 0) + 1
     write_json(times_path, times)
 
 
@@ -88,17 +93,70 @@ def run_step(name: str, args, folder: Path, times_path: Path) -> int:
     return timed_call(name, command, times_path)
 
 
-def timed_call(name: str, command: list[str], times_path: Path) -> int:
+def timed_call(name: str, command: list[str], times_path: Path, beat_s: float = 60.0) -> int:
     """``command`` run from the checkout as step ``name``: its exit status; its wall and CPU time
-    (its processes' and their children's) added to ``times_path`` (``add_time``)."""
+    (its processes' and their children's) added to ``times_path`` (``add_time``).
+
+    A session that ends kills the campaign without a word, so the time so far is also written
+    every ``beat_s`` seconds to an in-flight file beside ``times_path`` (``in_flight_path``); the
+    next call folds a killed invocation's last beat into the totals (``fold_killed``), counted in
+    ``killed``, so that a campaign flown over several sessions still reports its whole cost, less
+    at most one beat per killed invocation."""
+    fold_killed(times_path)
     print(f"{time.strftime('%H:%M:%S')} {name}: {' '.join(command[1:])}", flush=True)
+    in_flight = in_flight_path(times_path)
     wall, cpu = time.monotonic(), children_cpu_s()
-    code = subprocess.call(command, cwd=ROOT)
+    child = subprocess.Popen(command, cwd=ROOT)
+    while True:
+        try:
+            code = child.wait(timeout=beat_s)
+            break
+        except subprocess.TimeoutExpired:
+            write_json(in_flight, {"step": name, "wall_s": time.monotonic() - wall,
+                                   "cpu_s": tree_cpu_s(child.pid)})
     wall, cpu = time.monotonic() - wall, children_cpu_s() - cpu
     add_time(times_path, name, wall, cpu)
+    in_flight.unlink(missing_ok=True)
     print(f"{time.strftime('%H:%M:%S')} {name}: exit {code}, {wall / 60:.1f} min wall, "
           f"{cpu / 60:.1f} CPU-min this run", flush=True)
     return code
+
+
+def in_flight_path(times_path: Path) -> Path:
+    """Where ``timed_call`` keeps the running invocation's time so far: ``times.in-flight.json``."""
+    return times_path.with_name(times_path.stem + ".in-flight.json")
+
+
+def tree_cpu_s(pid: int) -> float:
+    """CPU seconds so far of process ``pid`` and of every descendant alive, each with its ended
+    children's (a child's time reaches its parent only when it ends, and a flight's workers
+    live as long as the step)."""
+    try:
+        root = psutil.Process(pid)
+        tree = [root, *root.children(recursive=True)]
+    except psutil.Error:  # it has just ended: its time is in children_cpu_s at the wait
+        return 0.0
+    total = 0.0
+    for process in tree:
+        try:
+            t = process.cpu_times()
+        except psutil.Error:  # ended between the listing and the reading
+            continue
+        total += t.user + t.system + t.children_user + t.children_system
+    return total
+
+
+def fold_killed(times_path: Path) -> None:
+    """A killed invocation's last beat (``in_flight_path``) added to ``times_path``'s totals of
+    its step, counted in its ``killed``; the in-flight file then removed."""
+    in_flight = in_flight_path(times_path)
+    if not in_flight.exists():
+        return
+    beat = json.loads(in_flight.read_text())
+    add_time(times_path, beat["step"], beat["wall_s"], beat["cpu_s"], killed=True)
+    in_flight.unlink()
+    print(f"{beat['step']}: a killed invocation's {beat['wall_s'] / 60:.1f} min wall and "
+          f"{beat['cpu_s'] / 60:.1f} CPU-min added to {times_path.name}", flush=True)
 
 
 def publish(args, folder: Path, times_path: Path) -> None:

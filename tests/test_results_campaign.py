@@ -3,10 +3,15 @@ over every invocation, and nothing published until every step is complete."""
 
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
-from test_results_publish import results_script
+from test_results_publish import ROOT, results_script
 
 
 @pytest.fixture
@@ -45,3 +50,38 @@ def test_an_unknown_step_or_a_seedless_campaign_is_one_line(campaign, tmp_path, 
     err = capsys.readouterr().err
     assert "unknown step bogus" in err and "must be at least 1" in err
     assert not (tmp_path / "times.json").exists()  # nothing was flown or written
+
+
+def test_an_invocation_killed_with_its_session_still_counts_to_its_last_beat(tmp_path):
+    # a step that burns CPU in a grandchild, its campaign process killed (SIGKILL, as a session's
+    # end does) after a few beats: the next campaign adds the last beat to the totals
+    times = tmp_path / "times.json"
+    burn = [sys.executable, "-c", "import time\nt = time.process_time()\n"
+            "while time.process_time() - t < 30: pass"]
+    driver = (f"import sys; sys.path.insert(0, {str(ROOT / 'results')!r}); import campaign; "
+              f"campaign.timed_call('rovlib', {burn!r}, __import__('pathlib').Path({str(times)!r}), "
+              f"beat_s=0.2)")
+    process = subprocess.Popen([sys.executable, "-c", driver], start_new_session=True,
+                               stdout=subprocess.DEVNULL)
+    in_flight = tmp_path / "times.in-flight.json"
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            time.sleep(0.2)
+            if in_flight.exists() and json.loads(in_flight.read_text())["wall_s"] > 1.5:
+                break
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    beat = json.loads(in_flight.read_text())
+    assert not times.exists()  # the killed invocation never reached its own add_time
+    # the grandchild burnt CPU all along: its time is read from the live process tree
+    assert beat["step"] == "rovlib" and beat["wall_s"] > 1.5 and beat["cpu_s"] > 0.25 * 1.5
+    campaign = results_script("campaign")
+    campaign.fold_killed(times)
+    spent = json.loads(times.read_text())["rovlib"]
+    assert spent == {"wall_s": beat["wall_s"], "cpu_s": beat["cpu_s"], "invocations": 1,
+                     "killed": 1}
+    assert not in_flight.exists()
+    campaign.fold_killed(times)  # nothing more to fold: the totals stay
+    assert json.loads(times.read_text())["rovlib"] == spent
