@@ -181,8 +181,12 @@ def write_page(path: Path, table: str, code: str) -> None:
 def _write(path: Path, text: str) -> None:
     """``text`` to ``path`` through a temporary file beside it: no torn file if stopped."""
     temporary = path.with_name(f".{path.name}.partial")
-    temporary.write_text(text)
-    os.replace(temporary, path)
+    try:
+        temporary.write_text(text)
+        os.replace(temporary, path)
+    except BaseException:  # a full disk or a stop: the old file stays, and no .partial beside it
+        temporary.unlink(missing_ok=True)
+        raise
 
 
 if __name__ == "__main__":

@@ -61,8 +61,13 @@ def children_cpu_s() -> float:
 def write_json(path: Path, data: dict) -> None:
     """``data`` as JSON at ``path`` through a temporary file: a killed run leaves the old one."""
     with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".tmp", delete=False) as f:
-        json.dump(data, f, indent=1)
-        f.write("\n")
+        try:
+            json.dump(data, f, indent=1)
+            f.write("\n")
+        except BaseException:  # the old file stays, and no .tmp beside it
+            f.close()
+            os.unlink(f.name)
+            raise
     os.replace(f.name, path)
 
 

@@ -119,9 +119,14 @@ def replace_section(page: Path, begin: str, end: str, body) -> None:
     _, tail = rest.split(end)
     new = f"{head}{begin}\n{body()}\n{end}{tail}"
     handle, temporary = tempfile.mkstemp(dir=page.parent, suffix=".md.partial")
-    with os.fdopen(handle, "w") as out:
-        out.write(new)
-    os.replace(temporary, page)
+    try:
+        with os.fdopen(handle, "w") as out:
+            out.write(new)
+        os.chmod(temporary, 0o644)  # mkstemp's 0600 would keep the page from the others
+        os.replace(temporary, page)
+    except BaseException:  # the old page stays, and no .partial beside it
+        os.unlink(temporary)
+        raise
 
 
 def main(argv=None) -> int:

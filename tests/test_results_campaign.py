@@ -85,3 +85,21 @@ def test_an_invocation_killed_with_its_session_still_counts_to_its_last_beat(tmp
     assert not in_flight.exists()
     campaign.fold_killed(times)  # nothing more to fold: the totals stay
     assert json.loads(times.read_text())["rovlib"] == spent
+
+
+def test_a_write_that_fails_keeps_the_old_file_and_leaves_nothing_beside_it(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("hull_transfer",
+                                                  ROOT / "benchmarks" / "hull_transfer.py")
+    hull_transfer = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hull_transfer)
+    campaign = results_script("campaign")
+    for name, write, unwritable in (("times.json", campaign.write_json, {"t": object()}),
+                                    ("hull_transfer.md", hull_transfer._write, b"not text")):
+        path = tmp_path / name
+        path.write_text("old\n")
+        with pytest.raises(TypeError):
+            write(path, unwritable)
+        assert path.read_text() == "old\n" and sorted(tmp_path.iterdir()) == [path]
+        path.unlink()
