@@ -31,6 +31,7 @@ page's prose around it stays.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -65,6 +66,15 @@ def model_for(controller: str, hull: str, models: Path | None):
         if controller.endswith(f"x{factor:g}"):
             return model.scaled(factor)
     return model
+
+
+def model_digest(controller: str, hull: str, models: Path | None) -> str | None:
+    """A hash of the model file a flight of ``controller`` reads from ``models`` (None if it reads
+    none): part of a record's key beside the code version, so a refitted model is flown again."""
+    if controller in ("paper", "rovlib, no model", "rovlib, simulator's parameters") \
+            or models is None:
+        return None
+    return hashlib.sha256((models / f"{hull}.yaml").read_bytes()).hexdigest()[:16]
 
 
 def metrics(log) -> dict:
@@ -141,18 +151,20 @@ def main(argv=None) -> int:
     done = []
     if args.out.exists():
         kept = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()]
-        done = [r for r in kept if r.get("code") == code]
+        done = [r for r in kept if r.get("code") == code and r.get("model") ==
+                model_digest(r["controller"], r["hull"], args.models)]
         if len(done) < len(kept):
             _write(args.out, "".join(json.dumps(r) + "\n" for r in done))
-            print(f"{args.out}: {len(kept) - len(done)} records of other code than {code} "
-                  f"dropped (flown again)", file=sys.stderr)
+            print(f"{args.out}: {len(kept) - len(done)} records of other code than {code} or "
+                  f"of another model file dropped (flown again)", file=sys.stderr)
     have = {(r["hull"], r["controller"], r["seed"]) for r in done}
     todo = [(h, c, s) for h in hulls for c in wanted for s in seeds if (h, c, s) not in have]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with args.out.open("a") as out:
         for record in Parallel(n_jobs=args.jobs, return_as="generator")(
                 delayed(fly)(h, c, s, args.models) for h, c, s in todo):
-            record = {**record, "code": code}
+            record = {**record, "code": code,
+                      "model": model_digest(record["controller"], record["hull"], args.models)}
             out.write(json.dumps(record) + "\n")
             out.flush()
             done.append(record)

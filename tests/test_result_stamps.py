@@ -178,6 +178,32 @@ def test_hull_transfer_resumes_only_this_codes_flights_and_stamps_its_page(monke
     assert "old table" not in text and "| videoray | paper | 0.30 (0.30–0.30) |" in text
 
 
+def test_hull_transfer_flies_again_what_a_refitted_model_would_change(monkeypatch, tmp_path):
+    hull = script("benchmarks", "hull_transfer")
+    flown = []
+
+    def fly(h, c, s, models):  # the 60 s flight replaced by its record
+        flown.append((c, s))
+        return {"hull": h, "controller": c, "seed": s, "heading_rms_deg": 0.3,
+                "surge_mean_mm_s": 0.1, "surge_rms_mm_s": 1.0, "distance_rms_mm": 1.0,
+                "valid": 0.99}
+    monkeypatch.setattr(hull, "fly", fly)
+    models, out = tmp_path / "identified", tmp_path / "hull_transfer.jsonl"
+    models.mkdir()
+    (models / "videoray.yaml").write_text("the first fit\n")
+    argv = ["--seeds", "1", "--hulls", "videoray", "--controllers",
+            "paper;rovlib, identified;rovlib, identified x0.5", "--models", str(models),
+            "--out", str(out)]
+    assert hull.main(argv) == 0 and len(flown) == 3
+    flown.clear()
+    assert hull.main(argv) == 0 and flown == []  # the same code and model: nothing again
+    (models / "videoray.yaml").write_text("a refitted model\n")
+    assert hull.main(argv) == 0
+    # the two flights that read the file again, the paper's preset (no model) kept
+    assert sorted(flown) == [("rovlib, identified", 1), ("rovlib, identified x0.5", 1)]
+    assert len(out.read_text().splitlines()) == 3
+
+
 def test_the_monocular_summaries_carry_their_logs_code(tmp_path):
     peers = script("results", "peers")
     logs = tmp_path / "flights_orbslam3_mono_logs"
