@@ -7,8 +7,8 @@ with: rovlib's ``fast`` (and ``fast-gyro``), the paper's configuration and the r
 side by side on the out-of-sample test split (``outofsample_test.json``: each surge error median with
 its bootstrap interval beside the valid share, ORB-SLAM3's median run with the range of its runs);
 their time per frame on the same rendered frames (``bench_peer_survey.json``); and the
-closed-loop verdicts of Tables 2–5 (``flights.csv``, paired seeds, and ``flights_orbslam3.csv``,
-seed 0). Every number is computed here from those files; nothing is typed, so the block changes
+closed-loop verdicts of Tables 2–5 (``flights.csv`` and ``flights_orbslam3.csv``, paired
+seeds). Every number is computed here from those files; nothing is typed, so the block changes
 only when they do, and ``tests/test_docs.py`` fails while the README's block differs from what this
 script writes. ``--check`` only compares (exit status 1 when they differ).
 """
@@ -27,7 +27,7 @@ BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
 sys.path.insert(0, str(HERE))
 from publish import replace_section  # noqa: E402  (scripts beside this one)
-from peers import TIE  # noqa: E402
+import peers  # noqa: E402
 
 # the out-of-sample study's names of the methods, and how the README names them
 METHODS = (("fast", "rovlib `fast`"), ("fast-gyro", "rovlib `fast-gyro`"),
@@ -138,15 +138,18 @@ def closed_loop_markdown(folder: Path) -> str:
         clauses.append(verdicts.sentence(family, "stereo-fast", quantity).removesuffix("."))
     key = verdicts.claim_family(flights)
     n = verdicts.counts(key)
-    seed0 = [f for f in unique if int(f["seed"]) == 0]
-    peer = [f for f in _flights(folder / "flights_orbslam3.csv") if int(f["seed"]) == 0]
-    ranking = verdicts.one_seed_ranking(seed0 + peer, "stereo-fast", "orbslam3-stereo", TIE)["all"]
+    # the real ORB-SLAM3 stereo against fast on the seeds it flew, paired (results/orbslam3.md)
+    real = peers.read(folder / "flights_orbslam3.csv", ("orbslam3-stereo",))
+    real_seeds = peers.peer_seeds(real)
+    against = verdicts.counts(verdicts.claim_family(
+        [f for f in unique if int(f["seed"]) in real_seeds] + real, "stereo-fast", "orbslam3-stereo"))
     specs = len(experiments.FLIGHTS)
     m = verdicts.table_family(flights, "surge")[0]["m"]
+    seeds_flown = str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}–{seeds[-1]}"
     return "\n".join(
         [f"**Closed loop**, the paper's Tables 2–5 as the {specs} flights they are, flown in the "
          f"simulator with vision in the loop and scored on heading, surge and distance (IAE, "
-         f"{seeds[0]}–{seeds[-1]} paired seeds a flight; [results/README.md](results/README.md)); "
+         f"{seeds_flown} paired seeds a flight; [results/README.md](results/README.md)); "
          f"against the paper's configuration by a paired t-test on log IAE, Holm-adjusted over "
          f"each IAE's {m} comparisons:", ""]
         + [f"- {clause}." for clause in clauses]
@@ -154,11 +157,12 @@ def closed_loop_markdown(folder: Path) -> str:
            f"`laser`, every IAE of every flight, Holm over the {n['tested']}): shown in "
            f"{n['lower_shown']}, the opposite shown in {n['higher_shown']}, not shown either way "
            f"in {n['not_shown']}.",
-           f"- The real ORB-SLAM3 stereo in the loop (seed 0 only, "
-           f"[results/orbslam3.md](results/orbslam3.md)) is within {100 * TIE:.0f} % of `fast` "
-           f"(its own run-to-run spread) in {ranking['within']} of {ranking['flights']} flight "
-           f"IAEs ({ranking['flights'] // len(experiments.QUANTITIES)} flights × 3), behind it in "
-           f"{ranking['lower']} and ahead in {ranking['higher']}."])
+           f"- The real ORB-SLAM3 stereo in the loop ({peers.seeds_text(real_seeds)}, "
+           f"[results/orbslam3.md](results/orbslam3.md)) against `fast`, "
+           + (f"every IAE of every flight (Holm over the {against['tested']} paired tests): "
+              f"`fast` shown lower in {against['lower_shown']}, shown higher in "
+              f"{against['higher_shown']}, not shown to differ in {against['not_shown']}."
+              if against["tested"] else "one seed a flight: no paired test.")])
 
 
 def markdown(folder: Path = HERE) -> str:

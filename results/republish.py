@@ -59,14 +59,14 @@ class Step:
 
 
 def _orbslam3_table(n: int) -> Step:
-    # results/orbslam3.md's command, its rows from the campaign step's seed-0 flights of the
-    # peer. --flights is the campaign's own file (build/campaign/), not its copy in results/: the
-    # copy has no keys file beside it, so every flight would be taken again from the result
-    # cache and appended to it, with a keys file and the logs beside it in results/. The seed-0
-    # logs the campaign kept draw a plot beside --out: a byproduct, moved out of results/.
+    # results/orbslam3.md's command: its rows from the campaign step's flights of the peer, all
+    # three seeds. --flights is the campaign's own file (build/campaign/), not its copy in
+    # results/: the copy has no keys file beside it, so every flight would be taken again from
+    # the result cache and appended to it, with a keys file and the logs beside it in results/.
+    # The seed-0 logs the campaign kept draw a plot beside --out: a byproduct, moved out of results/.
     return Step(f"orbslam3-table{n}",
                 f"python -m rovlib.cli experiment --table {n} --method orbslam3-stereo "
-                f"--seeds 1 --jobs 1 --out results/orbslam3_table{n}.csv "
+                f"--seeds 3 --jobs 1 --out results/orbslam3_table{n}.csv "
                 f"--flights build/campaign/flights_orbslam3.csv", (f"orbslam3_table{n}.csv",),
                 (f"orbslam3_table{n}.png",))
 
