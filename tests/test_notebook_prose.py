@@ -41,13 +41,6 @@ NOT_THE_CODES = {
     ("05_controller_tuning", "8.5 cm"): "the BlueROV2's thruster offset (rovlib.sim parameters)",
     ("05_controller_tuning", "0.43 s"): "the T200's lag (rovlib.control.allocation)",
     ("06_live_loop", "176 ms"): "the paper's Table 6",
-    ("07_comparison_methods", "58.8"): "the paper's Table 2",
-    ("07_comparison_methods", "93 deg"): "the paper's Table 2",
-    ("07_comparison_methods", "0.5"): "the IMU method's prior on the distance (rovlib.methods.inertial)",
-    ("07_comparison_methods", "0.5 °"): "the simulated AHRS's attitude noise (rovlib.sim.sensors)",
-    ("07_comparison_methods", "280 µg"): "the simulated accelerometer's noise (rovlib.sim.sensors)",
-    ("07_comparison_methods", "1283.5"): "the paper's printed Table 5 entry",
-    ("07_comparison_methods", "128.35"): "the paper's printed Table 5 entry, re-read",
     ("08_operating_envelope", "0.25 m"): "an out-of-sample cell's altitude, in its name",
 }
 
