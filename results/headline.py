@@ -138,11 +138,11 @@ def closed_loop_markdown(folder: Path) -> str:
         clauses.append(verdicts.sentence(family, "stereo-fast", quantity).removesuffix("."))
     key = verdicts.claim_family(flights)
     n = verdicts.counts(key)
-    # the real ORB-SLAM3 stereo against fast on the seeds it flew, paired (results/orbslam3.md)
-    real = peers.read(folder / "flights_orbslam3.csv", ("orbslam3-stereo",))
-    real_seeds = peers.peer_seeds(real)
-    against = verdicts.counts(verdicts.claim_family(
-        [f for f in unique if int(f["seed"]) in real_seeds] + real, "stereo-fast", "orbslam3-stereo"))
+    # the real ORB-SLAM3 stereo against fast, the family results/orbslam3.md states
+    paired, _ = peers.paired(folder)
+    real_seeds = peers.peer_seeds(paired)
+    against = next(r for r in peers.claim_rows(paired) if r["first"] == "stereo-fast"
+                   and r["second"] == "orbslam3-stereo" and r["quantity"] == "all")
     specs = len(experiments.FLIGHTS)
     m = verdicts.table_family(flights, "surge")[0]["m"]
     seeds_flown = str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}–{seeds[-1]}"
