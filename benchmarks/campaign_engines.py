@@ -21,7 +21,6 @@ check that the script works.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -30,7 +29,9 @@ import time
 
 os.environ["ROVLIB_CACHE"] = "off"  # before rovlib is imported: every engine flies every flight
 
-from rovlib.studies import campaigns  # noqa: E402
+from rovlib.studies import campaigns, experiments  # noqa: E402
+
+import benchmark_cli as cli
 
 ENGINES = {"--jobs 1": {"n_jobs": 1}, "--jobs 2": {"n_jobs": 2},
            "--scheduler local (2 workers)": {"n_jobs": 2, "scheduler": "local"}}
@@ -44,15 +45,23 @@ def fly(tables, seeds, duration, method, options) -> tuple[float, list[dict]]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = cli.parser(__doc__)
     parser.add_argument("--tables", default="2,3,4,5", help="comma-separated (default 2,3,4,5)")
-    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (default 3)")
-    parser.add_argument("--duration", type=float, help="seconds a flight (default: full length)")
+    parser.add_argument("--seeds", type=cli.count, default=3, help="seeds 0..N-1 (default 3)")
+    parser.add_argument("--duration", type=cli.positive,
+                        help="seconds a flight (default: full length)")
     parser.add_argument("--method", default="stereo-fast", help="the column (default stereo-fast)")
-    parser.add_argument("--rounds", type=int, default=1, help="turns of the three (default 1)")
-    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    parser.add_argument("--rounds", type=cli.count, default=1,
+                        help="turns of the three (default 1)")
+    parser.add_argument("--json", metavar="FILE", type=cli.output_file,
+                        help="also write the results as JSON")
     args = parser.parse_args(argv)
-    tables = tuple(int(t) for t in args.tables.split(",") if t.strip())
+    try:
+        tables = tuple(int(t) for t in args.tables.split(",") if t.strip())
+    except ValueError:
+        tables = ()
+    if not tables or set(tables) - set(experiments.TABLES):
+        parser.error(f"--tables: comma-separated, of {', '.join(map(str, experiments.TABLES))}")
     names = list(ENGINES)
     walls = {name: [] for name in names}
     flights = {}
@@ -85,4 +94,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":  # the cluster's workers are spawned: nothing runs on their import
-    sys.exit(main())
+    sys.exit(cli.run(main))

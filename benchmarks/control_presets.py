@@ -16,7 +16,6 @@ RMS oscillation of the true surge error, the RMS of the true distance error.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -27,6 +26,8 @@ from joblib import Parallel, delayed
 from rovlib.live import loop, loop_settings, scoring
 from rovlib.studies import experiments, tuning
 from rovlib.control import missions
+
+import benchmark_cli as cli
 
 QUANTITY = {"variable-heading": "heading", "constant-heading": "heading",
             "variable-surge": "surge", "constant-surge": "surge",
@@ -113,16 +114,20 @@ def report(records: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--seeds", type=cli.seeds, default="0,1,2,3,4")
     parser.add_argument("--measurement", choices=("stereo", "truth"), default="stereo")
-    parser.add_argument("--rate", type=float, default=5.0, help="loop rate, Hz")
-    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--rate", type=cli.positive, default=5.0, help="loop rate, Hz")
+    parser.add_argument("--jobs", type=cli.count, default=2)
     parser.add_argument("--only", default="", help="these flights only, comma-separated")
-    parser.add_argument("--out", type=Path, default=Path("build/control_presets.jsonl"))
+    parser.add_argument("--out", type=cli.records_file,
+                        default=Path("build/control_presets.jsonl"))
     args = parser.parse_args(argv)
-    seeds = [int(s) for s in args.seeds.split(",")]
-    only = {n for n in args.only.split(",") if n}
+    seeds = args.seeds
+    only = {n.strip() for n in args.only.split(",") if n.strip()}
+    known = sorted({name for name, _ in flights()})
+    if only - set(known):
+        parser.error(f"--only: comma-separated, of {', '.join(known)}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     done = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()] \
         if args.out.exists() else []
@@ -144,4 +149,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

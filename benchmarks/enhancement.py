@@ -10,7 +10,6 @@ machine's load affects them alike; medians and 95th percentiles are reported, ne
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import cv2
@@ -19,6 +18,8 @@ import numpy as np
 from rovlib.core import data, timing
 from rovlib.vision import enhance, features
 from rovlib.core.timing import round_robin
+
+import benchmark_cli as cli
 
 SIZE = (768, 576)
 ENHANCEMENT_TARGET_MS = 2.0
@@ -56,10 +57,12 @@ def run(repeats: int = 300, orb_repeats: int = 60) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=300, help="timed calls per enhancement")
-    parser.add_argument("--orb-repeats", type=int, default=60, help="timed calls per ORB case")
-    parser.add_argument("--json", help="also write the results here")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--repeats", type=cli.count, default=300,
+                        help="timed calls per enhancement")
+    parser.add_argument("--orb-repeats", type=cli.count, default=60,
+                        help="timed calls per ORB case")
+    parser.add_argument("--json", type=cli.output_file, help="also write the results here")
     args = parser.parse_args(argv)
     result = run(args.repeats, args.orb_repeats)
     print(f"OpenCV {result['opencv']}, {result['threads']} threads, frames {SIZE[0]}x{SIZE[1]}")
@@ -73,4 +76,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -15,7 +15,6 @@ the lookup grid, edges included, and at ``points`` random off-grid points, some 
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import sys
 import time
@@ -25,6 +24,8 @@ import numpy as np
 from rovlib.control import fuzzy
 from rovlib.core import timing
 from rovlib.core.timing import round_robin
+
+import benchmark_cli as cli
 
 TARGET_US = 50.0
 TARGET_RATIO = 100.0
@@ -111,16 +112,15 @@ def run(repeats: int = 200, points: int = 2000, stride: int = 4, n: int = fuzzy.
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=200, help="timed calls per candidate")
-    parser.add_argument("--points", type=int, default=2000, help="random points for agreement")
-    parser.add_argument("--stride", type=int, default=4,
+    parser = cli.parser(__doc__)
+    parser.add_argument("--repeats", type=cli.count, default=200, help="timed calls per candidate")
+    parser.add_argument("--points", type=cli.count, default=2000,
+                        help="random points for agreement")
+    parser.add_argument("--stride", type=cli.count, default=4,
                         help="compare every STRIDE-th grid node with skfuzzy (1: all, slow)")
-    parser.add_argument("--n", type=int, default=fuzzy.LOOKUP_POINTS, help="lookup grid size")
-    parser.add_argument("--json", help="also write the results here")
+    parser.add_argument("--n", type=cli.count, default=fuzzy.LOOKUP_POINTS, help="lookup grid size")
+    parser.add_argument("--json", type=cli.output_file, help="also write the results here")
     args = parser.parse_args(argv)
-    if args.stride < 1 or args.points < 1:
-        parser.error("--stride and --points must be at least 1")
     result = run(args.repeats, args.points, args.stride, args.n)
     print(f"lookup {result['grid_n']} x {result['grid_n']}, built in "
           f"{result['build_seconds']:.2f} s; fast paths timed in batches of {BATCH}")
@@ -141,4 +141,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -30,7 +30,6 @@ page's prose around it stays.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -44,6 +43,8 @@ from rovlib.control import missions, vehicle_model
 from rovlib.live import loop, loop_settings
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 from rovlib.studies import stamps
+
+import benchmark_cli as cli
 
 SETTLE_S = 10.0
 DURATION_S = 60.0
@@ -131,18 +132,22 @@ def report(records: list[dict], hulls, seeds) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", default="1,2,3")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--seeds", type=cli.seeds, default="1,2,3")
     parser.add_argument("--hulls", default="bluerov2,videoray")
     parser.add_argument("--controllers", default=";".join(CONTROLLERS),
                         help="separated by ';', from: " + "; ".join(CONTROLLERS))
-    parser.add_argument("--models", type=Path, help="folder with <hull>.yaml identified models")
-    parser.add_argument("--out", type=Path, default=Path("build/hull_transfer.jsonl"))
-    parser.add_argument("--md", type=Path, help="also write the table here")
-    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--models", type=cli.folder,
+                        help="folder with <hull>.yaml identified models")
+    parser.add_argument("--out", type=cli.records_file,
+                        default=Path("build/hull_transfer.jsonl"))
+    parser.add_argument("--md", type=cli.output_file, help="also write the table here")
+    parser.add_argument("--jobs", type=cli.count, default=1)
     args = parser.parse_args(argv)
-    seeds = [int(s) for s in args.seeds.split(",")]
-    hulls = args.hulls.split(",")
+    seeds = args.seeds
+    hulls = [h.strip() for h in args.hulls.split(",") if h.strip()]
+    if not hulls or set(hulls) - set(PARAMETER_SETS):
+        parser.error(f"--hulls: comma-separated, of {', '.join(PARAMETER_SETS)}")
     wanted = [c.strip() for c in args.controllers.split(";") if c.strip()]
     unknown = set(wanted) - set(CONTROLLERS)
     if unknown:
@@ -202,4 +207,4 @@ def _write(path: Path, text: str) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -26,7 +26,6 @@ the VideoRay, the paper's kind of vehicle, with the paper's. Writes ``--out``.md
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -45,6 +44,8 @@ from rovlib.sim.disturbances import TetherParams
 from rovlib.sim.vehicle import PARAMETER_SETS, plant_model
 from rovlib.studies import stamps
 from rovlib.control.vehicle_model import AXES
+
+import benchmark_cli as cli
 
 HULLS = ("bluerov2", "videoray")
 TERMS = ("inertia", "linear", "quadratic")  # the bar: within BAR of the simulator's
@@ -335,15 +336,15 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dev-seed", type=int, default=0)
-    parser.add_argument("--test-seeds", default="1,2,3")
-    parser.add_argument("--jobs", type=int, default=2)
+    parser = cli.parser(__doc__)
+    parser.add_argument("--dev-seed", type=cli.seed, default=0)
+    parser.add_argument("--test-seeds", type=cli.seeds, default="1,2,3")
+    parser.add_argument("--jobs", type=cli.count, default=2)
     parser.add_argument("--logs", type=Path, default=Path("build/identification"))
     parser.add_argument("--out", type=Path, default=Path("results/identification"))
     parser.add_argument("--fresh", action="store_true", help="fly every flight again")
     args = parser.parse_args(argv)
-    tests = [int(s) for s in args.test_seeds.split(",")]
+    tests = args.test_seeds
     seeds = [args.dev_seed] + tests
     code = stamps.version()  # the code that flies and fits, before the flights
     args.logs.mkdir(parents=True, exist_ok=True)
@@ -384,4 +385,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

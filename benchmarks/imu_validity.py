@@ -27,7 +27,6 @@ on one core).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -40,6 +39,8 @@ from rovlib.core.stats import wilson
 from rovlib.live import loop, loop_settings, piloting
 from rovlib.methods.imu_mono import ImuMonoOdometry
 from rovlib.studies import comparison_columns
+
+import benchmark_cli as cli
 
 SCENARIO, SPEED_M_S = "constant-surge", 0.2
 TOLERANCE_M_S, TOLERANCE_SHARE = 0.020, 0.10
@@ -83,23 +84,21 @@ def share(k: int, n: int) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=60.0, help="a flight's duration")
-    parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--seconds", type=cli.positive, default=60.0, help="a flight's duration")
+    parser.add_argument("--seeds", type=cli.seeds, default="0,1,2", help="comma-separated seeds")
     parser.add_argument("--variants", default=",".join(VARIANTS),
                         help=f"comma-separated, of {', '.join(VARIANTS)}")
-    parser.add_argument("--json", help="also write the counts as JSON")
+    parser.add_argument("--json", type=cli.output_file, help="also write the counts as JSON")
     args = parser.parse_args(argv)
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        parser.error(f"--seeds: integers separated by commas, not {args.seeds!r}")
+    seeds = args.seeds
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = sorted(set(variants) - set(VARIANTS))
-    if unknown or not variants or not seeds or args.seconds <= 0:
-        parser.error(f"--variants of {', '.join(VARIANTS)}; --seeds at least one; --seconds > 0"
+    if unknown or not variants:
+        parser.error(f"--variants of {', '.join(VARIANTS)}"
                      + (f" (unknown: {', '.join(unknown)})" if unknown else ""))
-    print(f"{SCENARIO} at {SPEED_M_S:g} m/s, {args.seconds:g} s, seeds {args.seeds}; off: surge "
+    print(f"{SCENARIO} at {SPEED_M_S:g} m/s, {args.seconds:g} s, seeds "
+          f"{','.join(map(str, seeds))}; off: surge "
           f"error > max({TOLERANCE_M_S * 1e3:g} mm/s, {TOLERANCE_SHARE:.0%}) against the "
           f"interval's truth; shares with 95 % Wilson intervals")
     results = {}
@@ -123,4 +122,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -18,7 +18,6 @@ ORB-SLAM3 runs with loop closing off (the simulated seabed repeats).
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -32,6 +31,8 @@ from rovlib.vision import pipeline
 from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.sim.vocabulary_frames import training_images
+
+import benchmark_cli as cli
 
 TOP = Path(__file__).resolve().parents[1]
 SCENARIOS = {"survey": (0.15, 0.0), "variable-heading": (0.2, 28.0),
@@ -114,13 +115,15 @@ def _percentiles(errors: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=60, help="stereo pairs (default 60)")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--frames", type=cli.count, default=60, help="stereo pairs (default 60)")
     parser.add_argument("--scenario", default="survey", choices=sorted(SCENARIOS))
     parser.add_argument("--start", type=float, help="seconds into the flight to start rendering "
                         "(default: 0 for survey, 28 for the others)")
-    parser.add_argument("--json", help="also write the results here")
+    parser.add_argument("--json", type=cli.output_file, help="also write the results here")
     args = parser.parse_args(argv)
+    cli.check_window(parser, missions.scenario(args.scenario, SCENARIOS[args.scenario][0]),
+                     args.start, args.frames)
     python, why = orbslam3.peer_python()
     if python is None:
         parser.exit(1, f"benchmarks/peer.py: {why}\n")
@@ -152,4 +155,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -18,7 +18,6 @@ same frames: |v| of the camera's v (the surge, untilted rig) and |d| of the dist
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 
@@ -29,6 +28,8 @@ from rovlib.vision import pipeline
 from rovlib.control import missions
 from rovlib.sim import recording
 from rovlib.core.timing import summary_ms
+
+import benchmark_cli as cli
 
 CONFIGS = {
     "fast ccoeff": pipeline.FAST,
@@ -80,15 +81,17 @@ def _stat(errors, percentile):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=60, help="stereo pairs (default 60)")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--frames", type=cli.count, default=60, help="stereo pairs (default 60)")
     parser.add_argument("--scenario", default="survey", choices=sorted(SCENARIOS),
                         help="flight to render (default survey)")
     parser.add_argument("--start", type=float, help="seconds into the flight to start rendering "
                         "(default: 0 for survey, 28 for the others, just before a step)")
     parser.add_argument("--configs", help=f"comma-separated subset of: {', '.join(CONFIGS)}")
-    parser.add_argument("--json", help="also write the results here")
+    parser.add_argument("--json", type=cli.output_file, help="also write the results here")
     args = parser.parse_args(argv)
+    cli.check_window(parser, missions.scenario(args.scenario, SCENARIOS[args.scenario][0]),
+                     args.start, args.frames)
     names = None if not args.configs else [n.strip() for n in args.configs.split(",")]
     unknown = [n for n in names or () if n not in CONFIGS]
     if unknown:
@@ -130,4 +133,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

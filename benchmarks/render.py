@@ -20,11 +20,11 @@ machine (OpenCV runs remap and blur on all cores, so CPU time can exceed wall ti
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import platform
+import sys
 import time
 
 import cv2
@@ -33,6 +33,8 @@ import numpy as np
 from rovlib.sim.optics import POOL
 from rovlib.sim.camera import Mount, StereoCamera, simulated_calibration
 from rovlib.sim.scene import Box, Rock, Seabed
+
+import benchmark_cli as cli
 
 DEPTH = 3.0
 
@@ -114,17 +116,17 @@ def _stats(seconds: list[float]) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pairs", type=int, default=100, help="stereo pairs to time (default 100)")
-    parser.add_argument("--json", help="also write the results to this JSON file")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--pairs", type=cli.count, default=100,
+                        help="stereo pairs to time (default 100)")
+    parser.add_argument("--json", type=cli.output_file,
+                        help="also write the results to this JSON file")
     parser.add_argument("--scene", choices=("flat", "relief", "both", "none"), default="both")
     parser.add_argument("--conditions", default="all",
                         help="comma-separated condition names, 'all' (the ones that change the "
                              "rendering) or 'none' (default all)")
     parser.add_argument("--stages", action="store_true", help="print the per-stage times too")
     args = parser.parse_args(argv)
-    if args.pairs < 1:
-        parser.error("--pairs must be at least 1")
     if args.conditions == "all":
         names = list(RENDERING_CONDITIONS)
     elif args.conditions == "none":
@@ -158,4 +160,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(cli.run(main))

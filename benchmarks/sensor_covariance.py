@@ -17,7 +17,6 @@ numbers in docs/ardusub.md are this script's at the defaults (a minute or two on
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -30,6 +29,8 @@ from rovlib.control import missions
 from rovlib.vision import pipeline
 from rovlib.live.mavlink_sensor import DISTANCE_VARIANCE_SCALE, VARIANCE_SCALE
 from rovlib.sim import recording
+
+import benchmark_cli as cli
 
 # (label, scenario, speed m/s, distance m or None, start s, frames at --frames 30, rig)
 CELLS = (
@@ -75,10 +76,10 @@ def summary(chi2: np.ndarray, dof: int, scale: float) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=30,
+    parser = cli.parser(__doc__)
+    parser.add_argument("--frames", type=cli.count, default=30,
                         help="frames a window (the first three cells get 5/3 and 4/3 of it)")
-    parser.add_argument("--json", help="also write the results as JSON")
+    parser.add_argument("--json", type=cli.output_file, help="also write the results as JSON")
     args = parser.parse_args(argv)
     results, every_velocity, every_bottom = {}, [], []
     print(f"{'cell':18s} {'valid':>9s} {'v in 95%':>9s} {'x scale':>8s} {'median':>7s} "
@@ -111,4 +112,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -17,7 +17,6 @@ speed): this script times it, the equality is checked against the previous code,
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import statistics
 import sys
@@ -30,6 +29,8 @@ from rovlib.live.loop_settings import LoopSettings
 from rovlib.sim import recording
 from rovlib.sim.simulated_vehicle import SimulatedVehicle
 from rovlib.sim.vehicle import PARAMETER_SETS
+
+import benchmark_cli as cli
 
 LOOP_S = 0.2  # the closed loop's period (5 Hz)
 START = np.array([0.0, 0.0, 1.4, 0.0, 0.0, 0.3])  # 0.6 m over the pool floor
@@ -83,12 +84,10 @@ def run(loops: int = 100, seed: int = 0) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--loops", type=int, default=100, help="timed calls per candidate")
-    parser.add_argument("--json", help="also write the results here")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--loops", type=cli.count, default=100, help="timed calls per candidate")
+    parser.add_argument("--json", type=cli.output_file, help="also write the results here")
     args = parser.parse_args(argv)
-    if args.loops < 1:
-        parser.error("--loops must be at least 1")
     result = run(args.loops)
     print(f"{args.loops} calls each, round-robin; {result['physics_steps_per_loop']} physics steps "
           f"per {LOOP_S:g} s loop")
@@ -101,4 +100,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -21,7 +21,6 @@ the valid matches and among the unfiltered best matches).
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import cv2
@@ -36,6 +35,8 @@ from rovlib.sim.optics import POOL, TURBID
 from rovlib.sim.camera import Mount, StereoCamera, simulated_calibration
 from rovlib.sim.scene import Seabed, euvp_texture
 from rovlib.core.timing import round_robin
+
+import benchmark_cli as cli
 
 DEPTH = 2.0
 HEIGHT = 0.4
@@ -152,9 +153,9 @@ def run(repeats: int = 30) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=30, help="timed calls per case")
-    parser.add_argument("--json", help="also write the results here")
+    parser = cli.parser(__doc__)
+    parser.add_argument("--repeats", type=cli.count, default=30, help="timed calls per case")
+    parser.add_argument("--json", type=cli.output_file, help="also write the results here")
     args = parser.parse_args(argv)
     result = run(args.repeats)
     print(f"OpenCV {result['opencv']}, {result['threads']} threads; rendered pool pair "
@@ -192,4 +193,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

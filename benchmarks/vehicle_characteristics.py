@@ -9,7 +9,6 @@ check, the steady velocity the one-DOF damping equation predicts for the settled
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -18,6 +17,8 @@ from dataclasses import asdict
 
 from rovlib.core.errors import RovlibError
 from rovlib.sim.vehicle import KNOT, PARAMETER_SETS, characterise
+
+import benchmark_cli as cli
 
 # Published figures for small inspection ROVs, with where they come from. The VideoRay Pro 4
 # (the paper's vehicle) top speed of 4.2 kn is the figure VideoRay's Pro 4 brochures give; it could
@@ -65,11 +66,12 @@ def report(key: str, dt: float, duration: float) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = cli.parser(__doc__)
     parser.add_argument("--params", choices=[*PARAMETER_SETS, "all"], default="all")
-    parser.add_argument("--json", metavar="OUT", help="also write the numbers to this JSON file")
-    parser.add_argument("--dt", type=float, default=0.01)
-    parser.add_argument("--duration", type=float, default=20.0)
+    parser.add_argument("--json", metavar="OUT", type=cli.output_file,
+                        help="also write the numbers to this JSON file")
+    parser.add_argument("--dt", type=cli.positive, default=0.01)
+    parser.add_argument("--duration", type=cli.positive, default=20.0)
     args = parser.parse_args(argv)
     keys = list(PARAMETER_SETS) if args.params == "all" else [args.params]
     try:
@@ -85,4 +87,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run(main))

@@ -191,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="only say whether the README's block equals what the results give")
     args = parser.parse_args(argv)
     readme = Path(args.readme)
+    if not readme.is_file():
+        parser.error(f"--readme {readme} does not exist (its headline block is replaced in place)")
     if args.check:
         same = block(readme) == markdown()
         print(f"{readme}: {'up to date' if same else 'differs from results/; run python results/headline.py'}")

@@ -214,9 +214,14 @@ def main(argv=None) -> int:
                              "monocular campaign kept")
     args = parser.parse_args(argv)
     page = Path(args.page)
+    if not page.is_file():
+        parser.error(f"--page {page} does not exist (its generated block is replaced in place)")
     if args.summaries_from:
-        write_json(page.parent / "flights_orbslam3_mono_summaries.json",
-                   summaries_from(Path(args.summaries_from)))
+        summaries = summaries_from(Path(args.summaries_from))
+        if not stamps.unstamp(summaries):  # an empty file would replace the published one
+            parser.error(f"--summaries-from {args.summaries_from} holds no seed-0 flight log "
+                         "(*.npz)")
+        write_json(page.parent / "flights_orbslam3_mono_summaries.json", summaries)
     replace_section(page, BEGIN, END, lambda: page_markdown(page.parent))
     print(f"wrote {page}")
     return 0

@@ -135,6 +135,11 @@ def main(argv=None) -> int:
     parser.add_argument("--readme", default=str(Path(__file__).with_name("README.md")))
     parser.add_argument("--tables", default=str(Path(__file__).with_name("tables.csv")))
     args = parser.parse_args(argv)
+    for path, what in ((args.flights, "flights file"), (args.readme, "--readme")):
+        if not Path(path).is_file():
+            parser.error(f"{what} {path} does not exist")
+    if not Path(args.tables).resolve().parent.is_dir():
+        parser.error(f"folder {Path(args.tables).parent} for --tables does not exist")
     with open(args.flights, newline="") as f:
         # an empty cell is a number the flight does not have (the peer's CPU time of rovlib's own
         # columns; a file from code before a column existed): NaN, as the campaign reads it

@@ -23,8 +23,8 @@ CODE = cache.code_version()
 def script(folder: str, name: str):
     """benchmarks/NAME.py or results/NAME.py, scripts rather than modules, loaded by path."""
     path = ROOT / folder / f"{name}.py"
-    if folder == "results":  # its scripts import each other by name (publish, peers)
-        sys.path.insert(0, str(path.parent))
+    # results' scripts import each other by name (publish, peers), benchmarks' benchmark_cli
+    sys.path.insert(0, str(path.parent))
     spec = importlib.util.spec_from_file_location(f"{folder}_{name}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
