@@ -15,14 +15,18 @@ A script takes it by name (Python puts a script's own folder first on its path):
         sys.exit(cli.run(main))
 
 The argument types check what the work would otherwise fail on minutes later: a folder that is not
-there for the file the results go to, a seed numpy refuses, a count of nothing.
+there for the file the results go to, a seed numpy refuses, a count of nothing. What a script
+writes it writes whole or not at all (``write_atomic``, ``write_json``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 from rovlib.core import config
@@ -123,6 +127,29 @@ def check_window(parser: argparse.ArgumentParser, scenario, start_s: float | Non
     if not 0 <= start_s <= end <= scenario.duration_s:  # a NaN is in no window
         parser.error(f"--start {start_s:g} s and {frames} frames (to {end:g} s) are not within "
                      f"the {scenario.duration_s:g} s of {scenario.name}")
+
+
+def write_atomic(path, text: str) -> None:
+    """``text`` to ``path`` through a temporary file beside it, renamed over it: a write that
+    fails or is stopped leaves the old file whole and nothing beside it."""
+    path = Path(path)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                         suffix=".partial")
+    try:
+        with os.fdopen(handle, "w") as file:
+            file.write(text)
+        os.chmod(temporary, 0o644)  # mkstemp's 0600 would keep the results from the others
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+
+
+def write_json(data, path, indent: int = 2) -> None:
+    """``data`` as indented JSON to ``path`` (nothing when ``path`` is None), whole or not at
+    all: serialised before the file is touched."""
+    if path:
+        write_atomic(path, json.dumps(data, indent=indent))
 
 
 def run(main) -> int:

@@ -21,7 +21,6 @@ check that the script works.
 
 from __future__ import annotations
 
-import json
 import os
 import statistics
 import sys
@@ -85,11 +84,9 @@ def main(argv=None) -> int:
         wall = statistics.median(walls[name])
         print(f"| {name} | {wall:.1f} | {wall / count:.2f} | "
               f"{'yes' if identical[name] else 'NO'} |")
-    if args.json:
-        with open(args.json, "w") as file:
-            json.dump({"tables": tables, "seeds": args.seeds, "duration_s": args.duration,
-                       "method": args.method, "flights": count, "cores": os.cpu_count(),
-                       "wall_s": walls, "identical": identical}, file, indent=1)
+    cli.write_json({"tables": tables, "seeds": args.seeds, "duration_s": args.duration,
+                    "method": args.method, "flights": count, "cores": os.cpu_count(),
+                    "wall_s": walls, "identical": identical}, args.json, indent=1)
     return 0 if all(identical.values()) else 1
 
 

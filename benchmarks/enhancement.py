@@ -15,7 +15,7 @@ import sys
 import cv2
 import numpy as np
 
-from rovlib.core import data, timing
+from rovlib.core import data
 from rovlib.vision import enhance, features
 from rovlib.core.timing import round_robin
 
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{group[:-3]:<40} {'median':>8} {'p95':>8} {'max':>8}  (target {target:g} ms)")
         for name, t in result[group].items():
             print(f"  {name:<38} {t['median']:8.3f} {t['p95']:8.3f} {t['max']:8.3f}")
-    timing.save_json(result, args.json)
+    cli.write_json(result, args.json)
     return 0
 
 

@@ -22,7 +22,6 @@ import time
 import numpy as np
 
 from rovlib.control import fuzzy
-from rovlib.core import timing
 from rovlib.core.timing import round_robin
 
 import benchmark_cli as cli
@@ -136,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
           f"range {a['output_range']:.3f} (target 1 %)")
     print(f"max |exact numpy - skfuzzy| at the random points: "
           f"{a['exact_vs_skfuzzy_random_max']:.2e}; output ceiling {result['output_ceiling']:.4f}")
-    timing.save_json(result, args.json)
+    cli.write_json(result, args.json)
     return 0
 
 

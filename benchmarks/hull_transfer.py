@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -159,7 +158,7 @@ def main(argv=None) -> int:
         done = [r for r in kept if r.get("code") == code and r.get("model") ==
                 model_digest(r["controller"], r["hull"], args.models)]
         if len(done) < len(kept):
-            _write(args.out, "".join(json.dumps(r) + "\n" for r in done))
+            cli.write_atomic(args.out, "".join(json.dumps(r) + "\n" for r in done))
             print(f"{args.out}: {len(kept) - len(done)} records of other code than {code} or "
                   f"of another model file dropped (flown again)", file=sys.stderr)
     have = {(r["hull"], r["controller"], r["seed"]) for r in done}
@@ -190,20 +189,9 @@ def write_page(path: Path, table: str, code: str) -> None:
     if text.count(BEGIN) == 1 and text.count(END) == 1:
         head, rest = text.split(BEGIN)
         _, tail = rest.split(END)
-        _write(path, f"{head}{BEGIN}\n{body}\n{END}{tail}")
+        cli.write_atomic(path, f"{head}{BEGIN}\n{body}\n{END}{tail}")
     else:
-        _write(path, body + "\n")
-
-
-def _write(path: Path, text: str) -> None:
-    """``text`` to ``path`` through a temporary file beside it: no torn file if stopped."""
-    temporary = path.with_name(f".{path.name}.partial")
-    try:
-        temporary.write_text(text)
-        os.replace(temporary, path)
-    except BaseException:  # a full disk or a stop: the old file stays, and no .partial beside it
-        temporary.unlink(missing_ok=True)
-        raise
+        cli.write_atomic(path, body + "\n")
 
 
 if __name__ == "__main__":

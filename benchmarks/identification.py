@@ -30,7 +30,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -322,19 +321,6 @@ the test seeds above are new ones.
 """
 
 
-def write_atomic(path: Path, text: str) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
-                                         suffix=".partial")
-    try:
-        with os.fdopen(handle, "w") as file:
-            file.write(text)
-        os.chmod(temporary, 0o644)  # mkstemp's 0600 would keep the results from the others
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
-
-
 def main(argv=None) -> int:
     parser = cli.parser(__doc__)
     parser.add_argument("--dev-seed", type=cli.seed, default=0)
@@ -377,8 +363,8 @@ def main(argv=None) -> int:
                              "test_seeds": tests, "bar": BAR, "validation": VALIDATION,
                              "results": results, "summary": summary}, code)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(args.out.with_suffix(".json"), json.dumps(document, indent=1, default=float))
-    write_atomic(args.out.with_suffix(".md"), markdown(results, summary, args.dev_seed, tests,
+    cli.write_atomic(args.out.with_suffix(".json"), json.dumps(document, indent=1, default=float))
+    cli.write_atomic(args.out.with_suffix(".md"), markdown(results, summary, args.dev_seed, tests,
                                                        command.strip(), code))
     print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")
     return 0

@@ -34,7 +34,6 @@ import time
 import numpy as np
 
 from rovlib.control import missions
-from rovlib.core import timing
 from rovlib.core.stats import wilson
 from rovlib.live import loop, loop_settings, piloting
 from rovlib.methods.imu_mono import ImuMonoOdometry
@@ -117,7 +116,7 @@ def main(argv=None) -> int:
         print(f"{variant}: valid {share(total['valid'], n)} of {n} loops; off "
               f"{share(total['off'], total['valid'])} of the valid; safe "
               f"{share(total['safe'], n)}; exciting {share(total['exciting'], n)}", flush=True)
-    timing.save_json(results, args.json)
+    cli.write_json(results, args.json)
     return 0
 
 

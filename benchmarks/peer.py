@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{peer['lost_frames']} frames not tracked" +
           (f", peer failed: {peer['failure']}" if peer["failure"] else ""))
     # "code" at the top, beside the methods: what make check-results reads (rovlib.studies.stamps)
-    timing.save_json(stamps.stamp(result, code), args.json)
+    cli.write_json(stamps.stamp(result, code), args.json)
     return 0
 
 

@@ -23,7 +23,6 @@ import sys
 
 import numpy as np
 
-from rovlib.core import timing
 from rovlib.vision import pipeline
 from rovlib.control import missions
 from rovlib.sim import recording
@@ -128,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:{width}s}  {t['median']:6.1f}/{t['p95']:6.1f}/{t['p99']:6.1f}  "
               f"{r['valid_share']:4.0%}/{r['distance_valid_share']:4.0%}  "
               f"{fmt(v, 1e3, 2):>13s}  {fmt(d, 1e3, 3):>11s}")
-    timing.save_json(result, args.json)
+    cli.write_json(result, args.json)
     return 0
 
 

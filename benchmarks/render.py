@@ -20,7 +20,6 @@ machine (OpenCV runs remap and blur on all cores, so CPU time can exceed wall ti
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -86,7 +85,7 @@ def run(rigs: dict, warmup: int = 2) -> dict:
     names = list(rigs)
     for i in range(warmup):
         for rig, poses in rigs.values():
-            rig.render(poses[i], nu=TWIST)
+            rig.render(poses[i % len(poses)], nu=TWIST)  # --pairs may be fewer
     totals = {name: [] for name in names}
     cpu = {name: [] for name in names}
     stages = {name: [] for name in names}
@@ -153,9 +152,7 @@ def main(argv=None) -> int:
             for stage, stats in result["stages"].items():
                 print(f"  {'':>22}    {stage:<11} median {stats['median_ms']:6.2f} ms  "
                       f"p95 {stats['p95_ms']:6.2f} ms")
-    if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(results, handle, indent=2)
+    cli.write_json(results, args.json, indent=2)
     return 0
 
 

@@ -17,7 +17,6 @@ numbers in docs/ardusub.md are this script's at the defaults (a minute or two on
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -105,9 +104,7 @@ def main(argv=None) -> int:
     print(f"all: distance {d['n']} frames, {d['within_95']:.0%} within the 95 % interval, "
           f"{d['within_95_scaled']:.0%} x {DISTANCE_VARIANCE_SCALE:g}; 95 % covered x "
           f"{d['scale_for_95']:.2f}")
-    if args.json:
-        with open(args.json, "w") as file:
-            json.dump(results, file, indent=1)
+    cli.write_json(results, args.json, indent=1)
     return 0
 
 

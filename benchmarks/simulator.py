@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, t in result["wall_ms"].items():
         print(f"  {name:<46} {t['median']:12.2f} {t['p95']:10.2f} "
               f"{result['cpu_ms'][name]['median']:11.2f}")
-    timing.save_json(result, args.json)
+    cli.write_json(result, args.json)
     return 0
 
 

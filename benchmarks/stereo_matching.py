@@ -26,7 +26,6 @@ import sys
 import cv2
 import numpy as np
 
-from rovlib.core import timing
 from rovlib.vision import stereo
 from rovlib.core.data import data_path
 from rovlib.vision.features import Method
@@ -188,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
                  if "gross_over_3px_unfiltered" in a else "")
         print(f"{name:<20} {a['valid_share']:5.2f} {a['median_abs_error_px']:7.3f} "
               f"{a['within_1px']:6.3f} {a['gross_over_3px_valid']:6.3f} |            {extra}")
-    timing.save_json(result, args.json)
+    cli.write_json(result, args.json)
     return 0
 
 

@@ -9,13 +9,11 @@ check, the steady velocity the one-DOF damping equation predicts for the settled
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
 from dataclasses import asdict
 
-from rovlib.core.errors import RovlibError
 from rovlib.sim.vehicle import KNOT, PARAMETER_SETS, characterise
 
 import benchmark_cli as cli
@@ -74,14 +72,9 @@ def main(argv=None) -> int:
     parser.add_argument("--duration", type=cli.positive, default=20.0)
     args = parser.parse_args(argv)
     keys = list(PARAMETER_SETS) if args.params == "all" else [args.params]
-    try:
-        results = {key: report(key, args.dt, args.duration) for key in keys}
-    except RovlibError as error:
-        print(f"vehicle_characteristics: error: {error}", file=sys.stderr)
-        return 1
+    results = {key: report(key, args.dt, args.duration) for key in keys}
     if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(results, handle, indent=2)
+        cli.write_json(results, args.json, indent=2)
         print(f"\nwrote {args.json}")
     return 0
 

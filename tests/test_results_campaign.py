@@ -88,16 +88,12 @@ def test_an_invocation_killed_with_its_session_still_counts_to_its_last_beat(tmp
 
 
 def test_a_write_that_fails_keeps_the_old_file_and_leaves_nothing_beside_it(tmp_path):
-    import importlib.util
 
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # the script takes benchmark_cli by name
-    spec = importlib.util.spec_from_file_location("hull_transfer",
-                                                  ROOT / "benchmarks" / "hull_transfer.py")
-    hull_transfer = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(hull_transfer)
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import benchmark_cli  # what every benchmark script writes through
     campaign = results_script("campaign")
     for name, write, unwritable in (("times.json", campaign.write_json, {"t": object()}),
-                                    ("hull_transfer.md", hull_transfer._write, b"not text")):
+                                    ("hull_transfer.md", benchmark_cli.write_atomic, b"not text")):
         path = tmp_path / name
         path.write_text("old\n")
         with pytest.raises(TypeError):

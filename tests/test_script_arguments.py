@@ -171,3 +171,21 @@ def test_results_scripts_name_a_missing_file(name, argv, capsys, tmp_path, monke
         script("results", name).main(argv)
     assert stop.value.code == 2 and "does not exist" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def test_what_a_script_writes_is_whole_or_not_at_all(tmp_path):
+    path = tmp_path / "result.json"
+    cli.write_json({"median_ms": 1.5}, path)
+    assert path.read_text() == '{\n  "median_ms": 1.5\n}' and path.stat().st_mode & 0o777 == 0o644
+    with pytest.raises(TypeError):  # not JSON: the file before stays, nothing is left beside it
+        cli.write_json({"median_ms": object()}, path)
+    assert path.read_text() == '{\n  "median_ms": 1.5\n}' and list(tmp_path.iterdir()) == [path]
+    cli.write_json({"x": 1}, None)  # no --json: nothing
+    assert list(tmp_path.iterdir()) == [path]
+
+
+def test_the_fewest_pairs_render_warms_up_on_what_it_has(tmp_path, capsys):
+    out = tmp_path / "render.json"  # --pairs 1 was an IndexError in the two warm-up renders
+    assert script("benchmarks", "render").main(["--pairs", "1", "--scene", "flat",
+                                                "--conditions", "none", "--json", str(out)]) == 0
+    assert "1 pairs each" in capsys.readouterr().out and "flat" in out.read_text()
