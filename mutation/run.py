@@ -37,13 +37,17 @@ import tomllib
 from importlib.metadata import version
 from pathlib import Path
 
-from attrs import asdict
-
-from cosmic_ray.commands import init as cr_init
-from cosmic_ray.mutating import mutate_and_test, mutate_code
-from cosmic_ray.plugins import get_operator
-from cosmic_ray.work_db import WorkDB, use_db
-from cosmic_ray.work_item import MutationSpec, TestOutcome, WorkerOutcome, WorkItem, WorkResult
+try:  # the `mutation` extra, which make mutation installs; make test's environment has not
+    from attrs import asdict
+    from cosmic_ray.commands import init as cr_init
+    from cosmic_ray.mutating import mutate_and_test, mutate_code
+    from cosmic_ray.plugins import get_operator
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import (MutationSpec, TestOutcome, WorkerOutcome, WorkItem,
+                                      WorkResult)
+except ModuleNotFoundError as missing:
+    sys.exit(f"mutation/run.py: {missing.name} is not installed; make mutation installs the "
+             "mutation extra (Cosmic Ray) and runs this")
 
 TOP = Path(__file__).resolve().parents[1]
 HERE = TOP / "mutation"

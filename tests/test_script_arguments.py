@@ -189,3 +189,14 @@ def test_the_fewest_pairs_render_warms_up_on_what_it_has(tmp_path, capsys):
     assert script("benchmarks", "render").main(["--pairs", "1", "--scene", "flat",
                                                 "--conditions", "none", "--json", str(out)]) == 0
     assert "1 pairs each" in capsys.readouterr().out and "flat" in out.read_text()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("cosmic_ray") is not None,
+                    reason="the mutation extra is installed here")
+def test_mutation_testing_without_its_extra_says_how_to_get_it():
+    import subprocess
+
+    done = subprocess.run([sys.executable, str(ROOT / "mutation" / "run.py"), "run"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1 and done.stderr.count("\n") == 1, done.stderr
+    assert "cosmic_ray is not installed; make mutation installs" in done.stderr
