@@ -108,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="only say whether the page equals what the parser gives")
     args = parser.parse_args(argv)
     out = Path(args.out)
+    if not args.check and not out.resolve().parent.is_dir():
+        parser.error(f"folder {out.parent} for --out does not exist")
     text = page()
     if args.check:
         same = out.exists() and out.read_text() == text

@@ -27,7 +27,7 @@ TOKENS = st.one_of(st.integers(-10**6, 10**6).map(str), st.floats().map(str),
 
 
 def script(folder: str, name: str):
-    """benchmarks/NAME.py or results/NAME.py, a script rather than a module, loaded by path."""
+    """FOLDER/NAME.py (benchmarks, results, docs), a script rather than a module, loaded by path."""
     path = ROOT / folder / f"{name}.py"
     sys.path.insert(0, str(path.parent))  # results' scripts import each other by name
     spec = importlib.util.spec_from_file_location(f"{folder}_{name}", path)
@@ -160,6 +160,13 @@ def test_peers_given_no_logs_keeps_the_published_summaries(tmp_path, capsys):
     assert {p: p.read_bytes() for p in (page, summaries)} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([page.name, summaries.name,
                                                                  "empty"])
+
+
+def test_the_cli_reference_names_a_missing_folder(capsys, tmp_path):
+    with pytest.raises(SystemExit) as stop:
+        script("docs", "cli_reference").main(["--out", str(tmp_path / "no" / "cli.md")])
+    assert stop.value.code == 2 and "does not exist" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("name, argv", [("headline", ["--readme", "no-such.md"]),
