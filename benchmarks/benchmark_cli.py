@@ -88,23 +88,21 @@ def positive(text: str) -> float:
     return value
 
 
-def output_file(text: str) -> Path:
-    """A file the results are written to: its folder must be there and it must not be a folder
-    itself, checked before the work whose results it keeps."""
-    path = Path(text)
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file to write")
-    if not path.resolve().parent.is_dir():
-        raise argparse.ArgumentTypeError(f"folder {path.parent} for {path.name} does not exist")
-    return path
-
-
 def records_file(text: str) -> Path:
     """A JSON Lines file the script appends each record to as it is made (resumable): not a
     folder; its folder is made if it is not there."""
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder, not a file to write")
+    return path
+
+
+def output_file(text: str) -> Path:
+    """A file the results are written to: not a folder, and its folder must be there, checked
+    before the work whose results it keeps."""
+    path = records_file(text)
+    if not path.resolve().parent.is_dir():
+        raise argparse.ArgumentTypeError(f"folder {path.parent} for {path.name} does not exist")
     return path
 
 
