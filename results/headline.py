@@ -26,7 +26,7 @@ README = HERE.parent / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
 sys.path.insert(0, str(HERE))
-from publish import replace_section  # noqa: E402  (scripts beside this one)
+from publish import replace_section, section  # noqa: E402  (scripts beside this one)
 import peers  # noqa: E402
 
 # the out-of-sample study's names of the methods, and how the README names them
@@ -178,10 +178,7 @@ def markdown(folder: Path = HERE) -> str:
 
 def block(readme: Path = README) -> str:
     """What the README holds between its markers now."""
-    text = readme.read_text()
-    if text.count(BEGIN) != 1 or text.count(END) != 1:
-        raise SystemExit(f"{readme} needs one {BEGIN} and one {END} line")
-    return text.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n")
+    return section(readme, BEGIN, END)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -109,6 +109,14 @@ def campaign_markdown(flights: list[dict]) -> str:
     return "\n".join(parts)
 
 
+def section(page: Path, begin: str, end: str) -> str:
+    """What the page holds between its one ``begin`` and one ``end`` line now."""
+    text = page.read_text()
+    if text.count(begin) != 1 or text.count(end) != 1:
+        raise SystemExit(f"{page} needs one {begin} and one {end} line")
+    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
+
+
 def replace_section(page: Path, begin: str, end: str, body) -> None:
     """Put ``body()`` between the page's one ``begin`` and one ``end`` line, through a temporary
     file: when the markers are missing or ``body`` fails, the page is left as it was."""

@@ -102,6 +102,7 @@ STEPS: tuple[Step, ...] = (
          "python benchmarks/hull_transfer.py --seeds 1,2,3 --models results/identified "
          "--jobs 2 --out results/hull_transfer.jsonl --md results/hull_transfer.md",
          ("hull_transfer.jsonl", "hull_transfer.md")),
+    Step("benches", "python results/benches.py", ()),
     Step("headline", "python results/headline.py", ()),
 )
 

@@ -94,6 +94,46 @@ def test_the_headline_numbers_are_the_results_files(headline):
     assert f"{bench['rovlib fast']['wall_ms']['median']:.0f} / " in text
 
 
+@pytest.fixture(scope="module")
+def benches():
+    return script(ROOT / "results" / "benches.py")
+
+
+def test_the_results_benchmark_blocks_are_what_the_benchmark_files_give(benches):
+    page = ROOT / "results" / "README.md"
+    for markers, body in benches.sections():
+        assert benches.section(page, *markers) == body(), (
+            f"results/README.md's {markers[0]} block differs from its files: run python results/benches.py")
+
+
+def test_the_benchmark_blocks_quote_the_files_numbers(benches):
+    import json
+
+    peer = json.loads((ROOT / "results" / "bench_peer_variable_distance.json").read_text())
+    paper = peer["rovlib paper"]
+    text = benches.peer_markdown()
+    row = (f"| {paper['valid_share']:.0%} / {paper['distance_valid_share']:.0%} | "
+           f"{paper['error_median']['v'] * 1e3:.1f}/{paper['error_p90']['v'] * 1e3:.1f} |")
+    assert row in text and f"code `{peer['code']}`" in text
+    loop = json.loads((ROOT / "results" / "bench.json").read_text())
+    assert f"{loop['fast']['loop_ms']['median']:.2f} ms for `fast`" in benches.loop_markdown()
+
+
+def test_the_benches_script_leaves_a_page_without_its_markers_as_it_was(benches, tmp_path):
+    page = tmp_path / "README.md"
+    page.write_text("no markers\n")
+    with pytest.raises(SystemExit, match="peer-bench:begin"):
+        benches.main(["--readme", str(page)])
+    assert page.read_text() == "no markers\n" and list(tmp_path.iterdir()) == [page]
+    blocks = "".join(f"{b}\nstale\n{e}\n" for (b, e), _ in benches.sections())
+    page.write_text(f"head\n{blocks}tail\n")
+    assert benches.main(["--readme", str(page), "--check"]) == 1
+    assert benches.main(["--readme", str(page)]) == 0
+    text = page.read_text()
+    assert text.startswith("head\n") and text.endswith("tail\n") and "stale" not in text
+    assert benches.main(["--readme", str(page), "--check"]) == 0
+
+
 # --- links -------------------------------------------------------------------------------------
 
 FENCE = re.compile(r"^(```|~~~).*?^\1", re.S | re.M)

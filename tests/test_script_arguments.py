@@ -170,6 +170,7 @@ def test_the_cli_reference_names_a_missing_folder(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("name, argv", [("headline", ["--readme", "no-such.md"]),
+                                        ("benches", ["--readme", "no-such.md"]),
                                         ("publish", ["no-such.csv"]),
                                         ("peers", ["--page", "no-such.md"])])
 def test_results_scripts_name_a_missing_file(name, argv, capsys, tmp_path, monkeypatch):
