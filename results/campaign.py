@@ -1,6 +1,6 @@
 """Fly the campaign behind results/README.md and results/orbslam3.md, then publish both pages.
 
-    python results/campaign.py [--seeds 5] [--peer-seeds 3] [--jobs 2] [--peer-jobs 1]
+    python results/campaign.py [--seeds 5] [--peer-seeds 3] [--jobs 2] [--peer-jobs 2]
                                [--folder build/campaign] [--only STEP[,STEP...]] [--no-publish]
                                [--duration S]
 
@@ -71,15 +71,19 @@ def write_json(path: Path, data: dict) -> None:
     os.replace(f.name, path)
 
 
-def add_time(times_path: Path, name: str, wall: float, cpu: float, killed: bool = False) -> None:
+def add_time(times_path: Path, name: str, wall: float, cpu: float, killed: bool = False,
+             jobs: int | None = None) -> None:
     """One invocation of step ``name``, ``wall`` and ``cpu`` seconds, added to its totals in
-    ``times_path`` (a JSON object of step: wall_s, cpu_s, invocations, and killed: how many of
-    them a session's end stopped, timed to their last beat)."""
+    ``times_path`` (a JSON object of step: wall_s, cpu_s, invocations, killed: how many of
+    them a session's end stopped, timed to their last beat, and jobs: every number of flights
+    at a time its invocations flew with, which a flight's CPU per loop depends on)."""
     times = json.loads(times_path.read_text()) if times_path.exists() else {}
     spent = times.setdefault(name, {"wall_s": 0.0, "cpu_s": 0.0, "invocations": 0})
     spent["wall_s"] += wall
     spent["cpu_s"] += cpu
     spent["invocations"] += 1
+    if jobs is not None:
+        spent["jobs"] = sorted(set(spent.get("jobs", [])) | {int(jobs)})
     if killed:
         spent["killed"] = spent.get("killed", 0) + 1
     write_json(times_path, times)
@@ -95,10 +99,11 @@ def run_step(name: str, args, folder: Path, times_path: Path) -> int:
                "--flights", str(folder / flights)]
     if args.duration is not None:  # a short campaign (its tests); the default flies each in full
         command += ["--duration", str(args.duration)]
-    return timed_call(name, command, times_path)
+    return timed_call(name, command, times_path, jobs=getattr(args, jobs))
 
 
-def timed_call(name: str, command: list[str], times_path: Path, beat_s: float = 60.0) -> int:
+def timed_call(name: str, command: list[str], times_path: Path, beat_s: float = 60.0,
+               jobs: int | None = None) -> int:
     """``command`` run from the checkout as step ``name``: its exit status; its wall and CPU time
     (its processes' and their children's) added to ``times_path`` (``add_time``).
 
@@ -118,9 +123,9 @@ def timed_call(name: str, command: list[str], times_path: Path, beat_s: float = 
             break
         except subprocess.TimeoutExpired:
             write_json(in_flight, {"step": name, "wall_s": time.monotonic() - wall,
-                                   "cpu_s": tree_cpu_s(child.pid)})
+                                   "cpu_s": tree_cpu_s(child.pid), "jobs": jobs})
     wall, cpu = time.monotonic() - wall, children_cpu_s() - cpu
-    add_time(times_path, name, wall, cpu)
+    add_time(times_path, name, wall, cpu, jobs=jobs)
     in_flight.unlink(missing_ok=True)
     print(f"{time.strftime('%H:%M:%S')} {name}: exit {code}, {wall / 60:.1f} min wall, "
           f"{cpu / 60:.1f} CPU-min this run", flush=True)
@@ -158,7 +163,8 @@ def fold_killed(times_path: Path) -> None:
     if not in_flight.exists():
         return
     beat = json.loads(in_flight.read_text())
-    add_time(times_path, beat["step"], beat["wall_s"], beat["cpu_s"], killed=True)
+    add_time(times_path, beat["step"], beat["wall_s"], beat["cpu_s"], killed=True,
+             jobs=beat.get("jobs"))
     in_flight.unlink()
     print(f"{beat['step']}: a killed invocation's {beat['wall_s'] / 60:.1f} min wall and "
           f"{beat['cpu_s'] / 60:.1f} CPU-min added to {times_path.name}", flush=True)
@@ -171,13 +177,7 @@ def publish(args, folder: Path, times_path: Path) -> None:
 
     for _, flights, _, _ in STEPS.values():
         shutil.copyfile(folder / flights, HERE / flights)
-    logs = folder / "flights_orbslam3_mono_logs"
-    subprocess.check_call([sys.executable, str(HERE / "publish.py"), str(HERE / "flights.csv")],
-                          cwd=ROOT)
-    peers = [sys.executable, str(HERE / "peers.py")]
-    if logs.is_dir():
-        peers += ["--summaries-from", str(logs)]
-    subprocess.check_call(peers, cwd=ROOT)
+    # campaign.json first: results/peers.py says from it how many flights flew at a time
     times = json.loads(times_path.read_text())
     write_json(HERE / "campaign.json", {
         "code": cache.code_version(), "seeds": args.seeds, "peer_seeds": args.peer_seeds,
@@ -186,6 +186,13 @@ def publish(args, folder: Path, times_path: Path) -> None:
         "times": times,
         "total_wall_s": sum(t["wall_s"] for t in times.values()),
         "total_cpu_s": sum(t["cpu_s"] for t in times.values())})
+    logs = folder / "flights_orbslam3_mono_logs"
+    subprocess.check_call([sys.executable, str(HERE / "publish.py"), str(HERE / "flights.csv")],
+                          cwd=ROOT)
+    peers = [sys.executable, str(HERE / "peers.py")]
+    if logs.is_dir():
+        peers += ["--summaries-from", str(logs)]
+    subprocess.check_call(peers, cwd=ROOT)
     print(f"wrote results/: {', '.join(f for _, f, _, _ in STEPS.values())}, README.md's and "
           f"orbslam3.md's campaign sections, campaign.json")
 
@@ -196,7 +203,10 @@ def main(argv=None) -> int:
     parser.add_argument("--peer-seeds", type=int, default=3,
                         help="each ORB-SLAM3 column (default 3: it is not deterministic)")
     parser.add_argument("--jobs", type=int, default=2, help="parallel flights of rovlib's columns")
-    parser.add_argument("--peer-jobs", type=int, default=1,
+    # 2, as rovlib's columns: a flight's CPU per loop depends on how many fly beside it, so
+    # Table 6 compares columns flown alike; and on two cores the monocular step's wall time
+    # falls 1.76x (docs/reproducing.md, "How long it takes")
+    parser.add_argument("--peer-jobs", type=int, default=2,
                         help="parallel flights of a peer column (each is its own peer process)")
     parser.add_argument("--folder", default=str(ROOT / "build" / "campaign"))
     parser.add_argument("--duration", type=float, metavar="S",

@@ -182,10 +182,35 @@ def page_markdown(folder: Path = HERE) -> str:
         "(docs/design.md, § Methods: the real ORB-SLAM3 monocular).", "",
         peer_flights_markdown(flights, summaries(folder)), "",
         "### Table 6 from the same flights", "",
-        "rovlib's columns flew two at a time, each real set-up one at a time, on a shared "
-        "machine: compare CPU time per loop, not wall time. A monocular set-up tracks four frames "
+        f"{flown_at_a_time(folder)} On a shared machine compare CPU time per loop, not wall "
+        "time. A monocular set-up tracks four frames "
         "per loop (20 frames/s, the loop at 5 Hz): their CPU is in its peer CPU per loop.", "",
         experiments.table6_markdown(experiments.loop_times(flights))])
+
+
+# campaign.json's steps, as the page names them
+STEP_NAMES = {"rovlib": "rovlib's columns", "orbslam3-stereo": "ORB-SLAM3 stereo",
+              "orbslam3-mono": "the monocular set-ups"}
+
+
+def flown_at_a_time(folder: Path) -> str:
+    """How many flights each step of the campaign flew at a time (``campaign.json``'s ``jobs``,
+    as ``results/campaign.py`` records them): a flight's CPU per loop depends on it."""
+    path = folder / "campaign.json"
+    times = json.loads(path.read_text()).get("times", {}) if path.exists() else {}
+    said = [f"{STEP_NAMES.get(step, step)} {' or '.join(map(str, spent['jobs']))} at a time"
+            for step, spent in times.items() if spent.get("jobs")]
+    alike = len({tuple(spent["jobs"]) for spent in times.values() if spent.get("jobs")}) == 1
+    if not said:  # a campaign.json from before the jobs were recorded: the defaults it flew with
+        said, alike = ["not recorded in campaign.json; results/campaign.py then flew rovlib's "
+                       "columns 2 at a time and each real set-up 1 (its defaults)"], False
+    text = "Flights flown side by side: " + ", ".join(said) + "."
+    if not alike:
+        text += (" A flight's CPU per loop depends on it: Table 3's monocular flights of seed 0 "
+                 "took 15–41 % more peer CPU a loop flown one at a time than two at a time "
+                 "(docs/reproducing.md, \"How long it takes\"), so CPU per loop compares only "
+                 "columns flown alike.")
+    return text
 
 
 def summaries_from(log_dir: Path) -> dict:

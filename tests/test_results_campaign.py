@@ -33,6 +33,7 @@ def test_a_step_flies_its_flights_once_and_adds_up_its_time(campaign, tmp_path, 
     assert len(first) == 9 and {r["column"] for r in first} == {"stereo-fast"}
     times = json.loads((tmp_path / "times.json").read_text())["rovlib"]
     assert times["invocations"] == 1 and times["wall_s"] > 0 and times["cpu_s"] > 0
+    assert times["jobs"] == [2]  # --jobs' default: the flights flown side by side
     assert "not published" in capsys.readouterr().out
     # the same command again: nothing is flown again, the flights file is as it was
     assert campaign.main(argv) == 0
@@ -85,6 +86,28 @@ def test_an_invocation_killed_with_its_session_still_counts_to_its_last_beat(tmp
     assert not in_flight.exists()
     campaign.fold_killed(times)  # nothing more to fold: the totals stay
     assert json.loads(times.read_text())["rovlib"] == spent
+
+
+def test_the_page_says_how_many_flights_each_step_flew_at_a_time(tmp_path):
+    campaign, peers = results_script("campaign"), results_script("peers")
+    times = tmp_path / "times.json"
+    campaign.add_time(times, "rovlib", 10.0, 19.0, jobs=2)
+    campaign.add_time(times, "orbslam3-mono", 5.0, 6.0, jobs=1)
+    campaign.add_time(times, "orbslam3-mono", 3.0, 5.0, jobs=2)  # resumed with another --peer-jobs
+    campaign.add_time(times, "orbslam3-stereo", 1.0, 1.5)  # an older beat: no jobs recorded
+    spent = json.loads(times.read_text())
+    assert spent["orbslam3-mono"]["jobs"] == [1, 2] and "jobs" not in spent["orbslam3-stereo"]
+    (tmp_path / "campaign.json").write_text(json.dumps({"times": spent}))
+    said = peers.flown_at_a_time(tmp_path)
+    assert said.startswith("Flights flown side by side: rovlib's columns 2 at a time, "
+                           "the monocular set-ups 1 or 2 at a time.")
+    assert "compares only columns flown alike" in said  # they were not
+    spent["orbslam3-mono"]["jobs"] = [2]
+    (tmp_path / "campaign.json").write_text(json.dumps({"times": spent}))
+    assert "compares only" not in peers.flown_at_a_time(tmp_path)  # now they were
+    (tmp_path / "campaign.json").write_text(json.dumps({"times": {"rovlib": {"wall_s": 1.0}}}))
+    said = peers.flown_at_a_time(tmp_path)
+    assert "not recorded in campaign.json" in said and "compares only" in said
 
 
 def test_a_write_that_fails_keeps_the_old_file_and_leaves_nothing_beside_it(tmp_path):
