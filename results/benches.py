@@ -15,7 +15,6 @@ only compares (exit status 1 when they differ).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -34,7 +33,7 @@ METHODS = (("rovlib fast", "rovlib fast"), ("rovlib paper", "rovlib paper (the p
 TWIST = ("u", "v", "w", "p", "q", "r")
 
 sys.path.insert(0, str(HERE))
-from publish import replace_section, section  # noqa: E402  (scripts beside this one)
+from publish import sections_main  # noqa: E402  (scripts beside this one)
 
 
 def _load(folder: Path, name: str) -> tuple[dict, str]:
@@ -60,9 +59,10 @@ def _span(values: list[float], digits: int = 1) -> str:
 
 def peer_markdown(folder: Path = HERE) -> str:
     """The three scenarios' tables and what they say."""
-    parts, surge_ratios, cpu_ratios, best = [], [], [], 0
+    parts, surge_ratios, cpu_ratios, best, paper_p90 = [], [], [], 0, {}
     for scenario, title in SCENARIOS:
         runs, code = _load(folder, f"bench_peer_{scenario.replace('-', '_')}.json")
+        paper_p90[scenario] = runs["rovlib paper"]["error_p90"]["v"] * 1e3
         first = next(iter(runs.values()))
         parts += [f"**{title}, from {first['start_s']:g} s**, {first['frames']} frames, code "
                   f"`{code}`:", "",
@@ -81,8 +81,6 @@ def peer_markdown(folder: Path = HERE) -> str:
         cpu_ratios.append(fast["cpu_ms_median"] / peer["cpu_ms_median"])
         best += all(fast["error_median"][c] <= min(runs[k]["error_median"][c] for k, _ in METHODS)
                     for c in TWIST)
-    paper_p90 = {s: _load(folder, f"bench_peer_{s.replace('-', '_')}.json")[0]["rovlib paper"]
-                 ["error_p90"]["v"] * 1e3 for s, _ in SCENARIOS}
     worst = max(paper_p90, key=paper_p90.get)
     parts.append(
         f"What it says: `fast` has the lowest median error of the three on every velocity component "
@@ -112,28 +110,14 @@ def loop_markdown(folder: Path = HERE) -> str:
         f"{result['paper_table6_ms']:g} ms a loop on its 2016 laptop.", "", bench.table(result)])
 
 
-def sections(folder: Path = HERE) -> tuple[tuple[tuple[str, str], callable], ...]:
-    return ((PEER, lambda: peer_markdown(folder)), (LOOP, lambda: loop_markdown(folder)))
+def sections(folder: Path = HERE) -> list:
+    """(begin, end, body) of each block the page has."""
+    return [(*PEER, lambda: peer_markdown(folder)), (*LOOP, lambda: loop_markdown(folder))]
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--readme", default=str(PAGE))
-    parser.add_argument("--check", action="store_true",
-                        help="only say whether the page's blocks equal what the benchmark files give")
-    args = parser.parse_args(argv)
-    page = Path(args.readme)
-    if not page.is_file():
-        parser.error(f"--readme {page} does not exist (its benchmark blocks are replaced in place)")
-    if args.check:
-        same = all(section(page, *markers) == body() for markers, body in sections())
-        print(f"{page}: {'up to date' if same else 'differs from the benchmark files; run python results/benches.py'}")
-        return 0 if same else 1
-    for markers, body in sections():
-        replace_section(page, *markers, body)
-    print(f"wrote {page}")
-    return 0
-
+    return sections_main(argv, __doc__.splitlines()[0], PAGE, sections(), "the benchmark files",
+                         "results/benches.py")
 
 if __name__ == "__main__":
     sys.exit(main())

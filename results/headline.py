@@ -15,7 +15,6 @@ script writes. ``--check`` only compares (exit status 1 when they differ).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import sys
@@ -26,7 +25,7 @@ README = HERE.parent / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
 sys.path.insert(0, str(HERE))
-from publish import replace_section, section  # noqa: E402  (scripts beside this one)
+from publish import section, sections_main  # noqa: E402  (scripts beside this one)
 import peers  # noqa: E402
 
 # the out-of-sample study's names of the methods, and how the README names them
@@ -182,22 +181,8 @@ def block(readme: Path = README) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--readme", default=str(README))
-    parser.add_argument("--check", action="store_true",
-                        help="only say whether the README's block equals what the results give")
-    args = parser.parse_args(argv)
-    readme = Path(args.readme)
-    if not readme.is_file():
-        parser.error(f"--readme {readme} does not exist (its headline block is replaced in place)")
-    if args.check:
-        same = block(readme) == markdown()
-        print(f"{readme}: {'up to date' if same else 'differs from results/; run python results/headline.py'}")
-        return 0 if same else 1
-    replace_section(readme, BEGIN, END, markdown)
-    print(f"wrote {readme}")
-    return 0
-
+    return sections_main(argv, __doc__.splitlines()[0], README, [(BEGIN, END, markdown)],
+                         "results/", "results/headline.py")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -137,6 +137,29 @@ def replace_section(page: Path, begin: str, end: str, body) -> None:
         raise
 
 
+def sections_main(argv, description: str, default_page: Path, sections, source: str,
+                  script: str) -> int:
+    """The command line of a script that writes blocks of a page: ``--readme PAGE`` (default
+    ``default_page``) and ``--check``. ``sections``: (begin, end, body) for each block, ``body()``
+    its text now; ``source`` names what they are written from, ``script`` the script's path."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--readme", default=str(default_page))
+    parser.add_argument("--check", action="store_true",
+                        help=f"only say whether the page's blocks equal what {source} give")
+    args = parser.parse_args(argv)
+    page = Path(args.readme)
+    if not page.is_file():
+        parser.error(f"--readme {page} does not exist (its blocks are replaced in place)")
+    if args.check:
+        same = all(section(page, begin, end) == body() for begin, end, body in sections)
+        print(f"{page}: {'up to date' if same else f'differs from {source}; run python {script}'}")
+        return 0 if same else 1
+    for begin, end, body in sections:
+        replace_section(page, begin, end, body)
+    print(f"wrote {page}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("flights")

@@ -101,9 +101,10 @@ def benches():
 
 def test_the_results_benchmark_blocks_are_what_the_benchmark_files_give(benches):
     page = ROOT / "results" / "README.md"
-    for markers, body in benches.sections():
-        assert benches.section(page, *markers) == body(), (
-            f"results/README.md's {markers[0]} block differs from its files: run python results/benches.py")
+    section = script(ROOT / "results" / "publish.py").section  # the marker reader benches.py uses
+    for begin, end, body in benches.sections():
+        assert section(page, begin, end) == body(), (
+            f"results/README.md's {begin} block differs from its files: run python results/benches.py")
 
 
 def test_the_benchmark_blocks_quote_the_files_numbers(benches):
@@ -125,7 +126,7 @@ def test_the_benches_script_leaves_a_page_without_its_markers_as_it_was(benches,
     with pytest.raises(SystemExit, match="peer-bench:begin"):
         benches.main(["--readme", str(page)])
     assert page.read_text() == "no markers\n" and list(tmp_path.iterdir()) == [page]
-    blocks = "".join(f"{b}\nstale\n{e}\n" for (b, e), _ in benches.sections())
+    blocks = "".join(f"{b}\nstale\n{e}\n" for b, e, _ in benches.sections())
     page.write_text(f"head\n{blocks}tail\n")
     assert benches.main(["--readme", str(page), "--check"]) == 1
     assert benches.main(["--readme", str(page)]) == 0
